@@ -1,0 +1,1 @@
+"""GLSL sources of tubejax (shipped as package data; see glsl/README)."""

@@ -1,0 +1,85 @@
+"""Oriented bounding boxes of quadratic tube sub-segments (paper Sect. 3.2, Fig. 2)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._constants import OBB_DEGENERATE
+from ._intersect import bezier_to_monomial, ray_frame
+
+
+class OBB(eqx.Module):
+    """Box `{R^T u : lower <= u <= upper}`: rows of `axes` are the box's x, y, z directions."""
+
+    axes: Float[Array, "... 3 3"]
+    lower: Float[Array, "... 3"]
+    upper: Float[Array, "... 3"]
+
+    @property
+    def matrix(self) -> Float[Array, "... 4 4"]:
+        """The paper's M: maps the unit cube [0, 1]^3 (homogeneous) onto the box."""
+        ext = self.upper - self.lower
+        lin = jnp.swapaxes(self.axes, -1, -2) * ext[..., None, :]
+        trans = jnp.einsum("...ji,...j->...i", self.axes, self.lower)
+        top = jnp.concatenate([lin, trans[..., :, None]], axis=-1)
+        bottom = jnp.broadcast_to(jnp.array([0.0, 0.0, 0.0, 1.0], top.dtype), top.shape[:-2] + (1, 4))
+        return jnp.concatenate([top, bottom], axis=-2)
+
+    def contains(self, points: Float[Array, "... 3"], tol=0.0):
+        """Whether world `points` lie inside the box (broadcast over leading axes)."""
+        u = jnp.einsum("...ij,...j->...i", self.axes, points)
+        return jnp.all((u >= self.lower - tol) & (u <= self.upper + tol), axis=-1)
+
+
+def _unit_or(v, fallback):
+    n = jnp.linalg.norm(v)
+    return jnp.where(n > 0, v / jnp.where(n > 0, n, 1.0), fallback)
+
+
+def obb_axes(control: Float[Array, "3 3"], control_radius: Float[Array, "3"]) -> Float[Array, "3 3"]:
+    """Box frame: x along the chord, y the start tangent made orthogonal to x, z = x cross y.
+
+    Degenerate cases: a chord shorter than OBB_DEGENERATE (relative to the segment's size)
+    uses the start tangent b1 - b0 as x; if that is short too, the world axes. A tangent
+    collinear with x takes any unit vector orthogonal to x.
+    """
+    dtype = control.dtype
+    b0, b1, b2 = control[0], control[1], control[2]
+    size = jnp.maximum(jnp.max(jnp.abs(control - b0)), jnp.max(jnp.abs(control_radius)))
+    eps = OBB_DEGENERATE * jnp.maximum(size, 1e-30)
+    chord, tan = b2 - b0, b1 - b0
+    ex = jnp.array([1.0, 0.0, 0.0], dtype)
+    x = jnp.where(
+        jnp.linalg.norm(chord) > eps,
+        chord / jnp.maximum(jnp.linalg.norm(chord), 1e-30),
+        jnp.where(jnp.linalg.norm(tan) > eps, tan / jnp.maximum(jnp.linalg.norm(tan), 1e-30), ex),
+    )
+    v = tan - x * jnp.dot(tan, x)
+    any_orth = ray_frame(x)[1]
+    y = jnp.where(jnp.linalg.norm(v) > eps, _unit_or(v, any_orth), any_orth)
+    z = jnp.cross(x, y)
+    return jnp.stack([x, y, z])
+
+
+def obb(control: Float[Array, "3 3"], control_radius: Float[Array, "3"]) -> OBB:
+    """Tight oriented box of one quadratic sub-segment's tube (vmappable).
+
+    Extents are the exact extrema of q_axis(t) -/+ r(t) over t in [0, 1], from t = 0, 1 and
+    the root of the (linear) derivative. Both signs bound each side so that a radius
+    curve dipping below zero (|r| is the tube) stays covered.
+    """
+    axes = obb_axes(control, control_radius)
+    q = control @ axes.T  # (3 points, 3 axes)
+    lows, highs = [], []
+    for s in (-1.0, 1.0):
+        u = bezier_to_monomial(q + s * control_radius[:, None])  # (3 coeffs, 3 axes)
+        c2 = u[2]
+        safe = jnp.where(c2 != 0, c2, 1.0)
+        tv = jnp.where(c2 != 0, -u[1] / (2.0 * safe), 0.0)
+        tv = jnp.clip(tv, 0.0, 1.0)
+        vals = jnp.stack([u[0], u[0] + u[1] + u[2], u[0] + u[1] * tv + u[2] * tv * tv])
+        lows.append(vals.min(axis=0))
+        highs.append(vals.max(axis=0))
+    return OBB(axes=axes, lower=jnp.minimum(*lows), upper=jnp.maximum(*highs))
