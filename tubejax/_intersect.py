@@ -303,14 +303,20 @@ def intersect(
 
     near_n = (jnp.asarray(near, dtype) - offset) / scale
     front, t_front = interval_minimum(h, g, a, b, a_open, b_open, iterations, 1.0)
-    back, t_back = interval_minimum(h, g, a, b, a_open, b_open, iterations, -1.0)
-    back = -back
     use_front = ok & (front > near_n)
-    use_back = ok & ~use_front & (back > near_n) & (front < FAR)
-    x = jnp.where(use_front, front, jnp.where(use_back, back, FAR))
-    tt = jnp.where(use_front, t_front, t_back)
+    x = jnp.where(use_front, front, FAR)
+    # Entry behind `near`: the ray may start inside the tube. Search the exit of one interval,
+    # the one whose entry lies closest behind (the one holding the start, unless another
+    # interval lies wholly behind it yet ends nearer: a documented limitation).
+    behind = ok & ~use_front
+    j = jnp.argmax(jnp.where(behind, front, -FAR))
+    back, t_back = interval_minimum(h, g, a[j], b[j], a_open[j], b_open[j], iterations, -1.0)
+    back = -back
+    use_back = behind[j] & (back > near_n)
     k = jnp.argmin(x)
-    x, tt = x[k], tt[k]
+    take_back = use_back & (back < x[k])
+    x = jnp.where(take_back, back, x[k])
+    tt = jnp.where(take_back, t_back, t_front[k])
     hit = x < FAR
 
     # Normal in ray space (ray point (x,0,0) minus curve point), rotated back to world.
