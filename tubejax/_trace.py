@@ -55,46 +55,112 @@ def _pad(x, n, axis=0):
     return jnp.pad(x, width, mode="edge")
 
 
-@functools.partial(jax.jit, static_argnames=("seg_chunk",))
-def _trace_chunk(origins, directions, subs: SubSegments, nsub, iterations, near, seg_chunk):
-    """Nearest hit for one chunk of rays, scanning the sub-segments in chunks."""
+def bounding_spheres(subs: SubSegments):
+    """Centre `(S,3)` and radius `(S,)` of a sphere around each sub-segment's tube.
+
+    The quadratic lies in the hull of its control points and |r(t)| <= max |r_i| (Bezier
+    hull property), so centroid + max distance + max radius is conservative."""
+    c = jnp.mean(subs.control, axis=1)
+    reach = jnp.max(jnp.linalg.norm(subs.control - c[:, None], axis=-1), axis=1)
+    return c, reach + jnp.max(jnp.abs(subs.control_radius), axis=1)
+
+
+def _may_hit(origins, directions, centre, rad, near):
+    """(R, S) mask: the ray's line passes within the bounding sphere, not wholly behind `near`."""
+    w = centre[None, :, :] - origins[:, None, :]
+    proj = jnp.einsum("rsk,rk->rs", w, directions)
+    perp = w - proj[..., None] * directions[:, None, :]
+    slack = 1.0 + 1e-3
+    return (jnp.sum(perp * perp, -1) <= (rad * slack) ** 2) & (proj + rad * slack > near)
+
+
+def _update(rec, ray_i, key, sub_i, h, nrays):
+    """Keep, per ray, the candidate of smallest `key` (FAR = none) with its payload."""
+    cur = rec[0].at[ray_i].min(key)
+    win = (key < FAR) & (key == cur[ray_i]) & (key < rec[0][ray_i])
+    tgt = jnp.where(win, ray_i, nrays)  # out of bounds: dropped (ties: scatter order)
+    return (
+        cur,
+        rec[1].at[tgt].set(sub_i, mode="drop"),
+        rec[2].at[tgt].set(h.t, mode="drop"),
+        rec[3].at[tgt].set(h.normal, mode="drop"),
+        rec[4].at[tgt].set(h.color, mode="drop"),
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("seg_chunk", "capacity"))
+def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations, seg_chunk, capacity):
+    """Nearest entry and farthest exit per ray (of a chunk) over all sub-segments.
+
+    Sub-segments are scanned in chunks; in each, the (ray, sub-segment) pairs that pass the
+    bounding-sphere test are compacted into batches of `capacity` and only those run the
+    kernel, so the cost follows the candidates, not rays x segments, in bounded memory.
+    A hit is an exit (the ray started inside that sub-segment) when its outward normal
+    points along the ray.
+    """
     dtype = origins.dtype
+    r = origins.shape[0]
     s = subs.control.shape[0]
     nchunks = s // seg_chunk
-    chunked = jax.tree_util.tree_map(lambda a: a.reshape((nchunks, seg_chunk) + a.shape[1:]), subs)
+    centre, rad = bounding_spheres(subs)
+    chunked = jax.tree_util.tree_map(lambda a: a.reshape((nchunks, seg_chunk) + a.shape[1:]), (subs, centre, rad))
     idx = jnp.arange(s, dtype=jnp.int32).reshape(nchunks, seg_chunk)
+    kernel = jax.vmap(lambda o, d, c, rr, col, n: intersect(o, d, c, rr, col, iterations=iterations, near=n))
 
-    pair = lambda o, d, c, r, col: intersect(o, d, c, r, col, iterations=iterations, near=near)  # noqa: E731
-    over_subs = jax.vmap(pair, in_axes=(None, None, 0, 0, 0))
-    over_rays = jax.vmap(over_subs, in_axes=(0, 0, None, None, None))
+    def run_batch(state, ray_i, sub_i, valid, sub, first):
+        entry, exit_ = state
+        h = kernel(origins[ray_i], directions[ray_i], sub.control[sub_i], sub.control_radius[sub_i], sub.control_color[sub_i], near[ray_i])
+        ok = valid & h.hit
+        is_exit = jnp.sum(h.normal * directions[ray_i], -1) > 0
+        gid = sub_i.astype(jnp.int32) + first
+        entry = _update(entry, ray_i, jnp.where(ok & ~is_exit, h.distance, FAR), gid, h, r)
+        exit_ = _update(exit_, ray_i, jnp.where(ok & is_exit, -h.distance, FAR), gid, h, r)
+        return entry, exit_
 
-    def step(best, chunk):
-        sub, ids = chunk
-        h = over_rays(origins, directions, sub.control, sub.control_radius, sub.control_color)
-        dist = jnp.where(h.hit & (ids[None, :] < nsub), h.distance, FAR)
-        k = jnp.argmin(dist, axis=1)
-        take = lambda a: jnp.take_along_axis(a, k.reshape((-1,) + (1,) * (a.ndim - 1)), axis=1)[:, 0]  # noqa: E731
-        d = take(dist)
-        better = d < best[0]
-        new = (
-            d,
-            ids[k],
-            take(h.t),
-            take(h.normal),
-            take(h.color),
-        )
-        return tuple(jnp.where(better.reshape((-1,) + (1,) * (n.ndim - 1)), n, o) for n, o in zip(new, best)), None
+    def step(state, chunk):
+        (sub, c, rr), ids = chunk
+        mask = _may_hit(origins, directions, c, rr, near[:, None]) & (ids[None, :] < nsub)
+        flat = mask.ravel()
+        count = jnp.sum(flat)
+        rank = jnp.cumsum(flat) - 1
 
-    r = origins.shape[0]
-    init = (
-        jnp.full(r, FAR, dtype),
-        jnp.full(r, -1, jnp.int32),
-        jnp.zeros(r, dtype),
-        jnp.zeros((r, 3), dtype),
-        jnp.zeros((r, 3), dtype),
-    )
-    best, _ = jax.lax.scan(step, init, (chunked, idx))
-    return best
+        def body(carry):
+            b, acc = carry
+            sel = flat & (rank >= b * capacity) & (rank < (b + 1) * capacity)
+            (pos,) = jnp.nonzero(sel, size=capacity, fill_value=0)
+            valid = jnp.arange(capacity) < jnp.minimum(count - b * capacity, capacity)
+            return b + 1, run_batch(acc, pos // seg_chunk, pos % seg_chunk, valid, sub, ids[0])
+
+        _, state = jax.lax.while_loop(lambda st: st[0] * capacity < count, body, (jnp.int32(0), state))
+        return state, None
+
+    def empty():
+        return (jnp.full(r, FAR, dtype), jnp.full(r, -1, jnp.int32), jnp.zeros(r, dtype), jnp.zeros((r, 3), dtype), jnp.zeros((r, 3), dtype))
+
+    (entry, exit_), _ = jax.lax.scan(step, (empty(), empty()), (chunked, idx))
+    return entry, exit_
+
+
+def _nearest(o, d, near, subs, nsub, iterations, seg_chunk, capacity, ray_chunk, progress=False):
+    """Host loop over ray chunks: numpy (entry, exit) records, exit distances positive."""
+    n = o.shape[0]
+    dtype = o.dtype
+    recs = [[np.empty(n, dtype), np.empty(n, np.int32), np.empty(n, dtype), np.empty((n, 3), dtype), np.empty((n, 3), dtype)] for _ in range(2)]
+    starts = range(0, n, ray_chunk)
+    if progress:
+        from tqdm import tqdm
+
+        starts = tqdm(starts, desc="trace", unit="chunk")
+    for s0 in starts:
+        s1 = min(s0 + ray_chunk, n)
+        size = ray_chunk if n > ray_chunk else n
+        oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
+        res = _trace_chunk(oc, dc, nc, subs, nsub, jnp.int32(iterations), seg_chunk, capacity)
+        for rec, out in zip(recs, res):
+            for buf, val in zip(rec, out):
+                buf[s0:s1] = np.asarray(val)[: s1 - s0]
+    recs[1][0] = np.where(recs[1][0] < FAR, -recs[1][0], FAR)
+    return recs
 
 
 def trace(
@@ -105,14 +171,18 @@ def trace(
     iterations: int = ITERATIONS,
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
-    ray_chunk: int = 2048,
-    seg_chunk: int = 256,
+    ray_chunk: int = 4096,
+    seg_chunk: int = 1024,
+    capacity: int = 16384,
     progress: bool = False,
 ) -> TraceResult:
     """Nearest hit beyond `near` over all segments of `tubes`, per ray.
 
-    Brute force over the sub-segments, in chunks of `ray_chunk x seg_chunk` pairs, so memory
-    stays bounded for any number of rays and segments. Inputs are validated on the host
+    Brute force over the sub-segments, in chunks of `ray_chunk x seg_chunk` pairs culled by
+    bounding spheres and run in batches of `capacity` candidates, so memory stays bounded
+    (about ray_chunk * seg_chunk bytes plus capacity kernel evaluations) for any number of
+    rays and segments. A ray that starts inside the tubes reports where it leaves the union
+    of the sub-segments holding its start (followed exit by exit). Inputs are validated on the host
     (`ValueError` naming the bad ray, node or segment). Returns numpy-backed arrays.
     """
     validate(tubes)
@@ -128,21 +198,23 @@ def trace(
     seg_of_sub = np.asarray(subs.segment)
     half_of_sub = np.asarray(subs.half)
 
-    nrays = o.shape[0]
-    out = [np.empty(nrays, dtype), np.empty(nrays, np.int32), np.empty(nrays, dtype), np.empty((nrays, 3), dtype), np.empty((nrays, 3), dtype)]
-    starts = range(0, nrays, ray_chunk)
-    if progress:
-        from tqdm import tqdm
-
-        starts = tqdm(starts, desc="trace", unit="chunk")
-    for s0 in starts:
-        s1 = min(s0 + ray_chunk, nrays)
-        oc = _pad(jnp.asarray(o[s0:s1]), ray_chunk) if nrays > ray_chunk else jnp.asarray(o[s0:s1])
-        dc = _pad(jnp.asarray(d[s0:s1]), ray_chunk) if nrays > ray_chunk else jnp.asarray(d[s0:s1])
-        res = _trace_chunk(oc, dc, subs, nsub, jnp.int32(iterations), jnp.asarray(near, dtype), seg_chunk)
-        for buf, val in zip(out, res):
-            buf[s0:s1] = np.asarray(val)[: s1 - s0]
-    dist, sub, tloc, normal, color = out
+    near_arr = np.full(o.shape[0], near, dtype)
+    entry, exit_ = _nearest(o, d, near_arr, subs, nsub, iterations, seg_chunk, capacity, ray_chunk, progress)
+    # Rays that start inside: follow the union of the sub-segments that hold the start,
+    # exit by exit, until the point reached is inside none of them.
+    inside = np.flatnonzero(exit_[0] < FAR)
+    result = [np.where((exit_[0] < FAR)[(...,) + (None,) * (a.ndim - 1)], b, a) for a, b in zip(entry, exit_)]
+    for _ in range(64):
+        if inside.size == 0:
+            break
+        cur = result[0][inside]
+        step = np.maximum(np.abs(cur), 1.0) * (64 * np.finfo(dtype).eps)
+        _, more = _nearest(o[inside], d[inside], cur + step, subs, nsub, iterations, seg_chunk, capacity, ray_chunk)
+        go = (more[0] < FAR) & (more[0] > cur)
+        for buf, val in zip(result, more):
+            buf[inside[go]] = val[go]
+        inside = inside[go]
+    dist, sub, tloc, normal, color = result
     hit = dist < FAR
     seg = np.where(hit, seg_of_sub[np.maximum(sub, 0)], -1).astype(np.int32)
     t = np.where(hit, 0.5 * (half_of_sub[np.maximum(sub, 0)] + tloc), 0.0).astype(dtype)
