@@ -115,7 +115,7 @@ class Tubes(eqx.Module):
             if p.shape[0] < 2:
                 raise ValueError(f"polyline {k} has {p.shape[0]} point(s); a tube needs at least 2")
             kk = p.shape[0]
-            r = np.full(kk, radius, np.float64) if np.ndim(radius) == 0 else np.asarray(radius[k], np.float64)
+            r = np.full(kk, float(radius), np.float64) if _is_scalar(radius) else np.asarray(radius[k], np.float64)
             if r.shape != (kk,):
                 raise ValueError(f"radius of polyline {k} must have shape ({kk},), got {r.shape}")
             pos.append(p)
@@ -142,6 +142,10 @@ class Tubes(eqx.Module):
             cat(ctan) if color is not None else None,
             dtype=dtype,
         )
+
+
+def _is_scalar(x) -> bool:
+    return np.isscalar(x) or (isinstance(x, np.ndarray) and x.ndim == 0)
 
 
 def catmull_rom_tangents(points) -> np.ndarray:

@@ -30,7 +30,7 @@ class TraceResult(eqx.Module):
 
 
 def check_rays(origins, directions, dtype):
-    """Rays as float arrays `(R,3)`; `ValueError` naming the first bad ray."""
+    """Rays as float arrays `(R,3)`, directions normalised; `ValueError` naming the first bad ray."""
     o = np.asarray(origins, dtype=dtype)
     d = np.asarray(directions, dtype=dtype)
     if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
@@ -40,10 +40,12 @@ def check_rays(origins, directions, dtype):
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ValueError(f"{name} of ray {i} is not finite: {a[i]}")
-    zero = np.linalg.norm(d, axis=1) == 0
+    norm = np.linalg.norm(d.astype(np.float64), axis=1)
+    zero = norm == 0
     if zero.any():
         raise ValueError(f"direction of ray {int(np.flatnonzero(zero)[0])} is zero")
-    return o, d
+    # Distances are along the unit direction (and the culling assumes unit length).
+    return o, (d / norm[:, None]).astype(dtype)
 
 
 def _pad(x, n, axis=0):
