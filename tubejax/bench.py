@@ -51,7 +51,7 @@ def bench_intersect(n: int = 200_000, iterations=(5, ITERATIONS, 20), repeat: in
     rows = []
     for dtype in (np.float32, np.float64):
         args = random_pairs(n, dtype=dtype)
-        with jax.experimental.enable_x64(dtype == np.float64):
+        with jax.enable_x64(dtype == np.float64):
             for it in iterations:
                 fn = jax.jit(jax.vmap(lambda o, d, c, r, it=it: intersect(o, d, c, r, iterations=it)))
                 jargs = tuple(jax.numpy.asarray(a) for a in args)
@@ -65,18 +65,44 @@ def bench_intersect(n: int = 200_000, iterations=(5, ITERATIONS, 20), repeat: in
     return rows
 
 
-BENCHES = {"intersect": bench_intersect}
+def bench_trace(n: int = 100_000, segments: int = 10_000, **_) -> dict:
+    """`n` camera rays against a furball of `segments` segments through `tubejax.trace`:
+    wall time, rays per second and the process's peak resident memory (bounded by the
+    chunk sizes, not by rays x segments)."""
+    import resource
+
+    from . import datasets, orbit_camera, trace
+
+    tubes = datasets.furball(n_tubes=max(1, segments // 100), n_segments=segments, seed=0)
+    side = int(np.ceil(np.sqrt(n)))
+    cam = orbit_camera(tubes, width=side, height=side)
+    o, d = cam.rays()
+    o, d = o[:n], d[:n]
+    t0 = time.perf_counter()
+    res = trace(o[:4096], d[:4096], tubes)  # compile once (same chunk shapes)
+    t1 = time.perf_counter()
+    res = trace(o, d, tubes, progress=True)
+    t2 = time.perf_counter()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    row = {"rays": n, "segments": tubes.num_segments, "compile_and_first_chunk_s": t1 - t0, "seconds": t2 - t1, "rays_per_second": n / (t2 - t1), "hit_fraction": float(res.hit.mean()), "peak_rss_mib": rss}
+    print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
+    return row
+
+
+BENCHES = {"intersect": bench_intersect, "trace": bench_trace}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tubejax.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=sorted(BENCHES))
-    p.add_argument("--pairs", type=int, default=200_000)
+    p.add_argument("--pairs", type=int, default=200_000, help="intersect: (ray, sub-segment) pairs")
+    p.add_argument("--rays", type=int, default=100_000, help="trace: rays")
+    p.add_argument("--segments", type=int, default=10_000, help="trace: segments")
     args = p.parse_args(argv)
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
-    BENCHES[args.name](n=args.pairs)
+    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.rays, segments=args.segments)
     return 0
 
 
