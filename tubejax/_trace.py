@@ -48,6 +48,18 @@ def check_rays(origins, directions, dtype):
     return o, (d / norm[:, None]).astype(dtype)
 
 
+def morton_order(points, bits: int = 10) -> np.ndarray:
+    """Permutation sorting `points (S,3)` along a Z-order (Morton) curve of their bounding box."""
+    p = np.asarray(points, np.float64)
+    lo, hi = p.min(0), p.max(0)
+    q = ((p - lo) / np.maximum(hi - lo, 1e-30) * ((1 << bits) - 1)).astype(np.uint64)
+    code = np.zeros(len(p), np.uint64)
+    for b in range(bits):
+        for k in range(3):
+            code |= ((q[:, k] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + k)
+    return np.argsort(code, kind="stable")
+
+
 def _pad(x, n, axis=0):
     pad = n - x.shape[axis]
     if pad == 0:
@@ -68,12 +80,20 @@ def bounding_spheres(subs: SubSegments):
 
 
 def _may_hit(origins, directions, centre, rad, near):
-    """(R, S) mask: the ray's line passes within the bounding sphere, not wholly behind `near`."""
-    w = centre[None, :, :] - origins[:, None, :]
-    proj = jnp.einsum("rsk,rk->rs", w, directions)
-    perp = w - proj[..., None] * directions[:, None, :]
-    slack = 1.0 + 1e-3
-    return (jnp.sum(perp * perp, -1) <= (rad * slack) ** 2) & (proj + rad * slack > near)
+    """(R, S) mask: the ray's line passes within the bounding sphere, not wholly behind `near`.
+
+    Written with matrix products (|w|^2 = |c|^2 - 2 c.o + |o|^2, w.d = c.d - o.d) so it costs
+    little next to the kernel; the margin covers the cancellation in float32.
+    """
+    cc = jnp.sum(centre * centre, -1)
+    oo = jnp.sum(origins * origins, -1)
+    od = jnp.sum(origins * directions, -1)
+    ww = cc[None, :] - 2.0 * origins @ centre.T + oo[:, None]
+    proj = directions @ centre.T - od[:, None]
+    perp2 = ww - proj * proj
+    eps = 64 * jnp.finfo(origins.dtype).eps
+    reach = rad * (1.0 + 1e-3)
+    return (perp2 <= reach * reach + eps * (cc[None, :] + oo[:, None])) & (proj + reach > near)
 
 
 def _update(rec, ray_i, key, sub_i, h, nrays):
@@ -119,8 +139,7 @@ def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations,
         exit_ = _update(exit_, ray_i, jnp.where(ok & is_exit, -h.distance, FAR), gid, h, r)
         return entry, exit_
 
-    def step(state, chunk):
-        (sub, c, rr), ids = chunk
+    def process(state, sub, c, rr, ids):
         mask = _may_hit(origins, directions, c, rr, near[:, None]) & (ids[None, :] < nsub)
         flat = mask.ravel()
         count = jnp.sum(flat)
@@ -134,6 +153,16 @@ def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations,
             return b + 1, run_batch(acc, pos // seg_chunk, pos % seg_chunk, valid, sub, ids[0])
 
         _, state = jax.lax.while_loop(lambda st: st[0] * capacity < count, body, (jnp.int32(0), state))
+        return state
+
+    def step(state, chunk):
+        (sub, c, rr), ids = chunk
+        # One sphere around the whole chunk first: chunks are spatially sorted, so most are
+        # skipped without the per-pair test.
+        cc = jnp.mean(c, axis=0)
+        cr = jnp.max(jnp.linalg.norm(c - cc, axis=-1) + rr)
+        touch = jnp.any(_may_hit(origins, directions, cc[None], cr[None], near[:, None]))
+        state = jax.lax.cond(touch, process, lambda st, *_: st, state, sub, c, rr, ids)
         return state, None
 
     def empty():
@@ -173,9 +202,9 @@ def trace(
     iterations: int = ITERATIONS,
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
-    ray_chunk: int = 4096,
-    seg_chunk: int = 1024,
-    capacity: int = 16384,
+    ray_chunk: int = 1024,
+    seg_chunk: int = 256,
+    capacity: int = 8192,
     progress: bool = False,
 ) -> TraceResult:
     """Nearest hit beyond `near` over all segments of `tubes`, per ray.
@@ -194,12 +223,24 @@ def trace(
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     subs = split(tubes, split_constant)
     nsub = subs.control.shape[0]
+    # Spatial (Morton) order, so that each chunk of sub-segments is compact and its
+    # bounding sphere culls whole chunks; results map back through `segment`/`half`.
+    order = morton_order(np.asarray(jnp.mean(subs.control, axis=1)))
+    subs = jax.tree_util.tree_map(lambda a: a[order], subs)
     seg_chunk = int(min(seg_chunk, nsub))
     padded = -(-nsub // seg_chunk) * seg_chunk
     subs = jax.tree_util.tree_map(lambda a: _pad(a, padded), subs)
     seg_of_sub = np.asarray(subs.segment)
     half_of_sub = np.asarray(subs.half)
 
+    # Rays in a chunk should pass through the same region: sort them by the point where
+    # each comes closest to the set's centre (camera rays then form image tiles).
+    centre = np.asarray(tubes.position, np.float64).mean(0)
+    foot = o + np.sum((centre - o) * d, axis=1, keepdims=True) * d
+    ray_order = morton_order(foot)
+    inv = np.empty_like(ray_order)
+    inv[ray_order] = np.arange(len(ray_order))
+    o, d = o[ray_order], d[ray_order]
     near_arr = np.full(o.shape[0], near, dtype)
     entry, exit_ = _nearest(o, d, near_arr, subs, nsub, iterations, seg_chunk, capacity, ray_chunk, progress)
     # Rays that start inside: follow the union of the sub-segments that hold the start,
@@ -216,7 +257,7 @@ def trace(
         for buf, val in zip(result, more):
             buf[inside[go]] = val[go]
         inside = inside[go]
-    dist, sub, tloc, normal, color = result
+    dist, sub, tloc, normal, color = (a[inv] for a in result)
     hit = dist < FAR
     seg = np.where(hit, seg_of_sub[np.maximum(sub, 0)], -1).astype(np.int32)
     t = np.where(hit, 0.5 * (half_of_sub[np.maximum(sub, 0)] + tloc), 0.0).astype(dtype)
