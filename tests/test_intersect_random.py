@@ -1,5 +1,7 @@
 """Random curved quadratic sub-segments against an independent float64 brute-force reference."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,9 +23,13 @@ def cases():
     return o, d, ctrl, rad, ref, clear
 
 
+@functools.lru_cache(maxsize=None)
+def _batched(iterations):
+    return jax.jit(jax.vmap(lambda *a: intersect(*a, iterations=iterations)))
+
+
 def run(o, d, ctrl, rad, dtype, iterations):
-    f = jax.jit(jax.vmap(lambda *a: intersect(*a, iterations=iterations)))
-    return f(*(jnp.asarray(a, dtype) for a in (o, d, ctrl, rad)))
+    return _batched(iterations)(*(jnp.asarray(a, dtype) for a in (o, d, ctrl, rad)))
 
 
 @pytest.mark.parametrize(
@@ -70,7 +76,10 @@ def test_vmap_over_rays_and_segments_shapes():
     f = jax.jit(jax.vmap(jax.vmap(intersect, in_axes=(None, None, 0, 0)), in_axes=(0, 0, None, None)))
     h = f(jnp.asarray(o), jnp.asarray(d), jnp.asarray(ctrl), jnp.asarray(rad))
     assert h.hit.shape == (7, 5) and h.distance.shape == (7, 5) and h.normal.shape == (7, 5, 3) and h.color.shape == (7, 5, 3)
-    # Each element equals the unbatched call.
-    one = intersect(jnp.asarray(o[3]), jnp.asarray(d[3]), jnp.asarray(ctrl[2]), jnp.asarray(rad[2]))
-    assert bool(one.hit) == bool(h.hit[3, 2])
-    np.testing.assert_allclose(float(one.distance), float(h.distance[3, 2]), rtol=1e-12)
+    # Each element equals the flat vmap over pairs (padded to the module's batch size so the
+    # compiled function is reused).
+    ri, si = np.meshgrid(np.arange(7), np.arange(5), indexing="ij")
+    ri, si = np.resize(ri.ravel(), N), np.resize(si.ravel(), N)
+    flat = run(o[ri], d[ri], ctrl[si], rad[si], jnp.float64, 10)
+    np.testing.assert_array_equal(np.asarray(flat.hit)[:35].reshape(7, 5), np.asarray(h.hit))
+    np.testing.assert_allclose(np.asarray(flat.distance)[:35].reshape(7, 5), np.asarray(h.distance), rtol=1e-12)

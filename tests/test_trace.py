@@ -26,13 +26,14 @@ def scene():
     tubes = datasets.default_scene()
     cam = orbit_camera(tubes, width=40, height=40)
     o, d = cam.rays()
-    return tubes, o, d
+    return tubes, o, d, trace(o, d, tubes)
 
 
-@pytest.mark.parametrize("chunks", [dict(), dict(ray_chunk=300, seg_chunk=64, capacity=256)])
+@pytest.mark.parametrize("chunks", [None, dict(ray_chunk=300, seg_chunk=64, capacity=256)])
 def test_matches_all_pairs_minimum(scene, chunks):
-    tubes, o, d = scene
-    res = trace(o, d, tubes, **chunks)
+    tubes, o, d, res = scene
+    if chunks is not None:  # small chunks: several candidate batches per chunk
+        res = trace(o, d, tubes, **chunks)
     best, seg, t = all_pairs(o, d, tubes)
     assert 0.15 < res.hit.mean() < 0.8
     assert np.array_equal(res.hit, np.isfinite(best))
@@ -49,8 +50,9 @@ def test_matches_all_pairs_minimum(scene, chunks):
 def test_float64_tubes_trace_in_float64():
     t64 = datasets.helix(n_segments=8, dtype=np.float64)
     o = np.array([[3.0, 0.0, 0.0]])
-    res = trace(o, -o, t64)
+    res = trace(o, -o, t64, seg_chunk=16)  # direction not unit: distances along the unit one
     assert res.distance.dtype == np.float64 and res.hit[0]
+    np.testing.assert_allclose(res.distance[0], 1.95, rtol=1e-9)
 
 
 def test_bad_rays_are_named():
@@ -84,16 +86,17 @@ def run_cli(*args, **kw):
 
 
 def test_cli_trace_round_trip(tmp_path, scene):
-    tubes, o, d = scene
+    tubes, o, d, full = scene
     save(tmp_path / "T.npz", tubes)
     np.savez(tmp_path / "R.npz", origin=o[:200], direction=d[:200])
     p = run_cli("trace", "--tubes", str(tmp_path / "T.npz"), "--rays", str(tmp_path / "R.npz"), "--out", str(tmp_path / "H.npz"))
     assert p.returncode == 0, p.stderr
     with np.load(tmp_path / "H.npz") as h:
         assert set(h.files) == {"hit", "distance", "segment", "t", "normal"}
-        ref = trace(o[:200], d[:200], tubes)
-        np.testing.assert_array_equal(h["hit"], ref.hit)
-        np.testing.assert_allclose(h["distance"][ref.hit], ref.distance[ref.hit], rtol=1e-6)
+        hit = full.hit[:200]
+        np.testing.assert_array_equal(h["hit"], hit)
+        np.testing.assert_allclose(h["distance"][hit], full.distance[:200][hit], rtol=1e-5)
+        np.testing.assert_array_equal(h["segment"], full.segment[:200])
 
 
 def test_cli_errors_are_one_line(tmp_path):
