@@ -1,0 +1,35 @@
+"""`cubic`: the exact cubic Hermite tube, without the quadratic split.
+
+Works on whole segments given as cubic Bezier control points (4 per attribute,
+`hermite_to_bezier`): h is cubic and g of degree 6, so the derivative chain of the paper
+runs one level deeper per step: g'''' in closed form, then g''', g'', g', g (3 + 4 + 5 + 6 =
+18 searches) and up to 4 intervals where g > 0, each minimised as in the paper. This is the
+geometry the data describe; the split methods approximate it (see
+`experiments/split_constant.py` for how far).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from .._constants import ITERATIONS
+from .._intersect import bisect
+from ._poly import polynomial_intersect
+
+#: Control points per attribute of one piece for this method (a whole cubic segment).
+CONTROL_POINTS = 4
+
+
+def hermite_to_bezier(n_i, t_i, n_j, t_j):
+    """Cubic Bezier control points `(4, ...)` of the Hermite curve from n_i (tangent t_i) to
+    n_j (tangent t_j) over t in [0, 1]: [n_i, n_i + t_i/3, n_j - t_j/3, n_j]."""
+    return jnp.stack([n_i, n_i + t_i / 3.0, n_j - t_j / 3.0, n_j])
+
+
+def intersect(origin, direction, control, control_radius, control_color=None, *, iterations=ITERATIONS, near=0.0, root=bisect):
+    """Nearest hit beyond `near` of one ray with one cubic Bezier tube segment
+    (`control (4,3)`, `control_radius (4,)`, optional `control_color (4,3)`); same outputs
+    as `tubejax.intersect`, `t` the segment's own parameter."""
+    if control.shape[-2] != CONTROL_POINTS:
+        raise ValueError(f"the cubic method takes 4 control points per segment, got {control.shape[-2]}")
+    return polynomial_intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near, root=root)
