@@ -55,8 +55,8 @@ def _pad(x, n, axis=0):
     return jnp.pad(x, width, mode="edge")
 
 
-@functools.partial(jax.jit, static_argnames=("seg_chunk",))
-def _trace_chunk(origins, directions, subs: SubSegments, nsub, iterations, near, seg_chunk):
+@functools.partial(jax.jit, static_argnames=("seg_chunk", "kernel"))
+def _trace_chunk(origins, directions, subs: SubSegments, nsub, iterations, near, seg_chunk, kernel=intersect):
     """Nearest hit for one chunk of rays, scanning the sub-segments in chunks."""
     dtype = origins.dtype
     s = subs.control.shape[0]
@@ -64,7 +64,7 @@ def _trace_chunk(origins, directions, subs: SubSegments, nsub, iterations, near,
     chunked = jax.tree_util.tree_map(lambda a: a.reshape((nchunks, seg_chunk) + a.shape[1:]), subs)
     idx = jnp.arange(s, dtype=jnp.int32).reshape(nchunks, seg_chunk)
 
-    pair = lambda o, d, c, r, col: intersect(o, d, c, r, col, iterations=iterations, near=near)  # noqa: E731
+    pair = lambda o, d, c, r, col: kernel(o, d, c, r, col, iterations=iterations, near=near)  # noqa: E731
     over_subs = jax.vmap(pair, in_axes=(None, None, 0, 0, 0))
     over_rays = jax.vmap(over_subs, in_axes=(0, 0, None, None, None))
 
@@ -105,6 +105,7 @@ def trace(
     iterations: int = ITERATIONS,
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
+    method="bisection",
     ray_chunk: int = 2048,
     seg_chunk: int = 256,
     progress: bool = False,
@@ -114,13 +115,19 @@ def trace(
     Brute force over the sub-segments, in chunks of `ray_chunk x seg_chunk` pairs, so memory
     stays bounded for any number of rays and segments. Inputs are validated on the host
     (`ValueError` naming the bad ray, node or segment). Returns numpy-backed arrays.
+    `method` names the kernel (`tubejax.methods.METHODS`, or a `Method`); `cubic` runs on
+    whole segments, the others on the two quadratic sub-segments of each.
     """
+    from .methods import get_method
+    from .methods.cubic import segment_pieces
+
+    kernel = get_method(method)
     validate(tubes)
     dtype = np.dtype(tubes.position.dtype)
     o, d = check_rays(origins, directions, dtype)
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
-    subs = split(tubes, split_constant)
+    subs = split(tubes, split_constant) if kernel.control_points == 3 else segment_pieces(tubes)
     nsub = subs.control.shape[0]
     seg_chunk = int(min(seg_chunk, nsub))
     padded = -(-nsub // seg_chunk) * seg_chunk
@@ -139,11 +146,12 @@ def trace(
         s1 = min(s0 + ray_chunk, nrays)
         oc = _pad(jnp.asarray(o[s0:s1]), ray_chunk) if nrays > ray_chunk else jnp.asarray(o[s0:s1])
         dc = _pad(jnp.asarray(d[s0:s1]), ray_chunk) if nrays > ray_chunk else jnp.asarray(d[s0:s1])
-        res = _trace_chunk(oc, dc, subs, nsub, jnp.int32(iterations), jnp.asarray(near, dtype), seg_chunk)
+        res = _trace_chunk(oc, dc, subs, nsub, jnp.int32(iterations), jnp.asarray(near, dtype), seg_chunk, kernel.intersect)
         for buf, val in zip(out, res):
             buf[s0:s1] = np.asarray(val)[: s1 - s0]
     dist, sub, tloc, normal, color = out
     hit = dist < FAR
     seg = np.where(hit, seg_of_sub[np.maximum(sub, 0)], -1).astype(np.int32)
-    t = np.where(hit, 0.5 * (half_of_sub[np.maximum(sub, 0)] + tloc), 0.0).astype(dtype)
+    pieces = 2 if kernel.control_points == 3 else 1
+    t = np.where(hit, (half_of_sub[np.maximum(sub, 0)] + tloc) / pieces, 0.0).astype(dtype)
     return TraceResult(hit=hit, distance=dist, segment=seg, t=t, normal=normal, color=color)

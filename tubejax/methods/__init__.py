@@ -1,1 +1,67 @@
-"""placeholder"""
+"""Interchangeable ray / tube intersection methods, selectable by name.
+
+Every method has the signature of `tubejax.intersect`:
+`intersect(origin (3,), direction (3,), control (K,3), control_radius (K,),
+control_color (K,3) | None, *, iterations, near) -> Hit`, is jit-able and vmappable, and
+`iterations` may be traced. `K = 3` (quadratic sub-segments of the paper's split) for all
+but `cubic`, which takes whole cubic segments (`K = 4`, Bezier form). `tubejax.trace(...,
+method=NAME)` dispatches on `Method.control_points`.
+
+| name | what | iterations mean |
+| --- | --- | --- |
+| `bisection` | the paper's kernel (`tubejax._intersect`) | halvings per root search |
+| `newton` | safeguarded Newton on the same brackets | Newton steps per search |
+| `itp` | ITP (interpolate-truncate-project) on the same brackets | steps per search |
+| `quartic` | g's roots in closed form (Ferrari), then bisection for f' | halvings for f' |
+| `cubic` | exact cubic tube (g of degree 6), no split | halvings per search |
+| `sphere_tracing` | Hart 1996 against the distance to the tube | marching steps |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from . import bisection, cubic, itp, newton, quartic, sphere_tracing
+from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_iterations
+
+
+@dataclass(frozen=True)
+class Method:
+    """A named intersection kernel. `control_points`: 3 = quadratic sub-segments (split with
+    the split constant), 4 = whole cubic segments. `iterations`: the counts charted."""
+
+    name: str
+    intersect: Callable
+    control_points: int
+    iterations: tuple[int, ...]
+    summary: str
+
+
+#: The method `tubejax.trace` uses unless told otherwise.
+DEFAULT_METHOD = "bisection"
+
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method("bisection", bisection.intersect, 3, tuple(range(4, 31, 2)), "paper's bisection"),
+        Method("newton", newton.intersect, 3, (2, 3, 4, 5, 6, 8, 10, 12), "safeguarded Newton on the brackets"),
+        Method("itp", itp.intersect, 3, (2, 3, 4, 5, 6, 8, 10, 12, 16), "ITP on the brackets"),
+        Method("quartic", quartic.intersect, 3, (4, 6, 8, 10, 12, 16, 20, 24), "closed-form quartic g, bisection f'"),
+        Method("cubic", cubic.intersect, 4, (4, 6, 8, 10, 12, 16, 20, 24), "exact cubic tube, no split"),
+        Method("sphere_tracing", sphere_tracing.intersect, 3, (8, 16, 24, 32, 48, 64, 96), "sphere tracing (Hart 1996)"),
+    )
+}
+
+
+def get_method(method) -> Method:
+    """A `Method` from its name (or the `Method` itself); `ValueError` naming the choices."""
+    if isinstance(method, Method):
+        return method
+    try:
+        return METHODS[method]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown intersection method {method!r}; choose one of {', '.join(METHODS)}") from None
+
+
+__all__ = ["DEFAULT_METHOD", "METHODS", "Method", "get_method", "adaptive", "adaptive_iterations"]

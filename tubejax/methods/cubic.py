@@ -33,3 +33,18 @@ def intersect(origin, direction, control, control_radius, control_color=None, *,
     if control.shape[-2] != CONTROL_POINTS:
         raise ValueError(f"the cubic method takes 4 control points per segment, got {control.shape[-2]}")
     return polynomial_intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near, root=root)
+
+
+def segment_pieces(tubes):
+    """Whole segments of `tubes` as `SubSegments` with 4 Bezier control points each (half = 0)."""
+    from .._split import SubSegments
+
+    i, j = tubes.segments[:, 0], tubes.segments[:, 1]
+    p = hermite_to_bezier(tubes.position[i], tubes.tangent[i], tubes.position[j], tubes.tangent[j]).swapaxes(0, 1)
+    r = hermite_to_bezier(tubes.radius[i], tubes.radius_tangent[i], tubes.radius[j], tubes.radius_tangent[j]).swapaxes(0, 1)
+    if tubes.color is None:
+        col = jnp.ones_like(p)
+    else:
+        col = hermite_to_bezier(tubes.color[i], tubes.color_tangent[i], tubes.color[j], tubes.color_tangent[j]).swapaxes(0, 1)
+    m = tubes.segments.shape[0]
+    return SubSegments(control=p, control_radius=r, control_color=col, segment=jnp.arange(m, dtype=jnp.int32), half=jnp.zeros(m, jnp.int32))

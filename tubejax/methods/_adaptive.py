@@ -1,0 +1,47 @@
+"""No more halvings than the pixel needs: an iteration count from the projected size.
+
+After N halvings of a parameter bracket of width w the midpoint is within w 2^-(N+1) of the
+root, and the surface point it gives moves by at most (max|p'| + max|r'|) per unit of t:
+for Bezier control points b_k of degree n, |p'| <= n max_k |b_{k+1} - b_k| (the hodograph's
+hull), likewise for r. Seen from the ray's origin, a length L at depth z covers about
+L / (z * pixel_angle) pixels. `adaptive_iterations` is the smallest N that keeps that below
+`fraction` of a pixel (on the [0, 1] bracket, the widest any search starts from), clipped to
+[`min_iterations`, `max_iterations`]; depth is the distance to the sub-segment's bounding
+sphere, so the count is conservative.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+#: Fewest halvings an adaptive count may give (g's roots must still be separated).
+MIN_ITERATIONS: int = 4
+
+
+def adaptive_iterations(origin, control, control_radius, pixel_angle, fraction=0.5, min_iterations=MIN_ITERATIONS, max_iterations=30):
+    """Halvings for one ray / piece so the parameter error maps to < `fraction` pixel (int32)."""
+    n = control.shape[0] - 1
+    speed = n * (jnp.max(jnp.linalg.norm(jnp.diff(control, axis=0), axis=-1)) + jnp.max(jnp.abs(jnp.diff(control_radius))))
+    centre = jnp.mean(control, axis=0)
+    bound = jnp.max(jnp.linalg.norm(control - centre, axis=-1)) + jnp.max(jnp.abs(control_radius))
+    depth = jnp.maximum(jnp.linalg.norm(centre - origin) - bound, 1e-6 * bound)
+    pixels = speed / (depth * pixel_angle)  # pixels per unit of t, at most
+    need = jnp.ceil(jnp.log2(jnp.maximum(pixels / (2.0 * fraction), 1.0)))
+    return jnp.clip(need, min_iterations, max_iterations).astype(jnp.int32)
+
+
+def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: int = MIN_ITERATIONS):
+    """The `Method` `method` (name or Method) with its iteration count chosen per ray and piece
+    by `adaptive_iterations`; the `iterations` it is called with becomes the upper limit."""
+    from . import Method, get_method
+
+    base = get_method(method)
+    if base.name.startswith(("newton", "sphere_tracing")):
+        raise ValueError(f"adaptive iteration counts assume halving brackets; {base.name!r} does not halve")
+
+    def intersect(origin, direction, control, control_radius, control_color=None, *, iterations=30, near=0.0):
+        n = adaptive_iterations(origin, control, control_radius, pixel_angle, fraction, min_iterations, iterations)
+        return base.intersect(origin, direction, control, control_radius, control_color, iterations=n, near=near)
+
+    name = f"{base.name}+adaptive({fraction:g}px)"
+    return Method(name, intersect, base.control_points, base.iterations, base.summary + ", adaptive count")
