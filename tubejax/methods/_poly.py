@@ -99,16 +99,15 @@ def poly_roots(c, iterations, root: RootFinder = K.bisect):
     knots = [zero, s1, s2, one]
     levels = derivs[:-1][::-1]
     for depth, p in enumerate(levels):
-        found, valid = [], []
-        for k in range(len(knots) - 1):
-            a, b = knots[k], knots[k + 1]
-            pa = poly_eval(p, a) > 0
-            change = pa != (poly_eval(p, b) > 0)
-            found.append(root(lambda t, p=p: poly_eval(p, t), a, b, pa, iterations))
-            valid.append(change & (b > a))
+        # All pieces of one level in one (elementwise) search: fewer loops to compile and run.
+        a, b = jnp.stack(knots[:-1]), jnp.stack(knots[1:])
+        pa = poly_eval(p, a) > 0
+        change = pa != (poly_eval(p, b) > 0)
+        found = root(lambda t, p=p: poly_eval(p, t), a, b, pa, iterations)
+        valid = change & (b > a)
         if depth == len(levels) - 1:
-            return jnp.stack(found), jnp.stack(valid)
-        knots = [zero] + [jnp.where(v, x, knots[k + 1]) for k, (x, v) in enumerate(zip(found, valid))] + [one]
+            return found, valid
+        knots = [zero] + [x for x in jnp.where(valid, found, b)] + [one]
     raise ValueError("poly_roots needs a polynomial of degree >= 3")
 
 
@@ -145,8 +144,9 @@ def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, root: Ro
     t3_open = jnp.where(p3a != p3b, False, b_open)
 
     p2a, p2m, p2b = pos(a, a_open, 2, True), pos(t3, t3_open, 2, False), pos(b, b_open, 2, False)
-    r1 = jnp.where(p2a != p2m, root(fd(2), a, t3, p2a, iterations), a)
-    r2 = jnp.where(p2m != p2b, root(fd(2), t3, b, p2m, iterations), b)
+    both = root(fd(2), jnp.stack([a, t3]), jnp.stack([t3, b]), jnp.stack([p2a, p2m]), iterations)
+    r1 = jnp.where(p2a != p2m, both[0], a)
+    r2 = jnp.where(p2m != p2b, both[1], b)
 
     knots = [a, r1, r2, b]
     is_open = [a_open, jnp.zeros_like(a_open), jnp.zeros_like(a_open), b_open]
@@ -158,10 +158,10 @@ def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, root: Ro
     hi = jnp.stack(knots[1:])
     pick = lambda arr, idx: jnp.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
     rise = jnp.stack(rising)
-    cand_t, cand_ok = [], []
-    for idx in (first, last):
-        cand_t.append(root(fd(1), pick(lo, idx), pick(hi, idx), jnp.zeros_like(a_open), iterations))
-        cand_ok.append(pick(rise, idx))
+    idx = jnp.stack([first, last])
+    pick2 = lambda arr: jnp.take_along_axis(arr, idx, axis=0)  # noqa: E731
+    found = root(fd(1), pick2(lo), pick2(hi), jnp.zeros((2,) + a_open.shape, bool), iterations)
+    cand_t, cand_ok = [found[0], found[1]], [pick(rise, first), pick(rise, last)]
     cand_t += [a, b]
     cand_ok += [~a_open, ~b_open]
     cand_t = jnp.stack(cand_t)

@@ -9,6 +9,8 @@ kernels: quadratic sub-segments (split constant c) or the cubic Bezier segment.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from ..reference import Segments
@@ -65,3 +67,65 @@ def bezier_pieces(seg: Segments, control_points: int, c: float = 0.25):
         return np.stack([np.stack([n_i, a2, m], axis=1), np.stack([m, b2, n_j], axis=1)], axis=1)
 
     return halves(seg.p0, seg.m0, seg.p1, seg.m1), halves(seg.r0, seg.dr0, seg.r1, seg.dr1), np.array([0.0, 0.5]), 0.5
+
+
+_CHUNK = 512
+
+
+@functools.lru_cache(maxsize=None)
+def _pieces_fn(kernel):
+    """jit(vmap over rays of vmap over pieces) of one kernel, with traced iterations / near."""
+    import jax
+
+    pair = lambda o, d, c, r, it, near: kernel(o, d, c, r, iterations=it, near=near)  # noqa: E731
+    inner = jax.vmap(pair, in_axes=(None, None, 0, 0, None, None))
+    return jax.jit(jax.vmap(inner, in_axes=(0, 0, 0, 0, None, 0)))
+
+
+def nearest_over_pieces(method, origins, directions, control, radius, t0, dt, iterations, near=0.0, dtype=np.float64):
+    """Nearest hit of ray k over the pieces of segment k (`bezier_pieces` layout), in `dtype`.
+
+    Runs in fixed chunks of 512 rays so one compilation serves every call of a method and
+    dtype. Returns numpy `(hit, distance, t (segment parameter), normal)`; distance inf on a miss.
+    """
+    import jax.numpy as jnp
+
+    from . import get_method
+
+    fn = _pieces_fn(get_method(method).intersect)
+    n = origins.shape[0]
+    near = np.broadcast_to(np.asarray(near, np.float64), (n,))
+    outs = []
+    for s0 in range(0, n, _CHUNK):
+        sl = slice(s0, min(s0 + _CHUNK, n))
+        pad = _CHUNK - (sl.stop - sl.start)
+        args = [np.concatenate([a[sl], np.repeat(a[sl][-1:], pad, axis=0)]) for a in (origins, directions, control, radius, near)]
+        args = [jnp.asarray(a, dtype) for a in args]
+        h = fn(args[0], args[1], args[2], args[3], jnp.int32(iterations), args[4])
+        outs.append([np.asarray(x)[: sl.stop - sl.start] for x in (h.hit, h.distance, h.t, h.normal)])
+    hit, dist, tl, nrm = (np.concatenate([o[k] for o in outs]) for k in range(4))
+    dist = np.where(hit, dist.astype(np.float64), np.inf)
+    k = np.argmin(dist, axis=1)
+    rows = np.arange(n)
+    best = dist[rows, k]
+    return np.isfinite(best), best, t0[k] + dt * tl[rows, k].astype(np.float64), nrm[rows, k].astype(np.float64)
+
+
+def errors(ref, hit, distance, t, normal, radius):
+    """Per-method error summary against a reference dict: counts and relative errors."""
+    both = hit & ref["hit"]
+    rel = np.abs(distance[both] - ref["distance"][both]) / radius[both]
+    ang = np.degrees(np.arccos(np.clip(np.sum(normal[both] * ref["normal"][both], axis=1), -1, 1)))
+    q = lambda a, p: float(np.percentile(a, p)) if a.size else 0.0  # noqa: E731
+    return {
+        "rays": int(hit.size),
+        "reference_hits": int(ref["hit"].sum()),
+        "missed": int((ref["hit"] & ~hit).sum()),
+        "false_hits": int((hit & ~ref["hit"]).sum()),
+        "nan": int(np.isnan(distance).sum() + np.isnan(normal).any(axis=1).sum()),
+        "distance_rel_median": q(rel, 50),
+        "distance_rel_p99": q(rel, 99),
+        "distance_rel_max": float(rel.max()) if rel.size else 0.0,
+        "t_err_max": float(np.abs(t - ref["t"])[both].max()) if both.any() else 0.0,
+        "normal_deg_p99": q(ang, 99),
+    }

@@ -5,7 +5,7 @@ method measures that choice. Roots by Ferrari's resolvent cubic (`cubic_roots`, 
 Viete), with the degree dropping to a cubic or a quadratic where the leading coefficient
 vanishes relative to the others (straight segments, constant radius), each polished by
 `POLISH` Newton steps on g itself (closed forms lose digits in float32 near double roots).
-Spurious or double roots are removed by the signs of g between them (`sign_change_roots`).
+The resolvent's root is polished too. Spurious or double roots are removed by the signs of g between them (`sign_change_roots`).
 The minimum of f on each interval is then searched as in the paper (bisection, N halvings).
 """
 
@@ -73,6 +73,12 @@ def quartic_roots(c):
     # Resolvent m^3 + p m^2 + (p^2/4 - r) m - q^2/8 = 0; its largest real root m >= 0.
     ms, mv = cubic_roots(p, 0.25 * p * p - r, -0.125 * q * q)
     m = jnp.max(jnp.where(mv, ms, -jnp.inf))
+    # Cardano loses the small root to cancellation in float32: polish it on the resolvent.
+    k2, k1, k0 = p, 0.25 * p * p - r, -0.125 * q * q
+    for _ in range(POLISH):
+        val = ((m + k2) * m + k1) * m + k0
+        slope = (3.0 * m + 2.0 * k2) * m + k1
+        m = jnp.where(slope != 0, m - val / jnp.where(slope != 0, slope, 1.0), m)
     s = jnp.sqrt(jnp.maximum(2.0 * m, 0.0))
     biquad = s <= 1e-6 * (1.0 + jnp.abs(p))
     safe_s = jnp.where(biquad, 1.0, s)
