@@ -189,7 +189,7 @@ def plot(result, path):
     names = list(result["table"])
     frac = np.array([[1 - result["table"][c][m]["ok"] / result["table"][c][m]["rays"] for m in methods] for c in names])
     fig, ax = plt.subplots(figsize=(12, 0.5 * len(names) + 1.5))
-    ax.imshow(np.minimum(frac * 5, 1.0), cmap="Reds", vmin=0, vmax=1, aspect="auto")
+    ax.imshow(0.45 * np.minimum(frac * 5, 1.0), cmap="Reds", vmin=0, vmax=1, aspect="auto")
     for i, c in enumerate(names):
         for j, m in enumerate(methods):
             v = result["table"][c][m]
