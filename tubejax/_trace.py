@@ -110,8 +110,8 @@ def _update(rec, ray_i, key, sub_i, h, nrays):
     )
 
 
-@functools.partial(jax.jit, static_argnames=("seg_chunk", "capacity"))
-def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations, seg_chunk, capacity):
+@functools.partial(jax.jit, static_argnames=("seg_chunk", "capacity", "method"))
+def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations, seg_chunk, capacity, method=intersect):
     """Nearest entry and farthest exit per ray (of a chunk) over all sub-segments.
 
     Sub-segments are scanned in chunks; in each, the (ray, sub-segment) pairs that pass the
@@ -127,7 +127,7 @@ def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations,
     centre, rad = bounding_spheres(subs)
     chunked = jax.tree_util.tree_map(lambda a: a.reshape((nchunks, seg_chunk) + a.shape[1:]), (subs, centre, rad))
     idx = jnp.arange(s, dtype=jnp.int32).reshape(nchunks, seg_chunk)
-    kernel = jax.vmap(lambda o, d, c, rr, col, n: intersect(o, d, c, rr, col, iterations=iterations, near=n))
+    kernel = jax.vmap(lambda o, d, c, rr, col, n: method(o, d, c, rr, col, iterations=iterations, near=n))
 
     def run_batch(state, ray_i, sub_i, valid, sub, first):
         entry, exit_ = state
@@ -172,7 +172,7 @@ def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations,
     return entry, exit_
 
 
-def _nearest(o, d, near, subs, nsub, iterations, seg_chunk, capacity, ray_chunk, progress=False):
+def _nearest(o, d, near, subs, nsub, iterations, seg_chunk, capacity, ray_chunk, progress=False, method=intersect):
     """Host loop over ray chunks: numpy (entry, exit) records, exit distances positive."""
     n = o.shape[0]
     dtype = o.dtype
@@ -186,7 +186,7 @@ def _nearest(o, d, near, subs, nsub, iterations, seg_chunk, capacity, ray_chunk,
         s1 = min(s0 + ray_chunk, n)
         size = ray_chunk if n > ray_chunk else n
         oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
-        res = _trace_chunk(oc, dc, nc, subs, nsub, jnp.int32(iterations), seg_chunk, capacity)
+        res = _trace_chunk(oc, dc, nc, subs, nsub, jnp.int32(iterations), seg_chunk, capacity, method)
         for rec, out in zip(recs, res):
             for buf, val in zip(rec, out):
                 buf[s0:s1] = np.asarray(val)[: s1 - s0]
@@ -202,6 +202,7 @@ def trace(
     iterations: int = ITERATIONS,
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
+    method="bisection",
     ray_chunk: int = 1024,
     seg_chunk: int = 256,
     capacity: int = 8192,
@@ -215,13 +216,19 @@ def trace(
     rays and segments. A ray that starts inside the tubes reports where it leaves the union
     of the sub-segments holding its start (followed exit by exit). Inputs are validated on the host
     (`ValueError` naming the bad ray, node or segment). Returns numpy-backed arrays.
+    `method` names the kernel (`tubejax.methods.METHODS`, or a `Method`); `cubic` runs on
+    whole segments, the others on the two quadratic sub-segments of each.
     """
+    from .methods import get_method
+    from .methods.cubic import segment_pieces
+
+    kernel = get_method(method)
     validate(tubes)
     dtype = np.dtype(tubes.position.dtype)
     o, d = check_rays(origins, directions, dtype)
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
-    subs = split(tubes, split_constant)
+    subs = split(tubes, split_constant) if kernel.control_points == 3 else segment_pieces(tubes)
     nsub = subs.control.shape[0]
     # Spatial (Morton) order, so that each chunk of sub-segments is compact and its
     # bounding sphere culls whole chunks; results map back through `segment`/`half`.
@@ -242,7 +249,8 @@ def trace(
     inv[ray_order] = np.arange(len(ray_order))
     o, d = o[ray_order], d[ray_order]
     near_arr = np.full(o.shape[0], near, dtype)
-    entry, exit_ = _nearest(o, d, near_arr, subs, nsub, iterations, seg_chunk, capacity, ray_chunk, progress)
+    run = functools.partial(_nearest, subs=subs, nsub=nsub, iterations=iterations, seg_chunk=seg_chunk, capacity=capacity, ray_chunk=ray_chunk, method=kernel.intersect)
+    entry, exit_ = run(o, d, near_arr, progress=progress)
     # Rays that start inside: follow the union of the sub-segments that hold the start,
     # exit by exit, until the point reached is inside none of them.
     inside = np.flatnonzero(exit_[0] < FAR)
@@ -252,7 +260,7 @@ def trace(
             break
         cur = result[0][inside]
         step = np.maximum(np.abs(cur), 1.0) * (64 * np.finfo(dtype).eps)
-        _, more = _nearest(o[inside], d[inside], cur + step, subs, nsub, iterations, seg_chunk, capacity, ray_chunk)
+        _, more = run(o[inside], d[inside], cur + step)
         go = (more[0] < FAR) & (more[0] > cur)
         for buf, val in zip(result, more):
             buf[inside[go]] = val[go]
@@ -260,5 +268,6 @@ def trace(
     dist, sub, tloc, normal, color = (a[inv] for a in result)
     hit = dist < FAR
     seg = np.where(hit, seg_of_sub[np.maximum(sub, 0)], -1).astype(np.int32)
-    t = np.where(hit, 0.5 * (half_of_sub[np.maximum(sub, 0)] + tloc), 0.0).astype(dtype)
+    pieces = 2 if kernel.control_points == 3 else 1
+    t = np.where(hit, (half_of_sub[np.maximum(sub, 0)] + tloc) / pieces, 0.0).astype(dtype)
     return TraceResult(hit=hit, distance=dist, segment=seg, t=t, normal=normal, color=color)
