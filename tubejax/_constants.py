@@ -32,6 +32,23 @@ OBB_DEGENERATE: float = 1e-6
 #: Stand-in for +infinity in candidate distances; finite so GLSL and JAX compare alike.
 FAR: float = 3.0e38
 
+#: `ray_frame` takes world x as its helper axis while |d_x| is below this, else world y:
+#: either way the helper is at least 35 degrees away from d (|d_y| <= 0.82 in the second case).
+FRAME_HELPER_THRESHOLD: float = 0.57
+
+#: Floor for lengths the box frame divides by (`_obb.obb_axes`), against division by zero.
+OBB_LENGTH_FLOOR: float = 1e-30
+
+# Shading (`tubejax.render.shade` and glsl/shade.glsl): Blinn-Phong with a headlight.
+#: Colour of pixels no tube covers.
+BACKGROUND: tuple = (1.0, 1.0, 1.0)
+#: Albedo of tubes without a colour spline.
+DEFAULT_ALBEDO: float = 0.8
+AMBIENT: float = 0.15
+DIFFUSE: float = 0.75
+SPECULAR: float = 0.35
+SHININESS: float = 40.0
+
 
 def glsl_defines() -> str:
     """The constants above as GLSL `#define` lines (floats with a decimal point)."""
@@ -43,5 +60,13 @@ def glsl_defines() -> str:
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",
         f"#define OBB_DEGENERATE {OBB_DEGENERATE:.9e}",
         f"#define FAR {FAR:.9e}",
+        f"#define FRAME_HELPER_THRESHOLD {FRAME_HELPER_THRESHOLD:.9e}",
+        f"#define OBB_LENGTH_FLOOR {OBB_LENGTH_FLOOR:.9e}",
+        "#define BACKGROUND vec3({:.9e}, {:.9e}, {:.9e})".format(*BACKGROUND),
+        f"#define DEFAULT_ALBEDO {DEFAULT_ALBEDO:.9e}",
+        f"#define AMBIENT {AMBIENT:.9e}",
+        f"#define DIFFUSE {DIFFUSE:.9e}",
+        f"#define SPECULAR {SPECULAR:.9e}",
+        f"#define SHININESS {SHININESS:.9e}",
     ]
     return "\n".join(lines) + "\n"

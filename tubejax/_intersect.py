@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from ._constants import FAR, G_FLOOR, ITERATIONS, LINEAR_EPS, SCALE_FLOOR
+from ._constants import FAR, FRAME_HELPER_THRESHOLD, G_FLOOR, ITERATIONS, LINEAR_EPS, SCALE_FLOOR
 
 
 class Hit(eqx.Module):
@@ -52,7 +52,7 @@ def ray_frame(direction: Float[Array, "3"]) -> Float[Array, "3 3"]:
     """Rows: unit ray direction and two unit vectors completing a right-handed frame."""
     d = direction / jnp.linalg.norm(direction)
     # Helper axis: the world axis least aligned with d (never parallel to it).
-    helper = jnp.where(jnp.abs(d[0]) < 0.57, jnp.array([1.0, 0.0, 0.0], d.dtype), jnp.array([0.0, 1.0, 0.0], d.dtype))
+    helper = jnp.where(jnp.abs(d[0]) < FRAME_HELPER_THRESHOLD, jnp.array([1.0, 0.0, 0.0], d.dtype), jnp.array([0.0, 1.0, 0.0], d.dtype))
     y = jnp.cross(d, helper)
     y = y / jnp.linalg.norm(y)
     z = jnp.cross(d, y)

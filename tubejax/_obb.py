@@ -6,7 +6,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ._constants import OBB_DEGENERATE
+from ._constants import OBB_DEGENERATE, OBB_LENGTH_FLOOR
 from ._intersect import bezier_to_monomial, ray_frame
 
 
@@ -48,13 +48,13 @@ def obb_axes(control: Float[Array, "3 3"], control_radius: Float[Array, "3"]) ->
     dtype = control.dtype
     b0, b1, b2 = control[0], control[1], control[2]
     size = jnp.maximum(jnp.max(jnp.abs(control - b0)), jnp.max(jnp.abs(control_radius)))
-    eps = OBB_DEGENERATE * jnp.maximum(size, 1e-30)
+    eps = OBB_DEGENERATE * jnp.maximum(size, OBB_LENGTH_FLOOR)
     chord, tan = b2 - b0, b1 - b0
     ex = jnp.array([1.0, 0.0, 0.0], dtype)
     x = jnp.where(
         jnp.linalg.norm(chord) > eps,
-        chord / jnp.maximum(jnp.linalg.norm(chord), 1e-30),
-        jnp.where(jnp.linalg.norm(tan) > eps, tan / jnp.maximum(jnp.linalg.norm(tan), 1e-30), ex),
+        chord / jnp.maximum(jnp.linalg.norm(chord), OBB_LENGTH_FLOOR),
+        jnp.where(jnp.linalg.norm(tan) > eps, tan / jnp.maximum(jnp.linalg.norm(tan), OBB_LENGTH_FLOOR), ex),
     )
     v = tan - x * jnp.dot(tan, x)
     any_orth = ray_frame(x)[1]

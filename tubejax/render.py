@@ -7,14 +7,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ._constants import ITERATIONS, SPLIT_CONSTANT
+from ._constants import AMBIENT, BACKGROUND, DEFAULT_ALBEDO, DIFFUSE, ITERATIONS, SHININESS, SPECULAR, SPLIT_CONSTANT
 from ._model import Tubes
 from ._trace import trace
 from .camera import Camera
 from .io import atomic_write
 
-BACKGROUND = (1.0, 1.0, 1.0)
-AMBIENT, DIFFUSE, SPECULAR, SHININESS = 0.15, 0.75, 0.35, 40.0
 
 
 @dataclass
