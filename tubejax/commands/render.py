@@ -1,36 +1,66 @@
-"""`tubejax render`: render a tube file (or the embedded default scene) to a PNG."""
+"""`tubejax render`: render a tube file (or the embedded default scene) to a PNG.
+
+With no arguments it renders the embedded default scene with the GLSL renderer (headless
+EGL) and prints where it wrote the PNG. Backends: `glsl` (the paper's rasterizer pipeline on
+moderngl), `jax` (the JAX reference emulating that pipeline: boxes -> fragments -> depth
+test), `jax-trace` (every pixel against every segment; small scenes only).
+"""
 
 from __future__ import annotations
 
 import argparse
 import time
 
+BACKENDS = ("glsl", "jax", "jax-trace")
+
 
 def register(sub) -> None:
-    p = sub.add_parser("render", help="render tubes to a PNG (default: the embedded scene)", description=__doc__)
+    p = sub.add_parser("render", help="render tubes to a PNG (default: the embedded scene, GLSL)", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("tubes", nargs="?", help="tube file (.npz or another known format); default: embedded scene")
     p.add_argument("--out", default="tubejax_render.png", help="output PNG (default: %(default)s)")
+    p.add_argument("--buffers", default=None, metavar="NPZ", help="also write depth, t, segment and colour buffers to this .npz")
     p.add_argument("--size", type=int, nargs=2, default=(512, 512), metavar=("W", "H"), help="image size")
     p.add_argument("--view", choices=("far", "close"), default="far", help="orbit distance (paper's far/close)")
     p.add_argument("--angle", type=float, default=30.0, help="orbit angle in degrees")
     p.add_argument("--elevation", type=float, default=20.0, help="orbit elevation in degrees")
-    p.add_argument("--backend", choices=("jax",), default="jax", help="renderer")
+    p.add_argument("--fov", type=float, default=45.0, help="vertical field of view in degrees")
+    p.add_argument("--backend", choices=BACKENDS, default="glsl", help="renderer (default: %(default)s)")
     p.add_argument("--iterations", type=int, default=None, help="bisection iterations (default: 10)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from .. import datasets, load
     from .._constants import ITERATIONS
     from ..camera import orbit_camera
-    from ..render import render_trace, save_png
+    from ..io import save_npz
+    from ..render import render_raster, render_trace, save_png
 
-    tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
     w, h = args.size
-    cam = orbit_camera(tubes, angle=args.angle, view=args.view, elevation=args.elevation, width=w, height=h)
+    if w < 1 or h < 1:
+        raise ValueError(f"image size must be positive, got {w}x{h}")
+    iterations = ITERATIONS if args.iterations is None else args.iterations
+    if iterations < 1:
+        raise ValueError(f"--iterations must be >= 1, got {iterations}")
+    tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
+    if tubes.num_segments == 0:
+        raise ValueError(f"{args.tubes}: no segments to render")
+    cam = orbit_camera(tubes, angle=args.angle, view=args.view, elevation=args.elevation, width=w, height=h, fov_y=args.fov)
     t0 = time.perf_counter()
-    img = render_trace(tubes, cam, iterations=args.iterations or ITERATIONS, progress=w * h * tubes.num_segments > 5e7)
+    if args.backend == "glsl":
+        from ..gl import render_gl
+
+        img = render_gl(tubes, cam, iterations=iterations)
+    elif args.backend == "jax":
+        img = render_raster(tubes, cam, iterations=iterations, progress=w * h > 1e6)
+    else:
+        img = render_trace(tubes, cam, iterations=iterations, progress=w * h * tubes.num_segments > 5e7)
     dt = time.perf_counter() - t0
     path = save_png(args.out, img.color)
-    print(f"wrote {path} ({w}x{h}, {tubes.num_segments} segments, {img.hit.mean():.1%} pixels hit, {dt:.2f} s, backend {args.backend})")
+    if args.buffers:
+        save_npz(args.buffers, {"color": img.color, "depth": img.depth, "t": img.t, "segment": img.segment})
+    name = "embedded default scene" if args.tubes is None else args.tubes
+    print(f"wrote {path.resolve()} ({name}: {w}x{h}, {tubes.num_segments} segments, {np.mean(img.hit):.1%} pixels hit, {dt:.2f} s, backend {args.backend})")
     return 0

@@ -15,7 +15,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output .npz with hit, distance, segment, t, normal")
     p.add_argument("--iterations", type=int, default=None, help="bisection iterations (default: 10)")
     p.add_argument("--near", type=float, default=0.0, help="ignore hits closer than this")
-    p.add_argument("--backend", choices=("jax",), default="jax", help="intersection backend")
+    p.add_argument("--backend", choices=("jax", "glsl"), default="jax", help="intersection backend: JAX or the GLSL compute harness (float32)")
     p.set_defaults(func=run)
 
 
@@ -40,7 +40,13 @@ def run(args: argparse.Namespace) -> int:
 
     tubes = load(args.tubes)
     o, d = load_rays(args.rays)
-    res = trace(o, d, tubes, iterations=args.iterations or ITERATIONS, near=args.near, progress=len(o) > 100_000)
+    iterations = ITERATIONS if args.iterations is None else args.iterations
+    if args.backend == "glsl":
+        from ..gl import trace_gl
+
+        res = trace_gl(o, d, tubes, iterations=iterations, near=args.near)
+    else:
+        res = trace(o, d, tubes, iterations=iterations, near=args.near, progress=len(o) > 100_000)
     save_npz(
         args.out,
         {"hit": np.asarray(res.hit), "distance": np.asarray(res.distance), "segment": np.asarray(res.segment), "t": np.asarray(res.t), "normal": np.asarray(res.normal)},

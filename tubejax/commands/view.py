@@ -1,0 +1,169 @@
+"""`tubejax view [file]`: interactive GLSL viewer (glfw window, the paper's pipeline).
+
+Mouse: drag to orbit, wheel to zoom. Keys: B toggles the box wireframe, + / - (or Up / Down)
+change the bisection iteration count, R resets the view, Esc or Q quits. Needs a display
+(X11 or Wayland) and an OpenGL 4.3 driver; without one it exits with a one-line message.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+
+def register(sub) -> None:
+    p = sub.add_parser("view", help="interactive viewer window (orbit, zoom, boxes, iterations)", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("tubes", nargs="?", help="tube file (.npz or another known format); default: embedded scene")
+    p.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size")
+    p.add_argument("--iterations", type=int, default=None, help="initial bisection iterations (default: 10)")
+    p.add_argument("--frames", type=int, default=None, help="close after this many frames (for tests and scripts)")
+    p.add_argument("--snapshot", default=None, metavar="PNG", help="write the last frame to this PNG on exit")
+    p.add_argument("--boxes", action="store_true", help="start with the box wireframe on")
+    p.set_defaults(func=run)
+
+
+class OrbitState:
+    """Orbit camera state: angles in degrees, `zoom` scales the paper's far distance."""
+
+    def __init__(self, tubes, fov_y=45.0):
+        import numpy as np
+
+        from ..camera import bounding_sphere
+
+        self.centre, self.radius = bounding_sphere(tubes)
+        self.fov_y = fov_y
+        self.far_distance = self.radius / np.sin(np.radians(fov_y) / 2)
+        self.reset()
+
+    def reset(self):
+        self.angle, self.elevation, self.zoom = 30.0, 20.0, 1.0
+
+    def rotate(self, dx, dy):
+        self.angle -= 0.4 * dx
+        self.elevation = max(-89.0, min(89.0, self.elevation + 0.4 * dy))
+
+    def scroll(self, dy):
+        self.zoom = max(0.05, min(20.0, self.zoom * 0.9**dy))
+
+    def camera(self, width, height):
+        import numpy as np
+
+        from ..camera import Camera
+
+        dist = self.far_distance * self.zoom
+        a, e = np.radians(self.angle), np.radians(self.elevation)
+        eye = self.centre + dist * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        return Camera(eye=tuple(eye), target=tuple(self.centre), fov_y=self.fov_y, width=width, height=height, near=dist * 1e-3, far=dist * 4 + self.radius)
+
+
+def _open_window(width, height, title):
+    """A glfw window with a current OpenGL 4.3 core context; RuntimeError (one line) otherwise."""
+    try:
+        import glfw
+    except ImportError as exc:
+        raise RuntimeError(f"the viewer needs the glfw package (pip install 'tubejax[view]'): {exc}") from exc
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise RuntimeError("no display to open a window on (DISPLAY and WAYLAND_DISPLAY are unset); use `tubejax render` for headless images, or run under xvfb-run")
+    glfw.ERROR_REPORTING = "ignore"
+    if not glfw.init():
+        raise RuntimeError(f"could not initialise GLFW on display {os.environ.get('DISPLAY') or os.environ.get('WAYLAND_DISPLAY')!r} (is the X server running?)")
+    glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, 4)
+    glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, 3)
+    glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+    glfw.window_hint(glfw.OPENGL_FORWARD_COMPAT, True)
+    glfw.window_hint(glfw.DEPTH_BITS, 24)
+    window = glfw.create_window(width, height, title, None, None)
+    if not window:
+        glfw.terminate()
+        raise RuntimeError("could not open a window with an OpenGL 4.3 core context (driver too old, or no GLX/EGL for this display)")
+    glfw.make_context_current(window)
+    glfw.swap_interval(1)
+    return glfw, window
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .. import datasets, load
+    from .._constants import BACKGROUND, ITERATIONS
+    from ..render import save_png
+
+    w, h = args.size
+    if w < 1 or h < 1:
+        raise ValueError(f"window size must be positive, got {w}x{h}")
+    iterations = ITERATIONS if args.iterations is None else args.iterations
+    if iterations < 1:
+        raise ValueError(f"--iterations must be >= 1, got {iterations}")
+    if args.snapshot and args.frames is None:
+        raise ValueError("--snapshot needs --frames (the frame to save is the last one)")
+    tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
+    glfw, window = _open_window(w, h, "tubejax view")
+    try:
+        import moderngl
+
+        from ..gl import TubeRenderer
+
+        ctx = moderngl.create_context(require=430)
+        renderer = TubeRenderer(tubes, ctx=ctx)
+        state = OrbitState(tubes)
+        ui = {"boxes": bool(args.boxes), "iterations": iterations, "drag": None}
+
+        def on_key(win, key, scancode, action, mods):
+            if action not in (glfw.PRESS, glfw.REPEAT):
+                return
+            if key in (glfw.KEY_ESCAPE, glfw.KEY_Q):
+                glfw.set_window_should_close(win, True)
+            elif key == glfw.KEY_B:
+                ui["boxes"] = not ui["boxes"]
+            elif key in (glfw.KEY_EQUAL, glfw.KEY_KP_ADD, glfw.KEY_UP):
+                ui["iterations"] = min(ui["iterations"] + 1, 64)
+            elif key in (glfw.KEY_MINUS, glfw.KEY_KP_SUBTRACT, glfw.KEY_DOWN):
+                ui["iterations"] = max(ui["iterations"] - 1, 1)
+            elif key == glfw.KEY_R:
+                state.reset()
+
+        def on_button(win, button, action, mods):
+            if button == glfw.MOUSE_BUTTON_LEFT:
+                ui["drag"] = glfw.get_cursor_pos(win) if action == glfw.PRESS else None
+
+        def on_cursor(win, x, y):
+            if ui["drag"] is not None:
+                x0, y0 = ui["drag"]
+                state.rotate(x - x0, y - y0)
+                ui["drag"] = (x, y)
+
+        glfw.set_key_callback(window, on_key)
+        glfw.set_mouse_button_callback(window, on_button)
+        glfw.set_cursor_pos_callback(window, on_cursor)
+        glfw.set_scroll_callback(window, lambda win, dx, dy: state.scroll(dy))
+
+        frames, t_last, shown = 0, time.perf_counter(), 0
+        fw, fh = glfw.get_framebuffer_size(window)
+        while not glfw.window_should_close(window) and (args.frames is None or frames < args.frames):
+            fw, fh = glfw.get_framebuffer_size(window)
+            if fw > 0 and fh > 0:
+                cam = state.camera(fw, fh)
+                ctx.screen.use()
+                ctx.viewport = (0, 0, fw, fh)
+                ctx.clear(*BACKGROUND, 1.0, depth=1.0)
+                renderer.draw(cam, iterations=ui["iterations"], boxes=ui["boxes"], size=(fw, fh))
+                if args.snapshot and args.frames is not None and frames == args.frames - 1:
+                    ctx.finish()
+                    img = np.frombuffer(ctx.screen.read(viewport=(0, 0, fw, fh), components=3), np.uint8).reshape(fh, fw, 3)[::-1]
+                    save_png(args.snapshot, img / 255.0)
+                glfw.swap_buffers(window)
+            glfw.poll_events()
+            frames += 1
+            now = time.perf_counter()
+            if now - t_last > 0.5:
+                fps = (frames - shown) / (now - t_last)
+                glfw.set_window_title(window, f"tubejax view: {tubes.num_segments} segments, {ui['iterations']} iterations, boxes {'on' if ui['boxes'] else 'off'}, {fps:.1f} fps")
+                t_last, shown = now, frames
+        renderer.release()
+        if args.snapshot:
+            print(f"wrote {args.snapshot} ({fw}x{fh}, frame {frames})")
+    finally:
+        glfw.destroy_window(window)
+        glfw.terminate()
+    return 0
