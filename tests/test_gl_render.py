@@ -1,0 +1,179 @@
+"""Whole images: the GLSL renderer against the JAX reference renderer that emulates it.
+
+Same scene, same camera, float32 both sides. The JAX side (`render_raster`) runs the same
+kernel on the same fragments, so per pixel the bounds of test_gl_intersect.py apply:
+depth within w * speed (w = 2^-ITERATIONS, speed = the largest sphere speed of the scene's
+sub-segments). A pixel is *mismatched* if one side hits and the other not, or the depths
+differ by more than that (a grazing ray hits a nearer tube on one side only); mismatched
+pixels must stay below 0.1% (silhouette pixels). Colours: SSIM (scikit-image) >= 0.99.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _gl_pairs import sphere_speed
+from tubejax import ITERATIONS, Tubes, datasets, orbit_camera, split
+from tubejax._constants import BACKGROUND, DEFAULT_ALBEDO
+from tubejax.render import render_raster, render_trace
+
+pytestmark = pytest.mark.gl
+
+W = 2.0**-ITERATIONS
+
+
+@pytest.fixture(scope="module")
+def gl():
+    from tubejax import gl
+
+    try:
+        gl.default_context()
+    except RuntimeError as exc:
+        pytest.skip(f"no OpenGL 4.3 context: {exc}")
+    return gl
+
+
+def max_speed(tubes):
+    subs = split(tubes)
+    return float(sphere_speed(np.asarray(subs.control, np.float64), np.asarray(subs.control_radius, np.float64)).max())
+
+
+def compare(a, b, tubes):
+    """Mismatched-pixel mask, depth bound and SSIM of two Images."""
+    from skimage.metrics import structural_similarity
+
+    bound = W * max_speed(tubes)
+    both = a.hit & b.hit
+    ddepth = np.abs(np.where(both, a.depth, 0.0) - np.where(both, b.depth, 0.0))
+    mismatch = (a.hit != b.hit) | (ddepth > bound)
+    ssim = structural_similarity(a.color, b.color, channel_axis=2, data_range=1.0)
+    return mismatch, ddepth, bound, ssim
+
+
+def no_colour(tubes):
+    return Tubes(position=tubes.position, radius=tubes.radius, tangent=tubes.tangent, radius_tangent=tubes.radius_tangent, segments=tubes.segments)
+
+
+CASES = {
+    "scene-far": (datasets.default_scene, dict(view="far", angle=30.0)),
+    "scene-close": (datasets.default_scene, dict(view="close", angle=120.0, elevation=-10.0)),
+    "furball-close": (lambda: datasets.furball(n_tubes=24, n_segments=480, seed=3), dict(view="close", angle=10.0)),
+    "bundle-far": (lambda: datasets.bundle(n_tubes=40, n_segments=800, seed=1), dict(view="far", angle=70.0, elevation=5.0)),
+    "grey-helix-close": (lambda: no_colour(datasets.helix(n_segments=48, radius=0.15, radius_variation=0.6)), dict(view="close", angle=60.0)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_glsl_image_matches_jax_reference(gl, case):
+    make, view = CASES[case]
+    tubes = make()
+    cam = orbit_camera(tubes, width=128, height=96, **view)
+    g = gl.render_gl(tubes, cam)
+    j = render_raster(tubes, cam)
+    mismatch, ddepth, bound, ssim = compare(g, j, tubes)
+    ok = g.hit & j.hit & ~mismatch
+    dcol = np.abs(g.color - j.color).max(-1)
+    print(f"\n{case}: {g.hit.mean():.1%} hit, mismatched {mismatch.sum()} px ({mismatch.mean():.3%}), "
+          f"max depth diff {ddepth[ok].max():.2e} (bound {bound:.2e}), SSIM {ssim:.5f}, max colour diff {dcol[ok].max():.4f}")
+    assert g.hit.mean() > 0.02
+    assert mismatch.mean() < 0.001
+    assert ssim >= 0.99
+    # Shading differences follow from the normals' (|dn| small away from grazing).
+    assert np.percentile(dcol[ok], 99.9) < 0.02
+    np.testing.assert_array_equal(g.color[~g.hit], np.broadcast_to(np.float32(BACKGROUND), g.color[~g.hit].shape))
+    same = ok & (g.segment == j.segment)
+    assert same.sum() > 0.98 * ok.sum()
+    assert np.all((g.segment[g.hit] >= 0) & (g.segment[g.hit] < tubes.num_segments))
+    assert np.all((g.t[g.hit] >= 0) & (g.t[g.hit] <= 1))
+
+
+def test_grey_tubes_use_the_default_albedo(gl):
+    tubes = no_colour(datasets.helix(n_segments=32, radius=0.2))
+    cam = orbit_camera(tubes, view="far", width=64, height=64)
+    g = gl.render_gl(tubes, cam)
+    # Grey albedo: r = g = b on every hit pixel (ambient + diffuse scale it, specular adds white).
+    c = g.color[g.hit]
+    assert np.allclose(c[:, 0], c[:, 1], atol=1e-6) and np.allclose(c[:, 1], c[:, 2], atol=1e-6)
+    assert c.min() >= DEFAULT_ALBEDO * 0.15 - 1e-6
+
+
+def test_raster_emulation_loses_no_hit(gl):
+    """`render_raster` (boxes -> fragments) against `render_trace` (every ray, every segment)."""
+    tubes = datasets.default_scene()
+    cam = orbit_camera(tubes, angle=75, view="far", width=40, height=40)
+    stats = {}
+    a = render_raster(tubes, cam, stats=stats)
+    b = render_trace(tubes, cam)
+    np.testing.assert_array_equal(a.hit, b.hit)
+    both = a.hit
+    np.testing.assert_allclose(a.depth[both], b.depth[both], rtol=2e-6)
+    # Fragments are far fewer than all (pixel, sub-segment) pairs.
+    assert stats["fragments"] < 0.2 * 40 * 40 * 2 * tubes.num_segments
+
+
+def test_empty_fragment_shader_draws_nothing(gl):
+    tubes = datasets.default_scene()
+    cam = orbit_camera(tubes, view="far", width=64, height=64)
+    r = gl.TubeRenderer(tubes)
+    try:
+        img = r.render(cam, mode="empty")
+        assert not img.hit.any()
+        times = r.time_frames([cam, cam], mode="shade")
+        assert times.shape == (2,) and np.all(times > 0)
+        with pytest.raises(ValueError, match="mode"):
+            r.render(cam, mode="fancy")
+        with pytest.raises(ValueError, match="iterations"):
+            r.render(cam, iterations=0)
+    finally:
+        r.release()
+
+
+def test_render_command_defaults_to_glsl_and_the_embedded_scene(gl, tmp_path, monkeypatch, capsys):
+    from PIL import Image
+
+    from tubejax.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["render"]) == 0
+    out = capsys.readouterr().out
+    png = tmp_path / "tubejax_render.png"
+    assert png.exists() and str(png.resolve()) in out and "backend glsl" in out and "embedded default scene" in out
+    img = np.asarray(Image.open(png))
+    assert img.shape == (512, 512, 3) and (img != 255).any(axis=2).mean() > 0.1
+
+
+def test_render_command_options(gl, tmp_path, capsys):
+    from tubejax.cli import main
+    from tubejax.io import save
+
+    f = tmp_path / "helix.npz"
+    save(f, datasets.helix(n_segments=16, radius=0.1))
+    assert main(["render", str(f), "--out", str(tmp_path / "a.png"), "--size", "48", "32", "--view", "close", "--buffers", str(tmp_path / "b.npz")]) == 0
+    with np.load(tmp_path / "b.npz") as z:
+        assert z["depth"].shape == (32, 48) and z["segment"].max() < 16 and z["color"].shape == (32, 48, 3)
+    assert main(["render", str(tmp_path / "missing.npz")]) == 1
+    assert "missing.npz" in capsys.readouterr().err
+    assert main(["render", "--size", "0", "10"]) == 1
+
+
+def test_trace_command_glsl_equals_jax(gl, tmp_path):
+    from tubejax.cli import main
+    from tubejax.io import save
+
+    tubes = datasets.default_scene()
+    save(tmp_path / "t.npz", tubes)
+    cam = orbit_camera(tubes, angle=75, view="far", width=40, height=40)
+    o, d = cam.rays(np.float32)
+    np.savez(tmp_path / "rays.npz", origin=o, direction=d)
+    outs = {}
+    for backend in ("jax", "glsl"):
+        assert main(["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--out", str(tmp_path / f"{backend}.npz"), "--backend", backend]) == 0
+        with np.load(tmp_path / f"{backend}.npz") as z:
+            outs[backend] = {k: z[k] for k in z.files}
+    a, b = outs["glsl"], outs["jax"]
+    assert set(a) == set(b)
+    assert np.mean(a["hit"] != b["hit"]) <= 0.002
+    both = a["hit"] & b["hit"]
+    assert np.abs(a["distance"] - b["distance"])[both].max() <= W * max_speed(tubes)
+    assert np.mean(a["segment"][both] == b["segment"][both]) > 0.99
