@@ -175,13 +175,30 @@ def _depth_test_chunk(best, o, d, control, radius, color, pix, sub, iterations, 
     return tuple(jnp.where(better.reshape((-1,) + (1,) * (n.ndim - 1)), n, b) for n, b in zip(new, best))
 
 
+def _split_and_box(tubes, c):
+    """Sub-segments and their boxes, jitted once per tube-set shape."""
+    global _SPLIT_AND_BOX
+    if _SPLIT_AND_BOX is None:
+        import jax
+
+        from ._obb import obb
+        from ._split import split
+
+        _SPLIT_AND_BOX = jax.jit(lambda tubes, c: (lambda s: (s, jax.vmap(obb)(s.control, s.control_radius)))(split(tubes, c)))
+    return _SPLIT_AND_BOX(tubes, c)
+
+
+_SPLIT_AND_BOX = None
+_DEPTH_TEST = None
+
+
 def render_raster(
     tubes: Tubes,
     camera: Camera,
     *,
     iterations=ITERATIONS,
     split_constant=SPLIT_CONSTANT,
-    chunk: int = 1 << 15,
+    chunk: int = 1 << 13,
     progress=False,
     stats: dict | None = None,
 ) -> Image:
@@ -198,8 +215,6 @@ def render_raster(
     import jax.numpy as jnp
 
     from ._model import validate
-    from ._obb import obb
-    from ._split import split
 
     validate(tubes)
     if iterations < 1:
@@ -207,8 +222,7 @@ def render_raster(
     dtype = np.dtype(tubes.position.dtype)
     w, h = camera.width, camera.height
     o, d = camera.rays(dtype)
-    subs = split(tubes, split_constant)
-    boxes = jax.vmap(obb)(subs.control, subs.control_radius)
+    subs, boxes = _split_and_box(tubes, jnp.asarray(split_constant, dtype))
     lower, upper, axes = (np.asarray(a, np.float64) for a in (boxes.lower, boxes.upper, boxes.axes))
     bounds = fragment_bounds(camera, lower, upper, axes)
     ctrl, rad, col = (np.asarray(a) for a in (subs.control, subs.control_radius, subs.control_color))
@@ -221,7 +235,10 @@ def render_raster(
         jnp.zeros((npix + 1, 3), dtype),
         jnp.zeros((npix + 1, 3), dtype),
     )
-    step = jax.jit(_depth_test_chunk)
+    global _DEPTH_TEST
+    if _DEPTH_TEST is None:
+        _DEPTH_TEST = jax.jit(_depth_test_chunk)
+    step = _DEPTH_TEST
     frags = _fragments(bounds, w, o.astype(np.float64), d.astype(np.float64), lower, upper, axes, camera.near, camera.far, 4 * chunk)
     stream = _rebatch(frags, chunk)
     if progress:

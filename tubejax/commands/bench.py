@@ -9,12 +9,13 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="run a benchmark and print its figures", description=__doc__)
     p.add_argument("name", choices=sorted(BENCHES), help="which benchmark")
     p.add_argument("--pairs", type=int, default=200_000, help="intersect: (ray, sub-segment) pairs")
-    p.add_argument("--rays", type=int, default=100_000, help="trace: rays")
-    p.add_argument("--segments", type=int, default=10_000, help="trace: segments")
+    p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
+    p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
+    p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ..bench import main
 
-    return main([args.name, "--pairs", str(args.pairs), "--rays", str(args.rays), "--segments", str(args.segments)])
+    return main([args.name, "--pairs", str(args.pairs), "--rays", str(args.rays), "--segments", str(args.segments), "--frames", str(args.frames)])

@@ -1,8 +1,10 @@
 """`tubejax view [file]`: interactive GLSL viewer (glfw window, the paper's pipeline).
 
-Mouse: drag to orbit, wheel to zoom. Keys: B toggles the box wireframe, + / - (or Up / Down)
-change the bisection iteration count, R resets the view, Esc or Q quits. Needs a display
-(X11 or Wayland) and an OpenGL 4.3 driver; without one it exits with a one-line message.
+Mouse: drag to orbit, wheel to zoom. Keys: B toggles the box wireframe, + / - change the
+bisection iteration count, arrow keys orbit, I / O zoom in / out, R resets the view, Esc or Q
+quits. Needs a display (X11 or Wayland) and an OpenGL 4.3 driver; without one it exits with
+a one-line message. `--keys` presses keys before the first frame (scripted views, tests):
+characters b + - r i o and < > ^ v for the arrows.
 """
 
 from __future__ import annotations
@@ -20,7 +22,23 @@ def register(sub) -> None:
     p.add_argument("--frames", type=int, default=None, help="close after this many frames (for tests and scripts)")
     p.add_argument("--snapshot", default=None, metavar="PNG", help="write the last frame to this PNG on exit")
     p.add_argument("--boxes", action="store_true", help="start with the box wireframe on")
+    p.add_argument("--keys", default="", help="keys to press before the first frame: b + - r i o < > ^ v")
     p.set_defaults(func=run)
+
+
+#: Key actions by name (the --keys characters); the glfw key codes map onto them in `run`.
+ACTIONS = {
+    "b": lambda st, ui: ui.__setitem__("boxes", not ui["boxes"]),
+    "+": lambda st, ui: ui.__setitem__("iterations", min(ui["iterations"] + 1, 64)),
+    "-": lambda st, ui: ui.__setitem__("iterations", max(ui["iterations"] - 1, 1)),
+    "r": lambda st, ui: st.reset(),
+    "i": lambda st, ui: st.scroll(1),
+    "o": lambda st, ui: st.scroll(-1),
+    "<": lambda st, ui: st.rotate(-25, 0),
+    ">": lambda st, ui: st.rotate(25, 0),
+    "^": lambda st, ui: st.rotate(0, 25),
+    "v": lambda st, ui: st.rotate(0, -25),
+}
 
 
 class OrbitState:
@@ -97,6 +115,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--iterations must be >= 1, got {iterations}")
     if args.snapshot and args.frames is None:
         raise ValueError("--snapshot needs --frames (the frame to save is the last one)")
+    bad = sorted(set(args.keys) - set(ACTIONS))
+    if bad:
+        raise ValueError(f"--keys: unknown key(s) {''.join(bad)!r}; known: {' '.join(ACTIONS)}")
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
     glfw, window = _open_window(w, h, "tubejax view")
     try:
@@ -109,19 +130,18 @@ def run(args: argparse.Namespace) -> int:
         state = OrbitState(tubes)
         ui = {"boxes": bool(args.boxes), "iterations": iterations, "drag": None}
 
+        keymap = {
+            glfw.KEY_B: "b", glfw.KEY_EQUAL: "+", glfw.KEY_KP_ADD: "+", glfw.KEY_MINUS: "-", glfw.KEY_KP_SUBTRACT: "-",
+            glfw.KEY_R: "r", glfw.KEY_I: "i", glfw.KEY_O: "o", glfw.KEY_LEFT: "<", glfw.KEY_RIGHT: ">", glfw.KEY_UP: "^", glfw.KEY_DOWN: "v",
+        }  # fmt: skip
+
         def on_key(win, key, scancode, action, mods):
             if action not in (glfw.PRESS, glfw.REPEAT):
                 return
             if key in (glfw.KEY_ESCAPE, glfw.KEY_Q):
                 glfw.set_window_should_close(win, True)
-            elif key == glfw.KEY_B:
-                ui["boxes"] = not ui["boxes"]
-            elif key in (glfw.KEY_EQUAL, glfw.KEY_KP_ADD, glfw.KEY_UP):
-                ui["iterations"] = min(ui["iterations"] + 1, 64)
-            elif key in (glfw.KEY_MINUS, glfw.KEY_KP_SUBTRACT, glfw.KEY_DOWN):
-                ui["iterations"] = max(ui["iterations"] - 1, 1)
-            elif key == glfw.KEY_R:
-                state.reset()
+            elif key in keymap:
+                ACTIONS[keymap[key]](state, ui)
 
         def on_button(win, button, action, mods):
             if button == glfw.MOUSE_BUTTON_LEFT:
@@ -137,6 +157,8 @@ def run(args: argparse.Namespace) -> int:
         glfw.set_mouse_button_callback(window, on_button)
         glfw.set_cursor_pos_callback(window, on_cursor)
         glfw.set_scroll_callback(window, lambda win, dx, dy: state.scroll(dy))
+        for k in args.keys:
+            ACTIONS[k](state, ui)
 
         frames, t_last, shown = 0, time.perf_counter(), 0
         fw, fh = glfw.get_framebuffer_size(window)
@@ -147,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
                 ctx.screen.use()
                 ctx.viewport = (0, 0, fw, fh)
                 ctx.clear(*BACKGROUND, 1.0, depth=1.0)
-                renderer.draw(cam, iterations=ui["iterations"], boxes=ui["boxes"], size=(fw, fh))
+                renderer.draw(cam, iterations=ui["iterations"], boxes=ui["boxes"], size=(fw, fh), box_color=(0.45, 0.45, 0.5))
                 if args.snapshot and args.frames is not None and frames == args.frames - 1:
                     ctx.finish()
                     img = np.frombuffer(ctx.screen.read(viewport=(0, 0, fw, fh), components=3), np.uint8).reshape(fh, fw, 3)[::-1]
@@ -162,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
                 t_last, shown = now, frames
         renderer.release()
         if args.snapshot:
-            print(f"wrote {args.snapshot} ({fw}x{fh}, frame {frames})")
+            print(f"wrote {args.snapshot} ({fw}x{fh}, frame {frames}, {ui['iterations']} iterations, boxes {'on' if ui['boxes'] else 'off'}, angle {state.angle:g}, elevation {state.elevation:g}, zoom {state.zoom:g})")
     finally:
         glfw.destroy_window(window)
         glfw.terminate()
