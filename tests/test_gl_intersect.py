@@ -213,6 +213,16 @@ def test_trace_gl_matches_trace(gl):
     joint = (np.abs(g.t - 0.5) <= W) & (np.abs(j.t - 0.5) <= W)
     assert np.all((dt <= W / 2) | joint[same])
 
+    # The JAX rasterizer emulation (boxes -> covered pixels -> fragments) loses no hit of
+    # the brute-force trace, and finds the same distances (same kernel, same float32 input).
+    from tubejax.render import render_raster
+
+    stats = {}
+    img = render_raster(tubes, cam, stats=stats)
+    np.testing.assert_array_equal(img.hit.ravel(), j.hit)
+    np.testing.assert_allclose(img.depth.ravel()[j.hit], j.distance[j.hit], rtol=2e-6)
+    assert stats["fragments"] < 0.2 * len(o) * 2 * tubes.num_segments  # far fewer than all pairs
+
 
 def test_bad_input_is_a_value_error(gl):
     o = np.zeros((2, 3), np.float32)

@@ -16,7 +16,7 @@ import pytest
 from _gl_pairs import sphere_speed
 from tubejax import ITERATIONS, Tubes, datasets, orbit_camera, split
 from tubejax._constants import BACKGROUND, DEFAULT_ALBEDO
-from tubejax.render import render_raster, render_trace
+from tubejax.render import render_raster
 
 pytestmark = pytest.mark.gl
 
@@ -96,20 +96,6 @@ def test_grey_tubes_use_the_default_albedo(gl):
     c = g.color[g.hit]
     assert np.allclose(c[:, 0], c[:, 1], atol=1e-6) and np.allclose(c[:, 1], c[:, 2], atol=1e-6)
     assert c.min() >= DEFAULT_ALBEDO * 0.15 - 1e-6
-
-
-def test_raster_emulation_loses_no_hit(gl):
-    """`render_raster` (boxes -> fragments) against `render_trace` (every ray, every segment)."""
-    tubes = datasets.default_scene()
-    cam = orbit_camera(tubes, angle=75, view="far", width=40, height=40)
-    stats = {}
-    a = render_raster(tubes, cam, stats=stats)
-    b = render_trace(tubes, cam)
-    np.testing.assert_array_equal(a.hit, b.hit)
-    both = a.hit
-    np.testing.assert_allclose(a.depth[both], b.depth[both], rtol=2e-6)
-    # Fragments are far fewer than all (pixel, sub-segment) pairs.
-    assert stats["fragments"] < 0.2 * 40 * 40 * 2 * tubes.num_segments
 
 
 def test_empty_fragment_shader_draws_nothing(gl):

@@ -56,18 +56,18 @@ def scene(tmp_path_factory):
     return path
 
 
-def test_viewer_draws_and_reads_back(display, scene, tmp_path):
+def test_viewer_draws_reads_back_and_takes_keys(display, scene, tmp_path):
     from PIL import Image
 
     from tubejax import load
     from tubejax.commands.view import OrbitState
     from tubejax.gl import render_gl
 
-    snap = tmp_path / "frame.png"
-    res = view(display, str(scene), "--size", "160", "120", "--frames", "4", "--snapshot", str(snap), "--keys", ">i")
+    plain, boxed = tmp_path / "plain.png", tmp_path / "boxed.png"
+    res = view(display, str(scene), "--size", "160", "120", "--frames", "4", "--snapshot", str(plain), "--keys", ">i")
     assert res.returncode == 0, res.stderr
     assert "10 iterations, boxes off" in res.stdout
-    img = np.asarray(Image.open(snap)).astype(np.float64) / 255
+    img = np.asarray(Image.open(plain)).astype(np.float64) / 255
     assert img.shape == (120, 160, 3)
     # The same view offscreen (EGL): the window shows the same picture, to 8-bit rounding.
     tubes = load(scene)
@@ -76,22 +76,13 @@ def test_viewer_draws_and_reads_back(display, scene, tmp_path):
     state.scroll(1)
     ref = render_gl(tubes, state.camera(160, 120))
     assert ref.hit.mean() > 0.1
-    diff = np.abs(img - ref.color).max(-1)
-    assert np.mean(diff > 3 / 255) < 0.005
-
-
-def test_viewer_keys_toggle_boxes_and_iterations(display, scene, tmp_path):
-    from PIL import Image
-
-    plain, boxed = tmp_path / "plain.png", tmp_path / "boxed.png"
-    for path, keys in ((plain, "r--"), (boxed, "b--")):
-        res = view(display, str(scene), "--size", "120", "90", "--frames", "2", "--snapshot", str(path), f"--keys={keys}")
-        assert res.returncode == 0, res.stderr
-        assert "8 iterations" in res.stdout
-    a = np.asarray(Image.open(plain)).astype(int)
-    b = np.asarray(Image.open(boxed)).astype(int)
-    assert "boxes on" in res.stdout
-    assert (np.abs(a - b).max(-1) > 20).mean() > 0.02  # the wireframe is drawn
+    assert np.mean(np.abs(img - ref.color).max(-1) > 3 / 255) < 0.005
+    # Keys: boxes on, two iterations fewer; the wireframe shows.
+    res = view(display, str(scene), "--size", "160", "120", "--frames", "2", "--snapshot", str(boxed), "--keys", ">ib--")
+    assert res.returncode == 0, res.stderr
+    assert "8 iterations, boxes on" in res.stdout
+    b = np.asarray(Image.open(boxed)).astype(np.float64) / 255
+    assert np.mean(np.abs(img - b).max(-1) > 0.08) > 0.02
 
 
 def test_viewer_without_display_is_one_line(scene):
