@@ -89,14 +89,15 @@ def bench_trace(n: int = 100_000, segments: int = 10_000, **_) -> dict:
     return row
 
 
-def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, **_) -> list[dict]:
+def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_frames: int = 2, **_) -> list[dict]:
     """Frame times of the GLSL renderer and the JAX reference renderer, in one run.
 
     Furball of `segments` segments, square frames of about `n` pixels, orbits of `frames`
     frames (evenly spaced angles) from the paper's far and close distances. GLSL: offscreen,
     draw + glFinish per frame, with the full fragment shader and with an empty one (discards
-    everything; isolates the geometry stages, as in the paper). JAX: `render_raster` on two
-    frames per view (after a compile frame). Ratio: JAX seconds per frame / GLSL's, same views.
+    everything; isolates the geometry stages, as in the paper). JAX: `render_raster` on
+    `jax_frames` frames per view (after a compile frame; 0 skips it). Ratio: mean time per
+    frame over GLSL's with the full fragment shader, same views.
     """
     import moderngl
 
@@ -118,18 +119,21 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, **_)
         for mode in ("shade", "empty"):
             ms = 1e3 * renderer.time_frames(cams, mode=mode)
             gl_rows[mode] = {"renderer": "glsl", "view": view, "mode": mode, "frames": frames, "mean_ms": ms.mean(), "median_ms": float(np.median(ms)), "min_ms": ms.min(), "max_ms": ms.max(), "frame_ms": ms.tolist()}
-        render_raster(tubes, cams[0])  # compile (one chunk shape for all frames)
+        if jax_frames > 0:
+            render_raster(tubes, cams[0])  # compile (one chunk shape for all frames)
         jms, nfrag = [], 0
-        for cam in cams[:2]:
+        for cam in cams[:jax_frames]:
             st = {}
             t0 = time.perf_counter()
             render_raster(tubes, cam, stats=st)
             jms.append(1e3 * (time.perf_counter() - t0))
             nfrag += st["fragments"]
         jms = np.asarray(jms)
-        jax_row = {"renderer": "jax", "view": view, "mode": "shade", "frames": len(jms), "mean_ms": jms.mean(), "median_ms": float(np.median(jms)), "min_ms": jms.min(), "max_ms": jms.max(), "frame_ms": jms.tolist(), "fragments_per_second": nfrag / (jms.sum() / 1e3)}
+        jax_rows = []
+        if len(jms):
+            jax_rows.append({"renderer": "jax", "view": view, "mode": "shade", "frames": len(jms), "mean_ms": jms.mean(), "median_ms": float(np.median(jms)), "min_ms": jms.min(), "max_ms": jms.max(), "frame_ms": jms.tolist(), "fragments_per_second": nfrag / (jms.sum() / 1e3)})
         base = gl_rows["shade"]["mean_ms"]
-        for r in (gl_rows["shade"], gl_rows["empty"], jax_row):
+        for r in [gl_rows["shade"], gl_rows["empty"], *jax_rows]:
             r["ratio_to_glsl_shade"] = r["mean_ms"] / base
             mf = f"{r['fragments_per_second'] / 1e6:8.3f}" if "fragments_per_second" in r else f"{'':8s}"
             print(f"{r['renderer']:10s} {view:5s} {r['mode']:6s} {r['frames']:6d} {r['mean_ms']:9.2f} {r['median_ms']:9.2f} {r['min_ms']:9.2f} {r['max_ms']:9.2f} {mf} {r['ratio_to_glsl_shade']:6.2f}")
@@ -148,11 +152,12 @@ def main(argv=None) -> int:
     p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
     p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
     p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
+    p.add_argument("--jax-frames", type=int, default=2, help="render: frames per view for the JAX reference (0: skip)")
     args = p.parse_args(argv)
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
-    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames)
+    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames)
     return 0
 
 
