@@ -163,3 +163,26 @@ def test_trace_command_glsl_equals_jax(gl, tmp_path):
     both = a["hit"] & b["hit"]
     assert np.abs(a["distance"] - b["distance"])[both].max() <= W * max_speed(tubes)
     assert np.mean(a["segment"][both] == b["segment"][both]) > 0.99
+
+
+def test_eye_inside_a_box(gl):
+    """Only the boxes' far sides are drawn, so a box around the eye still yields its fragments."""
+    from tubejax import Camera, obb
+    from tubejax._split import bezier2_eval
+
+    tubes = datasets.helix(n_segments=12, turns=1, radius=0.3)
+    subs = split(tubes)
+    k = 5
+    ctrl, rad = np.asarray(subs.control[k], np.float64), np.asarray(subs.control_radius[k], np.float64)
+    box = obb(subs.control[k], subs.control_radius[k])
+    lo, up, axes = (np.asarray(a, np.float64) for a in (box.lower, box.upper, box.axes))
+    eye = axes.T @ (lo + 0.04 * (up - lo))  # near a corner of the box: outside the round tube
+    curve = bezier2_eval(ctrl, np.linspace(0, 1, 201)[:, None, None])[:, 0]
+    assert np.min(np.linalg.norm(curve - eye, axis=1)) > rad.max()
+    assert bool(box.contains(np.asarray(eye, np.float32)))
+    cam = Camera(eye=tuple(eye), target=tuple(eye + axes[0]), width=96, height=96, near=1e-3, far=50.0)
+    g = gl.render_gl(tubes, cam)
+    j = render_raster(tubes, cam)
+    mismatch, ddepth, bound, ssim = compare(g, j, tubes)
+    assert (g.segment == k // 2).any()  # the segment around the eye is drawn
+    assert mismatch.mean() < 0.001 and ssim >= 0.99
