@@ -252,7 +252,8 @@ def render_raster(
         pix = np.concatenate([pix, np.full(pad, npix)]).astype(np.int32)  # padding -> dummy pixel
         sub = np.concatenate([sub, np.zeros(pad, sub.dtype)]).astype(np.int32)
         ray = np.minimum(pix, npix - 1)
-        best = step(best, o[ray], d[ray], ctrl[sub], rad[sub], col[sub], pix, sub, jnp.int32(iterations), jnp.asarray(camera.near, dtype), jnp.asarray(camera.far, dtype))
+        near, far = jnp.asarray(camera.near, dtype), jnp.asarray(camera.far, dtype)
+        best = step(best, o[ray], d[ray], ctrl[sub], rad[sub], col[sub], pix, sub, jnp.int32(iterations), near, far)
     if stats is not None:
         stats["fragments"] = count
     dist, sub, tloc, normal, color = (np.asarray(a)[:-1] for a in best)

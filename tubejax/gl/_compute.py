@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._constants import ITERATIONS, SPLIT_CONSTANT
+from .._constants import FAR, ITERATIONS, SPLIT_CONSTANT
 from .._intersect import Hit
 from .._model import Tubes
 from .._trace import TraceResult, check_rays
@@ -47,7 +47,9 @@ def _dispatch(shader, count, chunk):
         shader.run(group_x=-(-n // LOCAL_SIZE))
 
 
-def intersect_pairs(origins, directions, control, control_radius, control_color=None, *, iterations=ITERATIONS, near=0.0, ctx=None, chunk=1 << 20) -> Hit:
+def intersect_pairs(
+    origins, directions, control, control_radius, control_color=None, *, iterations=ITERATIONS, near=0.0, ctx=None, chunk=1 << 20
+) -> Hit:
     """`tubejax.intersect` on pairs `(origins[i], directions[i], control[i], ...)` in GLSL (float32).
 
     Shapes: origins, directions `(P,3)`, control `(P,3,3)`, control_radius `(P,3)`,
@@ -88,7 +90,17 @@ def intersect_pairs(origins, directions, control, control_radius, control_color=
     return Hit(hit=out[:, 0, 0] > 0.5, distance=out[:, 0, 1], t=out[:, 0, 2], normal=out[:, 1, :3], color=out[:, 2, :3])
 
 
-def trace_gl(origins, directions, tubes: Tubes, *, iterations: int = ITERATIONS, split_constant: float = SPLIT_CONSTANT, near: float = 0.0, ctx=None, ray_chunk: int = 1 << 16) -> TraceResult:
+def trace_gl(
+    origins,
+    directions,
+    tubes: Tubes,
+    *,
+    iterations: int = ITERATIONS,
+    split_constant: float = SPLIT_CONSTANT,
+    near: float = 0.0,
+    ctx=None,
+    ray_chunk: int = 1 << 16,
+) -> TraceResult:
     """`tubejax.trace` in GLSL: the nearest hit beyond `near` per ray over all segments (float32).
 
     Same outputs as `tubejax.trace` (numpy arrays): hit, distance, segment (-1 on a miss),
@@ -100,7 +112,10 @@ def trace_gl(origins, directions, tubes: Tubes, *, iterations: int = ITERATIONS,
     iterations = _check_iterations(iterations)
     nrays = o.shape[0]
     if nrays == 0 or segs.shape[0] == 0:
-        return TraceResult(hit=np.zeros(nrays, bool), distance=np.full(nrays, 3.0e38, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=np.zeros((nrays, 3), np.float32), color=np.zeros((nrays, 3), np.float32))
+        z3 = np.zeros((nrays, 3), np.float32)
+        return TraceResult(
+            hit=np.zeros(nrays, bool), distance=np.full(nrays, FAR, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=z3, color=z3
+        )
     ctx = ctx or default_context()
     shader = program(ctx, "trace", compute_shader="trace.comp")
     rays = np.zeros((nrays, 2, 4), np.float32)
@@ -121,7 +136,8 @@ def trace_gl(origins, directions, tubes: Tubes, *, iterations: int = ITERATIONS,
         for b in bufs:
             b.release()
     hit = out[:, 0, 0] > 0.5
-    return TraceResult(hit=hit, distance=out[:, 0, 1], segment=np.where(hit, out[:, 0, 3], -1).astype(np.int32), t=out[:, 0, 2], normal=out[:, 1, :3], color=out[:, 2, :3])
+    seg = np.where(hit, out[:, 0, 3], -1).astype(np.int32)
+    return TraceResult(hit=hit, distance=out[:, 0, 1], segment=seg, t=out[:, 0, 2], normal=out[:, 1, :3], color=out[:, 2, :3])
 
 
 def split_obb_gl(tubes: Tubes, *, split_constant: float = SPLIT_CONSTANT, ctx=None) -> dict:

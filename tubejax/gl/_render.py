@@ -74,10 +74,9 @@ class TubeRenderer:
             "empty": program(ctx, "tubes-empty", fragment_shader="empty.frag", **stages),
             "box": program(ctx, "tubes-box", fragment_shader="box.frag", **stages),
         }
-        self.vaos = {
-            k: ctx.vertex_array(p, [(self.vbo, "4f 4f 4f 4f", "in_position_radius", "in_tangent_radius", "in_color", "in_color_tangent")], self.ibo, index_element_size=4, skip_errors=True)
-            for k, p in self.programs.items()
-        }
+        layout = [(self.vbo, "4f 4f 4f 4f", "in_position_radius", "in_tangent_radius", "in_color", "in_color_tangent")]
+        # skip_errors: the empty and box programs do not use every attribute.
+        self.vaos = {k: ctx.vertex_array(p, layout, self.ibo, index_element_size=4, skip_errors=True) for k, p in self.programs.items()}
         self._mgl = moderngl
         self._fbo = None
 
