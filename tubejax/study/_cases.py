@@ -1,0 +1,108 @@
+"""(ray, quadratic sub-segment) cases: the unit of the root study, and their case files.
+
+A case file is an `.npz` with `control (M,3,3)` (three Bezier control points),
+`control_radius (M,3)`, `origin (M,3)` and `direction (M,3)`; ray i goes with sub-segment
+i. Quadratic sub-segments are given directly, so a count does not depend on the Hermite
+split constant. Other keys (e.g. `label`, a note on where a case came from) are kept but
+not needed.
+"""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import equinox as eqx
+import numpy as np
+from jaxtyping import Array, Float
+
+from ..io import save_npz
+
+CASE_KEYS = ("control", "control_radius", "origin", "direction")
+
+
+class Cases(eqx.Module):
+    """A batch of M (ray, quadratic sub-segment) pairs; pytree, so it vmaps and shards."""
+
+    origin: Float[Array, "M 3"]
+    direction: Float[Array, "M 3"]
+    control: Float[Array, "M 3 3"]
+    control_radius: Float[Array, "M 3"]
+
+    def __len__(self) -> int:
+        return int(self.origin.shape[0])
+
+    def take(self, index) -> Cases:
+        """The cases at `index` (numpy), as numpy arrays."""
+        return Cases(*(np.asarray(a)[index] for a in (self.origin, self.direction, self.control, self.control_radius)))
+
+
+def check_cases(origin, direction, control, control_radius):
+    """Float64 numpy arrays of consistent shapes, finite, directions nonzero; else ValueError."""
+    o = np.asarray(origin, np.float64)
+    d = np.asarray(direction, np.float64)
+    c = np.asarray(control, np.float64)
+    r = np.asarray(control_radius, np.float64)
+    if o.ndim == 1:
+        o, d, c, r = o[None], d[None], c[None], r[None]
+    m = o.shape[0]
+    want = {"origin": (m, 3), "direction": (m, 3), "control": (m, 3, 3), "control_radius": (m, 3)}
+    for name, a in zip(want, (o, d, c, r)):
+        if a.shape != want[name]:
+            raise ValueError(f"{name} must have shape {want[name]} for {m} cases, got {a.shape}")
+        bad = ~np.isfinite(a.reshape(m, -1)).all(axis=1)
+        if bad.any():
+            raise ValueError(f"{name} of case {int(np.flatnonzero(bad)[0])} is not finite")
+    zero = np.linalg.norm(d, axis=1) == 0
+    if zero.any():
+        raise ValueError(f"direction of case {int(np.flatnonzero(zero)[0])} is zero")
+    return o, d, c, r
+
+
+def load_cases(path) -> Cases:
+    """Read a case file; clear errors for a missing, empty, unreadable or incomplete file."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such case file: {path}")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: empty file")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in CASE_KEYS if k not in data.files]
+            if missing:
+                raise ValueError(f"{path}: missing key(s) {', '.join(missing)}; a case file needs {', '.join(CASE_KEYS)}")
+            arrays = {k: data[k] for k in CASE_KEYS}
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        raise ValueError(f"{path}: not a readable .npz file ({exc})") from exc
+    try:
+        o, d, c, r = check_cases(arrays["origin"], arrays["direction"], arrays["control"], arrays["control_radius"])
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    return Cases(o, d, c, r)
+
+
+def save_cases(path, cases: Cases, **extra) -> None:
+    """Write a case file atomically (extra arrays, e.g. `label`, are stored beside)."""
+    o, d, c, r = check_cases(cases.origin, cases.direction, cases.control, cases.control_radius)
+    save_npz(path, {"origin": o, "direction": d, "control": c, "control_radius": r, **{k: np.asarray(v) for k, v in extra.items()}})
+
+
+def concat(parts) -> Cases:
+    """Concatenate several `Cases` (numpy)."""
+    parts = list(parts)
+    return Cases(*(np.concatenate([np.asarray(getattr(p, f)) for p in parts]) for f in ("origin", "direction", "control", "control_radius")))
+
+
+def ray_space_case(q, r) -> Cases:
+    """A world case whose ray space is `q` (3,3), `r` (3,): ray along +x from far in front.
+
+    The kernel's `ray_space` maps it back to q, r up to its own shift and scale, which
+    leave the root counts unchanged. Used by hand-made and adversarial cases.
+    """
+    q = np.asarray(q, np.float64).reshape(-1, 3, 3)
+    r = np.asarray(r, np.float64).reshape(-1, 3)
+    m = q.shape[0]
+    origin = np.zeros((m, 3))
+    origin[:, 0] = q[:, :, 0].min(axis=1) - 4.0 * (1.0 + np.abs(q).max(axis=(1, 2)) + np.abs(r).max(axis=1))
+    direction = np.tile([1.0, 0.0, 0.0], (m, 1))
+    return Cases(origin, direction, q, r)
