@@ -7,7 +7,7 @@ quadratic, h''' = 0, and multiplying each derivative by a positive factor gives
 
     2 S f'     = A1 S - B1,   A1 = 2 s h',      B1 = g'
     4 g S f''  = A2 S - B2,   A2 = 4 s h'' g,   B2 = 2 g g'' - g'^2
-    8 g^2 S f''' = -B3,       B3 = 4 g^2 g''' - 6 g g' g'' + 3 g'^3      (A3 = 0)
+    8 g^2 S f''' = A3 S - B3, A3 = 8 s h''' g^2 (= 0), B3 = 4 g^2 g''' - 6 g g' g'' + 3 g'^3
 
 so sign f^(k) = sign(A_k S - B_k). Now A S = B with S > 0 holds exactly when A^2 g = B^2
 and A B >= 0 (if A = 0 then B = 0). Hence the roots of f_s^(k) in a g > 0 interval are the
@@ -20,10 +20,17 @@ depend on s: its roots in g > 0 are those of the front and the back branch toget
 
 Everything is exact: the float64 coefficients of h and g (computed by the kernel's own
 `ray_space` and `g_coefficients`, so the study studies the kernel's polynomials) are
-dyadic rationals and are converted without rounding; roots are isolated with Sturm
-sequences of the square-free parts; a sign at a root is decided by a gcd test (is it
-exactly zero?) and otherwise by refining the isolating interval until the polynomial in
-question has no root in it. No floating-point step can change a count.
+dyadic rationals and are converted without rounding. Roots are isolated in two ways:
+
+- fast: float64 roots (`numpy.roots`) propose isolating intervals, and exact arithmetic
+  certifies them: a sign change and exactly one Descartes sign variation (Bernstein-type
+  test on the interval) for each, no variation on each gap between them;
+- exact fallback, used for the whole case whenever a certificate fails: Sturm sequences
+  of the square-free parts and bisection.
+
+A sign at a root is decided by refining its interval until the polynomial in question
+certainly has no root in it (Descartes / Sturm), or, if that does not happen, by an exact
+gcd (it is then exactly zero). Floating point only proposes; it never decides a count.
 """
 
 from __future__ import annotations
@@ -142,6 +149,114 @@ class _Isolator:
             r[1] = mid
 
 
+class _Fallback(Exception):
+    """A float-seeded certificate failed: recount the case on the Sturm path."""
+
+
+def _descartes(bk, p, lo, hi) -> int:
+    """Sign variations bounding the roots of p in the open interval (lo, hi) (same parity)."""
+    q = p(bk.poly([lo, hi - lo]))
+    if q.is_zero():
+        raise _Fallback
+    rev = bk.poly(list(reversed(q.coeffs())))
+    coeffs = rev(bk.poly([1, 1])).coeffs()
+    v, last = 0, 0
+    for c in coeffs:
+        sgn = _sgn(c)
+        if sgn:
+            if last and sgn != last:
+                v += 1
+            last = sgn
+    return v
+
+
+class _FastIsolator:
+    """Float64-proposed, exactly certified root brackets of p on (0, 1) (see module doc)."""
+
+    #: Half-widths tried for the brackets around the float64 roots.
+    DELTAS = (2.0**-32, 2.0**-20, 2.0**-12)
+    #: Bisection depth for certifying a gap between brackets root-free.
+    GAP_SPLITS = 6
+
+    def __init__(self, bk, p):
+        if p.is_zero():
+            raise ValueError("cannot isolate the roots of the zero polynomial")
+        self.bk, self.p = bk, p
+
+    def free_closed(self, a, b) -> bool:
+        """True only if p certainly has no root in [a, b] (False may mean: not sure)."""
+        return self.p(a) != 0 and self.p(b) != 0 and _descartes(self.bk, self.p, a, b) == 0
+
+    def roots(self, a, b, half):
+        bk, p = self.bk, self.p
+        if p.degree() <= 0:
+            return []
+        if p(a) == 0 or p(b) == 0:
+            raise _Fallback
+        coeffs = [float(c) for c in reversed(p.coeffs())]
+        if not all(np.isfinite(coeffs)):
+            raise _Fallback
+        z = np.roots(coeffs)
+        fa, fb = float(a), float(b)
+        cand = np.sort(z.real[(np.abs(z.imag) <= 1e-7 * np.maximum(1.0, np.abs(z))) & (z.real > fa - 1e-3) & (z.real < fb + 1e-3)])
+        for delta in self.DELTAS:
+            out = self._certify(cand, delta, a, b)
+            if out is not None:
+                return out
+        raise _Fallback
+
+    def _certify(self, cand, delta, a, b):
+        bk, p = self.bk, self.p
+        brackets = []
+        for x in cand:
+            lo = max(bk.q(float(x) - delta), a)
+            hi = min(bk.q(float(x) + delta), b)
+            if not lo < hi:
+                continue
+            if brackets and lo <= brackets[-1][1]:
+                return None  # too close to tell apart at this width
+            brackets.append([lo, hi])
+        roots = []
+        edges = [a]
+        for r in brackets:
+            if p(r[0]) == 0 or p(r[1]) == 0:
+                return None
+            v = _descartes(bk, p, r[0], r[1])
+            if v == 1 and _sgn(p(r[0])) != _sgn(p(r[1])):
+                roots.append(r)
+            elif v != 0:
+                return None
+            edges += [r[0], r[1]]
+        edges.append(b)
+        for lo, hi in zip(edges[0::2], edges[1::2]):
+            if lo < hi and not self._no_roots(lo, hi, self.GAP_SPLITS):
+                return None  # a root the float64 solver did not see, or not sure
+        return roots
+
+    def _no_roots(self, lo, hi, splits) -> bool:
+        """Certify that p has no root in the open (lo, hi): Descartes, bisecting if unsure."""
+        v = _descartes(self.bk, self.p, lo, hi)
+        if v == 0:
+            return True
+        if splits == 0 or v % 2 == 1:  # odd: certainly a root (p(lo), p(hi) nonzero)
+            return False
+        mid = (lo + hi) * self.bk.q(1, 2)
+        if self.p(mid) == 0:
+            return False
+        return self._no_roots(lo, mid, splits - 1) and self._no_roots(mid, hi, splits - 1)
+
+    def refine(self, r, half) -> None:
+        mid = (r[0] + r[1]) * half
+        v = self.p(mid)
+        if v == 0:
+            raise _Fallback
+        if _sgn(v) == _sgn(self.p(r[0])):
+            r[0] = mid
+        else:
+            r[1] = mid
+
+
+
 @dataclasses.dataclass
 class IntervalCount:
     """Certified roots of f^(k) on one maximal open interval (t0, t1) of [0, 1] with g > 0.
@@ -196,7 +311,9 @@ def _conditions(bk: Backend, h, g):
     two = bk.q(2)
     a1, b1 = two * h1, g1
     a2, b2 = bk.q(4) * h2 * g, two * g * g2 - g1 * g1
-    a3, b3 = bk.poly([]), bk.q(4) * g * g * g3 - bk.q(6) * g * g1 * g2 + bk.q(3) * g1 * g1 * g1
+    # A3 = 8 g^2 h''' vanishes for the quadratic h of a sub-segment; kept for general h.
+    a3 = bk.q(8) * g * g * h2.derivative()
+    b3 = bk.q(4) * g * g * g3 - bk.q(6) * g * g1 * g2 + bk.q(3) * g1 * g1 * g1
     return {1: (a1, b1), 2: (a2, b2), 3: (a3, b3)}
 
 
@@ -213,12 +330,14 @@ def _sign_root_expr(a, b, gv) -> int:
 class _Counter:
     """Certified counter for one pair (h, g) of exact polynomials."""
 
-    def __init__(self, bk: Backend, h, g):
+    def __init__(self, bk: Backend, h, g, fast: bool = True):
         if g.is_zero():
             raise ValueError("g vanishes identically (zero radius on the ray): no interval to count on")
         self.bk, self.h, self.g = bk, h, g
         self.zero, self.one, self.half = bk.q(0), bk.q(1), bk.q(1, 2)
-        self.iso_g = None if g.degree() <= 0 else _Isolator(g)
+        self._iso = (lambda p: _FastIsolator(bk, p)) if fast else _Isolator
+        self.iso_g = None if g.degree() <= 0 else self._iso(g)
+        self.groots = []
         self.cond = _conditions(bk, h, g)
 
     # --- intervals of g > 0 -------------------------------------------------------------
@@ -273,7 +392,7 @@ class _Counter:
     # --- the count -------------------------------------------------------------------------
     def count(self) -> CaseCount:
         bk, g = self.bk, self.g
-        groots = self.g_roots()
+        groots = self.groots = self.g_roots()
         brk = [None] + groots + [None]  # None stands for the ends t = 0 and t = 1
         gaps = []
         for i in range(len(brk) - 1):
@@ -312,14 +431,23 @@ class _Counter:
             self.iso_g.refine(r, self.half)
         return (r[1] + self.one) * self.half
 
-    def _gap_index(self, lo) -> int:
-        """Index of the gap of [0, 1] (between g roots) holding a point just right of lo."""
-        return 0 if self.iso_g is None else self.iso_g.count(self.zero, lo)
+    def _gap_index(self, r) -> int:
+        """Index of the gap of [0, 1] between g roots that holds the bracket r.
+
+        r holds no root of g; the brackets of g's roots are refined until they are
+        disjoint from r, then those to its left are counted.
+        """
+        left = 0
+        for gr in self.groots:
+            while not (gr[1] < r[0] or gr[0] > r[1]):
+                self.iso_g.refine(gr, self.half)
+            left += gr[1] < r[0]
+        return left
 
     def _count_order(self, order, intervals):
         bk, g = self.bk, self.g
         a, b = self.cond[order]
-        p = b if order == 3 else a * a * g - b * b  # order 3: P3 = -B3^2, same roots as B3
+        p = b if a.is_zero() else a * a * g - b * b  # A = 0: P = -B^2 has the roots of B
         c = a * b  # sign condition for the front branch (the back branch has -c)
         branches = ("front",) if order == 3 else ("front", "back")
         if p.is_zero():
@@ -327,16 +455,16 @@ class _Counter:
             return
         if p.degree() <= 0:
             return
-        iso = _Isolator(p)
+        iso = self._iso(p)
         iso_c = None
         for r in iso.roots(self.zero, self.one, self.half):
             if self._sign_at(iso, r, g, self.iso_g) <= 0:
                 continue  # g <= 0 there: no real square root, or an end of an interval
-            gap = self._gap_index(r[0])
+            gap = self._gap_index(r)
             if gap not in intervals:
                 continue
             if iso_c is None and c.degree() > 0:
-                iso_c = _Isolator(c)
+                iso_c = self._iso(c)
             sc = self._sign_at(iso, r, c, iso_c)
             for branch in branches:
                 bs = 1 if branch == "front" else -1
@@ -356,8 +484,8 @@ class _Counter:
         for i, iv in intervals.items():
             for branch in branches:
                 bs = 1 if branch == "front" else -1
-                # A S = -bs B S... on the interval: f_s^(k) ~ (bs A S - B); since A^2 g = B^2,
-                # bs A S = +-B everywhere; test the sign of bs*A*B where it is nonzero.
+                # f_s^(k) ~ bs A S - B and A^2 g = B^2, so bs A S = B or = -B on the whole
+                # interval (analytic); the sign of bs A B where nonzero tells which.
                 prod = (bs * a) * b
                 if prod.is_zero() or self._positive_somewhere(prod, iv):
                     iv.roots[(branch, order)] = None
@@ -401,16 +529,29 @@ def exact_polys(h, g, exact: Backend | str | None = None):
     return bk, bk.poly([bk.q(x) for x in h]), bk.poly([bk.q(x) for x in g])
 
 
-def count_polys(h, g, exact: Backend | str | None = None) -> CaseCount:
-    """Certified counts for the polynomials h (3 coefficients) and g (5), ascending, float64."""
+def count_polys(h, g, exact: Backend | str | None = None, method: str = "auto") -> CaseCount:
+    """Certified counts for the polynomials h (3 coefficients) and g (5), ascending, float64.
+
+    `method`: "auto" (float64-proposed brackets, certified exactly; Sturm where a
+    certificate fails), "sturm" (Sturm sequences only) or "fast" (no fallback: raises
+    `RuntimeError` where a certificate fails; for tests).
+    """
     bk, hp, gp = exact_polys(h, g, exact)
-    return _Counter(bk, hp, gp).count()
+    return count_general(hp, gp, bk, method)
 
 
-def count_general(h_poly, g_poly, exact: Backend | str | None = None) -> CaseCount:
-    """Certified counts for exact polynomials of any degree (planted tests use this)."""
+def count_general(h_poly, g_poly, exact: Backend | str | None = None, method: str = "auto") -> CaseCount:
+    """Certified counts for exact polynomials h, g of any degree (planted tests use this)."""
     bk = exact if isinstance(exact, Backend) else get_backend(exact)
-    return _Counter(bk, h_poly, g_poly).count()
+    if method not in ("auto", "sturm", "fast"):
+        raise ValueError(f"unknown method {method!r}; use 'auto', 'sturm' or 'fast'")
+    if method != "sturm":
+        try:
+            return _Counter(bk, h_poly, g_poly, fast=True).count()
+        except _Fallback:
+            if method == "fast":
+                raise RuntimeError("a float64-proposed certificate failed") from None
+    return _Counter(bk, h_poly, g_poly, fast=False).count()
 
 
 @functools.cache

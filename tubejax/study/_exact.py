@@ -8,7 +8,7 @@ to check one against the other). Both are exact: no rounding anywhere.
 
 The operations the counter needs, on either backend: `+ - *`, unary `-`, `divmod`,
 `.gcd` (monic), `.derivative()`, `.degree()` (-1 for zero), `.is_zero()`, evaluation at a
-rational `p(x)`, `.coeffs()` (ascending).
+rational `p(x)`, composition `p(q)` with a polynomial q, `.coeffs()` (ascending).
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ class FracPoly:
         return not self.c
 
     def __call__(self, x):
-        acc = Fraction(0)
+        """Value at a rational x, or the composition p(x(t)) for a polynomial x."""
+        acc = FracPoly() if isinstance(x, FracPoly) else Fraction(0)
         for a in reversed(self.c):
             acc = acc * x + a
         return acc

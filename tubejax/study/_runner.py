@@ -97,8 +97,16 @@ def _host(x) -> np.ndarray:
 #: Interval rows per device and call of the checker stage (fixed: compiled once).
 _BLOCK = 16384
 
+#: Cases per device and call of the kernel-versus-reference stage.
+_KBLOCK = 1024
+#: Kernel iterations compared, with the distance tolerance (relative to the segment's
+#: ray-space scale) beyond which a kernel hit counts as wrong: the renderer's setting,
+#: and a fine one that leaves only structural misses.
+KERNEL_CHECKS = ((10, 1e-3), (40, 1e-6))
+
 _STAGE1: dict = {}
 _STAGE2: dict = {}
+_STAGE3: dict = {}
 
 
 def _stage1(dist: str, n: int):
@@ -131,6 +139,51 @@ def _stage2(grid: int, depth: int):
         fn = jax.vmap(lambda h, g, a, b: interval_check(h, g, a, b, grid, depth))
         _STAGE2[k] = (jax.jit(fn, in_shardings=shard, out_shardings=shard), shard)
     return _STAGE2[k]
+
+
+def _stage3():
+    """Jitted: cases -> kernel distances for `KERNEL_CHECKS` and the dense reference."""
+    mesh = _mesh()
+    k = mesh.devices.size
+    if k not in _STAGE3:
+        from .._intersect import intersect
+        from ._reference import reference_case
+
+        shard = NamedSharding(mesh, PartitionSpec("cases"))
+
+        from ._proposed import intersect_distance
+
+        def one(o, d, c, r):
+            hits = [intersect(o, d, c, r, iterations=it) for it, _ in KERNEL_CHECKS]
+            fixed = [intersect_distance(o, d, c, r, iterations=it) for it, _ in KERNEL_CHECKS]
+            ref_hit, ref_dist, scale = reference_case(o, d, c, r)
+            return [(x.hit, x.distance) for x in hits], fixed, ref_hit, ref_dist, scale
+
+        _STAGE3[k] = (jax.jit(jax.vmap(one), in_shardings=shard, out_shardings=shard), shard)
+    return _STAGE3[k]
+
+
+def kernel_check(cases: Cases, ids) -> dict:
+    """Kernel hits versus the dense reference on cases `ids`: per setting of
+    `KERNEL_CHECKS`, the relative errors (inf where hit and miss disagree)."""
+    ids = np.asarray(ids, np.int64)
+    if not len(ids):
+        return {(name, it): np.zeros(0) for it, _ in KERNEL_CHECKS for name in ("kernel", "proposed")}
+    fn, shard = _stage3()
+    step = _KBLOCK * jax.device_count()
+    m = -(-len(ids) // step) * step
+    idx = np.concatenate([ids, np.repeat(ids[:1], m - len(ids))])
+    parts = []
+    for lo in range(0, m, step):
+        sel = idx[lo : lo + step]
+        args = [jax.device_put(np.asarray(getattr(cases, f))[sel], shard) for f in ("origin", "direction", "control", "control_radius")]
+        parts.append(jax.tree_util.tree_map(_host, fn(*args)))
+    kern, fixed, ref_hit, ref_dist, scale = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[: len(ids)], *parts)
+    out = {}
+    for (it, _), (k_hit, k_dist), (p_hit, p_dist) in zip(KERNEL_CHECKS, kern, fixed):
+        for name, hit, dist in (("kernel", k_hit, k_dist), ("proposed", p_hit, p_dist)):
+            out[(name, it)] = np.where(hit & ref_hit, np.abs(dist - ref_dist) / scale, np.where(hit == ref_hit, 0.0, np.inf))
+    return out
 
 
 class _SlotCheck:
@@ -222,8 +275,33 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
         res = exact.get(i) or count_polys(h[i], g[i])
         return {"chunk": index, "case_index": int(i), "distribution": dist, "why": why, "case": _case_dict(cases, i), "exact": _exact_counts(res)}
 
+    # Where a claim fails the kernel's search may miss the minimum: compare its hits with
+    # the dense reference on every such case (elsewhere its bracketing is exact).
+    vmask = violation_mask(rows)
+    risk = np.union1d(np.unique(rows.case[np.any(np.stack(list(vmask.values())), axis=0)]) if len(rows) else [], replaced).astype(np.int64)
+    errors = kernel_check(cases, risk)
+    kernel = {"risk_cases": len(risk)}
+    for it, tol in KERNEL_CHECKS:
+        for name in ("kernel", "proposed"):
+            err = errors[(name, it)]
+            wrong = risk[err > tol]
+            finite = err[np.isfinite(err)]
+            kernel[f"{name}_iterations_{it}"] = {
+                "tolerance": tol,
+                "wrong_hits": len(wrong),
+                "hit_miss_disagreements": int(np.sum(np.isinf(err))),
+                "max_finite_error": float(finite.max()) if len(finite) else 0.0,
+                "wrong_cases": [int(i) for i in wrong[: config.examples]],
+            }
+
     examples = {}
-    for name, mask in violation_mask(rows).items():
+    for it, _ in KERNEL_CHECKS:
+        for name in ("kernel", "proposed"):
+            ids = kernel[f"{name}_iterations_{it}"]["wrong_cases"]
+            if ids:
+                why = f"{name}_wrong_hit_iterations_{it}"
+                examples[why] = [certified_example(int(i), why) for i in ids]
+    for name, mask in vmask.items():
         ids = np.unique(rows.case[mask])[: config.examples]
         if len(ids):
             examples[name] = [certified_example(int(i), name) for i in ids]
@@ -255,6 +333,7 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
             "verify_mismatches": len(mismatch),
             "mismatch_examples": mismatch[:4],
         },
+        "kernel": kernel,
         "examples": examples,
         "worst": worst,
         "samples": samples,
@@ -378,13 +457,25 @@ def _worst_searches(tally):
     return out
 
 
+def _kernel_keys():
+    return [(f"{name}_iterations_{it}", tol) for it, tol in KERNEL_CHECKS for name in ("kernel", "proposed")]
+
+
 def build_report(config: StudyConfig, records: list) -> dict:
     """Aggregate chunk records (in chunk order) into the study report."""
     per = {}
     checker = {}
+    kernel = {}
     examples, worst, samples = [], {}, {}
     for rec in records:
         d = rec["distribution"]
+        kd = kernel.setdefault(d, {"risk_cases": 0} | {key: {"tolerance": tol, "wrong_hits": 0, "hit_miss_disagreements": 0, "max_finite_error": 0.0} for key, tol in _kernel_keys()})
+        kd["risk_cases"] += rec["kernel"]["risk_cases"]
+        for key, _ in _kernel_keys():
+            a, b = kd[key], rec["kernel"][key]
+            a["wrong_hits"] += b["wrong_hits"]
+            a["hit_miss_disagreements"] += b["hit_miss_disagreements"]
+            a["max_finite_error"] = max(a["max_finite_error"], b["max_finite_error"])
         per[d] = merge(per[d], rec["tally"]) if d in per else rec["tally"]
         c = checker.setdefault(d, {k: 0 for k in rec["checker"] if k != "mismatch_examples"} | {"mismatch_examples": []})
         for k, v in rec["checker"].items():
@@ -416,6 +507,19 @@ def build_report(config: StudyConfig, records: list) -> dict:
             kept.append(ex)
             seen[key] = seen.get(key, 0) + 1
     claims = _claims(total)
+    kernel_total = {"risk_cases": sum(k["risk_cases"] for k in kernel.values())}
+    for key, tol in _kernel_keys():
+        kernel_total[key] = {
+            "tolerance": tol,
+            "wrong_hits": sum(k[key]["wrong_hits"] for k in kernel.values()),
+            "hit_miss_disagreements": sum(k[key]["hit_miss_disagreements"] for k in kernel.values()),
+            "max_finite_error": max([k[key]["max_finite_error"] for k in kernel.values()] or [0.0]),
+        }
+    kernel_total["note"] = (
+        "tubejax.intersect ('kernel') and the proposed repair (tubejax.study._proposed, 'proposed'), float64, "
+        "against a dense float64 reference minimum of f, on every case where a claim fails (elsewhere the "
+        "kernel's bracketing is exact); error relative to the segment's ray-space scale"
+    )
     return {
         "study": "root counts of f = h - sqrt(g) per g>0 interval (paper Sect. 3.2)",
         "config": config.as_dict(),
@@ -431,7 +535,8 @@ def build_report(config: StudyConfig, records: list) -> dict:
             "definition": "per interval: roots of f''' + roots of f'' + minima among the roots of f' (front: f = h - sqrt(g); back: -h - sqrt(g))",
         },
         "total": total,
-        "per_distribution": {d: {"tally": per[d], "claims": _claims(per[d]), "checker": checker[d]} for d in per},
+        "kernel": kernel_total,
+        "per_distribution": {d: {"tally": per[d], "claims": _claims(per[d]), "checker": checker[d], "kernel": kernel[d]} for d in per},
         "checker": ck_total,
         "worst": worst,
         "counterexamples": kept,
