@@ -39,7 +39,7 @@ from ._cases import Cases, save_cases
 from ._certified import count_polys, require_x64
 from ._checker import DEPTH, G_ITERATIONS, GRID, interval_check
 from ._distributions import DISTRIBUTIONS, sample
-from ._tally import NAMES, Rows, add_cases, add_rows, empty_tally, merge, rows_from_check, rows_from_exact, searches, violation_mask
+from ._tally import KINDS, NAMES, Rows, add_cases, add_rows, empty_tally, merge, rows_from_check, rows_from_exact, searches, violation_mask
 
 CHUNKS_FILE = "chunks.jsonl"
 CONFIG_FILE = "config.json"
@@ -58,6 +58,7 @@ class StudyConfig:
     grid: int = GRID
     depth: int = DEPTH
     verify: int = 8
+    confirm: int = 64
     examples: int = 2
 
     def __post_init__(self):
@@ -67,8 +68,8 @@ class StudyConfig:
         unknown = [d for d in self.distributions if d not in DISTRIBUTIONS]
         if unknown or not self.distributions:
             raise ValueError(f"unknown distribution(s) {unknown}; known: {', '.join(DISTRIBUTIONS)}")
-        if self.verify < 0 or self.examples < 0 or self.grid < 2 or self.depth < 0:
-            raise ValueError("verify and examples must be >= 0, grid >= 2, depth >= 0")
+        if self.verify < 0 or self.confirm < 0 or self.examples < 0 or self.grid < 2 or self.depth < 0:
+            raise ValueError("verify, confirm and examples must be >= 0, grid >= 2, depth >= 0")
 
     @property
     def n_chunks(self) -> int:
@@ -260,8 +261,28 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
         if len(mine) != len(theirs) or not np.array_equal(mine.counts, theirs.counts):
             mismatch.append({"case": i, "checker": mine.counts.tolist(), "exact": theirs.counts.tolist()})
             exact[i] = res
+    def build_rows():
+        replaced = np.array(sorted(exact), np.int64)
+        return Rows.concat([checker_rows.select(~np.isin(checker_rows.case, replaced)), rows_from_exact(list(exact), list(exact.values()))])
+
+    # Cases where a claim fails: recount up to `config.confirm` of them exactly (chosen
+    # reproducibly) to confirm the checker's float64-bracketed violations.
+    rows = build_rows()
+    vmask = violation_mask(rows)
+    flagged = np.unique(rows.case[np.any(np.stack(list(vmask.values())), axis=0)]) if len(rows) else np.zeros(0, np.int64)
+    to_confirm = np.setdiff1d(flagged, np.array(sorted(exact), np.int64))
+    if len(to_confirm) > config.confirm:
+        to_confirm = np.sort(rng.choice(to_confirm, size=config.confirm, replace=False))
+    confirmed = 0
+    for i in (int(v) for v in to_confirm):
+        res = count_polys(h[i], g[i])
+        mine = checker_rows.select(checker_rows.case == i)
+        theirs = rows_from_exact([i], [res])
+        confirmed += len(mine) == len(theirs) and np.array_equal(mine.counts, theirs.counts) and np.array_equal(mine.middle_min, theirs.middle_min)
+        exact[i] = res
+    rows = build_rows()
+    vmask = violation_mask(rows)
     replaced = np.array(sorted(exact), np.int64)
-    rows = Rows.concat([checker_rows.select(~np.isin(checker_rows.case, replaced)), rows_from_exact(list(exact), list(exact.values()))])
     # Exact recounts may find a different number of intervals than the kernel's g roots.
     ipc = n_intervals.copy()
     for i, res in exact.items():
@@ -277,7 +298,6 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
 
     # Where a claim fails the kernel's search may miss the minimum: compare its hits with
     # the dense reference on every such case (elsewhere its bracketing is exact).
-    vmask = violation_mask(rows)
     risk = np.union1d(np.unique(rows.case[np.any(np.stack(list(vmask.values())), axis=0)]) if len(rows) else [], replaced).astype(np.int64)
     errors = kernel_check(cases, risk)
     kernel = {"risk_cases": len(risk)}
@@ -331,6 +351,9 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
             "recounted_cases": len(uncertain_cases),
             "verified_cases": len(verify),
             "verify_mismatches": len(mismatch),
+            "violating_cases": len(flagged),
+            "violations_recounted": len(to_confirm),
+            "violations_confirmed": int(confirmed),
             "mismatch_examples": mismatch[:4],
         },
         "kernel": kernel,
@@ -421,10 +444,10 @@ def run(config: StudyConfig, out, *, progress: bool = True, max_chunks: int | No
 def _claims(tally: dict) -> dict:
     """Each claim of the paper with its verdict on the counted intervals."""
 
-    def viol(names, kinds=("open", "clipped")):
+    def viol(names, kinds=KINDS):
         return {k: sum(tally["violations"][k][n] for n in names) for k in kinds}
 
-    intervals = {k: sum(tally["hist"][k]["front1"]) for k in ("open", "clipped")}
+    intervals = {k: sum(tally["hist"][k]["front1"]) for k in KINDS}
     out = {}
     spec = {
         "a_third_derivative_at_most_1_root": (["front3"], "f''' has at most one root per g>0 interval (the kernel's f''' search assumes it)"),
@@ -433,12 +456,13 @@ def _claims(tally: dict) -> dict:
     }
     for key, (names, text) in spec.items():
         v = viol(names)
-        out[key] = {"claim": text, "holds": sum(v.values()) == 0, "violating_intervals": v, "intervals": intervals}
-    mm = {k: tally["middle_min"][k]["front"] + tally["middle_min"][k]["back"] for k in ("open", "clipped")}
-    three = {k: tally["three_roots"][k]["front"] + tally["three_roots"][k]["back"] for k in ("open", "clipped")}
+        out[key] = {"claim": text, "holds": sum(v.values()) == 0, "holds_by_kind": {k: v[k] == 0 for k in KINDS}, "violating_intervals": v, "intervals": intervals}
+    mm = {k: tally["middle_min"][k]["front"] + tally["middle_min"][k]["back"] for k in KINDS}
+    three = {k: tally["three_roots"][k]["front"] + tally["three_roots"][k]["back"] for k in KINDS}
     out["c_middle_of_three_is_maximum"] = {
         "claim": "where f' has three roots in an interval, the middle one is a local maximum of f",
         "holds": sum(mm.values()) == 0,
+        "holds_by_kind": {k: mm[k] == 0 for k in KINDS},
         "violating_intervals": mm,
         "intervals_with_three_roots": three,
     }
@@ -449,7 +473,7 @@ def _worst_searches(tally):
     out = {}
     for branch in ("front", "back"):
         best = 0
-        for k in ("open", "clipped"):
+        for k in KINDS:
             h = tally["searches"][k][branch]
             nz = [i for i, c in enumerate(h) if c]
             best = max(best, nz[-1] if nz else 0)

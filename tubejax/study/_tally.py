@@ -18,20 +18,23 @@ NAMES = tuple(f"{b}{o}" for b, o in FUNCTIONS)  # front1 front2 front3 back1 bac
 MAX_COUNT = 12
 #: Histogram bins of the searches per interval.
 MAX_SEARCHES = 24
-#: Interval kinds: "open" (both ends are roots of g), "clipped" (an end is t = 0 or t = 1).
-KINDS = ("open", "clipped")
+#: Interval kinds by their number of closed ends (t = 0 or t = 1 with g > 0 there):
+#: "open" (both ends are roots of g), "half_open" (one closed end), "closed" (g > 0 on
+#: all of [0, 1]: every sphere of the sub-segment meets the ray's line).
+KINDS = ("open", "half_open", "closed")
 
 #: The paper's claims as bounds per interval, for both branches (the kernel uses both).
 BOUNDS = {"front1": 3, "front2": 2, "front3": 1, "back1": 3, "back2": 2}
 
 
 class Rows:
-    """Interval rows as arrays: `case` (index in its batch), `clipped`, `counts` (n, 5),
-    `rising` (n, 2: front/back minima among the f' roots), `middle_min` (n, 2)."""
+    """Interval rows as arrays: `case` (index in its batch), `closed` (number of closed
+    ends, 0-2: the index into `KINDS`), `counts` (n, 5), `rising` (n, 2: front/back minima
+    among the f' roots), `middle_min` (n, 2)."""
 
-    def __init__(self, case, clipped, counts, rising, middle_min):
+    def __init__(self, case, closed, counts, rising, middle_min):
         self.case = np.asarray(case, np.int64).reshape(-1)
-        self.clipped = np.asarray(clipped, bool).reshape(-1)
+        self.closed = np.asarray(closed, np.int64).reshape(-1)
         self.counts = np.asarray(counts, np.int64).reshape(-1, 5)
         self.rising = np.asarray(rising, np.int64).reshape(-1, 2)
         self.middle_min = np.asarray(middle_min, bool).reshape(-1, 2)
@@ -40,23 +43,23 @@ class Rows:
         return len(self.case)
 
     def select(self, mask) -> Rows:
-        return Rows(self.case[mask], self.clipped[mask], self.counts[mask], self.rising[mask], self.middle_min[mask])
+        return Rows(self.case[mask], self.closed[mask], self.counts[mask], self.rising[mask], self.middle_min[mask])
 
     @staticmethod
     def concat(parts) -> Rows:
         parts = [p for p in parts if len(p)]
         if not parts:
             return Rows([], [], np.zeros((0, 5)), np.zeros((0, 2)), np.zeros((0, 2), bool))
-        return Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("case", "clipped", "counts", "rising", "middle_min")))
+        return Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("case", "closed", "counts", "rising", "middle_min")))
 
 
 def rows_from_exact(case_ids, results) -> Rows:
     """Rows of certified `CaseCount`s (one per case id)."""
-    case, clipped, counts, rising, middle = [], [], [], [], []
+    case, closed, counts, rising, middle = [], [], [], [], []
     for cid, res in zip(case_ids, results):
         for iv in res.intervals:
             case.append(cid)
-            clipped.append(not (iv.open0 and iv.open1))
+            closed.append(int(not iv.open0) + int(not iv.open1))
             counts.append([iv.count(b, o) for b, o in FUNCTIONS])
             r, m = [], []
             for branch in ("front", "back"):
@@ -67,7 +70,7 @@ def rows_from_exact(case_ids, results) -> Rows:
             middle.append(m)
     if not case:
         return Rows.concat([])
-    return Rows(case, clipped, counts, rising, middle)
+    return Rows(case, closed, counts, rising, middle)
 
 
 def rows_from_check(case_ids, check) -> Rows:
@@ -75,11 +78,11 @@ def rows_from_check(case_ids, check) -> Rows:
     ok = np.asarray(check.ok)[case_ids]
     ci, si = np.nonzero(ok)
     lower = np.asarray(check.lower)[case_ids][ci, si]
-    clipped = ~(np.asarray(check.a_open)[case_ids][ci, si] & np.asarray(check.b_open)[case_ids][ci, si])
+    closed = (~np.asarray(check.a_open)[case_ids][ci, si]).astype(np.int64) + (~np.asarray(check.b_open)[case_ids][ci, si]).astype(np.int64)
     rising = np.asarray(check.rising)[case_ids][ci, si]
     start = np.asarray(check.start_positive)[case_ids][ci, si]
     middle = start & (lower[:, [0, 3]] == 3)
-    return Rows(np.asarray(case_ids)[ci], clipped, lower, rising, middle)
+    return Rows(np.asarray(case_ids)[ci], closed, lower, rising, middle)
 
 
 def empty_tally() -> dict:
@@ -112,7 +115,7 @@ def add_rows(tally: dict, rows: Rows) -> None:
         return
     front_s, back_s = searches(rows)
     for ki, kind in enumerate(KINDS):
-        sel = rows.clipped == bool(ki)
+        sel = rows.closed == ki
         c = rows.counts[sel]
         for j, name in enumerate(NAMES):
             col = c[:, j]
