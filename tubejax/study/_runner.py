@@ -59,6 +59,7 @@ class StudyConfig:
     depth: int = DEPTH
     verify: int = 8
     confirm: int = 64
+    kernel_sample: int = 1024
     examples: int = 2
 
     def __post_init__(self):
@@ -68,7 +69,7 @@ class StudyConfig:
         unknown = [d for d in self.distributions if d not in DISTRIBUTIONS]
         if unknown or not self.distributions:
             raise ValueError(f"unknown distribution(s) {unknown}; known: {', '.join(DISTRIBUTIONS)}")
-        if self.verify < 0 or self.confirm < 0 or self.examples < 0 or self.grid < 2 or self.depth < 0:
+        if self.verify < 0 or self.confirm < 0 or self.kernel_sample < 0 or self.examples < 0 or self.grid < 2 or self.depth < 0:
             raise ValueError("verify, confirm and examples must be >= 0, grid >= 2, depth >= 0")
 
     @property
@@ -296,31 +297,34 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
         res = exact.get(i) or count_polys(h[i], g[i])
         return {"chunk": index, "case_index": int(i), "distribution": dist, "why": why, "case": _case_dict(cases, i), "exact": _exact_counts(res)}
 
-    # Where a claim fails the kernel's search may miss the minimum: compare its hits with
-    # the dense reference on every such case (elsewhere its bracketing is exact).
+    # Kernel versus the dense reference: on every case where a claim fails (the kernel's
+    # search may miss the minimum there), and on a random sample of all cases (an
+    # unbiased rate, including failures that have nothing to do with the claims).
     risk = np.union1d(np.unique(rows.case[np.any(np.stack(list(vmask.values())), axis=0)]) if len(rows) else [], replaced).astype(np.int64)
-    errors = kernel_check(cases, risk)
-    kernel = {"risk_cases": len(risk)}
-    for it, tol in KERNEL_CHECKS:
-        for name in ("kernel", "proposed"):
-            err = errors[(name, it)]
-            wrong = risk[err > tol]
-            finite = err[np.isfinite(err)]
-            kernel[f"{name}_iterations_{it}"] = {
-                "tolerance": tol,
-                "wrong_hits": len(wrong),
-                "hit_miss_disagreements": int(np.sum(np.isinf(err))),
-                "max_finite_error": float(finite.max()) if len(finite) else 0.0,
-                "wrong_cases": [int(i) for i in wrong[: config.examples]],
-            }
-
+    sample_ids = np.sort(rng.choice(n, size=min(config.kernel_sample, n), replace=False)).astype(np.int64)
+    ids = np.union1d(risk, sample_ids)
+    errors = kernel_check(cases, ids)
+    kernel = {}
     examples = {}
-    for it, _ in KERNEL_CHECKS:
-        for name in ("kernel", "proposed"):
-            ids = kernel[f"{name}_iterations_{it}"]["wrong_cases"]
-            if ids:
+    for group, members in (("risk", risk), ("sample", sample_ids)):
+        sel = np.isin(ids, members)
+        kernel[group] = {"cases": int(sel.sum())}
+        for it, tol in KERNEL_CHECKS:
+            for name in ("kernel", "proposed"):
+                err = errors[(name, it)][sel]
+                wrong = ids[sel][err > tol]
+                finite = err[np.isfinite(err)]
+                kernel[group][f"{name}_iterations_{it}"] = {
+                    "tolerance": tol,
+                    "wrong_hits": len(wrong),
+                    "hit_miss_disagreements": int(np.sum(np.isinf(err))),
+                    "max_finite_error": float(finite.max()) if len(finite) else 0.0,
+                }
                 why = f"{name}_wrong_hit_iterations_{it}"
-                examples[why] = [certified_example(int(i), why) for i in ids]
+                for i in wrong[: config.examples]:
+                    if all(e["case_index"] != int(i) for e in examples.get(why, [])):
+                        examples.setdefault(why, []).append(certified_example(int(i), why) | {"kernel_group": group})
+
     for name, mask in vmask.items():
         ids = np.unique(rows.case[mask])[: config.examples]
         if len(ids):
@@ -481,8 +485,21 @@ def _worst_searches(tally):
     return out
 
 
-def _kernel_keys():
-    return [(f"{name}_iterations_{it}", tol) for it, tol in KERNEL_CHECKS for name in ("kernel", "proposed")]
+def _merge_kernel(a, b):
+    """Sum of two kernel-check summaries (counts add, maximum errors take the maximum)."""
+    if a is None:
+        return json.loads(json.dumps(b))
+    out = {}
+    for k, v in a.items():
+        if isinstance(v, dict):
+            out[k] = _merge_kernel(v, b[k])
+        elif k == "max_finite_error":
+            out[k] = max(v, b[k])
+        elif k == "tolerance":
+            out[k] = v
+        else:
+            out[k] = v + b[k]
+    return out
 
 
 def build_report(config: StudyConfig, records: list) -> dict:
@@ -493,13 +510,7 @@ def build_report(config: StudyConfig, records: list) -> dict:
     examples, worst, samples = [], {}, {}
     for rec in records:
         d = rec["distribution"]
-        kd = kernel.setdefault(d, {"risk_cases": 0} | {key: {"tolerance": tol, "wrong_hits": 0, "hit_miss_disagreements": 0, "max_finite_error": 0.0} for key, tol in _kernel_keys()})
-        kd["risk_cases"] += rec["kernel"]["risk_cases"]
-        for key, _ in _kernel_keys():
-            a, b = kd[key], rec["kernel"][key]
-            a["wrong_hits"] += b["wrong_hits"]
-            a["hit_miss_disagreements"] += b["hit_miss_disagreements"]
-            a["max_finite_error"] = max(a["max_finite_error"], b["max_finite_error"])
+        kernel[d] = _merge_kernel(kernel.get(d), rec["kernel"])
         per[d] = merge(per[d], rec["tally"]) if d in per else rec["tally"]
         c = checker.setdefault(d, {k: 0 for k in rec["checker"] if k != "mismatch_examples"} | {"mismatch_examples": []})
         for k, v in rec["checker"].items():
@@ -531,18 +542,14 @@ def build_report(config: StudyConfig, records: list) -> dict:
             kept.append(ex)
             seen[key] = seen.get(key, 0) + 1
     claims = _claims(total)
-    kernel_total = {"risk_cases": sum(k["risk_cases"] for k in kernel.values())}
-    for key, tol in _kernel_keys():
-        kernel_total[key] = {
-            "tolerance": tol,
-            "wrong_hits": sum(k[key]["wrong_hits"] for k in kernel.values()),
-            "hit_miss_disagreements": sum(k[key]["hit_miss_disagreements"] for k in kernel.values()),
-            "max_finite_error": max([k[key]["max_finite_error"] for k in kernel.values()] or [0.0]),
-        }
+    kernel_total = None
+    for k in kernel.values():
+        kernel_total = _merge_kernel(kernel_total, k)
+    kernel_total = kernel_total or {}
     kernel_total["note"] = (
         "tubejax.intersect ('kernel') and the proposed repair (tubejax.study._proposed, 'proposed'), float64, "
-        "against a dense float64 reference minimum of f, on every case where a claim fails (elsewhere the "
-        "kernel's bracketing is exact); error relative to the segment's ray-space scale"
+        "against a dense float64 reference minimum of f; 'risk': every case where a claim fails, 'sample': "
+        "config.kernel_sample random cases per chunk; error relative to the segment's ray-space scale"
     )
     return {
         "study": "root counts of f = h - sqrt(g) per g>0 interval (paper Sect. 3.2)",
