@@ -262,8 +262,8 @@ class IntervalCount:
     """Certified roots of f^(k) on one maximal open interval (t0, t1) of [0, 1] with g > 0.
 
     `open0` / `open1`: that end is a root of g (else it is t = 0 or t = 1 with g > 0).
-    `roots[(branch, order)]`: ascending list of `(t, kind)`; `t` is a float inside the
-    root's certified bracket, `kind` is "rise" (f^(k) goes from - to +: for order 1 a local
+    `roots[(branch, order)]`: ascending list of `(t, kind)`; `t` is the midpoint of the
+    root's certified bracket, which is at most 2**-30 wide; `kind` is "rise" (f^(k) goes from - to +: for order 1 a local
     minimum of f), "fall" or "touch" (no sign change: a root of even multiplicity). A
     function that vanishes identically on the interval has the list `None`.
     """
@@ -338,6 +338,7 @@ class _Counter:
         self._iso = (lambda p: _FastIsolator(bk, p)) if fast else _Isolator
         self.iso_g = None if g.degree() <= 0 else self._iso(g)
         self.groots = []
+        self.width = bk.q(1, 2**30)
         self.cond = _conditions(bk, h, g)
 
     # --- intervals of g > 0 -------------------------------------------------------------
@@ -466,6 +467,8 @@ class _Counter:
             if iso_c is None and c.degree() > 0:
                 iso_c = self._iso(c)
             sc = self._sign_at(iso, r, c, iso_c)
+            while r[1] - r[0] > self.width:  # report t to about 1e-9 (counts need no more)
+                iso.refine(r, self.half)
             for branch in branches:
                 bs = 1 if branch == "front" else -1
                 if bs * sc < 0:

@@ -60,6 +60,7 @@ class StudyConfig:
     verify: int = 8
     confirm: int = 64
     kernel_sample: int = 1024
+    kernel_check: bool = True
     examples: int = 2
 
     def __post_init__(self):
@@ -302,7 +303,7 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
     # unbiased rate, including failures that have nothing to do with the claims).
     risk = np.union1d(np.unique(rows.case[np.any(np.stack(list(vmask.values())), axis=0)]) if len(rows) else [], replaced).astype(np.int64)
     sample_ids = np.sort(rng.choice(n, size=min(config.kernel_sample, n), replace=False)).astype(np.int64)
-    ids = np.union1d(risk, sample_ids)
+    ids = np.union1d(risk, sample_ids) if config.kernel_check else np.zeros(0, np.int64)
     errors = kernel_check(cases, ids)
     kernel = {}
     examples = {}
@@ -397,6 +398,10 @@ def prepare(config: StudyConfig, out) -> dict:
     cfg_path = out / CONFIG_FILE
     if cfg_path.exists():
         on_file = json.loads(cfg_path.read_text())
+        try:  # fields added since that run take their defaults
+            on_file = StudyConfig(**on_file).as_dict()
+        except (TypeError, ValueError):
+            pass
         if on_file != config.as_dict():
             raise ValueError(f"{out} holds a run with another configuration ({cfg_path}); use another output folder")
     elif _writer():
