@@ -1,0 +1,109 @@
+"""Host-side batching: group ragged tubes into padded, bucketed batches for the kernels.
+
+Shapes are rounded up to powers of two (nodes, points, segments) and batches to a fixed
+size, so a whole data set compiles a handful of kernels, not one per tube. Padding points
+carry weight 0; padding nodes and segments are never evaluated.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._chain import Chain
+from ._lsq import FitConfig, fit_chains
+from ._measure import Segments, measure_tubes
+
+#: Tubes per kernel call: groups are padded to `SMALL_BATCH` when that holds them, else cut
+#: into calls of `BATCH` (two batch shapes per kernel, not one per group size).
+BATCH, SMALL_BATCH = 32, 4
+#: Smallest node / point / segment buckets.
+MIN_NODES, MIN_POINTS, MIN_SEGMENTS = 4, 32, 4
+#: Elements (points x curve samples) one measuring call may hold.
+MEASURE_BUDGET = 1 << 24
+
+
+def bucket(n: int, minimum: int) -> int:
+    """Smallest power of two >= max(n, minimum)."""
+    return 1 << max(int(n) - 1, int(minimum) - 1, 0).bit_length()
+
+
+def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:
+    """Pad axis 0 to `n` rows by repeating the last row."""
+    return np.concatenate([a, np.repeat(a[-1:], n - len(a), axis=0)]) if len(a) < n else a
+
+
+def _chunks(idx, size):
+    for i in range(0, len(idx), size):
+        yield idx[i : i + size]
+
+
+def fit_many(problems: list[dict], config: FitConfig, dtype) -> list[tuple[dict, np.ndarray]]:
+    """Fit many chains. Each problem: `chain` (dict of position, tangent, radius,
+    radius_tangent with n rows), `points (K,3)`, `radii (K,)`, `weight (K,)`.
+    Returns, per problem, the fitted chain (n rows) and the points' parameters `u (K,)`."""
+    groups = defaultdict(list)
+    for i, pr in enumerate(problems):
+        n, k = len(pr["chain"]["position"]), len(pr["points"])
+        groups[(bucket(n, MIN_NODES), bucket(k, MIN_POINTS))].append(i)
+    out = [None] * len(problems)
+    for (nb, kb), idx in sorted(groups.items()):
+        size = SMALL_BATCH if len(idx) <= SMALL_BATCH else BATCH
+        for part in _chunks(idx, size):
+            sel = part + [part[-1]] * (size - len(part))
+            stack = lambda f: np.stack([f(problems[i]) for i in sel])  # noqa: E731
+            chain = Chain(*(jnp.asarray(stack(lambda p, key=key: _pad_rows(p["chain"][key], nb)), dtype) for key in ("position", "tangent", "radius", "radius_tangent")))
+            pts = jnp.asarray(stack(lambda p: _pad_rows(p["points"], kb)), dtype)
+            rad = jnp.asarray(stack(lambda p: _pad_rows(p["radii"], kb)), dtype)
+            w = jnp.asarray(stack(lambda p: np.r_[p["weight"], np.zeros(kb - len(p["weight"]))]), dtype)
+            n_active = jnp.asarray([len(problems[i]["chain"]["position"]) for i in sel], jnp.int32)
+            fitted, u = fit_chains(chain, pts, rad, w, n_active, config)
+            fitted = jax.tree.map(np.asarray, fitted)
+            u = np.asarray(u)
+            for b, i in enumerate(part):
+                n, k = len(problems[i]["chain"]["position"]), len(problems[i]["points"])
+                ch = dict(position=fitted.position[b, :n], tangent=fitted.tangent[b, :n], radius=fitted.radius[b, :n], radius_tangent=fitted.radius_tangent[b, :n])
+                out[i] = ({key: v.astype(np.float64) for key, v in ch.items()}, u[b, :k].astype(np.float64))
+    return out
+
+
+def measure_many(problems: list[dict], dtype, samples: int = 32) -> list[dict]:
+    """Measure many tubes (see `_measure`). Each problem: `segments` (dict of arrays in the
+    `Segments` layout with S rows), `points (K,3)`, `radii (K,)`. Returns per problem a dict
+    with `distance`, `radius_error`, `segment`, `t` (each `(K,)`)."""
+    chunk = 32
+    groups = defaultdict(list)
+    for i, pr in enumerate(problems):
+        groups[(bucket(len(pr["segments"]["position"]), MIN_SEGMENTS), bucket(len(pr["points"]), MIN_POINTS))].append(i)
+    out = [None] * len(problems)
+    for (sb, kb), idx in sorted(groups.items()):
+        per_tube = chunk * sb * (samples + 1)
+        size = max(1, min(BATCH if len(idx) > SMALL_BATCH else SMALL_BATCH, 1 << max(0, (MEASURE_BUDGET // per_tube).bit_length() - 1)))
+        for part in _chunks(idx, size):
+            sel = part + [part[-1]] * (size - len(part))
+            stack = lambda f: np.stack([f(problems[i]) for i in sel])  # noqa: E731
+            seg = Segments(*(jnp.asarray(stack(lambda p, key=key: _pad_rows(p["segments"][key], sb)), dtype) for key in ("position", "tangent", "radius", "radius_tangent")))
+            n_seg = jnp.asarray([len(problems[i]["segments"]["position"]) for i in sel], jnp.int32)
+            pts = jnp.asarray(stack(lambda p: _pad_rows(p["points"], kb)), dtype)
+            rad = jnp.asarray(stack(lambda p: _pad_rows(p["radii"], kb)), dtype)
+            d, e, s, t = (np.asarray(a) for a in measure_tubes(seg, n_seg, pts, rad, samples=samples))
+            for b, i in enumerate(part):
+                k = len(problems[i]["points"])
+                out[i] = dict(distance=d[b, :k].astype(np.float64), radius_error=e[b, :k].astype(np.float64), segment=s[b, :k], t=t[b, :k].astype(np.float64))
+    return out
+
+
+def enable_compilation_cache(path=None) -> str:
+    """Switch on JAX's persistent compilation cache (default `~/.cache/tubejax/jax`), so later
+    processes reuse the fitter's compiled kernels. For command-line entry points; a library
+    import never changes JAX's configuration by itself."""
+    import os
+
+    path = str(path or os.path.join(os.path.expanduser("~"), ".cache", "tubejax", "jax"))
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return path
