@@ -1,17 +1,20 @@
 """Fitting Hermite tubes to polylines, with few nodes for an error bound.
 
 - `fit(polylines, tol, relative=False)`: split-and-refit plus pruning under a per-point
-  tolerance (`_reduce`), on the least-squares chain fit (`_lsq`, optimistix Gauss-Newton
+  tolerance (`_reduce`), on the least-squares chain fit (`_lsq`: optimistix Gauss-Newton
   on tangent-distance residuals, vmapped over tubes of equal padded node count).
-- `Reduction`: the result (tubes, node and segment counts, per-point errors, summary).
-- `measure`: per-point errors of any tube set against polylines (`_measure` definitions).
-- Baselines: `catmull_rom_all`, `catmull_rom_stride`, `rdp`, `catmull_rom_rdp`, `spline_fit`
-  (`scipy.interpolate.splprep`).
+- `Reduction`: the result (tubes, node and segment counts, per-point errors, `summary()`).
+- `measure(tubes, polylines, tol)`: per-point errors of any tube set (`_measure` definitions:
+  distance of each input point to the centre curve; radius difference at that point).
+- Baselines under the same tolerance: `catmull_rom_all`, `catmull_rom_stride`,
+  `catmull_rom_rdp` (with `rdp`), `spline_fit` (`scipy.interpolate.splprep`).
+- `enable_compilation_cache()`: JAX's persistent cache, for command-line entry points.
 """
 
-
-
-
+from ._baselines import catmull_rom_all as catmull_rom_all, catmull_rom_rdp as catmull_rom_rdp
+from ._baselines import catmull_rom_stride as catmull_rom_stride, measure as measure, rdp as rdp
+from ._baselines import spline_fit as spline_fit
+from ._batch import enable_compilation_cache as enable_compilation_cache
 from ._chain import Chain as Chain
 from ._lsq import FitConfig as FitConfig, fit_chain as fit_chain
 from ._reduce import fit as fit, tolerances as tolerances

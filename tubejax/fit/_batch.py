@@ -20,15 +20,21 @@ from ._measure import Segments, measure_tubes
 #: Tubes per kernel call: groups are padded to `SMALL_BATCH` when that holds them, else cut
 #: into calls of `BATCH` (two batch shapes per kernel, not one per group size).
 BATCH, SMALL_BATCH = 32, 4
-#: Smallest node / point / segment buckets.
+#: Smallest node / point / segment buckets. Nodes and segments grow in powers of two (the
+#: dense solve is cubic in the node count), points in powers of four (cost is linear in the
+#: points, and every bucket is one more compilation).
 MIN_NODES, MIN_POINTS, MIN_SEGMENTS = 4, 32, 4
+POINT_STEP = 2
 #: Elements (points x curve samples) one measuring call may hold.
 MEASURE_BUDGET = 1 << 24
 
 
-def bucket(n: int, minimum: int) -> int:
-    """Smallest power of two >= max(n, minimum)."""
-    return 1 << max(int(n) - 1, int(minimum) - 1, 0).bit_length()
+def bucket(n: int, minimum: int, step: int = 1) -> int:
+    """Smallest `minimum * 2^(step j)` >= n (powers of two for `step=1`, of four for `step=2`)."""
+    b = int(minimum)
+    while b < n:
+        b <<= step
+    return b
 
 
 def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:
@@ -48,7 +54,7 @@ def fit_many(problems: list[dict], config: FitConfig, dtype) -> list[tuple[dict,
     groups = defaultdict(list)
     for i, pr in enumerate(problems):
         n, k = len(pr["chain"]["position"]), len(pr["points"])
-        groups[(bucket(n, MIN_NODES), bucket(k, MIN_POINTS))].append(i)
+        groups[(bucket(n, MIN_NODES), bucket(k, MIN_POINTS, POINT_STEP))].append(i)
     out = [None] * len(problems)
     for (nb, kb), idx in sorted(groups.items()):
         size = SMALL_BATCH if len(idx) <= SMALL_BATCH else BATCH
@@ -77,7 +83,7 @@ def measure_many(problems: list[dict], dtype, samples: int = 32) -> list[dict]:
     chunk = 32
     groups = defaultdict(list)
     for i, pr in enumerate(problems):
-        groups[(bucket(len(pr["segments"]["position"]), MIN_SEGMENTS), bucket(len(pr["points"]), MIN_POINTS))].append(i)
+        groups[(bucket(len(pr["segments"]["position"]), MIN_SEGMENTS), bucket(len(pr["points"]), MIN_POINTS, POINT_STEP))].append(i)
     out = [None] * len(problems)
     for (sb, kb), idx in sorted(groups.items()):
         per_tube = chunk * sb * (samples + 1)
