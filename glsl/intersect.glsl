@@ -12,9 +12,16 @@
 //   whose value is not selected; the selected values are the same.
 // - The kernel is scalar per interval: `interval_minimum` is called once per interval.
 //
-// Swapping the root finder: every root search goes through `bisect(Fun, lo, hi, lo_positive,
-// iterations)`; another bracketed method with this signature can replace its body under
-// `#if METHOD == ...` without touching the rest of the file.
+// Methods: `#define METHOD METHOD_<NAME>` (codes from tubejax._constants.METHOD_NAMES, names
+// of tubejax.methods) picks the root finder behind every search `bisect(Fun, lo, hi,
+// lo_positive, iterations)`: METHOD_BISECTION (default; tubejax.methods.bisection),
+// METHOD_NEWTON (`newton_root`, tubejax.methods.newton) or METHOD_ITP (`itp_root`,
+// tubejax.methods.itp). METHOD_CUBIC uses the whole-segment kernel of cubic.glsl, which
+// includes this file for its shared helpers.
+
+#ifndef METHOD
+#define METHOD METHOD_BISECTION
+#endif
 
 struct Hit {
     bool hit;
@@ -105,7 +112,7 @@ float[4] poly_derivative(float c[5]) { return float[4](c[1], 2.0 * c[2], 3.0 * c
 float[3] poly_derivative(float c[4]) { return float[3](c[1], 2.0 * c[2], 3.0 * c[3]); }
 float[2] poly_derivative(float c[3]) { return float[2](c[1], 2.0 * c[2]); }
 
-// k-th derivative of f = hsign * h - sqrt(g) at t, k in 0..3, g floored at G_FLOOR.
+// k-th derivative of f = hsign * h - sqrt(g) at t, k in 0..3 (4 for Newton), g floored at G_FLOOR.
 float f_derivative(float h[3], float g[5], float t, int order, float hsign) {
     float g0 = max(poly_eval(g, t), G_FLOOR);
     if (order == 0) return hsign * poly_eval(h, t) - sqrt(g0);
@@ -117,7 +124,11 @@ float f_derivative(float h[3], float g[5], float t, int order, float hsign) {
     float g2 = poly_eval(d2g, t);
     if (order == 2) return hsign * 2.0 * h[2] - g2 / (2.0 * s) + g1 * g1 / (4.0 * g0 * s);
     float g3 = poly_eval(poly_derivative(d2g), t);
-    return -g3 / (2.0 * s) + 3.0 * g1 * g2 / (4.0 * g0 * s) - 3.0 * g1 * g1 * g1 / (8.0 * g0 * g0 * s);
+    if (order == 3) return -g3 / (2.0 * s) + 3.0 * g1 * g2 / (4.0 * g0 * s) - 3.0 * g1 * g1 * g1 / (8.0 * g0 * g0 * s);
+    // order 4, for Newton's slope of f''' (JAX differentiates f''' with jax.jvp instead).
+    float g4 = 24.0 * g[4];
+    return -g4 / (2.0 * s) + (4.0 * g1 * g3 + 3.0 * g2 * g2) / (4.0 * g0 * s) - 18.0 * g1 * g1 * g2 / (8.0 * g0 * g0 * s)
+           + 15.0 * g1 * g1 * g1 * g1 / (16.0 * g0 * g0 * g0 * s);
 }
 
 // The function a root search runs on (GLSL's stand-in for the closures JAX passes to `bisect`):
@@ -136,9 +147,15 @@ float fun_eval(Fun fun, float t) {
     return fun.order < 0 ? poly_eval(fun.c, t) : f_derivative(fun.h, fun.c, t, fun.order, fun.hsign);
 }
 
+// The slope of `fun` at t (what jax.jvp gives tubejax.methods.newton).
+float fun_slope(Fun fun, float t) {
+    if (fun.order < 0) return poly_eval(poly_derivative(fun.c), t);
+    return f_derivative(fun.h, fun.c, t, fun.order + 1, fun.hsign);
+}
+
 // Bisection on [lo, hi] given the sign at `lo` only; returns the final midpoint.
 // Only midpoints are evaluated, so `fun` may be singular at the ends.
-float bisect(Fun fun, float lo, float hi, bool lo_positive, int iterations) {
+float bisection_root(Fun fun, float lo, float hi, bool lo_positive, int iterations) {
     for (int i = 0; i < iterations; ++i) {
         float mid = 0.5 * (lo + hi);
         bool same = (fun_eval(fun, mid) > 0.0) == lo_positive;
@@ -146,6 +163,73 @@ float bisect(Fun fun, float lo, float hi, bool lo_positive, int iterations) {
         hi = same ? hi : mid;
     }
     return 0.5 * (lo + hi);
+}
+
+// tubejax.methods.newton.root: `iterations` safeguarded Newton steps from the midpoint; a step
+// that leaves the bracket (or is not finite) is replaced by the bracket's midpoint, and the
+// bracket shrinks with the sign of every evaluation. Only interior points are evaluated.
+float newton_root(Fun fun, float lo, float hi, bool lo_positive, int iterations) {
+    float x = 0.5 * (lo + hi);
+    for (int i = 0; i < iterations; ++i) {
+        float fx = fun_eval(fun, x);
+        float dfx = fun_slope(fun, x);
+        bool same = (fx > 0.0) == lo_positive;
+        lo = same ? x : lo;
+        hi = same ? hi : x;
+        float step = x - fx / (dfx == 0.0 ? 1.0 : dfx);
+        bool ok = (dfx != 0.0) && !isnan(step) && !isinf(step) && (step >= lo) && (step <= hi);
+        x = ok ? step : 0.5 * (lo + hi);
+    }
+    return x;
+}
+
+// Regula falsi point of [a, b] where ya < 0 < yb (both finite), else the midpoint.
+float itp_secant(float a, float b, float ya, float yb) {
+    bool good = (ya < 0.0) && (yb > 0.0) && !isinf(ya) && !isinf(yb) && !isnan(ya) && !isnan(yb);
+    float xf = (yb * a - ya * b) / (good ? yb - ya : 1.0);
+    return (good && xf >= a && xf <= b) ? xf : 0.5 * (a + b);
+}
+
+// tubejax.methods.itp.root: `iterations` ITP steps (interpolate, truncate, project); returns
+// the regula falsi point of the final bracket. The end values are evaluated (g floored).
+float itp_root(Fun fun, float lo, float hi, bool lo_positive, int iterations) {
+    float flip = lo_positive ? -1.0 : 1.0;  // makes y(lo) < 0 < y(hi)
+    float width0 = hi - lo;
+    float n = float(iterations);
+    float eps = width0 * exp2(-(n - float(ITP_N0) + 1.0));
+    float k1 = ITP_K1 / (width0 > 0.0 ? width0 : 1.0);
+    float a = lo, b = hi;
+    float ya = flip * fun_eval(fun, lo), yb = flip * fun_eval(fun, hi);
+    for (int j = 0; j < iterations; ++j) {
+        float xh = 0.5 * (a + b);
+        float rad = eps * exp2(n - float(j)) - 0.5 * (b - a);
+        float delta = k1 * pow(max(b - a, 0.0), ITP_K2);
+        float xf = itp_secant(a, b, ya, yb);
+        float sigma = sign(xh - xf);
+        float xt = (delta <= abs(xh - xf)) ? xf + sigma * delta : xh;
+        float x = (abs(xt - xh) <= rad) ? xt : xh - sigma * rad;
+        float y = flip * fun_eval(fun, x);
+        float a2 = y < 0.0 ? x : (y > 0.0 ? a : x);
+        float b2 = y > 0.0 ? x : (y < 0.0 ? b : x);
+        float ya2 = y < 0.0 ? y : (y > 0.0 ? ya : y);
+        float yb2 = y > 0.0 ? y : (y < 0.0 ? yb : y);
+        a = a2;
+        b = b2;
+        ya = ya2;
+        yb = yb2;
+    }
+    return b > a ? itp_secant(a, b, ya, yb) : a;
+}
+
+// Every root search of the kernel: the method's root finder (see the head of this file).
+float bisect(Fun fun, float lo, float hi, bool lo_positive, int iterations) {
+#if METHOD == METHOD_NEWTON
+    return newton_root(fun, lo, hi, lo_positive, iterations);
+#elif METHOD == METHOD_ITP
+    return itp_root(fun, lo, hi, lo_positive, iterations);
+#else
+    return bisection_root(fun, lo, hi, lo_positive, iterations);
+#endif
 }
 
 // Real roots of a t^2 + b t + c inside (0, 1), sorted; a missing root is 1.0.

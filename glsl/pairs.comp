@@ -1,14 +1,23 @@
-// Compute harness: `intersect` on arbitrary (ray, sub-segment) pairs, one invocation each.
-// Validates the GLSL twin number for number against tubejax.intersect.
-#include "intersect.glsl"
+// Compute harness: `intersect` on arbitrary (ray, piece) pairs, one invocation each.
+// Validates the GLSL twin number for number against tubejax.methods (METHOD, see
+// intersect.glsl). A piece has CONTROL_POINTS control points: 3 (quadratic sub-segment) or
+// 4 (whole cubic segment, METHOD_CUBIC).
+#include "cubic.glsl"
+
+#ifndef CONTROL_POINTS
+#define CONTROL_POINTS 3
+#endif
+#if (METHOD == METHOD_CUBIC) != (CONTROL_POINTS == 4)
+#error "METHOD_CUBIC takes 4 control points per piece, the other methods 3"
+#endif
 
 layout(local_size_x = 64) in;
 
 struct Pair {
-    vec4 origin;      // xyz
-    vec4 direction;   // xyz
-    vec4 control[3];  // xyz: control point, w: radius control value
-    vec4 color[3];    // xyz: colour control point
+    vec4 origin;                   // xyz
+    vec4 direction;                // xyz
+    vec4 control[CONTROL_POINTS];  // xyz: control point, w: radius control value
+    vec4 color[CONTROL_POINTS];    // xyz: colour control point
 };
 struct PairResult {
     vec4 result;  // hit (0/1), distance, t, unused
@@ -27,9 +36,15 @@ void main() {
     uint i = u_offset + gl_GlobalInvocationID.x;
     if (i >= u_count) return;
     Pair p = pairs[i];
+#if CONTROL_POINTS == 4
+    vec3 control[4] = vec3[4](p.control[0].xyz, p.control[1].xyz, p.control[2].xyz, p.control[3].xyz);
+    vec4 radius = vec4(p.control[0].w, p.control[1].w, p.control[2].w, p.control[3].w);
+    vec3 color[4] = vec3[4](p.color[0].xyz, p.color[1].xyz, p.color[2].xyz, p.color[3].xyz);
+#else
     vec3 control[3] = vec3[3](p.control[0].xyz, p.control[1].xyz, p.control[2].xyz);
     vec3 radius = vec3(p.control[0].w, p.control[1].w, p.control[2].w);
     vec3 color[3] = vec3[3](p.color[0].xyz, p.color[1].xyz, p.color[2].xyz);
+#endif
     Hit h = intersect(p.origin.xyz, p.direction.xyz, control, radius, color, u_iterations, u_near);
     results[i].result = vec4(h.hit ? 1.0 : 0.0, h.distance, h.t, 0.0);
     results[i].normal = vec4(h.normal, 0.0);

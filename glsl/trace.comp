@@ -1,8 +1,9 @@
 // Compute harness: nearest hit of each ray over a whole tube set (the twin of tubejax.trace):
 // every segment is split on the fly (split.glsl) and both halves intersected, in segment
-// order; on equal distances the lower sub-segment wins, as in JAX.
+// order; on equal distances the lower sub-segment wins, as in JAX. With METHOD_CUBIC each
+// segment is one cubic Bezier piece instead (tubejax.methods.cubic.hermite_to_bezier).
 #include "split.glsl"
-#include "intersect.glsl"
+#include "cubic.glsl"
 
 layout(local_size_x = 64) in;
 
@@ -40,6 +41,21 @@ void main() {
     vec3 best_normal = vec3(0.0), best_color = vec3(0.0);
     for (uint s = 0u; s < u_num_segments; ++s) {
         ivec2 ij = segments[s];
+#if METHOD == METHOD_CUBIC
+        Node ni = node(ij.x), nj = node(ij.y);
+        vec3 control[4] = vec3[4](ni.position, ni.position + ni.tangent / 3.0, nj.position - nj.tangent / 3.0, nj.position);
+        vec4 radius = vec4(ni.radius, ni.radius + ni.radius_tangent / 3.0, nj.radius - nj.radius_tangent / 3.0, nj.radius);
+        vec3 color[4] = vec3[4](vec3(1.0), vec3(1.0), vec3(1.0), vec3(1.0));
+        if (u_has_color) color = vec3[4](ni.color, ni.color + ni.color_tangent / 3.0, nj.color - nj.color_tangent / 3.0, nj.color);
+        Hit h = intersect(origin, direction, control, radius, color, u_iterations, u_near);
+        if (h.hit && h.distance < best) {
+            best = h.distance;
+            best_t = h.t;
+            best_segment = int(s);
+            best_normal = h.normal;
+            best_color = h.color;
+        }
+#else
         SubSegment subs[2];
         split(node(ij.x), node(ij.y), u_split_constant, u_has_color, subs);
         for (int k = 0; k < 2; ++k) {
@@ -52,6 +68,7 @@ void main() {
                 best_color = h.color;
             }
         }
+#endif
     }
     bool hit = best < FAR;
     results[3 * i] = vec4(hit ? 1.0 : 0.0, best, hit ? best_t : 0.0, float(best_segment));

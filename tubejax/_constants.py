@@ -15,6 +15,17 @@ SPLIT_CONSTANT: float = 0.25
 #: Halvings per bisection root search; what the authors' shaders use (CGV, OnTubeVis).
 ITERATIONS: int = 10
 
+#: Names of the intersection methods (`tubejax.methods.METHODS`), in the order of their GLSL
+#: codes: `glsl_defines()` emits `#define METHOD_<NAME> <index>`, and a shader is built for
+#: one method with `#define METHOD METHOD_<NAME>`.
+METHOD_NAMES: tuple = ("bisection", "newton", "itp", "quartic", "cubic", "sphere_tracing")
+
+#: ITP hyper-parameters (`tubejax.methods.itp`, glsl/intersect.glsl): k1 = ITP_K1 / (initial
+#: width), k2 = ITP_K2, and the slack ITP_N0 over bisection.
+ITP_K1: float = 0.2
+ITP_K2: float = 2.0
+ITP_N0: int = 1
+
 #: Floor for g(t) (in the segment's normalised units) where f's derivatives divide by
 #: powers of sqrt(g): keeps their signs right next to a root of g without inf or NaN,
 #: and g**2.5 stays a normal float32 (1e-30 > 1.2e-38).
@@ -55,6 +66,10 @@ def glsl_defines() -> str:
     lines = [
         f"#define SPLIT_CONSTANT {SPLIT_CONSTANT!r}",
         f"#define ITERATIONS {ITERATIONS:d}",
+        *(f"#define METHOD_{name.upper()} {k:d}" for k, name in enumerate(METHOD_NAMES)),
+        f"#define ITP_K1 {ITP_K1:.9e}",
+        f"#define ITP_K2 {ITP_K2:.9e}",
+        f"#define ITP_N0 {ITP_N0:d}",
         f"#define G_FLOOR {G_FLOOR:.9e}",
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._constants import FAR, ITERATIONS, SPLIT_CONSTANT
+from ..methods import get_method, glsl_method_defines
 from .._intersect import Hit
 from .._model import Tubes
 from .._trace import TraceResult, check_rays
@@ -47,21 +48,43 @@ def _dispatch(shader, count, chunk):
         shader.run(group_x=-(-n // LOCAL_SIZE))
 
 
-def intersect_pairs(
-    origins, directions, control, control_radius, control_color=None, *, iterations=ITERATIONS, near=0.0, ctx=None, chunk=1 << 20
-) -> Hit:
-    """`tubejax.intersect` on pairs `(origins[i], directions[i], control[i], ...)` in GLSL (float32).
+def _method_defines(method):
+    """`(Method, defines)` for a method name; `ValueError` for one without a GLSL twin."""
+    m = get_method(method)
+    return m, glsl_method_defines(m)
 
-    Shapes: origins, directions `(P,3)`, control `(P,3,3)`, control_radius `(P,3)`,
-    control_color `(P,3,3)` (default ones). Returns a `Hit` of numpy arrays.
+
+def intersect_pairs(
+    origins,
+    directions,
+    control,
+    control_radius,
+    control_color=None,
+    *,
+    iterations=ITERATIONS,
+    near=0.0,
+    method: str = "bisection",
+    ctx=None,
+    chunk=1 << 20,
+) -> Hit:
+    """`tubejax.methods.get_method(method).intersect` on pairs `(origins[i], directions[i],
+    control[i], ...)` in GLSL (float32); `bisection` is `tubejax.intersect`.
+
+    Shapes: origins, directions `(P,3)`, control `(P,K,3)`, control_radius `(P,K)`,
+    control_color `(P,K,3)` (default ones), K = 3 (quadratic sub-segments) or 4 for `cubic`
+    (cubic Bezier segments). Returns a `Hit` of numpy arrays.
     """
+    m, defines = _method_defines(method)
+    k = m.control_points
     o, d = check_rays(origins, directions, np.float32)
     p = o.shape[0]
     c = np.asarray(control, np.float32)
     r = np.asarray(control_radius, np.float32)
     col = np.ones_like(c) if control_color is None else np.asarray(control_color, np.float32)
-    if c.shape != (p, 3, 3) or r.shape != (p, 3) or col.shape != (p, 3, 3):
-        raise ValueError(f"for {p} rays need control (P,3,3), control_radius (P,3), control_color (P,3,3); got {c.shape}, {r.shape}, {col.shape}")
+    if c.shape != (p, k, 3) or r.shape != (p, k) or col.shape != (p, k, 3):
+        raise ValueError(
+            f"method {m.name!r}: for {p} rays need control (P,{k},3), control_radius (P,{k}), control_color (P,{k},3); got {c.shape}, {r.shape}, {col.shape}"
+        )
     if not (np.isfinite(c).all() and np.isfinite(r).all() and np.isfinite(col).all()):
         raise ValueError("control points, radii and colours must be finite")
     iterations = _check_iterations(iterations)
@@ -69,11 +92,11 @@ def intersect_pairs(
         z = np.zeros((0, 3), np.float32)
         return Hit(hit=np.zeros(0, bool), distance=np.zeros(0, np.float32), t=np.zeros(0, np.float32), normal=z, color=z)
     ctx = ctx or default_context()
-    shader = program(ctx, "pairs", compute_shader="pairs.comp")
-    data = np.zeros((p, 8, 4), np.float32)
+    shader = program(ctx, "pairs", defines, compute_shader="pairs.comp")
+    data = np.zeros((p, 2 + 2 * k, 4), np.float32)
     data[:, 0, :3], data[:, 1, :3] = o, d
-    data[:, 2:5, :3], data[:, 2:5, 3] = c, r
-    data[:, 5:8, :3] = col
+    data[:, 2 : 2 + k, :3], data[:, 2 : 2 + k, 3] = c, r
+    data[:, 2 + k :, :3] = col
     src = ctx.buffer(data.tobytes())
     dst = ctx.buffer(reserve=p * 12 * 4)
     try:
@@ -98,14 +121,18 @@ def trace_gl(
     iterations: int = ITERATIONS,
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
+    method: str = "bisection",
     ctx=None,
     ray_chunk: int = 1 << 16,
 ) -> TraceResult:
     """`tubejax.trace` in GLSL: the nearest hit beyond `near` per ray over all segments (float32).
 
     Same outputs as `tubejax.trace` (numpy arrays): hit, distance, segment (-1 on a miss),
-    t of the cubic segment, normal, colour (ones without a colour spline).
+    t of the cubic segment, normal, colour (ones without a colour spline). `method` names
+    the kernel (`tubejax.methods.GLSL_METHODS`); `cubic` intersects whole segments, the
+    others the two quadratic sub-segments of the split (`split_constant`).
     """
+    _, defines = _method_defines(method)
     nodes = pack_nodes(tubes)
     segs = pack_segments(tubes)
     o, d = check_rays(origins, directions, np.float32)
@@ -117,7 +144,7 @@ def trace_gl(
             hit=np.zeros(nrays, bool), distance=np.full(nrays, FAR, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=z3, color=z3
         )
     ctx = ctx or default_context()
-    shader = program(ctx, "trace", compute_shader="trace.comp")
+    shader = program(ctx, "trace", defines, compute_shader="trace.comp")
     rays = np.zeros((nrays, 2, 4), np.float32)
     rays[:, 0, :3], rays[:, 1, :3] = o, d
     bufs = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes()), ctx.buffer(rays.tobytes()), ctx.buffer(reserve=nrays * 12 * 4)]
@@ -128,7 +155,8 @@ def trace_gl(
         shader["u_num_segments"].value = segs.shape[0]
         shader["u_iterations"].value = iterations
         shader["u_near"].value = float(near)
-        shader["u_split_constant"].value = float(split_constant)
+        if "CUBIC" not in defines["METHOD"]:  # the cubic kernel does not split (no such uniform)
+            shader["u_split_constant"].value = float(split_constant)
         shader["u_has_color"].value = tubes.color is not None
         _dispatch(shader, nrays, min(ray_chunk, MAX_DISPATCH))
         out = read_array(bufs[3], np.float32, (nrays, 3, 4))

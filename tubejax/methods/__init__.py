@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+from .._constants import METHOD_NAMES
 from . import bisection, cubic, itp, newton, quartic, sphere_tracing
 from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_iterations
 
@@ -53,6 +54,21 @@ METHODS: dict[str, Method] = {
     )
 }
 
+if tuple(METHODS) != METHOD_NAMES:  # the GLSL codes are indices into METHOD_NAMES
+    raise ImportError(f"tubejax.methods.METHODS {tuple(METHODS)} out of step with _constants.METHOD_NAMES {METHOD_NAMES}")
+
+#: Methods the GLSL twin implements (`#define METHOD METHOD_<NAME>`, `glsl_method_defines`).
+GLSL_METHODS: tuple = ("bisection", "newton", "itp", "cubic")
+
+
+def glsl_method_defines(method) -> dict:
+    """The extra `#define`s that build a shader for `method` (name or `Method`); `ValueError`
+    naming the choices for a method without a GLSL twin."""
+    m = get_method(method)
+    if m.name not in GLSL_METHODS:
+        raise ValueError(f"method {m.name!r} has no GLSL implementation; the GLSL backend supports {', '.join(GLSL_METHODS)}")
+    return {"METHOD": f"METHOD_{m.name.upper()}", "CONTROL_POINTS": m.control_points}
+
 
 def get_method(method) -> Method:
     """A `Method` from its name (or the `Method` itself); `ValueError` naming the choices."""
@@ -64,4 +80,4 @@ def get_method(method) -> Method:
         raise ValueError(f"unknown intersection method {method!r}; choose one of {', '.join(METHODS)}") from None
 
 
-__all__ = ["DEFAULT_METHOD", "METHODS", "Method", "get_method", "adaptive", "adaptive_iterations"]
+__all__ = ["DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "Method", "get_method", "adaptive", "adaptive_iterations"]

@@ -13,11 +13,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._constants import ITERATIONS
+from .._constants import ITERATIONS, ITP_K1, ITP_K2, ITP_N0
 from ._poly import polynomial_intersect
 
-#: ITP hyper-parameters: k1 = K1 / (initial width), k2, and the slack n0 over bisection.
-K1, K2, N0 = 0.2, 2.0, 1
+#: ITP hyper-parameters (`tubejax._constants`, shared with the GLSL): k1 = K1 / (initial
+#: width), k2, and the slack n0 over bisection.
+K1, K2, N0 = ITP_K1, ITP_K2, ITP_N0
 
 
 def root(fun, lo, hi, lo_positive, iterations):
