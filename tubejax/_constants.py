@@ -23,7 +23,7 @@ METHOD_NAMES: tuple = ("bisection", "newton", "itp", "quartic", "cubic", "sphere
 #: ITP hyper-parameters (`tubejax.methods.itp`, glsl/intersect.glsl): k1 = ITP_K1 / (initial
 #: width), k2 = ITP_K2, and the slack ITP_N0 over bisection.
 ITP_K1: float = 0.2
-ITP_K2: float = 2.0
+ITP_K2: int = 2
 ITP_N0: int = 1
 
 #: Floor for g(t) (in the segment's normalised units) where f's derivatives divide by
@@ -68,7 +68,7 @@ def glsl_defines() -> str:
         f"#define ITERATIONS {ITERATIONS:d}",
         *(f"#define METHOD_{name.upper()} {k:d}" for k, name in enumerate(METHOD_NAMES)),
         f"#define ITP_K1 {ITP_K1:.9e}",
-        f"#define ITP_K2 {ITP_K2:.9e}",
+        f"#define ITP_K2 {float(ITP_K2):.9e}",
         f"#define ITP_N0 {ITP_N0:d}",
         f"#define G_FLOOR {G_FLOOR:.9e}",
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",

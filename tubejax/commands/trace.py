@@ -15,7 +15,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output .npz with hit, distance, segment, t, normal")
     p.add_argument("--iterations", type=int, default=None, help="bisection iterations (default: 10)")
     p.add_argument("--near", type=float, default=0.0, help="ignore hits closer than this")
-    p.add_argument("--method", default="bisection", help="intersection method: bisection (default), newton, itp, quartic, cubic, sphere_tracing")
+    p.add_argument("--method", default="bisection", help="intersection method: bisection (default), newton, itp, quartic, cubic, sphere_tracing (GLSL backend: bisection, newton, itp, cubic)")
     p.add_argument("--backend", choices=("jax", "glsl"), default="jax", help="intersection backend: JAX or the GLSL compute harness (float32)")
     p.set_defaults(func=run)
 
@@ -41,14 +41,17 @@ def run(args: argparse.Namespace) -> int:
 
     tubes = load(args.tubes)
     o, d = load_rays(args.rays)
+    from ..methods import get_method
+
+    get_method(args.method)  # ValueError naming the choices
     iterations = ITERATIONS if args.iterations is None else args.iterations
     if args.backend == "glsl":
         from ..gl import trace_gl
 
-        if args.method != "bisection":
-            raise ValueError(f"method {args.method!r} is not available with --backend glsl (GLSL has: bisection)")
+        from ..methods import glsl_method_defines
 
-        res = trace_gl(o, d, tubes, iterations=iterations, near=args.near)
+        glsl_method_defines(args.method)  # ValueError naming the GLSL methods, before any GL work
+        res = trace_gl(o, d, tubes, iterations=iterations, near=args.near, method=args.method)
     else:
         res = trace(o, d, tubes, iterations=iterations, near=args.near, method=args.method, progress=len(o) > 100_000)
     save_npz(

@@ -1,0 +1,277 @@
+"""Every GLSL method (`#define METHOD`) against the JAX method of the same name.
+
+Both sides run in float32 on the same pairs: 2,400 rays aimed near random pieces (about
+half hit) and 1,200 near-grazing rays (tangent to a sphere of the tube, offset by
+r 10^U(-7,-1)); quadratic sub-segments for the split methods, cubic Bezier segments for
+`cubic`. An independent float64 computation (`tangency`: the exact critical values of g,
+degree 4 or 6, from numpy's polynomial roots) measures how close each ray comes to touching
+the surface.
+
+Bounds, with w the final bracket width on [0, 1] after N steps (bisection: 2^-N, each
+side's midpoint within w/2 of the root; ITP: 2^-(N - ITP_N0) by its minmax guarantee, the
+regula falsi point anywhere in the bracket, so each side within w of the root):
+- hit/miss agree outside the grazing band closeness < w * speed + rounding (speed: how far
+  the sphere moves per unit of t, n max|b_{k+1} - b_k| of the Bezier controls, the
+  hodograph's hull; rounding: float32 error of g, degree n, about 2 n eps32 sum|g_k|, as a
+  closeness divided by the smallest radius: matters for g of degree 6, whose coefficients
+  cancel); inside it float32 rounding of the sign tests decides. At most 1% of all pairs
+  disagree, at most 0.1% outside the band: a hit next to a near-double root of g, where the
+  float32 roots of g move by more than the band says (seen for `cubic`: 1 pair in 3,600,
+  which float32 JAX misses too at some step counts; float64 finds it).
+- t: |t_gl - t_jax| <= w (bisection), 2 w (ITP) outside the band.
+- distance: |d_gl - d_jax| <= (bound on |dt|) * speed: the hit point moves with the sphere.
+- Newton has no bracket-width guarantee; it runs with enough steps (8) to converge to
+  float32 resolution, and its bound is stated against that: outside the band the two sides
+  agree in distance to 2^-10 * speed (the bisection bound at 10 halvings, what the renderer
+  used before), and the ray parameters of the hits agree on 99.5% of the pairs to 2^-10.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from tubejax._constants import ITP_N0
+from tubejax.methods import GLSL_METHODS, METHODS, get_method
+
+pytestmark = pytest.mark.gl
+
+DISTANCE = 8.0
+N_RANDOM, N_GRAZING = 2400, 1200
+EPS32 = float(np.finfo(np.float32).eps)
+#: Steps per method in these tests.
+STEPS = {"bisection": 10, "newton": 8, "itp": 10, "cubic": 10}
+
+
+def bezier_basis(k, t):
+    """Bernstein basis of degree k - 1 at t `(P, 1)` -> `(P, k)`."""
+    from math import comb
+
+    n = k - 1
+    return np.concatenate([comb(n, i) * t**i * (1 - t) ** (n - i) for i in range(k)], 1)
+
+
+def monomial(b):
+    """Bezier controls `(P, K, ...)` -> ascending monomial coefficients `(P, K, ...)` (float64)."""
+    k = b.shape[1]
+    if k == 3:
+        mat = np.array([[1, 0, 0], [-2, 2, 0], [1, -2, 1]], float)
+    else:
+        mat = np.array([[1, 0, 0, 0], [-3, 3, 0, 0], [3, -6, 3, 0], [-1, 3, -3, 1]], float)
+    return np.einsum("ij,pj...->pi...", mat, b)
+
+
+def pieces(n, k, rng):
+    ctrl = rng.normal(0, 0.6, (n, k, 3))
+    rad = rng.uniform(0.05, 0.3, (n, k))
+    return ctrl, rad
+
+
+def random_pairs(n, k, rng):
+    """Rays from DISTANCE aimed near random pieces of `k` control points."""
+    ctrl, rad = pieces(n, k, rng)
+    w = bezier_basis(k, rng.uniform(0, 1, (n, 1)))
+    target = np.einsum("pk,pkj->pj", w, ctrl) + rng.normal(0, 0.2, (n, 3))
+    d = rng.normal(0, 1, (n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return target - DISTANCE * d, d, ctrl, rad
+
+
+def grazing_pairs(n, k, rng):
+    """Rays tangent to the sphere at a random curve point, offset by +-r 10^U(-7,-1)."""
+    ctrl, rad = pieces(n, k, rng)
+    t = rng.uniform(0, 1, (n, 1))
+    w = bezier_basis(k, t)
+    p = np.einsum("pk,pkj->pj", w, ctrl)
+    r = np.abs(np.sum(w * rad, 1))
+    m = monomial(ctrl)
+    tan = sum(j * m[:, j] * t ** (j - 1) for j in range(1, k))
+    tan /= np.maximum(np.linalg.norm(tan, axis=1, keepdims=True), 1e-12)
+    nrm = rng.normal(0, 1, (n, 3))
+    nrm -= tan * np.sum(nrm * tan, 1, keepdims=True)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    d = rng.normal(0, 1, (n, 3))
+    d -= nrm * np.sum(d * nrm, 1, keepdims=True)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    off = r * 10 ** rng.uniform(-7, -1, n) * rng.choice([-1.0, 1.0], n)
+    q = p + (r + off)[:, None] * nrm
+    return q - DISTANCE * d, d, ctrl, rad
+
+
+def tangency(o, d, ctrl, rad):
+    """Exact (float64) hit flag and closeness of the ray to touching the surface (world units).
+
+    g(t) = r(t)^2 - dist(c(t), line)^2 (degree 4 or 6); the line meets the tube iff max g > 0
+    on [0, 1], and touches it where a critical value of g (t = 0, 1, real roots of g') is 0;
+    the closeness is min |r - dist| over those t. Also returns sum |g_k| (world units^2; the
+    same across the ray as in the kernel's ray space), which bounds float32 rounding of g.
+    """
+    m = monomial(ctrl - o[:, None])
+    m = m - np.einsum("pkj,pj->pk", m, d)[..., None] * d[:, None]
+    rm = monomial(rad)
+    hit, close, size = np.zeros(len(o), bool), np.zeros(len(o)), np.zeros(len(o))
+    for i in range(len(o)):
+        g = np.polynomial.polynomial.polymul(rm[i], rm[i])
+        for j in range(3):
+            g = np.polynomial.polynomial.polysub(g, np.polynomial.polynomial.polymul(m[i, :, j], m[i, :, j]))
+        crit = np.polynomial.polynomial.polyroots(np.polynomial.polynomial.polyder(g)) if np.any(g[1:]) else np.zeros(0)
+        crit = crit[np.abs(crit.imag) < 1e-9].real
+        ts = np.concatenate([[0.0, 1.0], crit[(crit > 0) & (crit < 1)]])
+        vals = np.polynomial.polynomial.polyval(ts, g)
+        r = np.abs(np.polynomial.polynomial.polyval(ts, rm[i]))
+        rho = np.sqrt(np.maximum(r * r - vals, 0.0))
+        hit[i] = vals.max() > 0
+        close[i] = np.min(np.abs(vals) / (r + rho + 1e-300))
+        size[i] = np.sum(np.abs(g))
+    return hit, close, size
+
+
+def speed(ctrl, rad):
+    """Bound on how far the sphere moves per unit of t: n max|b_{k+1} - b_k| (+ radius)."""
+    n = ctrl.shape[1] - 1
+    return n * (np.linalg.norm(np.diff(ctrl, axis=1), axis=2).max(1) + np.abs(np.diff(rad, axis=1)).max(1))
+
+
+def bracket(name):
+    """Final bracket width w after the test's steps, and the bound on |t_gl - t_jax| (None:
+    no bracket guarantee)."""
+    n = STEPS[name]
+    if name == "itp":
+        w = 2.0 ** -(n - ITP_N0)
+        return w, 2 * w
+    if name == "newton":
+        return 2.0**-10, None
+    w = 2.0**-n
+    return w, w
+
+
+def jax_method(name, o, d, c, r, col):
+    m = get_method(name)
+    f = jax.jit(jax.vmap(lambda *a: m.intersect(*a, iterations=STEPS[name], near=0.0)))
+    h = f(*(jnp.asarray(x, jnp.float32) for x in (o, d, c, r, col)))
+    return jax.tree_util.tree_map(np.asarray, h)
+
+
+@pytest.fixture(scope="module")
+def gl():
+    from tubejax import gl
+
+    try:
+        gl.default_context()
+    except RuntimeError as exc:
+        pytest.skip(f"no OpenGL 4.3 context: {exc}")
+    return gl
+
+
+_DATA = {}
+
+
+def data(k):
+    """Float32 pairs of `k` control points and their float64 reference (cached per k)."""
+    if k not in _DATA:
+        rng = np.random.default_rng(20261213 + k)
+        a, b = random_pairs(N_RANDOM, k, rng), grazing_pairs(N_GRAZING, k, rng)
+        o32, d32, c32, r32 = (np.concatenate([x, y]).astype(np.float32) for x, y in zip(a, b))
+        o, d, c, r = (x.astype(np.float64) for x in (o32, d32, c32, r32))
+        col = np.stack([np.full_like(c32[..., 0], 0.2), np.abs(c32[..., 1]) % 1, np.full_like(c32[..., 0], 0.7)], -1)
+        truth, close, size = tangency(o, d, c, r)
+        # Float32 rounding of g (degree n = 2k - 2): forming its coefficients and Horner's rule
+        # each err by about n eps sum|g_k| (Higham's gamma_n); as a closeness that is divided
+        # by r + rho >= the smallest radius.
+        n = 2 * k - 2
+        rounding = 2 * n * EPS32 * size / np.abs(r).min(1)
+        _DATA[k] = dict(o32=o32, d32=d32, c32=c32, r32=r32, col=col, c=c, r=r, truth=truth, close=close, speed=speed(c, r), rounding=rounding)
+    return _DATA[k]
+
+
+def test_glsl_methods_are_a_subset_of_the_jax_methods():
+    assert set(GLSL_METHODS) <= set(METHODS)
+    for name in ("bisection", "newton", "itp", "cubic"):
+        assert name in GLSL_METHODS
+
+
+@pytest.mark.parametrize("name", GLSL_METHODS)
+def test_glsl_method_agrees_with_jax(gl, name):
+    p = data(get_method(name).control_points)
+    args = (p["o32"], p["d32"], p["c32"], p["r32"], p["col"])
+    g = gl.intersect_pairs(*args, iterations=STEPS[name], method=name)
+    j = jax_method(name, *args)
+    w, t_bound = bracket(name)
+    band = p["close"] < w * p["speed"] + p["rounding"]
+    dis = g.hit != j.hit
+    both = g.hit & j.hit & ~band
+    dt = np.abs(g.t - j.t)[both]
+    dd = np.abs(g.distance.astype(np.float64) - j.distance)[both]
+    sp = p["speed"][both]
+    dd_bound = (t_bound if t_bound is not None else w) * sp
+    print(f"\n{name}: {len(dis)} pairs, {g.hit.mean():.1%} hit, band {band.mean():.1%}, hit/miss disagreements {dis.sum()} "
+          f"({(dis & ~band).sum()} outside the band); max |dt| {dt.max():.2e} (bound {t_bound}), max |dd| / bound {np.max(dd / dd_bound):.3f}")
+    assert band.sum() > 200, "the test set must probe the grazing band"
+    assert both.sum() > 1200
+    assert (dis & ~band).sum() <= 0.001 * len(dis), f"{(dis & ~band).sum()} hit/miss disagreements outside the grazing band"
+    assert dis.sum() <= 0.01 * len(dis)
+    for side, h in (("glsl", g.hit), ("jax", j.hit)):
+        wrong = (h != p["truth"]) & ~band
+        assert wrong.sum() <= 0.001 * len(dis), f"{side}: {wrong.sum()} wrong hit/miss outside the band"
+    if t_bound is not None:
+        assert dt.max() <= t_bound
+        assert np.all(dd <= dd_bound)
+    else:
+        assert np.mean(dt <= w) >= 0.995
+        assert np.all(dd <= dd_bound)
+    for side, h in (("glsl", g), ("jax", j)):
+        assert np.isfinite(h.distance).all() and np.isfinite(h.normal).all(), side
+
+
+@pytest.mark.parametrize("name", GLSL_METHODS)
+def test_trace_gl_method_matches_trace(gl, name):
+    """Whole sets: `trace_gl(method=)` against `tubejax.trace(method=)` on a small scene (same
+    float32 input). Bounds as for pairs, with the scene's largest sphere speed."""
+    from tubejax import orbit_camera, split, trace
+    from tubejax.datasets import default_scene
+    from tubejax.methods.cubic import segment_pieces
+
+    tubes = default_scene()
+    cam = orbit_camera(tubes, angle=75, view="far", width=32, height=32)
+    o, d = cam.rays(np.float32)
+    g = gl.trace_gl(o, d, tubes, near=cam.near, iterations=STEPS[name], method=name)
+    j = trace(o, d, tubes, near=cam.near, iterations=STEPS[name], method=name)
+    pcs = segment_pieces(tubes) if name == "cubic" else split(tubes)
+    sp = speed(np.asarray(pcs.control, np.float64), np.asarray(pcs.control_radius, np.float64)).max()
+    w, t_bound = bracket(name)
+    both = g.hit & j.hit
+    assert g.hit.mean() > 0.2
+    assert np.mean(g.hit != j.hit) <= 0.005
+    assert np.abs(g.distance - np.asarray(j.distance))[both].max() <= (t_bound or w) * sp
+    assert np.mean(g.segment[both] == np.asarray(j.segment)[both]) >= 0.99
+
+
+def test_cli_trace_glsl_methods(gl, tmp_path, capsys):
+    from tubejax import orbit_camera, save
+    from tubejax.cli import main
+    from tubejax.datasets import default_scene
+
+    tubes = default_scene()
+    save(tmp_path / "t.npz", tubes)
+    cam = orbit_camera(tubes, angle=30, view="far", width=12, height=12)
+    o, d = cam.rays(np.float32)
+    np.savez(tmp_path / "rays.npz", origin=o, direction=d)
+    base = ["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--backend", "glsl"]
+    hits = {}
+    for name in ("bisection", "cubic"):
+        out = tmp_path / f"{name}.npz"
+        assert main(base + ["--out", str(out), "--method", name]) == 0
+        with np.load(out) as f:
+            hits[name] = f["hit"]
+    assert hits["cubic"].any() and np.mean(hits["cubic"] != hits["bisection"]) < 0.1
+    for name in sorted(set(METHODS) - set(GLSL_METHODS)):
+        assert main(base + ["--out", str(tmp_path / "x.npz"), "--method", name]) == 1
+        assert "no GLSL implementation" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "x.npz"), "--method", "nonsense"]) == 1
+    assert "unknown intersection method" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="no GLSL implementation"):
+        gl.intersect_pairs(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 3, 3)), np.ones((1, 3)), method="sphere_tracing")
+    with pytest.raises(ValueError, match=r"\(P,4,3\)"):
+        gl.intersect_pairs(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 3, 3)), np.ones((1, 3)), method="cubic")
