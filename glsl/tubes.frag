@@ -1,11 +1,20 @@
 // Fragment shader: cast the pixel's ray against the box's sub-segment (the same `intersect`
-// as tubejax/_intersect.py), discard misses, write depth, shaded colour and the hit data.
-#include "intersect.glsl"
+// as tubejax/_intersect.py, or the METHOD's: see intersect.glsl), discard misses, write
+// depth, shaded colour and the hit data. METHOD_CUBIC: whole cubic pieces (cubic.glsl).
+#include "cubic.glsl"
 #include "shade.glsl"
 
-flat in vec3 gs_control[3];
+#ifndef CONTROL_POINTS
+#define CONTROL_POINTS 3
+#endif
+
+flat in vec3 gs_control[CONTROL_POINTS];
+#if CONTROL_POINTS == 4
+flat in vec4 gs_radius;
+#else
 flat in vec3 gs_radius;
-flat in vec3 gs_color[3];
+#endif
+flat in vec3 gs_color[CONTROL_POINTS];
 flat in int gs_segment;
 flat in int gs_half;
 
@@ -38,5 +47,10 @@ void main() {
     gl_FragDepth = hit.distance / u_far;
     vec3 albedo = u_has_color ? hit.color : vec3(DEFAULT_ALBEDO);
     out_color = vec4(shade(albedo, hit.normal, d), 1.0);
-    out_data = vec4(hit.distance, 0.5 * (float(gs_half) + hit.t), float(gs_segment + 1), 1.0);
+#if METHOD == METHOD_CUBIC
+    float t_segment = hit.t;
+#else
+    float t_segment = 0.5 * (float(gs_half) + hit.t);
+#endif
+    out_data = vec4(hit.distance, t_segment, float(gs_segment + 1), 1.0);
 }

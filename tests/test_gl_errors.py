@@ -54,8 +54,11 @@ def test_sources_start_with_version_and_constants():
     src = load_source("tubes.frag")
     assert src.text.startswith("#version 430 core\n")
     assert glsl_defines() in src.text
-    # Every file once, even when included twice (obb.glsl includes intersect.glsl).
-    assert load_source("tubes.geom").text.count("Hit intersect(") == 1
+    # Every file once, even when included twice (obb.glsl includes cubic.glsl, which includes
+    # intersect.glsl; the two overloads of `intersect` are the quadratic and the cubic kernel).
+    text = load_source("tubes.geom").text
+    assert text.count("Hit intersect(vec3 origin, vec3 direction, vec3 control[3]") == 1
+    assert text.count("Hit intersect(vec3 origin, vec3 direction, vec3 control[4]") == 1
     assert load_source("trace.comp", defines={"METHOD": 1}).text.count("#define METHOD 1") == 1
 
 

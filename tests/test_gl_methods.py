@@ -275,3 +275,41 @@ def test_cli_trace_glsl_methods(gl, tmp_path, capsys):
         gl.intersect_pairs(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 3, 3)), np.ones((1, 3)), method="sphere_tracing")
     with pytest.raises(ValueError, match=r"\(P,4,3\)"):
         gl.intersect_pairs(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 3, 3)), np.ones((1, 3)), method="cubic")
+
+
+@pytest.mark.parametrize("case", ["scene-close", pytest.param("helix-far", marks=pytest.mark.slow)])
+def test_cubic_image_glsl_matches_jax(gl, case):
+    """The renderer with `cubic` (one box per segment, `obb_cubic`) against `render_raster`
+    with `cubic`: same kernel on the same fragments in float32, so per pixel the pair bounds
+    hold: depth within w * speed (the scene's largest cubic sphere speed). Mismatched pixels
+    (hit on one side only, or depth beyond that bound: grazing) below 0.2%; SSIM >= 0.99.
+    Also: every pixel the brute-force `trace(method="cubic")` hits is covered by a box."""
+    from skimage.metrics import structural_similarity
+
+    from tubejax import datasets, orbit_camera, trace
+    from tubejax.methods.cubic import segment_pieces
+    from tubejax.render import render_raster
+
+    if case == "scene-close":
+        tubes, view = datasets.default_scene(), dict(view="close", angle=120.0, elevation=-10.0)
+    else:
+        tubes, view = datasets.helix(n_segments=24, radius=0.15, radius_variation=0.6), dict(view="far", angle=60.0)
+    cam = orbit_camera(tubes, width=96, height=72, **view)
+    it = STEPS["cubic"]
+    g = gl.render_gl(tubes, cam, iterations=it, method="cubic")
+    j = render_raster(tubes, cam, iterations=it, method="cubic")
+    pcs = segment_pieces(tubes)
+    bound = 2.0**-it * speed(np.asarray(pcs.control, np.float64), np.asarray(pcs.control_radius, np.float64)).max()
+    both = g.hit & j.hit
+    dd = np.abs(np.where(both, g.depth, 0.0) - np.where(both, j.depth, 0.0))
+    mismatch = (g.hit != j.hit) | (dd > bound)
+    ssim = structural_similarity(g.color, j.color, channel_axis=2, data_range=1.0)
+    print(f"\ncubic {case}: {g.hit.mean():.1%} hit, mismatched {mismatch.sum()} px, max depth diff {dd[both & ~mismatch].max():.2e} (bound {bound:.2e}), SSIM {ssim:.5f}")
+    assert g.hit.mean() > 0.02
+    assert mismatch.mean() < 0.002
+    assert ssim >= 0.99
+    assert np.mean(g.segment[both] == j.segment[both]) > 0.98
+    assert np.all((g.t[g.hit] >= 0) & (g.t[g.hit] <= 1))
+    o, d = cam.rays(np.float32)
+    ref = trace(o, d, tubes, near=cam.near, iterations=it, method="cubic")
+    assert np.array_equal(np.asarray(ref.hit).reshape(j.hit.shape), j.hit), "render_raster's boxes must cover every hit of the brute-force trace"

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._constants import OBB_DEGENERATE, OBB_LENGTH_FLOOR
-from ._intersect import bezier_to_monomial, ray_frame
+from ._intersect import bezier_to_monomial, poly_derivative, poly_eval, quadratic_roots, ray_frame
 
 
 class OBB(eqx.Module):
@@ -38,15 +38,18 @@ def _unit_or(v, fallback):
     return jnp.where(n > 0, v / jnp.where(n > 0, n, 1.0), fallback)
 
 
-def obb_axes(control: Float[Array, "3 3"], control_radius: Float[Array, "3"]) -> Float[Array, "3 3"]:
+def obb_axes(control: Float[Array, "K 3"], control_radius: Float[Array, "K"]) -> Float[Array, "3 3"]:
     """Box frame: x along the chord, y the start tangent made orthogonal to x, z = x cross y.
+
+    Any Bezier degree (K = 3 or 4 control points): the chord is last - first control point,
+    the start tangent the direction of control[1] - control[0].
 
     Degenerate cases: a chord shorter than OBB_DEGENERATE (relative to the segment's size)
     uses the start tangent b1 - b0 as x; if that is short too, the world axes. A tangent
     collinear with x takes any unit vector orthogonal to x.
     """
     dtype = control.dtype
-    b0, b1, b2 = control[0], control[1], control[2]
+    b0, b1, b2 = control[0], control[1], control[-1]
     size = jnp.maximum(jnp.max(jnp.abs(control - b0)), jnp.max(jnp.abs(control_radius)))
     eps = OBB_DEGENERATE * jnp.maximum(size, OBB_LENGTH_FLOOR)
     chord, tan = b2 - b0, b1 - b0
@@ -80,6 +83,28 @@ def obb(control: Float[Array, "3 3"], control_radius: Float[Array, "3"]) -> OBB:
         tv = jnp.where(c2 != 0, -u[1] / (2.0 * safe), 0.0)
         tv = jnp.clip(tv, 0.0, 1.0)
         vals = jnp.stack([u[0], u[0] + u[1] + u[2], u[0] + u[1] * tv + u[2] * tv * tv])
+        lows.append(vals.min(axis=0))
+        highs.append(vals.max(axis=0))
+    return OBB(axes=axes, lower=jnp.minimum(*lows), upper=jnp.maximum(*highs))
+
+
+def obb_cubic(control: Float[Array, "4 3"], control_radius: Float[Array, "4"]) -> OBB:
+    """Tight oriented box of one cubic Bezier tube segment (the `cubic` method's piece).
+
+    Axes as `obb_axes` (chord, start tangent); extents the exact extrema of q_axis(t) -/+ r(t)
+    over [0, 1], from t = 0, 1 and the roots of the (quadratic) derivative in closed form.
+    """
+    from .methods._poly import bezier_to_monomial as monomial  # degree 2 or 3
+
+    axes = obb_axes(control, control_radius)
+    q = control @ axes.T  # (4 points, 3 axes)
+    lows, highs = [], []
+    for s in (-1.0, 1.0):
+        u = monomial(q + s * control_radius[:, None])  # (4 coeffs, 3 axes)
+        du = poly_derivative(u)
+        t1, t2 = quadratic_roots(du[2], du[1], du[0])  # a missing root is 1.0
+        ts = jnp.stack([jnp.zeros_like(t1), jnp.ones_like(t1), t1, t2])
+        vals = poly_eval(u, ts)
         lows.append(vals.min(axis=0))
         highs.append(vals.max(axis=0))
     return OBB(axes=axes, lower=jnp.minimum(*lows), upper=jnp.maximum(*highs))

@@ -8,6 +8,8 @@
 
 from __future__ import annotations
 
+import functools
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,10 +48,10 @@ def shade(albedo, normal, view_dir):
     return np.clip(albedo * (AMBIENT + DIFFUSE * diff) + SPECULAR * spec, 0, 1)
 
 
-def render_trace(tubes: Tubes, camera: Camera, *, iterations=ITERATIONS, split_constant=SPLIT_CONSTANT, progress=False) -> Image:
+def render_trace(tubes: Tubes, camera: Camera, *, iterations=ITERATIONS, split_constant=SPLIT_CONSTANT, method="bisection", progress=False) -> Image:
     """Render by tracing every pixel's ray against every segment (brute force, exact order)."""
     o, d = camera.rays(np.dtype(tubes.position.dtype))
-    res = trace(o, d, tubes, iterations=iterations, split_constant=split_constant, near=camera.near, progress=progress)
+    res = trace(o, d, tubes, iterations=iterations, split_constant=split_constant, near=camera.near, method=method, progress=progress)
     h, w = camera.height, camera.width
     albedo = np.asarray(res.color) if tubes.color is not None else np.full((len(d), 3), DEFAULT_ALBEDO)
     col = np.where(res.hit[:, None], shade(albedo, np.asarray(res.normal, np.float64), d.astype(np.float64)), BACKGROUND)
@@ -151,7 +153,7 @@ def _rebatch(chunks, size):
         yield np.concatenate(buf_p), np.concatenate(buf_s)
 
 
-def _depth_test_chunk(best, o, d, control, radius, color, pix, sub, iterations, near, far):
+def _depth_test_chunk(intersect, best, o, d, control, radius, color, pix, sub, iterations, near, far):
     """Intersect one chunk of fragments and merge it into the per-pixel best (the depth test).
 
     `best` = (distance, sub-segment, t, normal, colour) per pixel, plus a dummy pixel at the
@@ -160,8 +162,6 @@ def _depth_test_chunk(best, o, d, control, radius, color, pix, sub, iterations, 
     """
     import jax
     import jax.numpy as jnp
-
-    from ._intersect import intersect
 
     npix = best[0].shape[0]
     h = jax.vmap(lambda *a: intersect(*a, iterations=iterations, near=near))(o, d, control, radius, color)
@@ -175,21 +175,25 @@ def _depth_test_chunk(best, o, d, control, radius, color, pix, sub, iterations, 
     return tuple(jnp.where(better.reshape((-1,) + (1,) * (n.ndim - 1)), n, b) for n, b in zip(new, best))
 
 
-def _split_and_box(tubes, c):
-    """Sub-segments and their boxes, jitted once per tube-set shape."""
-    global _SPLIT_AND_BOX
-    if _SPLIT_AND_BOX is None:
+def _split_and_box(tubes, c, whole=False):
+    """Sub-segments (or, `whole`, cubic segments) and their boxes, jitted once per shape."""
+    if whole not in _SPLIT_AND_BOX:
         import jax
 
-        from ._obb import obb
+        from ._obb import obb, obb_cubic
         from ._split import split
+        from .methods.cubic import segment_pieces
 
-        _SPLIT_AND_BOX = jax.jit(lambda tubes, c: (lambda s: (s, jax.vmap(obb)(s.control, s.control_radius)))(split(tubes, c)))
-    return _SPLIT_AND_BOX(tubes, c)
+        if whole:
+            fn = lambda tubes, c: (lambda s: (s, jax.vmap(obb_cubic)(s.control, s.control_radius)))(segment_pieces(tubes))  # noqa: E731
+        else:
+            fn = lambda tubes, c: (lambda s: (s, jax.vmap(obb)(s.control, s.control_radius)))(split(tubes, c))  # noqa: E731
+        _SPLIT_AND_BOX[whole] = jax.jit(fn)
+    return _SPLIT_AND_BOX[whole](tubes, c)
 
 
-_SPLIT_AND_BOX = None
-_DEPTH_TEST = None
+_SPLIT_AND_BOX = {}
+_DEPTH_TEST = {}
 
 
 def render_raster(
@@ -198,6 +202,7 @@ def render_raster(
     *,
     iterations=ITERATIONS,
     split_constant=SPLIT_CONSTANT,
+    method="bisection",
     chunk: int = 1 << 13,
     progress=False,
     stats: dict | None = None,
@@ -209,20 +214,26 @@ def render_raster(
     of `chunk` fragments (vmapped, one compiled shape) -> depth test by a segment-wise minimum
     over pixels. Work grows with the covered pixels (overdraw included), not with pixels x
     segments as in `render_trace`. Same `Image` buffers as `render_trace` and
-    `tubejax.gl.render_gl`. `stats`, if given, receives the fragment count.
+    `tubejax.gl.render_gl`. `stats`, if given, receives the fragment count. `method` names
+    the kernel (`tubejax.methods.METHODS`); `cubic` boxes and intersects whole segments
+    (`tubejax._obb.obb_cubic`), the others the split's sub-segments.
     """
     import jax
     import jax.numpy as jnp
 
     from ._model import validate
 
+    from .methods import get_method
+
     validate(tubes)
+    kernel = get_method(method)
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     dtype = np.dtype(tubes.position.dtype)
     w, h = camera.width, camera.height
     o, d = camera.rays(dtype)
-    subs, boxes = _split_and_box(tubes, jnp.asarray(split_constant, dtype))
+    whole = kernel.control_points == 4
+    subs, boxes = _split_and_box(tubes, jnp.asarray(split_constant, dtype), whole)
     lower, upper, axes = (np.asarray(a, np.float64) for a in (boxes.lower, boxes.upper, boxes.axes))
     bounds = fragment_bounds(camera, lower, upper, axes)
     ctrl, rad, col = (np.asarray(a) for a in (subs.control, subs.control_radius, subs.control_color))
@@ -235,10 +246,9 @@ def render_raster(
         jnp.zeros((npix + 1, 3), dtype),
         jnp.zeros((npix + 1, 3), dtype),
     )
-    global _DEPTH_TEST
-    if _DEPTH_TEST is None:
-        _DEPTH_TEST = jax.jit(_depth_test_chunk)
-    step = _DEPTH_TEST
+    if kernel.name not in _DEPTH_TEST:
+        _DEPTH_TEST[kernel.name] = jax.jit(functools.partial(_depth_test_chunk, kernel.intersect))
+    step = _DEPTH_TEST[kernel.name]
     frags = _fragments(bounds, w, o.astype(np.float64), d.astype(np.float64), lower, upper, axes, camera.near, camera.far, 4 * chunk)
     stream = _rebatch(frags, chunk)
     if progress:
@@ -258,8 +268,12 @@ def render_raster(
         stats["fragments"] = count
     dist, sub, tloc, normal, color = (np.asarray(a)[:-1] for a in best)
     hit = dist < FAR
-    seg = np.where(hit, sub // 2, -1).astype(np.int32)
-    t = np.where(hit, 0.5 * (sub % 2 + tloc), 0.0).astype(dtype)
+    if whole:
+        seg = np.where(hit, sub, -1).astype(np.int32)
+        t = np.where(hit, tloc, 0.0).astype(dtype)
+    else:
+        seg = np.where(hit, sub // 2, -1).astype(np.int32)
+        t = np.where(hit, 0.5 * (sub % 2 + tloc), 0.0).astype(dtype)
     albedo = color if tubes.color is not None else np.full((npix, 3), DEFAULT_ALBEDO)
     shaded = np.where(hit[:, None], shade(albedo, normal.astype(np.float64), d.astype(np.float64)), BACKGROUND)
     return Image(

@@ -25,7 +25,8 @@ def register(sub) -> None:
     p.add_argument("--elevation", type=float, default=20.0, help="orbit elevation in degrees")
     p.add_argument("--fov", type=float, default=45.0, help="vertical field of view in degrees")
     p.add_argument("--backend", choices=BACKENDS, default="glsl", help="renderer (default: %(default)s)")
-    p.add_argument("--iterations", type=int, default=None, help="bisection iterations (default: 10)")
+    p.add_argument("--iterations", type=int, default=None, help="root-finder iterations (default: 10)")
+    p.add_argument("--method", default="bisection", help="intersection method (tubejax.methods; GLSL backend: bisection, newton, itp, cubic)")
     p.set_defaults(func=run)
 
 
@@ -36,7 +37,12 @@ def run(args: argparse.Namespace) -> int:
     from .._constants import ITERATIONS
     from ..camera import orbit_camera
     from ..io import save_npz
+    from ..methods import get_method, glsl_method_defines
     from ..render import render_raster, render_trace, save_png
+
+    get_method(args.method)  # ValueError naming the choices
+    if args.backend == "glsl":
+        glsl_method_defines(args.method)  # ValueError naming the GLSL methods
 
     w, h = args.size
     if w < 1 or h < 1:
@@ -52,15 +58,15 @@ def run(args: argparse.Namespace) -> int:
     if args.backend == "glsl":
         from ..gl import render_gl
 
-        img = render_gl(tubes, cam, iterations=iterations)
+        img = render_gl(tubes, cam, iterations=iterations, method=args.method)
     elif args.backend == "jax":
-        img = render_raster(tubes, cam, iterations=iterations, progress=w * h > 1e6)
+        img = render_raster(tubes, cam, iterations=iterations, method=args.method, progress=w * h > 1e6)
     else:
-        img = render_trace(tubes, cam, iterations=iterations, progress=w * h * tubes.num_segments > 5e7)
+        img = render_trace(tubes, cam, iterations=iterations, method=args.method, progress=w * h * tubes.num_segments > 5e7)
     dt = time.perf_counter() - t0
     path = save_png(args.out, img.color)
     if args.buffers:
         save_npz(args.buffers, {"color": img.color, "depth": img.depth, "t": img.t, "segment": img.segment})
     name = "embedded default scene" if args.tubes is None else args.tubes
-    print(f"wrote {path.resolve()} ({name}: {w}x{h}, {tubes.num_segments} segments, {np.mean(img.hit):.1%} pixels hit, {dt:.2f} s, backend {args.backend})")
+    print(f"wrote {path.resolve()} ({name}: {w}x{h}, {tubes.num_segments} segments, {np.mean(img.hit):.1%} pixels hit, {dt:.2f} s, backend {args.backend}, method {args.method})")
     return 0

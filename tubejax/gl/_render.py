@@ -1,8 +1,8 @@
 """Offscreen GLSL renderer (the paper's pipeline) and its frame timer.
 
 One indexed line-list draw call for the whole set: pass-through vertex shader, geometry
-shader that splits each segment and emits a box per quadratic, fragment shader that casts
-the ray (glsl/tubes.{vert,geom,frag}). Buffers are read back into a `tubejax.render.Image`.
+shader that splits each segment and emits a box per quadratic (or, for the `cubic` method,
+one box per cubic segment), fragment shader that casts the ray (glsl/tubes.{vert,geom,frag}). Buffers are read back into a `tubejax.render.Image`.
 """
 
 from __future__ import annotations
@@ -55,11 +55,15 @@ class TubeRenderer:
     offscreen float framebuffer read back as an `Image`; `time_frames` times frames.
     """
 
-    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT):
+    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = "bisection"):
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
         import moderngl
 
+        from ..methods import get_method, glsl_method_defines
+
+        defines = glsl_method_defines(method)  # ValueError before any GL work
+        self.method = get_method(method).name
         self.ctx = ctx or default_context()
         self.tubes = tubes
         self.split_constant = float(split_constant)
@@ -70,9 +74,9 @@ class TubeRenderer:
         self.ibo = ctx.buffer(pack_segments(tubes).tobytes())
         stages = dict(vertex_shader="tubes.vert", geometry_shader="tubes.geom")
         self.programs = {
-            "shade": program(ctx, "tubes", fragment_shader="tubes.frag", **stages),
-            "empty": program(ctx, "tubes-empty", fragment_shader="empty.frag", **stages),
-            "box": program(ctx, "tubes-box", fragment_shader="box.frag", **stages),
+            "shade": program(ctx, "tubes", defines, fragment_shader="tubes.frag", **stages),
+            "empty": program(ctx, "tubes-empty", defines, fragment_shader="empty.frag", **stages),
+            "box": program(ctx, "tubes-box", defines, fragment_shader="box.frag", **stages),
         }
         layout = [(self.vbo, "4f 4f 4f 4f", "in_position_radius", "in_tangent_radius", "in_color", "in_color_tangent")]
         # skip_errors: the empty and box programs do not use every attribute.
@@ -166,9 +170,14 @@ class TubeRenderer:
             self._fbo = None
 
 
-def render_gl(tubes: Tubes, camera: Camera, *, iterations: int = ITERATIONS, split_constant: float = SPLIT_CONSTANT, ctx=None) -> Image:
-    """Render `tubes` seen by `camera` with the GLSL pipeline (headless EGL) into an `Image`."""
-    r = TubeRenderer(tubes, ctx=ctx, split_constant=split_constant)
+def render_gl(
+    tubes: Tubes, camera: Camera, *, iterations: int = ITERATIONS, split_constant: float = SPLIT_CONSTANT, method: str = "bisection", ctx=None
+) -> Image:
+    """Render `tubes` seen by `camera` with the GLSL pipeline (headless EGL) into an `Image`.
+
+    `method`: one of `tubejax.methods.GLSL_METHODS`; `cubic` draws one box per segment and
+    intersects the whole cubic segment, the others two per segment (the split)."""
+    r = TubeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method)
     try:
         return r.render(camera, iterations=iterations)
     finally:
