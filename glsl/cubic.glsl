@@ -236,6 +236,22 @@ void interval_minimum(float h[4], float g[7], float a, float b, bool a_open, boo
     }
 }
 
+// The ray parameter of the hit at curve parameter tt from g in factored form (_poly.py's
+// `refine_distance`): r(t)^2 - y(t)^2 - z(t)^2 does not cancel like g's degree-6 coefficients,
+// and x = h -/+ sqrt(g) is stationary in t at the hit; the sign of the entry or exit found.
+float refine_distance(vec3 q[4], vec4 r, float x, float tt) {
+    vec3 qm[4];
+    bezier_to_monomial(q, qm);
+    vec4 rm = bezier_to_monomial(r);
+    vec3 p = poly_eval(qm, tt);
+    float rr = poly_eval(float[4](rm[0], rm[1], rm[2], rm[3]), tt);
+    float gv = rr * rr - p.y * p.y - p.z * p.z;
+    float s = sqrt(max(gv, 0.0));
+    float entry = p.x - s, exit_ = p.x + s;
+    float refined = abs(entry - x) <= abs(exit_ - x) ? entry : exit_;
+    return gv > 0.0 ? refined : x;  // t rounded out of the tube: keep the search's value
+}
+
 // Nearest intersection beyond `near` of one ray with one cubic Bezier tube segment
 // (tubejax.methods.cubic.intersect); `t` is the segment's own parameter.
 Hit intersect(vec3 origin, vec3 direction, vec3 control[4], vec4 control_radius, vec3 control_color[4],
@@ -286,6 +302,7 @@ Hit intersect(vec3 origin, vec3 direction, vec3 control[4], vec4 control_radius,
     float xx = take_back ? back : x[k];
     float tt = take_back ? t_back : t_front[k];
     bool hit = xx < FAR;
+    if (hit) xx = refine_distance(q, r, xx, tt);
 
     // `finish` of _poly.py: normal in ray space, rotated back to world; colour on the cubic.
     vec3 qm[4];

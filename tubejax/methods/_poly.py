@@ -170,6 +170,25 @@ def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, root: Ro
     return pick(cand_f, k), pick(cand_t, k)
 
 
+def refine_distance(q, r, x, tt):
+    """The ray parameter of the hit at curve parameter `tt`, from g evaluated in factored form.
+
+    g's expanded coefficients (degree 6 for cubic pieces) cancel: in float32 its value is off
+    by ~ eps sum|g_k|, which for a thin tube (r small against the piece) is a large part of
+    r^2. At the hit, x = h(t) -/+ sqrt(g(t)) is stationary in t, so recomputing it from
+    r(t)^2 - y(t)^2 - z(t)^2 (each coordinate evaluated on its own) at the found t keeps the
+    distance accurate even where t is not; the sign is the one of the entry or exit found.
+    """
+    qm, rm = bezier_to_monomial(q), bezier_to_monomial(r)
+    p = poly_eval(qm, tt)
+    rr = poly_eval(rm, tt)
+    gv = rr * rr - p[1] * p[1] - p[2] * p[2]
+    s = jnp.sqrt(jnp.maximum(gv, 0.0))
+    entry, exit_ = p[0] - s, p[0] + s
+    refined = jnp.where(jnp.abs(entry - x) <= jnp.abs(exit_ - x), entry, exit_)
+    return jnp.where(gv > 0, refined, x)  # t rounded out of the tube: keep the search's value
+
+
 def finish(q, frame, offset, scale, x, tt, hit, control_color, dtype) -> Hit:
     """Hit record from the normalised ray parameter `x` and curve parameter `tt`."""
     qm = bezier_to_monomial(q)
@@ -227,4 +246,7 @@ def polynomial_intersect(
     a, b, a_open, b_open, ok = real_intervals(g, roots, valid)
     near_n = (jnp.asarray(near, dtype) - offset) / scale
     x, tt = nearest(h, g, a, b, a_open, b_open, ok, near_n, iterations, root)
-    return finish(q, frame, offset, scale, x, tt, x < FAR, control_color, dtype)
+    hit = x < FAR
+    if q.shape[0] == 4:
+        x = jnp.where(hit, refine_distance(q, r, x, tt), x)
+    return finish(q, frame, offset, scale, x, tt, hit, control_color, dtype)
