@@ -196,8 +196,8 @@ def test_trace_gl_matches_trace(gl):
     tubes = default_scene()
     cam = orbit_camera(tubes, angle=75, view="far", width=40, height=40)
     o, d = cam.rays(np.float32)
-    g = gl.trace_gl(o, d, tubes, near=cam.near)
-    j = trace(o, d, tubes, near=cam.near)
+    g = gl.trace_gl(o, d, tubes, near=cam.near, method="bisection")  # the split's bounds below
+    j = trace(o, d, tubes, near=cam.near, method="bisection")
     assert g.hit.mean() > 0.2
     assert np.mean(g.hit != j.hit) <= 0.002
     both = g.hit & j.hit
@@ -218,7 +218,7 @@ def test_trace_gl_matches_trace(gl):
     from tubejax.render import render_raster
 
     stats = {}
-    img = render_raster(tubes, cam, stats=stats)
+    img = render_raster(tubes, cam, stats=stats, method="bisection")
     np.testing.assert_array_equal(img.hit.ravel(), j.hit)
     np.testing.assert_allclose(img.depth.ravel()[j.hit], j.distance[j.hit], rtol=2e-6)
     assert stats["fragments"] < 0.2 * len(o) * 2 * tubes.num_segments  # far fewer than all pairs

@@ -69,8 +69,8 @@ def test_glsl_image_matches_jax_reference(gl, case):
     make, view = CASES[case]
     tubes = make()
     cam = orbit_camera(tubes, width=128, height=96, **view)
-    g = gl.render_gl(tubes, cam)
-    j = render_raster(tubes, cam)
+    g = gl.render_gl(tubes, cam, method="bisection")  # the split's bounds (cubic: test_gl_methods.py)
+    j = render_raster(tubes, cam, method="bisection")
     mismatch, ddepth, bound, ssim = compare(g, j, tubes)
     ok = g.hit & j.hit & ~mismatch
     dcol = np.abs(g.color - j.color).max(-1)
@@ -154,7 +154,7 @@ def test_trace_command_glsl_equals_jax(gl, tmp_path):
     np.savez(tmp_path / "rays.npz", origin=o, direction=d)
     outs = {}
     for backend in ("jax", "glsl"):
-        assert main(["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--out", str(tmp_path / f"{backend}.npz"), "--backend", backend]) == 0
+        assert main(["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--out", str(tmp_path / f"{backend}.npz"), "--backend", backend, "--method", "bisection"]) == 0
         with np.load(tmp_path / f"{backend}.npz") as z:
             outs[backend] = {k: z[k] for k in z.files}
     a, b = outs["glsl"], outs["jax"]
@@ -181,8 +181,8 @@ def test_eye_inside_a_box(gl):
     assert np.min(np.linalg.norm(curve - eye, axis=1)) > rad.max()
     assert bool(box.contains(np.asarray(eye, np.float32)))
     cam = Camera(eye=tuple(eye), target=tuple(eye + axes[0]), width=96, height=96, near=1e-3, far=50.0)
-    g = gl.render_gl(tubes, cam)
-    j = render_raster(tubes, cam)
+    g = gl.render_gl(tubes, cam, method="bisection")  # the split's bounds (cubic: test_gl_methods.py)
+    j = render_raster(tubes, cam, method="bisection")
     mismatch, ddepth, bound, ssim = compare(g, j, tubes)
     assert (g.segment == k // 2).any()  # the segment around the eye is drawn
     assert mismatch.mean() < 0.001 and ssim >= 0.99

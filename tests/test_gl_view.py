@@ -66,7 +66,7 @@ def test_viewer_draws_reads_back_and_takes_keys(display, scene, tmp_path):
     plain, boxed = tmp_path / "plain.png", tmp_path / "boxed.png"
     res = view(display, str(scene), "--size", "160", "120", "--frames", "4", "--snapshot", str(plain), "--keys", ">i")
     assert res.returncode == 0, res.stderr
-    assert "10 iterations, boxes off" in res.stdout
+    assert "8 iterations, boxes off" in res.stdout  # the default method's (cubic: CUBIC_ITERATIONS)
     img = np.asarray(Image.open(plain)).astype(np.float64) / 255
     assert img.shape == (120, 160, 3)
     # The same view offscreen (EGL): the window shows the same picture, to 8-bit rounding.
@@ -80,7 +80,7 @@ def test_viewer_draws_reads_back_and_takes_keys(display, scene, tmp_path):
     # Keys: boxes on, two iterations fewer; the wireframe shows.
     res = view(display, str(scene), "--size", "160", "120", "--frames", "2", "--snapshot", str(boxed), "--keys", ">ib--")
     assert res.returncode == 0, res.stderr
-    assert "8 iterations, boxes on" in res.stdout
+    assert "6 iterations, boxes on" in res.stdout
     b = np.asarray(Image.open(boxed)).astype(np.float64) / 255
     assert np.mean(np.abs(img - b).max(-1) > 0.08) > 0.02
 

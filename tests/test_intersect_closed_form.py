@@ -81,7 +81,7 @@ def test_capsule(c):
     rng = np.random.default_rng(1)
     a, b, r = np.array([-1.0, 0.2, 0.1]), np.array([1.2, -0.3, 0.4]), 0.35
     o, d = make_rays(rng, 400, 0.5 * (a + b), 1.0)
-    res = trace(o.astype(np.float32), d.astype(np.float32), straight(a, b, r, r), split_constant=c)
+    res = trace(o.astype(np.float32), d.astype(np.float32), straight(a, b, r, r), split_constant=c, method="bisection")
     ref = np.array([capsule_entry(o[i], d[i], a, b, r) for i in range(len(o))])
     hit = np.isfinite(ref)
     assert hit.sum() > 100 and (~hit).sum() > 50
@@ -106,7 +106,7 @@ def test_sphere_zero_length_segment(c):
     p, r = np.array([0.3, -0.2, 0.5]), 0.8
     tubes = Tubes.from_arrays([p, p], [r, r], np.zeros((2, 3)), dtype=np.float32)
     o, d = make_rays(rng, 300, p, 0.9)
-    res = trace(o.astype(np.float32), d.astype(np.float32), tubes, split_constant=c)
+    res = trace(o.astype(np.float32), d.astype(np.float32), tubes, split_constant=c, method="bisection")
     w = p - o
     proj = np.sum(w * d, 1)
     disc = r * r - (np.sum(w * w, 1) - proj**2)
@@ -124,7 +124,7 @@ def test_round_cone(c):
     rng = np.random.default_rng(3)
     a, b, ra, rb = np.array([0.0, 0, 0]), np.array([2.0, 0.5, -0.3]), 0.2, 0.6
     o, d = make_rays(rng, 400, 0.5 * (a + b), 1.0)
-    res = trace(o.astype(np.float32), d.astype(np.float32), straight(a, b, ra, rb), split_constant=c)
+    res = trace(o.astype(np.float32), d.astype(np.float32), straight(a, b, ra, rb), split_constant=c, method="bisection")
     ref = np.array([round_cone_entry(o[i], d[i], a, b, ra, rb) for i in range(len(o))])
     hit = np.isfinite(ref)
     graze = np.array([abs(_line_clearance(o[i], d[i], a, b, ra, rb)) < 1e-4 for i in range(len(o))])

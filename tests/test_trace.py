@@ -26,14 +26,14 @@ def scene():
     tubes = datasets.default_scene()
     cam = orbit_camera(tubes, width=40, height=40)
     o, d = cam.rays()
-    return tubes, o, d, trace(o, d, tubes)
+    return tubes, o, d, trace(o, d, tubes, method="bisection")  # all_pairs is the split's
 
 
 @pytest.mark.parametrize("chunks", [None, dict(ray_chunk=300, seg_chunk=64, capacity=256)])
 def test_matches_all_pairs_minimum(scene, chunks):
     tubes, o, d, res = scene
     if chunks is not None:  # small chunks: several candidate batches per chunk
-        res = trace(o, d, tubes, **chunks)
+        res = trace(o, d, tubes, method="bisection", **chunks)
     best, seg, t = all_pairs(o, d, tubes)
     assert 0.15 < res.hit.mean() < 0.8
     assert np.array_equal(res.hit, np.isfinite(best))
@@ -89,7 +89,7 @@ def test_cli_trace_round_trip(tmp_path, scene):
     tubes, o, d, full = scene
     save(tmp_path / "T.npz", tubes)
     np.savez(tmp_path / "R.npz", origin=o[:200], direction=d[:200])
-    p = run_cli("trace", "--tubes", str(tmp_path / "T.npz"), "--rays", str(tmp_path / "R.npz"), "--out", str(tmp_path / "H.npz"))
+    p = run_cli("trace", "--tubes", str(tmp_path / "T.npz"), "--rays", str(tmp_path / "R.npz"), "--out", str(tmp_path / "H.npz"), "--method", "bisection")
     assert p.returncode == 0, p.stderr
     with np.load(tmp_path / "H.npz") as h:
         assert set(h.files) == {"hit", "distance", "segment", "t", "normal"}

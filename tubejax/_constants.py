@@ -20,6 +20,17 @@ ITERATIONS: int = 10
 #: one method with `#define METHOD METHOD_<NAME>`.
 METHOD_NAMES: tuple = ("bisection", "newton", "itp", "quartic", "cubic", "sphere_tracing")
 
+#: The method `tubejax.trace`, both renderers and the CLI use unless told otherwise: the exact
+#: cubic tube (no split). On the speed/accuracy chart (experiments/speed_accuracy.py, this
+#: CPU, float32) it is on the Pareto front: at CUBIC_ITERATIONS = 8 halvings p99 distance error
+#: 4e-5 r, no misses or false hits in 2,000 rays, 1.5e5 segment tests/s, against >= 0.15 r for
+#: every split method (the split's own error) and 1.0e5 tests/s for bisection at 8.
+#: `bisection` (the paper's scheme) stays selectable everywhere.
+DEFAULT_METHOD: str = "cubic"
+
+#: Halvings per root search of the `cubic` method when none are given (see DEFAULT_METHOD).
+CUBIC_ITERATIONS: int = 8
+
 #: ITP hyper-parameters (`tubejax.methods.itp`, glsl/intersect.glsl): k1 = ITP_K1 / (initial
 #: width), k2 = ITP_K2, and the slack ITP_N0 over bisection.
 ITP_K1: float = 0.2

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._constants import FAR, ITERATIONS, SPLIT_CONSTANT
+from ._constants import DEFAULT_METHOD, FAR, SPLIT_CONSTANT
 from ._intersect import intersect
 from ._model import Tubes, validate
 from ._split import SubSegments, split
@@ -199,10 +199,10 @@ def trace(
     directions,
     tubes: Tubes,
     *,
-    iterations: int = ITERATIONS,
+    iterations: int | None = None,
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
-    method="bisection",
+    method=DEFAULT_METHOD,
     ray_chunk: int = 1024,
     seg_chunk: int = 256,
     capacity: int = 8192,
@@ -217,12 +217,15 @@ def trace(
     of the sub-segments holding its start (followed exit by exit). Inputs are validated on the host
     (`ValueError` naming the bad ray, node or segment). Returns numpy-backed arrays.
     `method` names the kernel (`tubejax.methods.METHODS`, or a `Method`); `cubic` runs on
-    whole segments, the others on the two quadratic sub-segments of each.
+    whole segments, the others on the two quadratic sub-segments of each. `iterations`
+    defaults to the method's (`Method.default_iterations`: CUBIC_ITERATIONS for `cubic`,
+    ITERATIONS for the others).
     """
     from .methods import get_method
     from .methods.cubic import segment_pieces
 
     kernel = get_method(method)
+    iterations = kernel.default_iterations if iterations is None else iterations
     validate(tubes)
     dtype = np.dtype(tubes.position.dtype)
     o, d = check_rays(origins, directions, dtype)

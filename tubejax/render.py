@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._constants import AMBIENT, BACKGROUND, DEFAULT_ALBEDO, DIFFUSE, FAR, ITERATIONS, SHININESS, SPECULAR, SPLIT_CONSTANT
+from ._constants import AMBIENT, BACKGROUND, DEFAULT_ALBEDO, DEFAULT_METHOD, DIFFUSE, FAR, SHININESS, SPECULAR, SPLIT_CONSTANT
 from ._model import Tubes
 from ._trace import trace
 from .camera import Camera
@@ -48,7 +48,7 @@ def shade(albedo, normal, view_dir):
     return np.clip(albedo * (AMBIENT + DIFFUSE * diff) + SPECULAR * spec, 0, 1)
 
 
-def render_trace(tubes: Tubes, camera: Camera, *, iterations=ITERATIONS, split_constant=SPLIT_CONSTANT, method="bisection", progress=False) -> Image:
+def render_trace(tubes: Tubes, camera: Camera, *, iterations=None, split_constant=SPLIT_CONSTANT, method=DEFAULT_METHOD, progress=False) -> Image:
     """Render by tracing every pixel's ray against every segment (brute force, exact order)."""
     o, d = camera.rays(np.dtype(tubes.position.dtype))
     res = trace(o, d, tubes, iterations=iterations, split_constant=split_constant, near=camera.near, method=method, progress=progress)
@@ -200,9 +200,9 @@ def render_raster(
     tubes: Tubes,
     camera: Camera,
     *,
-    iterations=ITERATIONS,
+    iterations=None,
     split_constant=SPLIT_CONSTANT,
-    method="bisection",
+    method=DEFAULT_METHOD,
     chunk: int = 1 << 13,
     progress=False,
     stats: dict | None = None,
@@ -227,6 +227,7 @@ def render_raster(
 
     validate(tubes)
     kernel = get_method(method)
+    iterations = kernel.default_iterations if iterations is None else iterations
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     dtype = np.dtype(tubes.position.dtype)

@@ -25,8 +25,8 @@ def register(sub) -> None:
     p.add_argument("--elevation", type=float, default=20.0, help="orbit elevation in degrees")
     p.add_argument("--fov", type=float, default=45.0, help="vertical field of view in degrees")
     p.add_argument("--backend", choices=BACKENDS, default="glsl", help="renderer (default: %(default)s)")
-    p.add_argument("--iterations", type=int, default=None, help="root-finder iterations (default: 10)")
-    p.add_argument("--method", default="bisection", help="intersection method (tubejax.methods; GLSL backend: bisection, newton, itp, cubic)")
+    p.add_argument("--iterations", type=int, default=None, help="root-finder iterations (default: the method's, 8 for cubic, 10 for bisection)")
+    p.add_argument("--method", default=None, help="intersection method (tubejax.methods; default: cubic; GLSL backend: bisection, newton, itp, cubic)")
     p.set_defaults(func=run)
 
 
@@ -34,12 +34,14 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .. import datasets, load
-    from .._constants import ITERATIONS
+    from .._constants import DEFAULT_METHOD
     from ..camera import orbit_camera
     from ..io import save_npz
     from ..methods import get_method, glsl_method_defines
     from ..render import render_raster, render_trace, save_png
 
+    if args.method is None:
+        args.method = DEFAULT_METHOD
     get_method(args.method)  # ValueError naming the choices
     if args.backend == "glsl":
         glsl_method_defines(args.method)  # ValueError naming the GLSL methods
@@ -47,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     w, h = args.size
     if w < 1 or h < 1:
         raise ValueError(f"image size must be positive, got {w}x{h}")
-    iterations = ITERATIONS if args.iterations is None else args.iterations
+    iterations = get_method(args.method).default_iterations if args.iterations is None else args.iterations
     if iterations < 1:
         raise ValueError(f"--iterations must be >= 1, got {iterations}")
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)

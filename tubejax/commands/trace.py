@@ -13,9 +13,9 @@ def register(sub) -> None:
     p.add_argument("--tubes", required=True, help="tube file (.npz or another known format)")
     p.add_argument("--rays", required=True, help="rays .npz with origin (R,3) and direction (R,3)")
     p.add_argument("--out", required=True, help="output .npz with hit, distance, segment, t, normal")
-    p.add_argument("--iterations", type=int, default=None, help="bisection iterations (default: 10)")
+    p.add_argument("--iterations", type=int, default=None, help="root-finder iterations (default: the method's, 8 for cubic, 10 for bisection)")
     p.add_argument("--near", type=float, default=0.0, help="ignore hits closer than this")
-    p.add_argument("--method", default="bisection", help="intersection method: bisection (default), newton, itp, quartic, cubic, sphere_tracing (GLSL backend: bisection, newton, itp, cubic)")
+    p.add_argument("--method", default=None, help="intersection method: cubic (default), bisection (the paper's), newton, itp, quartic, sphere_tracing (GLSL backend: bisection, newton, itp, cubic)")
     p.add_argument("--backend", choices=("jax", "glsl"), default="jax", help="intersection backend: JAX or the GLSL compute harness (float32)")
     p.set_defaults(func=run)
 
@@ -36,15 +36,16 @@ def load_rays(path):
 
 def run(args: argparse.Namespace) -> int:
     from .. import load, trace
-    from .._constants import ITERATIONS
+    from .._constants import DEFAULT_METHOD
     from ..io import save_npz
 
     tubes = load(args.tubes)
     o, d = load_rays(args.rays)
     from ..methods import get_method
 
-    get_method(args.method)  # ValueError naming the choices
-    iterations = ITERATIONS if args.iterations is None else args.iterations
+    if args.method is None:
+        args.method = DEFAULT_METHOD
+    iterations = get_method(args.method).default_iterations if args.iterations is None else args.iterations
     if args.backend == "glsl":
         from ..gl import trace_gl
 

@@ -18,7 +18,8 @@ def register(sub) -> None:
     p = sub.add_parser("view", help="interactive viewer window (orbit, zoom, boxes, iterations)", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("tubes", nargs="?", help="tube file (.npz or another known format); default: embedded scene")
     p.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size")
-    p.add_argument("--iterations", type=int, default=None, help="initial bisection iterations (default: 10)")
+    p.add_argument("--iterations", type=int, default=None, help="initial root-finder iterations (default: the method's, 8 for cubic, 10 for bisection)")
+    p.add_argument("--method", default=None, help="intersection method (default: cubic; GLSL: bisection, newton, itp, cubic)")
     p.add_argument("--frames", type=int, default=None, help="close after this many frames (for tests and scripts)")
     p.add_argument("--snapshot", default=None, metavar="PNG", help="write the last frame to this PNG on exit")
     p.add_argument("--boxes", action="store_true", help="start with the box wireframe on")
@@ -104,13 +105,17 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .. import datasets, load
-    from .._constants import BACKGROUND, ITERATIONS
+    from .._constants import BACKGROUND, DEFAULT_METHOD
+    from ..methods import get_method, glsl_method_defines
     from ..render import save_png
+
+    method = DEFAULT_METHOD if args.method is None else args.method
+    glsl_method_defines(method)  # ValueError naming the GLSL methods
 
     w, h = args.size
     if w < 1 or h < 1:
         raise ValueError(f"window size must be positive, got {w}x{h}")
-    iterations = ITERATIONS if args.iterations is None else args.iterations
+    iterations = get_method(method).default_iterations if args.iterations is None else args.iterations
     if iterations < 1:
         raise ValueError(f"--iterations must be >= 1, got {iterations}")
     if args.snapshot and args.frames is None:
@@ -126,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         from ..gl import TubeRenderer
 
         ctx = moderngl.create_context(require=430)
-        renderer = TubeRenderer(tubes, ctx=ctx)
+        renderer = TubeRenderer(tubes, ctx=ctx, method=method)
         state = OrbitState(tubes)
         ui = {"boxes": bool(args.boxes), "iterations": iterations, "drag": None}
 

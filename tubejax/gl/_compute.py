@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._constants import FAR, ITERATIONS, SPLIT_CONSTANT
+from .._constants import DEFAULT_METHOD, FAR, ITERATIONS, SPLIT_CONSTANT
 from ..methods import get_method, glsl_method_defines
 from .._intersect import Hit
 from .._model import Tubes
@@ -118,10 +118,10 @@ def trace_gl(
     directions,
     tubes: Tubes,
     *,
-    iterations: int = ITERATIONS,
+    iterations: int | None = None,
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
-    method: str = "bisection",
+    method: str = DEFAULT_METHOD,
     ctx=None,
     ray_chunk: int = 1 << 16,
 ) -> TraceResult:
@@ -132,7 +132,8 @@ def trace_gl(
     the kernel (`tubejax.methods.GLSL_METHODS`); `cubic` intersects whole segments, the
     others the two quadratic sub-segments of the split (`split_constant`).
     """
-    _, defines = _method_defines(method)
+    m, defines = _method_defines(method)
+    iterations = m.default_iterations if iterations is None else iterations
     nodes = pack_nodes(tubes)
     segs = pack_segments(tubes)
     o, d = check_rays(origins, directions, np.float32)

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from .._constants import BACKGROUND, ITERATIONS, SPLIT_CONSTANT
+from .._constants import BACKGROUND, DEFAULT_METHOD, SPLIT_CONSTANT
 from .._model import Tubes
 from ..camera import Camera
 from ..render import Image
@@ -55,7 +55,7 @@ class TubeRenderer:
     offscreen float framebuffer read back as an `Image`; `time_frames` times frames.
     """
 
-    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = "bisection"):
+    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD):
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
         import moderngl
@@ -64,6 +64,8 @@ class TubeRenderer:
 
         defines = glsl_method_defines(method)  # ValueError before any GL work
         self.method = get_method(method).name
+        #: Root-finder iterations where a call gives none (the method's default).
+        self.iterations = get_method(method).default_iterations
         self.ctx = ctx or default_context()
         self.tubes = tubes
         self.split_constant = float(split_constant)
@@ -84,11 +86,11 @@ class TubeRenderer:
         self._mgl = moderngl
         self._fbo = None
 
-    def draw(self, camera: Camera, *, iterations: int = ITERATIONS, mode: str = "shade", boxes: bool = False, size=None, box_color=(0.1, 0.1, 0.1)):
+    def draw(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade", boxes: bool = False, size=None, box_color=(0.1, 0.1, 0.1)):
         """Issue the draw call into the framebuffer in use (viewport `size`, default the camera's)."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        iterations = _check_iterations(iterations)
+        iterations = _check_iterations(self.iterations if iterations is None else iterations)
         w, h = size or (camera.width, camera.height)
         ctx, mgl = self.ctx, self._mgl
         uni = camera_uniforms(camera, w, h)
@@ -129,7 +131,7 @@ class TubeRenderer:
         fbo.clear(*BACKGROUND, 0.0, depth=1.0)
         return fbo
 
-    def render(self, camera: Camera, *, iterations: int = ITERATIONS, mode: str = "shade") -> Image:
+    def render(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade") -> Image:
         """Render offscreen; colour, depth (ray distance, inf on misses), t, segment id (-1)."""
         fbo = self._begin(camera)
         self.draw(camera, iterations=iterations, mode=mode)
@@ -144,7 +146,7 @@ class TubeRenderer:
             segment=np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32),
         )
 
-    def time_frames(self, cameras, *, iterations: int = ITERATIONS, mode: str = "shade") -> np.ndarray:
+    def time_frames(self, cameras, *, iterations: int | None = None, mode: str = "shade") -> np.ndarray:
         """Seconds per frame (draw + glFinish) for each camera, offscreen; one warm-up frame first."""
         cameras = list(cameras)
         times = []
@@ -171,7 +173,7 @@ class TubeRenderer:
 
 
 def render_gl(
-    tubes: Tubes, camera: Camera, *, iterations: int = ITERATIONS, split_constant: float = SPLIT_CONSTANT, method: str = "bisection", ctx=None
+    tubes: Tubes, camera: Camera, *, iterations: int | None = None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, ctx=None
 ) -> Image:
     """Render `tubes` seen by `camera` with the GLSL pipeline (headless EGL) into an `Image`.
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-from .._constants import METHOD_NAMES
+from .._constants import CUBIC_ITERATIONS, DEFAULT_METHOD as DEFAULT_METHOD, ITERATIONS, METHOD_NAMES
 from . import bisection, cubic, itp, newton, quartic, sphere_tracing
 from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_iterations
 
@@ -30,17 +30,17 @@ from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_ite
 @dataclass(frozen=True)
 class Method:
     """A named intersection kernel. `control_points`: 3 = quadratic sub-segments (split with
-    the split constant), 4 = whole cubic segments. `iterations`: the counts charted."""
+    the split constant), 4 = whole cubic segments. `iterations`: the counts charted;
+    `default_iterations`: the count used where none is given."""
 
     name: str
     intersect: Callable
     control_points: int
     iterations: tuple[int, ...]
     summary: str
+    default_iterations: int = ITERATIONS
 
 
-#: The method `tubejax.trace` uses unless told otherwise.
-DEFAULT_METHOD = "bisection"
 
 METHODS: dict[str, Method] = {
     m.name: m
@@ -49,7 +49,7 @@ METHODS: dict[str, Method] = {
         Method("newton", newton.intersect, 3, (2, 3, 4, 5, 6, 8, 10, 12), "safeguarded Newton on the brackets"),
         Method("itp", itp.intersect, 3, (2, 3, 4, 5, 6, 8, 10, 12, 16), "ITP on the brackets"),
         Method("quartic", quartic.intersect, 3, (4, 6, 8, 10, 12, 16, 20, 24), "closed-form quartic g, bisection f'"),
-        Method("cubic", cubic.intersect, 4, (4, 6, 8, 10, 12, 16, 20, 24), "exact cubic tube, no split"),
+        Method("cubic", cubic.intersect, 4, (4, 6, 8, 10, 12, 16, 20, 24), "exact cubic tube, no split", CUBIC_ITERATIONS),
         Method("sphere_tracing", sphere_tracing.intersect, 3, (8, 16, 24, 32, 48, 64, 96), "sphere tracing (Hart 1996)"),
     )
 }
@@ -70,6 +70,11 @@ def glsl_method_defines(method) -> dict:
     return {"METHOD": f"METHOD_{m.name.upper()}", "CONTROL_POINTS": m.control_points}
 
 
+def resolve_iterations(method, iterations):
+    """`iterations`, or the method's `default_iterations` where it is None."""
+    return get_method(method).default_iterations if iterations is None else iterations
+
+
 def get_method(method) -> Method:
     """A `Method` from its name (or the `Method` itself); `ValueError` naming the choices."""
     if isinstance(method, Method):
@@ -80,4 +85,4 @@ def get_method(method) -> Method:
         raise ValueError(f"unknown intersection method {method!r}; choose one of {', '.join(METHODS)}") from None
 
 
-__all__ = ["DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "Method", "get_method", "adaptive", "adaptive_iterations"]
+__all__ = ["DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "resolve_iterations", "Method", "get_method", "adaptive", "adaptive_iterations"]
