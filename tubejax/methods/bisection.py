@@ -1,7 +1,7 @@
 """`bisection`: the paper's kernel, N halvings per root search (`tubejax._intersect.intersect`).
 
-The baseline of every chart (the default is `cubic`, see `_constants.DEFAULT_METHOD`). Its root finder `root` returns the
-midpoint of the final bracket, so after N halvings the parameter is known to 2^-(N+1) of the
+The baseline of every chart (the default is `cubic`, see `_constants.DEFAULT_METHOD`). Its
+root finder `root` returns the midpoint of the final bracket, so after N halvings the parameter is known to 2^-(N+1) of the
 bracket it started from.
 """
 
