@@ -1,8 +1,8 @@
 """`bisection`: the paper's kernel, N halvings per root search (`tubejax._intersect.intersect`).
 
 The baseline of every chart (the default is `cubic`, see `_constants.DEFAULT_METHOD`). Its
-root finder `root` returns the midpoint of the final bracket, so after N halvings the parameter is known to 2^-(N+1) of the
-bracket it started from.
+root finder `root` returns the midpoint of the final bracket, so after N halvings the
+parameter is known to 2^-(N+1) of the bracket it started from.
 """
 
 from __future__ import annotations
