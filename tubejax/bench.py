@@ -89,15 +89,16 @@ def bench_trace(n: int = 100_000, segments: int = 10_000, **_) -> dict:
     return row
 
 
-def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_frames: int = 2, **_) -> list[dict]:
+def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_frames: int = 2, methods=("bisection",), **_) -> list[dict]:
     """Frame times of the GLSL renderer and the JAX reference renderer, in one run.
 
     Furball of `segments` segments, square frames of about `n` pixels, orbits of `frames`
     frames (evenly spaced angles) from the paper's far and close distances. GLSL: offscreen,
     draw + glFinish per frame, with the full fragment shader and with an empty one (discards
     everything; isolates the geometry stages, as in the paper). JAX: `render_raster` on
-    `jax_frames` frames per view (after a compile frame; 0 skips it). Ratio: mean time per
-    frame over GLSL's with the full fragment shader, same views.
+    `jax_frames` frames per view (after a compile frame; 0 skips it). `methods`: the
+    intersection methods to time (each at its default iteration count), in turn. Ratio: mean
+    time per frame over GLSL's with the full fragment shader of the first method, same views.
     """
     import moderngl
 
@@ -110,35 +111,38 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_
     ctx = default_context()
     print(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}), moderngl {moderngl.__version__}; "
           f"furball {tubes.num_segments} segments, {side}x{side} px, {frames} frames per orbit")
-    renderer = TubeRenderer(tubes, ctx=ctx)
     rows = []
-    print(f"{'renderer':10s} {'view':5s} {'mode':6s} {'frames':>6s} {'mean ms':>9s} {'median':>9s} {'min':>9s} {'max':>9s} {'Mfrag/s':>8s} {'ratio':>6s}")
-    for view in ("far", "close"):
+    print(f"{'method':10s} {'renderer':10s} {'view':5s} {'mode':6s} {'frames':>6s} {'mean ms':>9s} {'median':>9s} {'min':>9s} {'max':>9s} {'Mfrag/s':>8s} {'ratio':>6s}")
+    base = {}
+    for method, view in [(m, v) for m in methods for v in ("far", "close")]:
+        renderer = TubeRenderer(tubes, ctx=ctx, method=method)
         cams = [orbit_camera(tubes, angle=360.0 * k / frames, view=view, width=side, height=side) for k in range(frames)]
         gl_rows = {}
         for mode in ("shade", "empty"):
             ms = 1e3 * renderer.time_frames(cams, mode=mode)
             gl_rows[mode] = {"renderer": "glsl", "view": view, "mode": mode, "frames": frames, "mean_ms": ms.mean(), "median_ms": float(np.median(ms)), "min_ms": ms.min(), "max_ms": ms.max(), "frame_ms": ms.tolist()}
         if jax_frames > 0:
-            render_raster(tubes, cams[0])  # compile (one chunk shape for all frames)
+            render_raster(tubes, cams[0], method=method)  # compile (one chunk shape for all frames)
         jms, nfrag = [], 0
         for cam in cams[:jax_frames]:
             st = {}
             t0 = time.perf_counter()
-            render_raster(tubes, cam, stats=st)
+            render_raster(tubes, cam, stats=st, method=method)
             jms.append(1e3 * (time.perf_counter() - t0))
             nfrag += st["fragments"]
         jms = np.asarray(jms)
         jax_rows = []
         if len(jms):
             jax_rows.append({"renderer": "jax", "view": view, "mode": "shade", "frames": len(jms), "mean_ms": jms.mean(), "median_ms": float(np.median(jms)), "min_ms": jms.min(), "max_ms": jms.max(), "frame_ms": jms.tolist(), "fragments_per_second": nfrag / (jms.sum() / 1e3)})
-        base = gl_rows["shade"]["mean_ms"]
+        base.setdefault(view, gl_rows["shade"]["mean_ms"])
         for r in [gl_rows["shade"], gl_rows["empty"], *jax_rows]:
-            r["ratio_to_glsl_shade"] = r["mean_ms"] / base
+            r["method"] = method
+            r["iterations"] = renderer.iterations
+            r["ratio_to_glsl_shade"] = r["mean_ms"] / base[view]
             mf = f"{r['fragments_per_second'] / 1e6:8.3f}" if "fragments_per_second" in r else f"{'':8s}"
-            print(f"{r['renderer']:10s} {view:5s} {r['mode']:6s} {r['frames']:6d} {r['mean_ms']:9.2f} {r['median_ms']:9.2f} {r['min_ms']:9.2f} {r['max_ms']:9.2f} {mf} {r['ratio_to_glsl_shade']:6.2f}")
+            print(f"{method:10s} {r['renderer']:10s} {view:5s} {r['mode']:6s} {r['frames']:6d} {r['mean_ms']:9.2f} {r['median_ms']:9.2f} {r['min_ms']:9.2f} {r['max_ms']:9.2f} {mf} {r['ratio_to_glsl_shade']:6.2f}")
             rows.append(r)
-    renderer.release()
+        renderer.release()
     return rows
 
 
@@ -153,11 +157,18 @@ def main(argv=None) -> int:
     p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
     p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
     p.add_argument("--jax-frames", type=int, default=2, help="render: frames per view for the JAX reference (0: skip)")
+    p.add_argument("--method", default="bisection,cubic", help="render: comma-separated methods, the first is the ratio's baseline (default: %(default)s)")
     args = p.parse_args(argv)
+    methods = tuple(m.strip() for m in args.method.split(",") if m.strip())
+    if args.name == "render":
+        from .methods import glsl_method_defines
+
+        for m in methods:
+            glsl_method_defines(m)  # ValueError naming the GLSL methods
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
-    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames)
+    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames, methods=methods)
     return 0
 
 

@@ -12,10 +12,11 @@ def register(sub) -> None:
     p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
     p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
     p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
+    p.add_argument("--method", default="bisection,cubic", help="render: comma-separated methods, the first is the ratio's baseline")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ..bench import main
 
-    return main([args.name, "--pairs", str(args.pairs), "--rays", str(args.rays), "--segments", str(args.segments), "--frames", str(args.frames)])
+    return main([args.name, "--pairs", str(args.pairs), "--rays", str(args.rays), "--segments", str(args.segments), "--frames", str(args.frames), "--method", args.method])
