@@ -1,8 +1,8 @@
 """Offscreen GLSL renderer (the paper's pipeline) and its frame timer.
 
 One indexed line-list draw call for the whole set: pass-through vertex shader, geometry
-shader that splits each segment and emits a box per quadratic, fragment shader that casts
-the ray (glsl/tubes.{vert,geom,frag}). Buffers are read back into a `tubejax.render.Image`.
+shader that splits each segment and emits a box per quadratic (or, for the `cubic` method,
+one box per cubic segment), fragment shader that casts the ray (glsl/tubes.{vert,geom,frag}). Buffers are read back into a `tubejax.render.Image`.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from .._constants import BACKGROUND, ITERATIONS, SPLIT_CONSTANT
+from .._constants import BACKGROUND, DEFAULT_METHOD, SPLIT_CONSTANT
 from .._model import Tubes
 from ..camera import Camera
 from ..render import Image
@@ -55,11 +55,17 @@ class TubeRenderer:
     offscreen float framebuffer read back as an `Image`; `time_frames` times frames.
     """
 
-    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT):
+    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD):
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
         import moderngl
 
+        from ..methods import get_method, glsl_method_defines
+
+        defines = glsl_method_defines(method)  # ValueError before any GL work
+        self.method = get_method(method).name
+        #: Root-finder iterations where a call gives none (the method's default).
+        self.iterations = get_method(method).default_iterations
         self.ctx = ctx or default_context()
         self.tubes = tubes
         self.split_constant = float(split_constant)
@@ -70,9 +76,9 @@ class TubeRenderer:
         self.ibo = ctx.buffer(pack_segments(tubes).tobytes())
         stages = dict(vertex_shader="tubes.vert", geometry_shader="tubes.geom")
         self.programs = {
-            "shade": program(ctx, "tubes", fragment_shader="tubes.frag", **stages),
-            "empty": program(ctx, "tubes-empty", fragment_shader="empty.frag", **stages),
-            "box": program(ctx, "tubes-box", fragment_shader="box.frag", **stages),
+            "shade": program(ctx, "tubes", defines, fragment_shader="tubes.frag", **stages),
+            "empty": program(ctx, "tubes-empty", defines, fragment_shader="empty.frag", **stages),
+            "box": program(ctx, "tubes-box", defines, fragment_shader="box.frag", **stages),
         }
         layout = [(self.vbo, "4f 4f 4f 4f", "in_position_radius", "in_tangent_radius", "in_color", "in_color_tangent")]
         # skip_errors: the empty and box programs do not use every attribute.
@@ -80,11 +86,11 @@ class TubeRenderer:
         self._mgl = moderngl
         self._fbo = None
 
-    def draw(self, camera: Camera, *, iterations: int = ITERATIONS, mode: str = "shade", boxes: bool = False, size=None, box_color=(0.1, 0.1, 0.1)):
+    def draw(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade", boxes: bool = False, size=None, box_color=(0.1, 0.1, 0.1)):
         """Issue the draw call into the framebuffer in use (viewport `size`, default the camera's)."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        iterations = _check_iterations(iterations)
+        iterations = _check_iterations(self.iterations if iterations is None else iterations)
         w, h = size or (camera.width, camera.height)
         ctx, mgl = self.ctx, self._mgl
         uni = camera_uniforms(camera, w, h)
@@ -125,7 +131,7 @@ class TubeRenderer:
         fbo.clear(*BACKGROUND, 0.0, depth=1.0)
         return fbo
 
-    def render(self, camera: Camera, *, iterations: int = ITERATIONS, mode: str = "shade") -> Image:
+    def render(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade") -> Image:
         """Render offscreen; colour, depth (ray distance, inf on misses), t, segment id (-1)."""
         fbo = self._begin(camera)
         self.draw(camera, iterations=iterations, mode=mode)
@@ -140,7 +146,7 @@ class TubeRenderer:
             segment=np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32),
         )
 
-    def time_frames(self, cameras, *, iterations: int = ITERATIONS, mode: str = "shade") -> np.ndarray:
+    def time_frames(self, cameras, *, iterations: int | None = None, mode: str = "shade") -> np.ndarray:
         """Seconds per frame (draw + glFinish) for each camera, offscreen; one warm-up frame first."""
         cameras = list(cameras)
         times = []
@@ -166,9 +172,14 @@ class TubeRenderer:
             self._fbo = None
 
 
-def render_gl(tubes: Tubes, camera: Camera, *, iterations: int = ITERATIONS, split_constant: float = SPLIT_CONSTANT, ctx=None) -> Image:
-    """Render `tubes` seen by `camera` with the GLSL pipeline (headless EGL) into an `Image`."""
-    r = TubeRenderer(tubes, ctx=ctx, split_constant=split_constant)
+def render_gl(
+    tubes: Tubes, camera: Camera, *, iterations: int | None = None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, ctx=None
+) -> Image:
+    """Render `tubes` seen by `camera` with the GLSL pipeline (headless EGL) into an `Image`.
+
+    `method`: one of `tubejax.methods.GLSL_METHODS`; `cubic` draws one box per segment and
+    intersects the whole cubic segment, the others two per segment (the split)."""
+    r = TubeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method)
     try:
         return r.render(camera, iterations=iterations)
     finally:
