@@ -2,8 +2,18 @@
 
 Embree's ROUND_HERMITE_CURVE sweeps a circle of radius r(t) perpendicular to the curve (not
 a sphere), with the same Hermite data: vertex (x y z r) and tangent (dx dy dz dr) per node.
-Each segment gets its own 2 nodes; `intersect_pairs` traces ray k with tfar limited so it
-can only meet segment k (segments are placed on a grid 100 units apart).
+Its segments are *open*: an isolated segment has no end caps (a ray at an end, or along
+the axis into it, misses; checked in `experiments/speed_accuracy.py --embree-check`), while
+the swept-sphere segment our reference and kernels use ends in the balls at its nodes.
+`caps=True` adds those two balls as Embree SPHERE_POINT primitives, so an isolated segment
+is the same solid up to the swept circle / swept sphere difference; `caps=False` is the bare
+curve (what a segment inside a tube looks like away from its ends).
+
+Each pair gets a scene of its own in the segment's own coordinates (one scene, its buffers
+rewritten and recommitted per pair), so no offsets cost float32 digits and a ray can only
+meet its segment. Only the `rtcIntersect1` call is timed; a Python loop through ctypes,
+so `call_overhead` (the same call on a ray with tfar = 0, which does no traversal) is
+measured too and the throughput is quoted with and without it.
 """
 
 from __future__ import annotations
@@ -15,13 +25,15 @@ import time
 
 import numpy as np
 
-ROUND_HERMITE = 40
+ROUND_HERMITE, SPHERE_POINT = 40, 50
 BUF_INDEX, BUF_VERTEX, BUF_TANGENT = 0, 1, 4
 FMT_UINT, FMT_FLOAT4 = 0x5001, 0x9004
-SPACING = 100.0
+INVALID = 0xFFFFFFFF
 
 
 class RayHit(ctypes.Structure):
+    """`RTCRayHit` of Embree 4 (RTC_MAX_INSTANCE_LEVEL_COUNT = 1, padded generously)."""
+
     _fields_ = [
         ("org", ctypes.c_float * 3), ("tnear", ctypes.c_float), ("dir", ctypes.c_float * 3), ("time", ctypes.c_float),
         ("tfar", ctypes.c_float), ("mask", ctypes.c_uint), ("id", ctypes.c_uint), ("flags", ctypes.c_uint),
@@ -31,65 +43,105 @@ class RayHit(ctypes.Structure):
 
 
 def library():
+    """The wheel's libembree4 with the argument types of the calls used here."""
     import embreex
 
     paths = glob.glob(os.path.join(os.path.dirname(embreex.__file__), "..", "embreex.libs", "libembree4*"))
     if not paths:
         raise RuntimeError("embreex is installed but ships no libembree4")
     lib = ctypes.CDLL(paths[0])
-    lib.rtcNewDevice.restype = ctypes.c_void_p
-    lib.rtcNewScene.restype = ctypes.c_void_p
-    lib.rtcNewScene.argtypes = [ctypes.c_void_p]
-    lib.rtcNewGeometry.restype = ctypes.c_void_p
-    lib.rtcNewGeometry.argtypes = [ctypes.c_void_p, ctypes.c_int]
-    lib.rtcSetNewGeometryBuffer.restype = ctypes.c_void_p
-    lib.rtcSetNewGeometryBuffer.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_uint, ctypes.c_int, ctypes.c_size_t, ctypes.c_size_t]
+    vp = ctypes.c_void_p
+    lib.rtcNewDevice.restype = vp
+    lib.rtcNewScene.restype = vp
+    lib.rtcNewScene.argtypes = [vp]
+    lib.rtcNewGeometry.restype = vp
+    lib.rtcNewGeometry.argtypes = [vp, ctypes.c_int]
+    lib.rtcSetNewGeometryBuffer.restype = vp
+    lib.rtcSetNewGeometryBuffer.argtypes = [vp, ctypes.c_int, ctypes.c_uint, ctypes.c_int, ctypes.c_size_t, ctypes.c_size_t]
+    lib.rtcUpdateGeometryBuffer.argtypes = [vp, ctypes.c_int, ctypes.c_uint]
     for name in ("rtcCommitGeometry", "rtcReleaseGeometry", "rtcCommitScene", "rtcReleaseScene", "rtcReleaseDevice"):
-        getattr(lib, name).argtypes = [ctypes.c_void_p]
-    lib.rtcAttachGeometry.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
-    lib.rtcIntersect1.argtypes = [ctypes.c_void_p, ctypes.POINTER(RayHit), ctypes.c_void_p]
+        getattr(lib, name).argtypes = [vp]
+    lib.rtcAttachGeometry.restype = ctypes.c_uint
+    lib.rtcAttachGeometry.argtypes = [vp, vp]
+    lib.rtcIntersect1.argtypes = [vp, ctypes.POINTER(RayHit), vp]
     return lib
 
 
-def intersect_pairs(origins, directions, seg, tfar=20.0):
-    """Embree hit distance of ray k with segment k (inf on a miss) and the seconds spent in
-    rtcIntersect1 calls (a Python loop: includes ctypes call overhead)."""
+def _buffer(lib, geom, kind, fmt, stride, count, floats):
+    ptr = lib.rtcSetNewGeometryBuffer(geom, kind, 0, fmt, stride, count)
+    if not ptr:
+        raise RuntimeError("rtcSetNewGeometryBuffer failed")
+    ctype = ctypes.c_float if floats else ctypes.c_uint
+    return np.ctypeslib.as_array((ctype * (stride // 4 * count)).from_address(ptr))
+
+
+def intersect_pairs(origins, directions, seg, caps: bool = True):
+    """Embree hit of ray k with segment k (`tubejax.reference.Segments`), in float32.
+
+    Returns a dict: `distance` (inf on a miss), `t` (the curve's u; the node's 0 or 1 on a
+    cap), unit `normal` (Embree's geometric normal, turned outward), `on_cap`, `seconds`
+    (summed over the rtcIntersect1 calls) and `call_overhead` (seconds per call on a ray
+    that does no traversal).
+    """
     lib = library()
     n = origins.shape[0]
-    grid = np.stack(np.unravel_index(np.arange(n), (64, 64, max(1, -(-n // 4096)))), axis=1) * SPACING
     dev = lib.rtcNewDevice(None)
+    if not dev:
+        raise RuntimeError("rtcNewDevice failed")
     scene = lib.rtcNewScene(dev)
-    geom = lib.rtcNewGeometry(dev, ROUND_HERMITE)
-    idx = (ctypes.c_uint * n).from_address(lib.rtcSetNewGeometryBuffer(geom, BUF_INDEX, 0, FMT_UINT, 4, n))
-    vtx = np.ctypeslib.as_array((ctypes.c_float * (8 * n)).from_address(lib.rtcSetNewGeometryBuffer(geom, BUF_VERTEX, 0, FMT_FLOAT4, 16, 2 * n)))
-    tan = np.ctypeslib.as_array((ctypes.c_float * (8 * n)).from_address(lib.rtcSetNewGeometryBuffer(geom, BUF_TANGENT, 0, FMT_FLOAT4, 16, 2 * n)))
-    vtx = vtx.reshape(n, 2, 4)
-    tan = tan.reshape(n, 2, 4)
-    vtx[:, 0, :3], vtx[:, 0, 3] = seg.p0 + grid, seg.r0
-    vtx[:, 1, :3], vtx[:, 1, 3] = seg.p1 + grid, seg.r1
-    tan[:, 0, :3], tan[:, 0, 3] = seg.m0, seg.dr0
-    tan[:, 1, :3], tan[:, 1, 3] = seg.m1, seg.dr1
-    np.ctypeslib.as_array(idx)[:] = 2 * np.arange(n, dtype=np.uint32)
-    lib.rtcCommitGeometry(geom)
-    lib.rtcAttachGeometry(scene, geom)
-    lib.rtcReleaseGeometry(geom)
-    lib.rtcCommitScene(scene)
-    o = (origins + grid).astype(np.float32)
-    d = directions.astype(np.float32)
+    curve = lib.rtcNewGeometry(dev, ROUND_HERMITE)
+    _buffer(lib, curve, BUF_INDEX, FMT_UINT, 4, 1, False)[:] = 0
+    vtx = _buffer(lib, curve, BUF_VERTEX, FMT_FLOAT4, 16, 2, True).reshape(2, 4)
+    tan = _buffer(lib, curve, BUF_TANGENT, FMT_FLOAT4, 16, 2, True).reshape(2, 4)
+    curve_id = lib.rtcAttachGeometry(scene, curve)
+    balls = None
+    if caps:
+        sph = lib.rtcNewGeometry(dev, SPHERE_POINT)
+        balls = _buffer(lib, sph, BUF_VERTEX, FMT_FLOAT4, 16, 2, True).reshape(2, 4)
+        balls[:] = 0.0
+        lib.rtcCommitGeometry(sph)
+        lib.rtcAttachGeometry(scene, sph)
+    o = np.asarray(origins, np.float32)
+    d = np.asarray(directions, np.float32)
+    out = {"distance": np.full(n, np.inf), "t": np.zeros(n), "normal": np.zeros((n, 3)), "on_cap": np.zeros(n, bool)}
     rh = RayHit()
-    dist = np.full(n, np.inf)
     seconds = 0.0
-    invalid = 0xFFFFFFFF
+    overhead = []
     for k in range(n):
+        vtx[0, :3], vtx[0, 3], vtx[1, :3], vtx[1, 3] = seg.p0[k], seg.r0[k], seg.p1[k], seg.r1[k]
+        tan[0, :3], tan[0, 3], tan[1, :3], tan[1, 3] = seg.m0[k], seg.dr0[k], seg.m1[k], seg.dr1[k]
+        lib.rtcUpdateGeometryBuffer(curve, BUF_VERTEX, 0)
+        lib.rtcUpdateGeometryBuffer(curve, BUF_TANGENT, 0)
+        lib.rtcCommitGeometry(curve)
+        if caps:
+            balls[0, :3], balls[0, 3], balls[1, :3], balls[1, 3] = seg.p0[k], seg.r0[k], seg.p1[k], seg.r1[k]
+            lib.rtcUpdateGeometryBuffer(sph, BUF_VERTEX, 0)
+            lib.rtcCommitGeometry(sph)
+        lib.rtcCommitScene(scene)
         rh.org[:] = o[k]
         rh.dir[:] = d[k]
-        rh.tnear, rh.tfar, rh.mask, rh.flags, rh.time = 0.0, tfar, 0xFFFFFFFF, 0, 0.0
-        rh.geomID = invalid
+        rh.tnear, rh.tfar, rh.mask, rh.flags, rh.time, rh.geomID = 0.0, np.inf, INVALID, 0, 0.0, INVALID
         t0 = time.perf_counter()
         lib.rtcIntersect1(scene, ctypes.byref(rh), None)
         seconds += time.perf_counter() - t0
-        if rh.geomID != invalid and rh.primID == k:
-            dist[k] = rh.tfar
+        if rh.geomID != INVALID:
+            out["distance"][k] = rh.tfar
+            cap = rh.geomID != curve_id
+            out["on_cap"][k] = cap
+            out["t"][k] = float(rh.primID) if cap else rh.u
+            ng = np.array(rh.Ng[:], np.float64)
+            ng /= max(np.linalg.norm(ng), 1e-30)
+            out["normal"][k] = -ng if ng @ d[k] > 0 else ng
+        if k % 16 == 0:  # the same call doing no work: ctypes + Embree entry cost
+            rh.tnear, rh.tfar = 0.0, 0.0
+            t0 = time.perf_counter()
+            lib.rtcIntersect1(scene, ctypes.byref(rh), None)
+            overhead.append(time.perf_counter() - t0)
+    lib.rtcReleaseGeometry(curve)
+    if caps:
+        lib.rtcReleaseGeometry(sph)
     lib.rtcReleaseScene(scene)
     lib.rtcReleaseDevice(dev)
-    return dist, seconds
+    out["seconds"] = seconds
+    out["call_overhead"] = float(np.median(overhead)) if overhead else 0.0
+    return out

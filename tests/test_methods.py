@@ -9,17 +9,31 @@ import pytest
 import tubejax
 from tubejax import reference
 from tubejax.bench import random_pairs
-from tubejax.methods import METHODS, adaptive, adaptive_iterations, get_method
+from tubejax.methods import METHODS, Method, adaptive, adaptive_iterations, get_method
 from tubejax.methods._poly import polynomial_intersect
-from tubejax.methods.cases import bezier_pieces, errors, nearest_over_pieces, rays_at, realistic_segments
+from tubejax.methods.cases import bezier_pieces, errors, fast_compile, nearest_over_pieces, pieces_hits, rays_at, realistic_segments
+
+# Compiles dominate these tests: share one per kernel and dtype (fixed shapes, batched
+# iteration counts) and skip LLVM optimisation (same arithmetic, see cases.FAST_COMPILE_OPTIONS).
+fast_compile()
 
 
 def test_generic_pipeline_with_bisection_is_the_paper_kernel_bit_for_bit():
-    o, d, c, r = (jnp.asarray(a) for a in random_pairs(512, seed=3, dtype=np.float32))
-    ref = jax.jit(jax.vmap(lambda *a: tubejax.intersect(*a, iterations=10)))(o, d, c, r)
-    gen = jax.jit(jax.vmap(lambda *a: polynomial_intersect(*a, iterations=10)))(o, d, c, r)
-    for x, y in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(gen)):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    """Random pairs (the bench's) and realistic split halves, float32: every field equal.
+    The shape (512 rays x 2 halves, float32) is the stability table's: one compile for both."""
+    o, d, c, r = random_pairs(512, seed=3, dtype=np.float64)
+    seg = realistic_segments(512, seed=4)
+    o2, d2 = rays_at(seg, seed=5)
+    c2, r2, _, _ = bezier_pieces(seg, 3)
+    # Two halves per ray: a random pair beside a realistic half.
+    ctrl, rad = np.stack([c, c2[:, 0]], axis=1), np.stack([r, r2[:, 0]], axis=1)
+    generic = Method("generic", polynomial_intersect, 3, (), "")
+    for args in ((o, d, ctrl, rad), (o2, d2, c2, r2)):
+        ref = pieces_hits("bisection", *args, 10, dtype=np.float32)
+        gen = pieces_hits(generic, *args, 10, dtype=np.float32)
+        assert ref.hit.sum() > 100
+        for x, y in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(gen)):
+            np.testing.assert_array_equal(x, y)
     assert METHODS["bisection"].intersect is tubejax.intersect
 
 
@@ -109,19 +123,37 @@ def test_cli_trace_method(helix_rays, tmp_path):
     assert main(["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--out", str(tmp_path / "x.npz"), "--method", "nope"]) == 1
 
 
-def test_adaptive_count_and_error_bound():
-    """Adaptive halvings fall with depth, and the hits stay within the pixel fraction."""
-    ctrl = jnp.array([[0.0, 0, 0], [0.5, 0.3, 0], [1.0, 0, 0]])
-    rad = jnp.full(3, 0.1)
-    counts = [int(adaptive_iterations(jnp.array([0.5, 0, z]), ctrl, rad, 1e-3, 0.5)) for z in (2.0, 20.0, 200.0)]
-    assert counts[0] > counts[1] > counts[2] >= 4
+@pytest.fixture(scope="module")
+def adaptive_case():
     seg = realistic_segments(512, seed=41)
     o, d = rays_at(seg, seed=42, distance=(20.0, 60.0))
     ctrl, rad, t0, dt = bezier_pieces(seg, 4)
     pixel, frac = 2e-3, 0.5
+    counts = np.asarray(jax.jit(jax.vmap(lambda o, c, r: adaptive_iterations(o, c, r, pixel, frac)))(o, ctrl[:, 0], rad[:, 0]))
+    return seg, o, d, ctrl, rad, t0, dt, pixel, frac, counts
+
+
+def test_adaptive_count_and_error_bound(adaptive_case):
+    """Adaptive halvings fall with depth, and the hits stay within the pixel fraction
+    (float64, against the reference: the count alone bounds the error)."""
+    ctrl = jnp.array([[0.0, 0, 0], [0.5, 0.3, 0], [1.0, 0, 0]])
+    rad = jnp.full(3, 0.1)
+    counts = [int(adaptive_iterations(jnp.array([0.5, 0, z]), ctrl, rad, 1e-3, 0.5)) for z in (2.0, 20.0, 200.0)]
+    assert counts[0] > counts[1] > counts[2] >= 4
+    seg, o, d, ctrl, rad, t0, dt, pixel, frac, n = adaptive_case
+    assert 4 <= n.min() and n.max() < 30 and n.mean() < 20  # fewer than a fixed 30 would use
     ref = reference.intersect_pairs(o, d, seg)
-    m = adaptive("cubic", pixel_angle=pixel, fraction=frac)
-    hit, dist, t, nrm = nearest_over_pieces(m, o, d, ctrl, rad, t0, dt, 30)
+    hit, dist, t, nrm = nearest_over_pieces("cubic", o, d, ctrl, rad, t0, dt, n)
     both = hit & ref["hit"]
     pixels_off = np.abs(dist[both] - ref["distance"][both]) / (ref["distance"][both] * pixel)
     assert both.sum() > 150 and pixels_off.max() < frac
+
+
+@pytest.mark.slow
+def test_adaptive_method_is_the_count_then_the_base(adaptive_case):
+    """`adaptive(...)` as a Method gives what the per-ray counts give (its own compile)."""
+    seg, o, d, ctrl, rad, t0, dt, pixel, frac, n = adaptive_case
+    got = nearest_over_pieces(adaptive("cubic", pixel_angle=pixel, fraction=frac), o, d, ctrl, rad, t0, dt, 30)
+    want = nearest_over_pieces("cubic", o, d, ctrl, rad, t0, dt, n)
+    for x, y in zip(got, want):
+        np.testing.assert_array_equal(x, y)

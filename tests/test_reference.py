@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 
 from tubejax import reference
-from tubejax.methods.cases import bezier_pieces, errors, nearest_over_pieces, rays_at, realistic_segments
+from tubejax.methods.cases import bezier_pieces, errors, fast_compile, nearest_over_pieces, rays_at, realistic_segments
+
+fast_compile()  # same arithmetic, half the compile time (cases.FAST_COMPILE_OPTIONS)
 
 
 def capsule(p0, p1, r, n):

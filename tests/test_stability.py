@@ -10,6 +10,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from experiments.stability import catalogue, run_case  # noqa: E402
 
 from tubejax.methods import DEFAULT_METHOD  # noqa: E402
+from tubejax.methods.cases import fast_compile  # noqa: E402
+
+fast_compile()  # same arithmetic, half the compile time (cases.FAST_COMPILE_OPTIONS)
 
 CASES = catalogue(24, seed=0)
 

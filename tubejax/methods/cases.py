@@ -71,44 +71,68 @@ def bezier_pieces(seg: Segments, control_points: int, c: float = 0.25):
 
 _CHUNK = 512
 
+#: XLA options of the harness's compiles when `fast_compile` is on: no LLVM optimisation.
+#: The kernels' arithmetic is the same (no fast-math either way); compiles take about half
+#: as long, runs are slower, which only matters for timing (use `speed_accuracy`'s own).
+FAST_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+_fast_compile = False
+
+
+def fast_compile(on: bool = True) -> None:
+    """Compile the harness's functions with `FAST_COMPILE_OPTIONS` from now on (tests)."""
+    global _fast_compile
+    _fast_compile = bool(on)
+
 
 @functools.lru_cache(maxsize=None)
-def _pieces_fn(kernel):
-    """jit(vmap over rays of vmap over pieces) of one kernel, with traced iterations / near."""
+def _pieces_fn(kernel, fast: bool = False):
+    """jit(vmap over rays of vmap over pieces) of one kernel, with per-ray traced iterations
+    and near (one compile per kernel, dtype and fast flag serves fixed and adaptive counts)."""
     import jax
 
     pair = lambda o, d, c, r, it, near: kernel(o, d, c, r, iterations=it, near=near)  # noqa: E731
     inner = jax.vmap(pair, in_axes=(None, None, 0, 0, None, None))
-    return jax.jit(jax.vmap(inner, in_axes=(0, 0, 0, 0, None, 0)))
+    return jax.jit(jax.vmap(inner, in_axes=(0, 0, 0, 0, 0, 0)), compiler_options=FAST_COMPILE_OPTIONS if fast else None)
 
 
-def nearest_over_pieces(method, origins, directions, control, radius, t0, dt, iterations, near=0.0, dtype=np.float64):
-    """Nearest hit of ray k over the pieces of segment k (`bezier_pieces` layout), in `dtype`.
+def pieces_hits(method, origins, directions, control, radius, iterations, near=0.0, dtype=np.float64):
+    """Raw `Hit` of ray k with each piece of segment k (`bezier_pieces` layout), fields
+    `(n, P, ...)` as numpy. `iterations` and `near`: scalars or one per ray.
 
     Runs in fixed chunks of 512 rays so one compilation serves every call of a method and
-    dtype. Returns numpy `(hit, distance, t (segment parameter), normal)`; distance inf on a miss.
-    """
+    dtype (the per-ray iteration count is always batched, so fixed and adaptive counts
+    share it; a batch's loops run to its largest count)."""
+    import jax
     import jax.numpy as jnp
 
     from . import get_method
 
-    fn = _pieces_fn(get_method(method).intersect)
+    fn = _pieces_fn(get_method(method).intersect, _fast_compile)
     n = origins.shape[0]
     near = np.broadcast_to(np.asarray(near, np.float64), (n,))
+    its = np.broadcast_to(np.asarray(iterations, np.int32), (n,))
     outs = []
     for s0 in range(0, n, _CHUNK):
         sl = slice(s0, min(s0 + _CHUNK, n))
         pad = _CHUNK - (sl.stop - sl.start)
-        args = [np.concatenate([a[sl], np.repeat(a[sl][-1:], pad, axis=0)]) for a in (origins, directions, control, radius, near)]
-        args = [jnp.asarray(a, dtype) for a in args]
-        h = fn(args[0], args[1], args[2], args[3], jnp.int32(iterations), args[4])
-        outs.append([np.asarray(x)[: sl.stop - sl.start] for x in (h.hit, h.distance, h.t, h.normal)])
-    hit, dist, tl, nrm = (np.concatenate([o[k] for o in outs]) for k in range(4))
-    dist = np.where(hit, dist.astype(np.float64), np.inf)
+        cut = [np.concatenate([a[sl], np.repeat(a[sl][-1:], pad, axis=0)]) for a in (origins, directions, control, radius, its, near)]
+        args = [jnp.asarray(a, dtype) for a in cut[:4]] + [jnp.asarray(cut[4], jnp.int32), jnp.asarray(cut[5], dtype)]
+        h = fn(*args)
+        outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[: sl.stop - sl.start], h))
+    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
+
+
+def nearest_over_pieces(method, origins, directions, control, radius, t0, dt, iterations, near=0.0, dtype=np.float64):
+    """Nearest hit of ray k over the pieces of segment k (`bezier_pieces` layout), in `dtype`
+    (`pieces_hits`, then the nearest piece). Returns numpy `(hit, distance, t (segment
+    parameter), normal)`; distance inf on a miss."""
+    h = pieces_hits(method, origins, directions, control, radius, iterations, near, dtype)
+    n = origins.shape[0]
+    dist = np.where(h.hit, h.distance.astype(np.float64), np.inf)
     k = np.argmin(dist, axis=1)
     rows = np.arange(n)
     best = dist[rows, k]
-    return np.isfinite(best), best, t0[k] + dt * tl[rows, k].astype(np.float64), nrm[rows, k].astype(np.float64)
+    return np.isfinite(best), best, t0[k] + dt * h.t[rows, k].astype(np.float64), h.normal[rows, k].astype(np.float64)
 
 
 def errors(ref, hit, distance, t, normal, radius):
