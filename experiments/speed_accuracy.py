@@ -1,15 +1,25 @@
 """Speed against accuracy: error (against the true cubic tube) vs throughput, per method
-and iteration count, with the Pareto front; Embree's round Hermite curves as a peer.
+and iteration count, with the Pareto front; Embree's round Hermite curves and tessellated
+tubes as peers.
 
 Throughput: ray / *segment* tests per second in float32 on this CPU (JAX, jit + vmap over
 pairs, best of 3); a split method makes two sub-segment tests per segment. Error: 99th
 percentile and median of |distance - reference| / radius over the rays that hit both, the
 reference being the float64 cubic tube (`tubejax.reference`), so the split methods carry
-the split's own error (floor ~1e-2 r). Embree: `rtcIntersect1` per ray through ctypes (its
-throughput includes the Python call overhead: a lower bound). Not done here: GLSL per-frame
-times, tessellated tubes.
+the split's own error (floor ~1e-2 r).
 
-    python experiments/speed_accuracy.py [--quick]
+Peers (`experiments/_embree.py`, `experiments/_tessellation.py`):
+- Embree: `rtcIntersect1` per ray through ctypes, each pair in a scene of its own, the
+  curve plus spheres at its two nodes (Embree's round curves are open-ended; the bare curve
+  is recorded too, and a constant-radius run that checks the harness). Throughput with the
+  Python call overhead (a lower bound) and without it (the same call doing no traversal).
+  Its remaining error is the swept circle against the swept sphere: about k^2/2 of the
+  radius for a radius slope k = |dr/ds|.
+- Tessellated swept circles (the paper's baseline): rings of 6..30 vertices, 1..6 intervals
+  per segment, hemisphere caps, Moller-Trumbore in JAX over the segment's triangles.
+Not done here: GLSL per-frame times.
+
+    python experiments/speed_accuracy.py [--quick] [--pairs N]
 """
 
 from __future__ import annotations
@@ -48,20 +58,22 @@ def time_method(method, o, d, ctrl, rad, iterations, repeat=3):
     return rows
 
 
-def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
+def main(*, seed: int = 0, quick: bool = False, out=None, pairs=None) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from experiments import _tessellation as tess
     from tubejax import reference
     from tubejax.methods import METHODS
     from tubejax.methods.cases import bezier_pieces, errors, rays_at, realistic_segments
 
-    n = 2000 if quick else 10000
+    n = pairs or (2000 if quick else 10000)
     seg = realistic_segments(n, seed=seed)
     o, d = rays_at(seg, seed=seed + 1)
     ref = reference.intersect_pairs(o, d, seg)
     r = seg.radius(ref["t"][:, None])[:, 0]
-    result = metadata({"pairs": n, "dtype": "float32", "split_constant": 0.25, "iterations": {k: list(m.iterations) for k, m in METHODS.items()}}, seed)
+    levels = tess.LEVELS[::2] if quick else tess.LEVELS
+    result = metadata({"pairs": n, "dtype": "float32", "split_constant": 0.25, "iterations": {k: list(m.iterations) for k, m in METHODS.items()}, "tessellation_levels": levels}, seed)
     points = []
     for name, m in METHODS.items():
         ctrl, rad, t0, dt = bezier_pieces(seg, m.control_points)
@@ -74,14 +86,14 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
             e = errors(ref, hit, dist[rows, k], t0[k] + dt * np.asarray(h.t, np.float64)[rows, k], np.asarray(h.normal, np.float64)[rows, k], r)
             points.append({"method": name, "iterations": int(it), "seconds": sec, "segment_tests_per_second": n / sec, **e})
             print(f"{name:15s} {it:3d} {n / sec:10.4g}/s p99 {e['distance_rel_p99']:.2e} med {e['distance_rel_median']:.2e} miss {e['missed']} false {e['false_hits']}", flush=True)
+    for ring, intervals in levels:
+        mesh = tess.swept_circle_mesh(seg, ring, intervals)
+        hit, dist, t, nrm, sec = tess.intersect_pairs(o, d, mesh, repeat=2)
+        e = errors(ref, hit, dist, t, nrm, r)
+        points.append({"method": "tessellated swept circles", "iterations": 0, "level": f"{ring}x{intervals}", "triangles": tess.triangles(ring, intervals), "seconds": sec, "segment_tests_per_second": n / sec, **e})
+        print(f"tessellated {ring}x{intervals} {n / sec:10.4g}/s p99 {e['distance_rel_p99']:.2e} med {e['distance_rel_median']:.2e} miss {e['missed']} false {e['false_hits']}", flush=True)
     try:
-        from experiments._embree import intersect_pairs as embree_pairs
-
-        dist, sec = embree_pairs(o, d, seg)
-        hit = np.isfinite(dist)
-        e = errors(ref, hit, dist, np.zeros(n), np.zeros((n, 3)), r)
-        points.append({"method": "embree round hermite", "iterations": 0, "seconds": sec, "segment_tests_per_second": n / sec, **e})
-        print("embree", n / sec, e, flush=True)
+        result.update(embree(seg, o, d, ref, r, points, seed))
     except (ImportError, RuntimeError, OSError) as exc:
         result["embree_error"] = str(exc)
     result["points"] = points
@@ -92,10 +104,56 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     return result
 
 
+def embree(seg, o, d, ref, r, points, seed):
+    """Embree points (appended to `points`) and the records of the open-ended curve and of
+    the constant-radius harness check."""
+    from experiments._embree import intersect_pairs as embree_pairs
+    from tubejax import reference
+    from tubejax.methods.cases import errors, rays_at, realistic_segments
+
+    n = len(seg)
+    res = embree_pairs(o, d, seg, caps=True)
+    e = errors(ref, np.isfinite(res["distance"]), res["distance"], res["t"], res["normal"], r)
+    sec, ovh = res["seconds"], res["call_overhead"]
+    points.append({"method": "embree round hermite + end spheres", "iterations": 0, "seconds": sec, "segment_tests_per_second": n / sec, "call_overhead_s": ovh, **e})
+    points.append({"method": "embree, less ctypes call cost", "iterations": 0, "seconds": sec - n * ovh, "segment_tests_per_second": n / max(sec - n * ovh, 1e-9), **e})
+    print(f"embree {n / sec:.4g}/s ({n / max(sec - n * ovh, 1e-9):.4g}/s less call cost) p99 {e['distance_rel_p99']:.2e} med {e['distance_rel_median']:.2e} miss {e['missed']}", flush=True)
+    # Where the remaining error comes from: the local radius slope k = |dr/ds| at the hit.
+    t = ref["t"]
+    h = 1e-6
+    dp = (seg.position(np.clip(t + h, 0, 1)[:, None]) - seg.position(np.clip(t - h, 0, 1)[:, None]))[:, 0]
+    dr = (seg.radius(np.clip(t + h, 0, 1)[:, None]) - seg.radius(np.clip(t - h, 0, 1)[:, None]))[:, 0]
+    k = np.abs(dr) / np.maximum(np.linalg.norm(dp, axis=1), 1e-30)
+    both = np.isfinite(res["distance"]) & ref["hit"]
+    rel = np.abs(np.where(both, res["distance"], 0.0) - np.where(both, ref["distance"], 0.0)) / r
+    by_slope = []
+    for lo, hi in ((0, 0.02), (0.02, 0.05), (0.05, 0.1), (0.1, 0.2), (0.2, np.inf)):
+        m = both & (k >= lo) & (k < hi) & (t > 0) & (t < 1)
+        if m.sum() >= 5:
+            by_slope.append({"slope": [lo, hi], "rays": int(m.sum()), "median": float(np.median(rel[m])), "p99": float(np.percentile(rel[m], 99)), "median_k2_half": float(np.median(k[m] ** 2 / 2))})
+    bare = embree_pairs(o, d, seg, caps=False)
+    eb = errors(ref, np.isfinite(bare["distance"]), bare["distance"], bare["t"], bare["normal"], r)
+    interior = (t > 0) & (t < 1)
+    eb_int = errors({key: v[interior] for key, v in ref.items()}, np.isfinite(bare["distance"])[interior], bare["distance"][interior], bare["t"][interior], bare["normal"][interior], r[interior])
+    # Harness check: constant radius, no radius slope, so swept circle = swept sphere.
+    m = min(n, 2000)
+    sc = realistic_segments(m, seed=seed + 7, radius=(0.1, 0.1), radius_slope=0.0)
+    oc, dc = rays_at(sc, seed=seed + 8)
+    rc = reference.intersect_pairs(oc, dc, sc)
+    cc = embree_pairs(oc, dc, sc, caps=True)
+    ec = errors(rc, np.isfinite(cc["distance"]), cc["distance"], cc["t"], cc["normal"], np.full(m, 0.1))
+    print("embree open ends:", {k_: eb[k_] for k_ in ("missed", "distance_rel_p99")}, "constant radius:", {k_: ec[k_] for k_ in ("missed", "false_hits", "distance_rel_median", "distance_rel_max")}, flush=True)
+    return {"embree_error_by_radius_slope": by_slope, "embree_open_ends": eb, "embree_open_ends_interior_hits": eb_int, "embree_constant_radius_check": ec}
+
+
 def pareto(points, key="distance_rel_p99"):
-    """Indices of the points no other point beats in both throughput and error."""
+    """Indices of the measured points no other beats in both throughput and error (the
+    Embree estimate less the ctypes call cost is left out: it is derived, not measured)."""
     keep = []
+    points = [p if "less" not in p["method"] else {**p, "segment_tests_per_second": 0.0} for p in points]
     for i, p in enumerate(points):
+        if p["segment_tests_per_second"] == 0.0:
+            continue
         dominated = any(q["segment_tests_per_second"] >= p["segment_tests_per_second"] and q[key] <= p[key] and (q["segment_tests_per_second"] > p["segment_tests_per_second"] or q[key] < p[key]) for q in points)
         if not dominated:
             keep.append(i)
@@ -116,17 +174,19 @@ def plot(result, path):
         sel = [p for p in pts if p["method"] == name]
         x = [p["segment_tests_per_second"] for p in sel]
         y = [max(p["distance_rel_p99"], floor) for p in sel]
-        ax.plot(x, y, "o-" if len(sel) > 1 else "s", label=name, color=f"C{k}", ms=4)
+        style = {"mfc": "none"} if "less" in name else {}
+        ax.plot(x, y, "o-" if len(sel) > 1 else "s", label=name, color=f"C{k}", ms=4 if len(sel) > 1 else 6, **style)
         for p, xx, yy in zip(sel, x, y):
-            if p["iterations"]:
-                ax.annotate(str(p["iterations"]), (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
+            label = p.get("level") or (str(p["iterations"]) if p["iterations"] else "")
+            if label:
+                ax.annotate(label, (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
     front = sorted((pts[i] for i in result["pareto"]), key=lambda p: p["segment_tests_per_second"])
     ax.plot([p["segment_tests_per_second"] for p in front], [max(p["distance_rel_p99"], floor) for p in front], "k--", lw=1, label="Pareto front")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("ray / segment tests per second (float32, 2-core CPU)")
     ax.set_ylabel("99th pct |distance error| / radius vs the cubic tube")
-    ax.set_title("Speed against accuracy (labels: iterations)")
+    ax.set_title("Speed against accuracy (labels: iterations; tessellation: ring vertices x intervals)")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
@@ -140,5 +200,6 @@ if __name__ == "__main__":
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--pairs", type=int, default=None, help="ray / segment pairs (default 10000, 2000 with --quick)")
     a = ap.parse_args()
-    main(seed=a.seed, quick=a.quick, out=a.out)
+    main(seed=a.seed, quick=a.quick, out=a.out, pairs=a.pairs)

@@ -1,0 +1,203 @@
+"""Tessellated tubes as a peer: swept circles as triangles, rays by Moller-Trumbore (JAX).
+
+The paper's baseline (Sect. 4) tessellates *swept circles*: rings of `ring_vertices`
+(6 at the base level, up to 30) perpendicular to the curve, and up to 5 extra rings along
+each segment. `swept_circle_mesh` builds that surface for one segment per pair: rings at
+`intervals + 1` equally spaced t, each a regular polygon inscribed in the circle of radius
+r(t) around p(t) in the plane normal to p'(t), oriented by a rotation-minimising frame
+(double reflection, Wang et al. 2008) so the quads do not twist. An isolated segment of
+the reference ends in the balls at its nodes; the mesh closes its ends with tessellated
+hemispheres (`ring_vertices // 4` latitude bands, at least 1) so the same rays count;
+`triangles(...)["swept"]` is what one segment inside a long tube costs, without caps.
+
+Vertex normals are the analytic ones of the swept circle / cap sphere and are blended
+with the barycentric coordinates of the hit (smooth shading, as a renderer would), so the
+normal error is not the facets'. The ray test is the Moller-Trumbore algorithm, two-sided,
+vectorised over a segment's triangles and vmapped over pairs, jit-compiled like the
+intersection methods it is charted against.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+#: Tessellation levels charted: (vertices per ring, intervals per segment). The paper's
+#: range (6..30 vertices, 1 + up to 5 extra rings), then two finer ones to show the limit.
+LEVELS: tuple[tuple[int, int], ...] = ((6, 1), (8, 2), (12, 3), (16, 4), (24, 5), (30, 6), (48, 12), (64, 24))
+
+
+def _rmf(points, tangents, first_normal):
+    """Rotation-minimising frame along samples `points (n,S,3)` with unit `tangents (n,S,3)`,
+    starting from `first_normal (n,3)`: `(u, v)` each `(n,S,3)` (double reflection)."""
+    dot = lambda a, b: np.sum(a * b, axis=1, keepdims=True)  # noqa: E731
+
+    def reflect(x, w, c):
+        return x - np.where(c > 1e-30, 2.0 / np.maximum(c, 1e-30), 0.0) * dot(w, x) * w
+
+    u = np.empty_like(tangents)
+    u[:, 0] = first_normal
+    for i in range(tangents.shape[1] - 1):
+        w1 = points[:, i + 1] - points[:, i]
+        c1 = dot(w1, w1)
+        r_l, t_l = reflect(u[:, i], w1, c1), reflect(tangents[:, i], w1, c1)
+        w2 = tangents[:, i + 1] - t_l
+        r = reflect(r_l, w2, dot(w2, w2))
+        r = r - dot(r, tangents[:, i + 1]) * tangents[:, i + 1]  # rounding: stay in the normal plane
+        u[:, i + 1] = r / np.linalg.norm(r, axis=1, keepdims=True)
+    return u, np.cross(tangents, u)
+
+
+def _any_normal(t):
+    """A unit vector perpendicular to each unit `t (n,3)`."""
+    helper = np.where(np.abs(t[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0.0, 1.0, 0]]))
+    u = np.cross(t, helper)
+    return u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+def _grid_triangles(points, normals, params):
+    """Triangles of a (n, A, B) grid of points, periodic in B: `(n, 2 (A-1) B, 3, 3)` for
+    points, normals and `(n, ., 3)` for the per-vertex parameter."""
+    a, b = points.shape[1], points.shape[2]
+    i = np.arange(a - 1)[:, None]
+    j = np.arange(b)[None, :]
+    jn = (j + 1) % b
+    quads = [(i, j), (i + 1, j), (i + 1, jn), (i, jn)]
+    tri_idx = [(0, 1, 2), (0, 2, 3)]
+    out = []
+    for arr in (points, normals, params):
+        corner = [arr[:, ii, jj] for ii, jj in quads]  # each (n, A-1, B, ...)
+        tris = [np.stack([corner[k] for k in t], axis=3) for t in tri_idx]  # (n, A-1, B, 3, ...)
+        out.append(np.stack(tris, axis=3).reshape((arr.shape[0], -1, 3) + arr.shape[3:]))
+    return out
+
+
+def _hermite_d(seg, t, order):
+    """`order`-th t-derivative (1 or 2) of position `(n,S,3)` and radius `(n,S)` at `t (S,)`."""
+    if order == 1:
+        basis = (6 * t * t - 6 * t, 3 * t * t - 4 * t + 1, -6 * t * t + 6 * t, 3 * t * t - 2 * t)
+    else:
+        basis = (12 * t - 6, 6 * t - 4, -12 * t + 6, 6 * t - 2)
+    pos = sum(b[None, :, None] * v[:, None] for b, v in zip(basis, (seg.p0, seg.m0, seg.p1, seg.m1)))
+    rad = sum(b[None, :] * v[:, None] for b, v in zip(basis, (seg.r0, seg.dr0, seg.r1, seg.dr1)))
+    return pos, rad
+
+
+def swept_circle_mesh(seg, ring_vertices: int, intervals: int, caps: bool = True):
+    """Triangles of each segment's swept-circle tube: `(tri (n,T,3,3), normal (n,T,3,3),
+    t (n,T,3))` in float64, the swept part first, then the two hemisphere caps.
+
+    Vertex normals are exact for the swept circle S(t, a) = p + r e(a) with e in the
+    rotation-minimising frame (de/dt = -(e.T') T): n ~ (|p'| - r e.T') e - r' T."""
+    if ring_vertices < 3 or intervals < 1:
+        raise ValueError(f"need at least 3 vertices per ring and 1 interval, got {ring_vertices}, {intervals}")
+    ts = np.linspace(0.0, 1.0, intervals + 1)
+    grid = np.broadcast_to(ts, (len(seg), ts.size))
+    centre, radius = seg.position(grid), seg.radius(grid)  # (n,S,3), (n,S)
+    dp, dr = _hermite_d(seg, ts, 1)
+    ddp, _ = _hermite_d(seg, ts, 2)
+    speed = np.linalg.norm(dp, axis=-1, keepdims=True)
+    tan = dp / speed
+    dtan = (ddp - np.sum(ddp * tan, -1, keepdims=True) * tan) / speed  # T'
+    u, v = _rmf(centre, tan, _any_normal(tan[:, 0]))
+    theta = 2 * np.pi * np.arange(ring_vertices) / ring_vertices
+    cs, sn = np.cos(theta), np.sin(theta)
+    ring = cs[None, None, :, None] * u[:, :, None] + sn[None, None, :, None] * v[:, :, None]  # e: (n,S,V,3)
+    pts = centre[:, :, None] + radius[:, :, None, None] * ring
+    a = speed[:, :, None] - radius[:, :, None, None] * np.sum(ring * dtan[:, :, None], -1, keepdims=True)
+    nrm = a * ring - dr[:, :, None, None] * tan[:, :, None]
+    nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    par = np.broadcast_to(ts[None, :, None], pts.shape[:3])
+    parts = [_grid_triangles(pts, nrm, par)]
+    if caps:
+        bands = max(1, ring_vertices // 4)
+        phi = np.linspace(0.0, 0.5 * np.pi, bands + 1)[:-1]  # the pole is added as a fan
+        for end, sign in ((0, -1.0), (-1, 1.0)):
+            axis = sign * tan[:, end]  # outward along the curve
+            rim = ring[:, end]  # (n,V,3)
+            dirs = np.cos(phi)[None, :, None, None] * rim[:, None] + np.sin(phi)[None, :, None, None] * axis[:, None, None]
+            c, r = centre[:, end], radius[:, end]
+            p = c[:, None, None] + r[:, None, None, None] * dirs
+            tv = np.full(p.shape[:3], ts[end])
+            parts.append(_grid_triangles(p, dirs, tv))
+            # Fan from the last band to the pole.
+            pole_d = np.broadcast_to(axis[:, None], rim.shape)
+            last_d = dirs[:, -1]
+            nxt = np.roll(last_d, -1, axis=1)
+            fan_d = np.stack([last_d, nxt, pole_d], axis=2)  # (n,V,3,3)
+            fan_p = c[:, None, None] + r[:, None, None, None] * fan_d
+            parts.append((fan_p, fan_d, np.full(fan_p.shape[:3], ts[end])))
+    return tuple(np.concatenate([p[k] for p in parts], axis=1) for k in range(3))
+
+
+def triangles(ring_vertices: int, intervals: int) -> dict:
+    """Triangle counts per segment: `swept` (inside a tube) and `with_caps` (isolated)."""
+    swept = 2 * ring_vertices * intervals
+    bands = max(1, ring_vertices // 4)
+    cap = 2 * ring_vertices * (bands - 1) + ring_vertices
+    return {"swept": swept, "with_caps": swept + 2 * cap}
+
+
+def moller_trumbore(origin, direction, tri, normal, param, near=0.0):
+    """Nearest two-sided hit of one ray with triangles `tri (T,3,3)`: `(hit, distance,
+    t (blended), unit normal (blended))`; JAX, vmappable."""
+    import jax.numpy as jnp
+
+    v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    p = jnp.cross(direction, e2)
+    det = jnp.sum(e1 * p, -1)
+    ok = jnp.abs(det) > 0
+    inv = 1.0 / jnp.where(ok, det, 1.0)
+    s = origin - v0
+    a = jnp.sum(s * p, -1) * inv
+    q = jnp.cross(s, e1)
+    b = jnp.sum(direction * q, -1) * inv
+    dist = jnp.sum(e2 * q, -1) * inv
+    ok = ok & (a >= 0) & (b >= 0) & (a + b <= 1) & (dist > near)
+    dist = jnp.where(ok, dist, jnp.inf)
+    k = jnp.argmin(dist)
+    w = jnp.stack([1.0 - a[k] - b[k], a[k], b[k]])
+    n = w @ normal[k]
+    n = n / jnp.maximum(jnp.linalg.norm(n), 1e-30)
+    return jnp.isfinite(dist[k]), dist[k], w @ param[k], n
+
+
+@functools.lru_cache(maxsize=None)
+def _pairs_fn():
+    import jax
+
+    return jax.jit(jax.vmap(moller_trumbore))
+
+
+def intersect_pairs(origins, directions, mesh, dtype=np.float32, chunk: int = 512, repeat: int = 1):
+    """Ray k against the triangles of segment k (`swept_circle_mesh` output), in `dtype`,
+    in chunks of `chunk` pairs (fixed shape: one compile per level, done before timing).
+    Returns numpy `(hit, distance (inf on a miss), t, normal)` and the seconds the kernel
+    calls took (summed over chunks, best of `repeat`)."""
+    import time
+
+    import jax.numpy as jnp
+
+    fn = _pairs_fn()
+    n = origins.shape[0]
+    tri, nrm, par = mesh
+    chunks = []
+    for s0 in range(0, n, chunk):
+        sl = slice(s0, min(s0 + chunk, n))
+        pad = chunk - (sl.stop - sl.start)
+        chunks.append((sl, [jnp.asarray(np.concatenate([a[sl], np.repeat(a[sl][-1:], pad, axis=0)]), dtype) for a in (origins, directions, tri, nrm, par)]))
+    fn(*chunks[0][1])[1].block_until_ready()  # compile
+    best = np.inf
+    for _ in range(repeat):
+        outs, seconds = [], 0.0
+        for sl, args in chunks:
+            t0 = time.perf_counter()
+            res = fn(*args)
+            res[1].block_until_ready()
+            seconds += time.perf_counter() - t0
+            outs.append([np.asarray(x)[: sl.stop - sl.start] for x in res])
+        best = min(best, seconds)
+    seconds = best
+    hit, dist, t, normal = (np.concatenate([o[k] for o in outs]) for k in range(4))
+    return hit, np.where(hit, dist.astype(np.float64), np.inf), t.astype(np.float64), normal.astype(np.float64), seconds
