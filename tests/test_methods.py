@@ -10,6 +10,7 @@ import tubejax
 from tubejax import reference
 from tubejax.bench import random_pairs
 from tubejax.methods import METHODS, Method, adaptive, adaptive_iterations, get_method
+from tubejax.methods._adaptive import MIN_ITERATIONS
 from tubejax.methods._poly import polynomial_intersect
 from tubejax.methods.cases import bezier_pieces, errors, fast_compile, nearest_over_pieces, pieces_hits, rays_at, realistic_segments
 
@@ -138,15 +139,30 @@ def test_adaptive_count_and_error_bound(adaptive_case):
     (float64, against the reference: the count alone bounds the error)."""
     ctrl = jnp.array([[0.0, 0, 0], [0.5, 0.3, 0], [1.0, 0, 0]])
     rad = jnp.full(3, 0.1)
-    counts = [int(adaptive_iterations(jnp.array([0.5, 0, z]), ctrl, rad, 1e-3, 0.5)) for z in (2.0, 20.0, 200.0)]
-    assert counts[0] > counts[1] > counts[2] >= 4
+    counts = [int(adaptive_iterations(jnp.array([0.5, 0, z]), ctrl, rad, 1e-4, 0.5)) for z in (2.0, 20.0, 200.0)]
+    assert counts[0] > counts[1] > counts[2] == MIN_ITERATIONS
     seg, o, d, ctrl, rad, t0, dt, pixel, frac, n = adaptive_case
-    assert 4 <= n.min() and n.max() < 30 and n.mean() < 20  # fewer than a fixed 30 would use
+    assert MIN_ITERATIONS <= n.min() and n.max() < 30 and n.mean() < 20  # fewer than a fixed 30 would use
     ref = reference.intersect_pairs(o, d, seg)
     hit, dist, t, nrm = nearest_over_pieces("cubic", o, d, ctrl, rad, t0, dt, n)
     both = hit & ref["hit"]
     pixels_off = np.abs(dist[both] - ref["distance"][both]) / (ref["distance"][both] * pixel)
     assert both.sum() > 150 and pixels_off.max() < frac
+
+
+def test_adaptive_normal_tolerance(adaptive_case):
+    """With a normal tolerance the count rises, and the normals (float64, against the
+    reference) turn by less than the tolerance (first order in the parameter error)."""
+    seg, o, d, ctrl, rad, t0, dt, pixel, frac, n = adaptive_case
+    tol = 0.01
+    fn = jax.jit(jax.vmap(lambda o, c, r: adaptive_iterations(o, c, r, pixel, frac, normal_tolerance=tol)))
+    m = np.asarray(fn(o, ctrl[:, 0], rad[:, 0]))
+    assert (m >= n).all() and m.mean() > n.mean()
+    ref = reference.intersect_pairs(o, d, seg)
+    hit, dist, t, nrm = nearest_over_pieces("cubic", o, d, ctrl, rad, t0, dt, m)
+    both = hit & ref["hit"]
+    ang = np.arccos(np.clip(np.sum(nrm[both] * ref["normal"][both], axis=1), -1, 1))
+    assert both.sum() > 150 and ang.max() < tol, ang.max()
 
 
 @pytest.mark.slow

@@ -8,18 +8,30 @@ L / (z * pixel_angle) pixels. `adaptive_iterations` is the smallest N that keeps
 `fraction` of a pixel (on the [0, 1] bracket, the widest any search starts from), clipped to
 [`min_iterations`, `max_iterations`]; depth is the distance to the sub-segment's bounding
 sphere, so the count is conservative.
+
+That bounds where things are (silhouettes, hit points), not how they are shaded: the
+normal (x - p(t)) / r(t) turns by about |p'| dt / r, which for tubes a few pixels wide is
+far more than the pixel fraction. `normal_tolerance` (radians) also asks for
+max|p'| 2^-(N+1) <= tolerance * min r (min r from the Bezier hull: the smallest control
+radius), for images whose shading must match too. Measured on rendered images in
+`experiments/adaptive_iterations.py`.
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-#: Fewest halvings an adaptive count may give (g's roots must still be separated).
-MIN_ITERATIONS: int = 4
+#: Fewest halvings an adaptive count may give. The bound above assumes every search of the
+#: root chain brackets its root; with 4 or 5 halvings the early stages (g', g, f'', f') are
+#: too coarse for that and rendered images break the bound (bundle, close view, 256 px:
+#: silhouettes 0.8 px off at 4, surfaces 0.7 px off at 5, for a 0.5 px bound); from 6 on
+#: it held on every image of `experiments/adaptive_iterations.py`.
+MIN_ITERATIONS: int = 6
 
 
-def adaptive_iterations(origin, control, control_radius, pixel_angle, fraction=0.5, min_iterations=MIN_ITERATIONS, max_iterations=30):
-    """Halvings for one ray / piece so the parameter error maps to < `fraction` pixel (int32)."""
+def adaptive_iterations(origin, control, control_radius, pixel_angle, fraction=0.5, min_iterations=MIN_ITERATIONS, max_iterations=30, normal_tolerance=None):
+    """Halvings for one ray / piece so the parameter error maps to < `fraction` pixel (and,
+    with `normal_tolerance`, turns the normal by < that many radians) (int32)."""
     n = control.shape[0] - 1
     speed = n * (jnp.max(jnp.linalg.norm(jnp.diff(control, axis=0), axis=-1)) + jnp.max(jnp.abs(jnp.diff(control_radius))))
     centre = jnp.mean(control, axis=0)
@@ -27,6 +39,9 @@ def adaptive_iterations(origin, control, control_radius, pixel_angle, fraction=0
     depth = jnp.maximum(jnp.linalg.norm(centre - origin) - bound, 1e-6 * bound)
     pixels = speed / (depth * pixel_angle)  # pixels per unit of t, at most
     need = jnp.ceil(jnp.log2(jnp.maximum(pixels / (2.0 * fraction), 1.0)))
+    if normal_tolerance is not None:
+        r_min = jnp.maximum(jnp.min(jnp.abs(control_radius)), 1e-30)
+        need = jnp.maximum(need, jnp.ceil(jnp.log2(jnp.maximum(speed / (2.0 * normal_tolerance * r_min), 1.0))))
     return jnp.clip(need, min_iterations, max_iterations).astype(jnp.int32)
 
 

@@ -1,0 +1,406 @@
+"""No more work than the pixel needs: adaptive iteration counts on rendered images.
+
+Renders datasets at the paper's far and close views with the JAX kernels, once per fixed
+iteration count and once with the adaptive count of `tubejax.methods.adaptive_iterations`
+(halvings so the parameter bracket maps to < `fraction` of a pixel), and compares each with
+the 30-iteration render of the same method:
+- iterations per fragment (a ray / sub-segment pair that passes the bounding-sphere test,
+  what a rasterised box would shade): mean of the adaptive count, against a fixed 10 and
+  against the smallest fixed count whose image is as accurate (max depth error);
+- image error where both renders hit: depth error as a multiple of the pixel footprint
+  (|delta depth| / (depth * pixel angle)), the max colour difference (8-bit levels) and the
+  pixels whose hit / miss differs (silhouettes moving by a fraction of a pixel).
+
+Why vmap saves nothing, and the fix: the kernels loop with `fori_loop(0, iterations)`;
+under `vmap` with a per-pair count that becomes one `while_loop` that runs until the
+*largest* count in the batch, every lane computing and masking. A batch of a whole
+frame's candidates nearly always holds a pair close to the camera, so the adaptive render
+costs what the maximum would. Sorting the candidates by count before cutting them into
+batches (`grouped`) makes each batch's maximum close to its members' counts, so the work
+follows the mean. On a GPU the GLSL twin loops per fragment; fragments of one box share a
+warp and have nearly the same count, so the saving there needs no sorting.
+
+The renders here use their own candidate list (bounding spheres of `tubejax._trace`, the
+nearest entry per pixel); the fixed-10 image is checked against `tubejax.trace`.
+
+    python experiments/adaptive_iterations.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from experiments._common import FIGS, metadata, write_json  # noqa: E402
+
+FIXED = (4, 5, 6, 7, 8, 10, 12, 16, 30)
+BATCH = 8192
+
+
+def pieces(tubes, control_points):
+    """Sub-segments of the split (3 control points) or whole cubic segments (4)."""
+    from tubejax._constants import SPLIT_CONSTANT
+    from tubejax._split import split
+    from tubejax.methods.cubic import segment_pieces
+
+    return split(tubes, SPLIT_CONSTANT) if control_points == 3 else segment_pieces(tubes)
+
+
+def candidates(o, d, subs, near, chunk=1024):
+    """(ray, piece) index pairs whose ray passes the piece's bounding sphere (as `trace`)."""
+    import jax
+    import jax.numpy as jnp
+
+    from tubejax._trace import _may_hit, bounding_spheres
+
+    centre, rad = bounding_spheres(subs)
+    mask_fn = jax.jit(lambda o, d: _may_hit(o, d, centre, rad, near))
+    rays, subs_i = [], []
+    for s0 in range(0, o.shape[0], chunk):
+        m = np.asarray(mask_fn(jnp.asarray(o[s0 : s0 + chunk]), jnp.asarray(d[s0 : s0 + chunk])))
+        r, s = np.nonzero(m)
+        rays.append(r + s0)
+        subs_i.append(s)
+    return np.concatenate(rays).astype(np.int32), np.concatenate(subs_i).astype(np.int32)
+
+
+@functools.lru_cache(maxsize=None)
+def _kernel(kernel, batched: bool):
+    """jit: gather a batch of pairs and run the kernel; iterations scalar or per pair."""
+    import jax
+
+    def run(o, d, control, radius, color, ri, si, its, near):
+        f = lambda ri, si, it: kernel(o[ri], d[ri], control[si], radius[si], color[si], iterations=it, near=near)  # noqa: E731
+        return jax.vmap(f, in_axes=(0, 0, 0 if batched else None))(ri, si, its)
+
+    return jax.jit(run)
+
+
+#: Adaptive variants: pixel fraction, fewest halvings, optional normal tolerance (radians).
+VARIANTS = (
+    {"fraction": 0.5, "min_iterations": 4},
+    {"fraction": 0.5, "min_iterations": 6},
+    {"fraction": 0.25, "min_iterations": 6},
+    {"fraction": 1.0, "min_iterations": 6},
+    {"fraction": 0.5, "min_iterations": 6, "normal_tolerance": 0.01},
+)
+
+
+def variant_name(v):
+    return f"{v['fraction']:g}px min{v['min_iterations']}" + (f" normal {v['normal_tolerance']:g}rad" if v.get("normal_tolerance") else "")
+
+
+@functools.lru_cache(maxsize=None)
+def _counts_fn(pixel_angle, fraction, min_iterations, normal_tolerance):
+    import jax
+
+    from tubejax.methods import adaptive_iterations
+
+    return jax.jit(jax.vmap(lambda o, c, r: adaptive_iterations(o, c, r, pixel_angle, fraction, min_iterations, 30, normal_tolerance)))
+
+
+def adaptive_counts(o, subs, ri, si, pixel_angle, variant):
+    """The adaptive count of each candidate pair (int32)."""
+    import jax.numpy as jnp
+
+    fn = _counts_fn(float(pixel_angle), float(variant["fraction"]), int(variant["min_iterations"]), variant.get("normal_tolerance"))
+    out = []
+    for s0 in range(0, ri.size, BATCH):
+        r, s = ri[s0 : s0 + BATCH], si[s0 : s0 + BATCH]
+        out.append(np.asarray(fn(jnp.asarray(o[r]), subs.control[s], subs.control_radius[s])))
+    return np.concatenate(out)
+
+
+def evaluate(method, o, d, subs, near, ri, si, iterations, pairs=None, repeat=1):
+    """Kernel on candidate pairs (all, or the indices `pairs`) in batches of `BATCH`
+    (padded); `iterations` an int (a scalar loop count) or one count per pair (a batched
+    loop: under vmap it runs to the batch's largest count). Returns per-pair (hit, distance,
+    normal, color), the seconds of the kernel calls and the loop trips run (sum over
+    batches of size x count, the largest for batched counts); seconds: best of `repeat`."""
+    import jax.numpy as jnp
+
+    batched = not np.isscalar(iterations)
+    fn = _kernel(method.intersect, batched)
+    pairs = np.arange(ri.size) if pairs is None else pairs
+    n = pairs.size
+    idx = np.concatenate([pairs, np.repeat(pairs[-1:], -n % BATCH)])
+    its_all = np.asarray(iterations, np.int32)
+    dev = [jnp.asarray(a) for a in (o, d)] + [subs.control, subs.control_radius, subs.control_color]
+    nr = jnp.asarray(near, o.dtype)
+    outs, seconds, trips = [], 0.0, 0
+    for s0 in range(0, idx.size, BATCH):
+        b = idx[s0 : s0 + BATCH]
+        its = jnp.asarray(its_all[b]) if batched else jnp.int32(iterations)
+        args = (*dev, jnp.asarray(ri[b]), jnp.asarray(si[b]), its, nr)
+        if s0 == 0:  # compile (or warm up) outside the timing
+            fn(*args).distance.block_until_ready()
+        best = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            h = fn(*args)
+            h.distance.block_until_ready()
+            best = min(best, time.perf_counter() - t0)
+        seconds += best
+        trips += BATCH * (int(its_all[b].max()) if batched else int(iterations))
+        outs.append([np.asarray(x) for x in (h.hit, h.distance, h.normal, h.color)])
+    res = tuple(np.concatenate([x[k] for x in outs])[:n] for k in range(4))
+    return res, seconds, trips
+
+
+def evaluate_grouped(method, o, d, subs, near, ri, si, counts, repeat=1):
+    """The fix for vmap: the pairs of each count in batches of their own, each with that
+    count as a scalar loop bound, so the work is the sum of the counts (plus padding)."""
+    res = [np.empty((ri.size,), bool), np.empty((ri.size,), o.dtype), np.empty((ri.size, 3), o.dtype), np.empty((ri.size, 3), o.dtype)]
+    seconds, trips = 0.0, 0
+    for c in np.unique(counts):
+        sel = np.flatnonzero(counts == c)
+        part, sec, tr = evaluate(method, o, d, subs, near, ri, si, int(c), pairs=sel, repeat=repeat)
+        for buf, val in zip(res, part):
+            buf[sel] = val
+        seconds += sec
+        trips += tr
+    return tuple(res), seconds, trips
+
+
+def image(nrays, ri, si, res, d, color_on):
+    """Nearest entry per ray: depth (inf on a miss), the piece hit (-1), the Blinn-Phong
+    colour (`tubejax.render.shade`) and the normal."""
+    from tubejax.render import BACKGROUND, shade
+
+    hit, dist, nrm, col = res
+    key = np.where(hit, dist.astype(np.float64), np.inf)
+    order = np.lexsort((key, ri))
+    first = order[np.r_[True, ri[order][1:] != ri[order][:-1]]]
+    first = first[np.isfinite(key[first])]
+    depth = np.full(nrays, np.inf)
+    piece = np.full(nrays, -1)
+    normal = np.zeros((nrays, 3))
+    albedo = np.full((nrays, 3), 0.8)
+    depth[ri[first]] = key[first]
+    piece[ri[first]] = si[first]
+    normal[ri[first]] = nrm[first]
+    if color_on:
+        albedo[ri[first]] = col[first]
+    hitm = np.isfinite(depth)
+    colour = np.where(hitm[:, None], shade(albedo, normal, d.astype(np.float64)), BACKGROUND)
+    return depth, piece, colour, normal
+
+
+def clearance(o, d, control, radius, samples=4097):
+    """min over t of (distance of the ray's line to p(t)) - r(t) for one Bezier piece
+    (float64, dense samples): < 0 where the line enters the piece's tube."""
+    from math import comb
+
+    k = control.shape[0] - 1
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    basis = np.concatenate([comb(k, i) * t**i * (1 - t) ** (k - i) for i in range(k + 1)], axis=1)
+    p = basis @ control
+    r = basis @ radius
+    w = p - o
+    perp = w - np.outer(w @ d, d)
+    return float(np.min(np.linalg.norm(perp, axis=1) - r))
+
+
+def compare(img, ref, pixel_angle, o=None, d=None, subs=None):
+    """Image error of `img` against the reference render `ref` (both `image` outputs).
+
+    Pixels where both hit the same surface (the same segment, or depths within one pixel
+    footprint): depth error in pixel footprints, the surface displacement (depth error
+    times |n.d|, the offset along the reference normal: what a lateral shift of the surface
+    gives, without the 1/cos blow-up of depth at grazing incidence) and the colour
+    difference in 8-bit levels.
+    Other pixels whose hit differs (coverage moved: a silhouette crossed the pixel centre):
+    their count and, given the rays and pieces, how far the pixel's ray passes from the
+    nearer silhouette of the two pieces involved, in pixel footprints at that depth (the
+    lateral displacement that explains the change)."""
+    depth, piece, colour, _ = img
+    rdepth, rpiece, rcolour, rnormal = ref
+    seg = None if subs is None else np.asarray(subs.segment)
+    both = np.isfinite(depth) & np.isfinite(rdepth)
+    foot = np.where(both, rdepth, 1.0) * pixel_angle
+    same_seg = both & (piece >= 0) & (rpiece >= 0)
+    if seg is not None:
+        same_seg &= seg[np.maximum(piece, 0)] == seg[np.maximum(rpiece, 0)]
+    same = both & (same_seg | (np.abs(np.where(both, depth, 0.0) - np.where(both, rdepth, 0.0)) < foot))
+    px = np.abs(depth[same] - rdepth[same]) / foot[same]
+    surf = px * np.abs(np.sum(rnormal[same] * d[same], axis=1)) if d is not None else px
+    dc = np.abs(colour[same] - rcolour[same]).max(axis=1) * 255
+    moved = np.flatnonzero(~same & (np.isfinite(depth) | np.isfinite(rdepth)))
+    out = {
+        "pixels_hit": int(np.isfinite(rdepth).sum()),
+        "same_surface_pixels": int(same.sum()),
+        "depth_px_max": float(px.max()) if px.size else 0.0,
+        "depth_px_p99": float(np.percentile(px, 99)) if px.size else 0.0,
+        "surface_px_max": float(surf.max()) if surf.size else 0.0,
+        "colour_levels_max": float(dc.max()) if dc.size else 0.0,
+        "colour_levels_p99": float(np.percentile(dc, 99)) if dc.size else 0.0,
+        "pixels_over_2_levels": int((dc > 2).sum()),
+        "coverage_changed_pixels": int(moved.size),
+    }
+    if o is not None and moved.size:
+        ctrl, rad = np.asarray(subs.control, np.float64), np.asarray(subs.control_radius, np.float64)
+        shift = []
+        for k in moved:
+            best = np.inf
+            for pc, dep in ((piece[k], depth[k]), (rpiece[k], rdepth[k])):
+                if pc >= 0:
+                    c = clearance(o[k].astype(np.float64), d[k].astype(np.float64), ctrl[pc], rad[pc])
+                    best = min(best, abs(c) / (dep * pixel_angle))
+            shift.append(best)
+        out["coverage_shift_px_max"] = float(np.max(shift))
+        out["coverage_shift_px_p99"] = float(np.percentile(shift, 99))
+    else:
+        out["coverage_shift_px_max"] = out["coverage_shift_px_p99"] = 0.0
+    return out
+
+
+def run_view(name, tubes, view, method_name, size, variants, fixed, check_trace, repeat=1):
+    import jax.numpy as jnp
+
+    from tubejax.camera import orbit_camera
+    from tubejax.methods import get_method
+
+    method = get_method(method_name)
+    cam = orbit_camera(tubes, angle=30.0, view=view, width=size, height=size)
+    pixel_angle = 2 * np.tan(np.radians(cam.fov_y) / 2) / cam.height
+    o, d = cam.rays(np.float32)
+    subs = pieces(tubes, method.control_points)
+    ri, si = candidates(o, d, subs, cam.near)
+    color_on = tubes.color is not None
+    row = {"dataset": name, "view": view, "method": method_name, "pixels": size * size, "fragments": int(ri.size), "pixel_angle": pixel_angle}
+    renders, seconds = {}, {}
+    for n in fixed:
+        res, seconds[n], _ = evaluate(method, o, d, subs, cam.near, ri, si, n, repeat=repeat)
+        renders[n] = image(o.shape[0], ri, si, res, d, color_on)
+    ref = renders[30]
+    row["fixed"] = {str(n): {"seconds": seconds[n], **compare(renders[n], ref, pixel_angle, o, d, subs)} for n in fixed}
+    if check_trace:
+        import tubejax
+
+        from tubejax.render import BACKGROUND, shade
+
+        tr = tubejax.trace(o, d, tubes, iterations=10, near=cam.near, method=method_name)
+        dep = np.where(tr.hit, tr.distance, np.inf)
+        albedo = np.asarray(tr.color, np.float64) if color_on else np.full((o.shape[0], 3), 0.8)
+        col = np.where(tr.hit[:, None], shade(albedo, np.asarray(tr.normal, np.float64), d.astype(np.float64)), BACKGROUND)
+        # trace reports segments, not pieces: compare as same-surface by depth only.
+        row["check_against_trace_10"] = compare((renders[10][0], np.full(o.shape[0], -1), renders[10][2], None), (dep, np.full(o.shape[0], -1), col, np.asarray(tr.normal, np.float64)), pixel_angle, d=d)
+    row["adaptive"] = {}
+    for var in variants:
+        frac = variant_name(var)
+        counts = adaptive_counts(o, subs, ri, si, pixel_angle, var)
+        res, sec_plain, trips_plain = evaluate(method, o, d, subs, cam.near, ri, si, counts, repeat=repeat)
+        img = image(o.shape[0], ri, si, res, d, color_on)
+        res_g, sec_group, trips_group = evaluate_grouped(method, o, d, subs, cam.near, ri, si, counts, repeat=repeat)
+        same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(res, res_g))
+        err = compare(img, ref, pixel_angle, o, d, subs)
+        # The smallest fixed count at least as accurate: depth, colour and coverage shift.
+        keys = ("surface_px_max", "colour_levels_max", "coverage_shift_px_max")
+        ok = [n for n in fixed if all(row["fixed"][str(n)][k] <= err[k] for k in keys)]
+        row["adaptive"][frac] = {
+            **var,
+            "mean_iterations": float(counts.mean()),
+            "histogram": {str(int(k)): int(v) for k, v in zip(*np.unique(counts, return_counts=True))},
+            "max_iterations": int(counts.max()),
+            "fixed_as_accurate": min(ok) if ok else None,
+            "loop_trips_per_fragment_vmap": trips_plain / ri.size,
+            "loop_trips_per_fragment_grouped": trips_group / ri.size,
+            "seconds_vmap": sec_plain,
+            "seconds_grouped": sec_group,
+            "grouped_equals_vmap": bool(same),
+            **err,
+        }
+        a = row["adaptive"][frac]
+        print(f"{name:8s} {view:5s} {method_name:9s} {frac:24s} mean {a['mean_iterations']:.2f} it (max {a['max_iterations']}; fixed as accurate {a['fixed_as_accurate']}), depth {a['depth_px_max']:.2e} px (surface {a['surface_px_max']:.2e}), colour {a['colour_levels_max']:.1f} levels, "
+              f"coverage {a['coverage_changed_pixels']} px shifted <= {a['coverage_shift_px_max']:.2f} px, "
+              f"time vmap {sec_plain:.2f}s grouped {sec_group:.2f}s fixed10 {row['fixed']['10']['seconds']:.2f}s", flush=True)
+    return row
+
+
+def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from tubejax import datasets
+
+    size = 96 if quick else 320
+    sets = {"helices": datasets.default_scene(), "bundle": datasets.bundle(24 if quick else 60, 600 if quick else 3000, seed=seed)}
+    variants = VARIANTS[:2] if quick else VARIANTS
+    fixed = (4, 6, 8, 10, 12, 16, 30) if quick else FIXED
+    methods = ("bisection",) if quick else ("bisection", "cubic")
+    repeat = 1 if quick else 2
+    result = metadata({"size": size, "datasets": {k: int(v.num_segments) for k, v in sets.items()}, "variants": variants, "fixed": fixed, "methods": methods, "batch": BATCH, "dtype": "float32", "views": ["far", "close"], "timing": f"best of {repeat}"}, seed)
+    rows = []
+    for name, tubes in sets.items():
+        for view in ("far", "close"):
+            for m in methods:
+                rows.append(run_view(name, tubes, view, m, size, variants, fixed, check_trace=(name == "helices" and view == "far"), repeat=repeat))
+    result["rows"] = rows
+    path = write_json("adaptive_iterations", result, out)
+    plot(result, FIGS / "adaptive_iterations.png")
+    print("wrote", path)
+    return result
+
+
+def plot(result, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = result["rows"]
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    panels = (("coverage_shift_px_max", "max silhouette shift (pixels) vs 30 iterations", 1e-4), ("colour_levels_max", "max colour difference (8-bit levels), same surface", 1e-2))
+    for ax, (key, ylabel, floor) in zip(axes[:2], panels):
+        for k, row in enumerate(rows):
+            ns = [int(n) for n in row["fixed"]]
+            ax.plot(ns, [max(row["fixed"][str(n)][key], floor) for n in ns], "-", color=f"C{k}", lw=1, label=f"{row['dataset']} {row['view']} {row['method']}")
+            for frac, a in row["adaptive"].items():
+                y = max(a[key], floor)
+                ax.plot(a["mean_iterations"], y, "*" if a["min_iterations"] > 4 else "x", color=f"C{k}", ms=8)
+                short = f"{a['fraction']:g}" + ("n" if a.get("normal_tolerance") else "") + ("" if a["min_iterations"] > 4 else "/4")
+                ax.annotate(short, (a["mean_iterations"], y), fontsize=6, xytext=(3, 2), textcoords="offset points")
+        ax.set_yscale("log")
+        ax.set_xlabel("iterations per fragment (lines: fixed; stars: adaptive mean, label = px bound,\nn = with normal tolerance, x and /4 = fewest halvings 4 instead of 6)", fontsize=7)
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3, which="both")
+    for frac in sorted({v["fraction"] for v in result["config"]["variants"]}):
+        axes[0].axhline(frac, color="k", lw=0.6, ls=":")
+    axes[0].legend(fontsize=6)
+    axes[0].set_title("Coverage: silhouettes move by less than the bound")
+    axes[1].set_title("Shading: normal error from the parameter error")
+    ax = axes[2]
+    labels, vals = [], []
+    for row in rows:
+        a = row["adaptive"].get("0.5px min6") or next(iter(row["adaptive"].values()))
+        labels.append(f"{row['dataset']}\n{row['view']}\n{row['method'][:4]}")
+        vals.append((10, a["fixed_as_accurate"] or 0, a["mean_iterations"], a["loop_trips_per_fragment_vmap"], a["loop_trips_per_fragment_grouped"]))
+    vals = np.array(vals, float)
+    x = np.arange(len(labels))
+    names = ("fixed 10", "fixed, as accurate", "adaptive mean", "vmap: loop trips", "sorted batches: loop trips")
+    for j, nm in enumerate(names):
+        ax.bar(x + (j - 2) * 0.16, vals[:, j], 0.16, label=nm)
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, fontsize=6)
+    ax.set_ylabel("iterations per fragment")
+    ax.set_title("Adaptive count (0.5 px, fewest 6) against fixed counts")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    main(seed=a.seed, quick=a.quick, out=a.out)
