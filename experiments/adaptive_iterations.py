@@ -1,27 +1,32 @@
 """No more work than the pixel needs: adaptive iteration counts on rendered images.
 
-Renders datasets at the paper's far and close views with the JAX kernels, once per fixed
-iteration count and once with the adaptive count of `tubejax.methods.adaptive_iterations`
-(halvings so the parameter bracket maps to < `fraction` of a pixel), and compares each with
-the 30-iteration render of the same method:
-- iterations per fragment (a ray / sub-segment pair that passes the bounding-sphere test,
-  what a rasterised box would shade): mean of the adaptive count, against a fixed 10 and
-  against the smallest fixed count whose image is as accurate (max depth error);
-- image error where both renders hit: depth error as a multiple of the pixel footprint
-  (|delta depth| / (depth * pixel angle)), the max colour difference (8-bit levels) and the
-  pixels whose hit / miss differs (silhouettes moving by a fraction of a pixel).
+Renders datasets (the three helices, a 3000-segment bundle) at the paper's far and close
+views (320 x 320, and the centre tile of the paper's 1920 x 1080 close view, which has its
+pixel angle) with the JAX kernels (float32), once per fixed iteration count and once per
+adaptive variant of `tubejax.methods.adaptive_iterations` (halvings so the parameter
+bracket maps to < `fraction` of a pixel; fewest halvings; optional normal tolerance), and
+compares each with the 30-iteration render of the same method:
+- iterations per fragment (a ray / piece pair that passes the bounding-sphere test, what
+  a rasterised box would shade): the adaptive mean against a fixed 10 and against the
+  smallest fixed count whose image is at least as accurate in all three errors below;
+- image error, pixels on the same surface: the surface displacement (depth error times
+  |n.d|, in pixel footprints depth * pixel angle), the raw depth error and the max colour
+  difference in 8-bit levels; pixels whose coverage changed (hit / miss or another tube in
+  front): how far the pixel's ray passes from the nearer silhouette of the two pieces
+  involved, in pixel footprints, the silhouette shift the bound is about.
 
 Why vmap saves nothing, and the fix: the kernels loop with `fori_loop(0, iterations)`;
 under `vmap` with a per-pair count that becomes one `while_loop` that runs until the
-*largest* count in the batch, every lane computing and masking. A batch of a whole
-frame's candidates nearly always holds a pair close to the camera, so the adaptive render
-costs what the maximum would. Sorting the candidates by count before cutting them into
-batches (`grouped`) makes each batch's maximum close to its members' counts, so the work
-follows the mean. On a GPU the GLSL twin loops per fragment; fragments of one box share a
-warp and have nearly the same count, so the saving there needs no sorting.
+*largest* count in the batch, every lane computing and then masking (`select`) its carry.
+A batch of a frame's candidates nearly always holds a pair that needs the maximum, so the
+adaptive render costs the maximum, plus the masking. `evaluate_grouped` is the fix: the
+pairs of each count run in batches of their own with that count as a scalar loop bound, so
+the loop trips are the sum of the counts. On a GPU the GLSL twin loops per fragment;
+fragments of one box share a warp and have nearly the same count, so the per-fragment
+loop saves work there without sorting.
 
-The renders here use their own candidate list (bounding spheres of `tubejax._trace`, the
-nearest entry per pixel); the fixed-10 image is checked against `tubejax.trace`.
+The renders use their own candidate list (bounding spheres of `tubejax._trace`, the
+nearest entry per pixel); the fixed-10 helices image is checked against `tubejax.trace`.
 
     python experiments/adaptive_iterations.py [--quick]
 """
@@ -41,6 +46,7 @@ from experiments._common import FIGS, metadata, write_json  # noqa: E402
 
 FIXED = (4, 5, 6, 7, 8, 10, 12, 16, 30)
 BATCH = 8192
+VIEWS = ("far", "close", "close-1080p")
 
 
 def pieces(tubes, control_points):
@@ -87,7 +93,6 @@ VARIANTS = (
     {"fraction": 0.5, "min_iterations": 4},
     {"fraction": 0.5, "min_iterations": 6},
     {"fraction": 0.25, "min_iterations": 6},
-    {"fraction": 1.0, "min_iterations": 6},
     {"fraction": 0.5, "min_iterations": 6, "normal_tolerance": 0.01},
 )
 
@@ -260,6 +265,22 @@ def compare(img, ref, pixel_angle, o=None, d=None, subs=None):
     return out
 
 
+def view_camera(tubes, view, size):
+    """The paper's far / close orbit views at `size` x `size`, or ("far-1080p",
+    "close-1080p") the centre `size` x `size` tile of the 1920 x 1080 frame (the paper's
+    viewport: its pixel angle, without rendering 2 million pixels)."""
+    import dataclasses
+
+    from tubejax.camera import orbit_camera
+
+    base, _, hd = view.partition("-")
+    if not hd:
+        return orbit_camera(tubes, angle=30.0, view=base, width=size, height=size)
+    full = orbit_camera(tubes, angle=30.0, view=base, width=1920, height=1080)
+    fov = 2 * np.degrees(np.arctan(np.tan(np.radians(full.fov_y) / 2) * size / 1080))
+    return dataclasses.replace(full, fov_y=fov, width=size, height=size)
+
+
 def run_view(name, tubes, view, method_name, size, variants, fixed, check_trace, repeat=1):
     import jax.numpy as jnp
 
@@ -267,7 +288,7 @@ def run_view(name, tubes, view, method_name, size, variants, fixed, check_trace,
     from tubejax.methods import get_method
 
     method = get_method(method_name)
-    cam = orbit_camera(tubes, angle=30.0, view=view, width=size, height=size)
+    cam = view_camera(tubes, view, size)
     pixel_angle = 2 * np.tan(np.radians(cam.fov_y) / 2) / cam.height
     o, d = cam.rays(np.float32)
     subs = pieces(tubes, method.control_points)
@@ -335,10 +356,10 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     fixed = (4, 6, 8, 10, 12, 16, 30) if quick else FIXED
     methods = ("bisection",) if quick else ("bisection", "cubic")
     repeat = 1 if quick else 2
-    result = metadata({"size": size, "datasets": {k: int(v.num_segments) for k, v in sets.items()}, "variants": variants, "fixed": fixed, "methods": methods, "batch": BATCH, "dtype": "float32", "views": ["far", "close"], "timing": f"best of {repeat}"}, seed)
+    result = metadata({"size": size, "datasets": {k: int(v.num_segments) for k, v in sets.items()}, "variants": variants, "fixed": fixed, "methods": methods, "batch": BATCH, "dtype": "float32", "views": VIEWS, "timing": f"best of {repeat}"}, seed)
     rows = []
     for name, tubes in sets.items():
-        for view in ("far", "close"):
+        for view in VIEWS:
             for m in methods:
                 rows.append(run_view(name, tubes, view, m, size, variants, fixed, check_trace=(name == "helices" and view == "far"), repeat=repeat))
     result["rows"] = rows
@@ -355,31 +376,32 @@ def plot(result, path):
     import matplotlib.pyplot as plt
 
     rows = result["rows"]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5))
     panels = (("coverage_shift_px_max", "max silhouette shift (pixels) vs 30 iterations", 1e-4), ("colour_levels_max", "max colour difference (8-bit levels), same surface", 1e-2))
     for ax, (key, ylabel, floor) in zip(axes[:2], panels):
         for k, row in enumerate(rows):
             ns = [int(n) for n in row["fixed"]]
             ax.plot(ns, [max(row["fixed"][str(n)][key], floor) for n in ns], "-", color=f"C{k}", lw=1, label=f"{row['dataset']} {row['view']} {row['method']}")
             for frac, a in row["adaptive"].items():
-                y = max(a[key], floor)
-                ax.plot(a["mean_iterations"], y, "*" if a["min_iterations"] > 4 else "x", color=f"C{k}", ms=8)
-                short = f"{a['fraction']:g}" + ("n" if a.get("normal_tolerance") else "") + ("" if a["min_iterations"] > 4 else "/4")
-                ax.annotate(short, (a["mean_iterations"], y), fontsize=6, xytext=(3, 2), textcoords="offset points")
+                if a["fraction"] != 0.5:
+                    continue
+                marker = "x" if a["min_iterations"] == 4 else ("D" if a.get("normal_tolerance") else "*")
+                ax.plot(a["mean_iterations"], max(a[key], floor), marker, color=f"C{k}", ms=7 if marker == "*" else 5)
         ax.set_yscale("log")
-        ax.set_xlabel("iterations per fragment (lines: fixed; stars: adaptive mean, label = px bound,\nn = with normal tolerance, x and /4 = fewest halvings 4 instead of 6)", fontsize=7)
+        ax.set_xlim(3.5, 16.5)
+        ax.set_xlabel("iterations per fragment")
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3, which="both")
-    for frac in sorted({v["fraction"] for v in result["config"]["variants"]}):
-        axes[0].axhline(frac, color="k", lw=0.6, ls=":")
-    axes[0].legend(fontsize=6)
+    axes[0].axhline(0.5, color="k", lw=0.8, ls=":")
+    axes[0].annotate("bound 0.5 px", (12, 0.55), fontsize=7)
+    axes[1].legend(fontsize=6)
     axes[0].set_title("Coverage: silhouettes move by less than the bound")
     axes[1].set_title("Shading: normal error from the parameter error")
     ax = axes[2]
     labels, vals = [], []
     for row in rows:
         a = row["adaptive"].get("0.5px min6") or next(iter(row["adaptive"].values()))
-        labels.append(f"{row['dataset']}\n{row['view']}\n{row['method'][:4]}")
+        labels.append(f"{row['dataset'][:5]}\n{row['view']}\n{row['method'][:4]}")
         vals.append((10, a["fixed_as_accurate"] or 0, a["mean_iterations"], a["loop_trips_per_fragment_vmap"], a["loop_trips_per_fragment_grouped"]))
     vals = np.array(vals, float)
     x = np.arange(len(labels))
@@ -391,7 +413,9 @@ def plot(result, path):
     ax.set_ylabel("iterations per fragment")
     ax.set_title("Adaptive count (0.5 px, fewest 6) against fixed counts")
     ax.legend(fontsize=6)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.text(0.01, 0.01, "Lines: fixed counts. Markers: adaptive, 0.5 px bound, at their mean count: x fewest halvings 4, * fewest 6 (the default), "
+             "diamond fewest 6 + normal tolerance 0.01 rad. Errors against the 30-iteration render of the same method; 0 drawn at the floor.", fontsize=7)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
