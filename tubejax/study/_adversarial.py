@@ -9,8 +9,8 @@ neighbouring samples,
 
     sum_j w_j w_{j+1} relu(-tanh(F_j / s) tanh(F_{j+1} / s))      (a smooth relu),
 
-with w_j = sigmoid(g(t_j) / tau) (only where g > 0) and s a small fraction of F's RMS
-(held constant in the gradient). `kind` weights by the ends: "open" asks g < 0 at both t = 0
+with w_j = sigmoid(g(t_j) / tau) (only where g > 0) and s a small fraction of the median
+|F| where g > 0 (held constant in the gradient). `kind` weights by the ends: "open" asks g < 0 at both t = 0
 and t = 1 (an interval with two open ends), "half_open" at least at one, "any" neither.
 optimistix's BFGS maximises it from many seeds at once (vmap); the results are then
 counted exactly (`_certified`) and the kernel is checked on them (`_reference`).
@@ -55,8 +55,10 @@ def surrogate(theta, target: str = "front3", kind: str = "any", samples: int = 9
     }[target]
     gscale = jax.lax.stop_gradient(jnp.max(jnp.abs(gv)) + 1e-30)
     w = jax.nn.sigmoid(gv / (tau * gscale))
-    rms = jax.lax.stop_gradient(jnp.sqrt(jnp.sum(w * num**2) / (jnp.sum(w) + 1e-30)) + 1e-300)
-    v = jnp.tanh(num / (sharpness * rms))
+    # A robust scale (median |F| where g > 0): F is singular at the interval ends.
+    scale = jax.lax.stop_gradient(jnp.nanmedian(jnp.where(w > 0.5, jnp.abs(num), jnp.nan)) + 1e-300)
+    scale = jnp.where(jnp.isfinite(scale), scale, 1.0)
+    v = jnp.tanh(num / (sharpness * scale))
     # Only opposite signs count: -v_j v_{j+1} through a smooth ReLU (near-zero F gives 0).
     x = -v[:-1] * v[1:]
     soft = jnp.sum(w[:-1] * w[1:] * 0.5 * (x + jnp.sqrt(x * x + 1e-4)))

@@ -68,12 +68,14 @@ def load_cases(path) -> Cases:
         raise ValueError(f"{path}: empty file")
     try:
         with np.load(path, allow_pickle=False) as data:
-            missing = [k for k in CASE_KEYS if k not in data.files]
-            if missing:
-                raise ValueError(f"{path}: missing key(s) {', '.join(missing)}; a case file needs {', '.join(CASE_KEYS)}")
-            arrays = {k: data[k] for k in CASE_KEYS}
-    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+            if not hasattr(data, "files"):
+                raise ValueError("a single .npy array, not an .npz archive")
+            arrays = {k: data[k] for k in data.files if k in CASE_KEYS}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
         raise ValueError(f"{path}: not a readable .npz file ({exc})") from exc
+    missing = [k for k in CASE_KEYS if k not in arrays]
+    if missing:
+        raise ValueError(f"{path}: missing key(s) {', '.join(missing)}; a case file needs {', '.join(CASE_KEYS)}")
     try:
         o, d, c, r = check_cases(arrays["origin"], arrays["direction"], arrays["control"], arrays["control_radius"])
     except ValueError as exc:
