@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from ._constants import FAR, G_FLOOR, ITERATIONS, LINEAR_EPS, SCALE_FLOOR
+from ._constants import FAR, FRAME_HELPER_THRESHOLD, G_FLOOR, ITERATIONS, LINEAR_EPS, SCALE_FLOOR
 
 
 class Hit(eqx.Module):
@@ -52,7 +52,7 @@ def ray_frame(direction: Float[Array, "3"]) -> Float[Array, "3 3"]:
     """Rows: unit ray direction and two unit vectors completing a right-handed frame."""
     d = direction / jnp.linalg.norm(direction)
     # Helper axis: the world axis least aligned with d (never parallel to it).
-    helper = jnp.where(jnp.abs(d[0]) < 0.57, jnp.array([1.0, 0.0, 0.0], d.dtype), jnp.array([0.0, 1.0, 0.0], d.dtype))
+    helper = jnp.where(jnp.abs(d[0]) < FRAME_HELPER_THRESHOLD, jnp.array([1.0, 0.0, 0.0], d.dtype), jnp.array([0.0, 1.0, 0.0], d.dtype))
     y = jnp.cross(d, helper)
     y = y / jnp.linalg.norm(y)
     z = jnp.cross(d, y)
@@ -303,14 +303,20 @@ def intersect(
 
     near_n = (jnp.asarray(near, dtype) - offset) / scale
     front, t_front = interval_minimum(h, g, a, b, a_open, b_open, iterations, 1.0)
-    back, t_back = interval_minimum(h, g, a, b, a_open, b_open, iterations, -1.0)
-    back = -back
     use_front = ok & (front > near_n)
-    use_back = ok & ~use_front & (back > near_n) & (front < FAR)
-    x = jnp.where(use_front, front, jnp.where(use_back, back, FAR))
-    tt = jnp.where(use_front, t_front, t_back)
+    x = jnp.where(use_front, front, FAR)
+    # Entry behind `near`: the ray may start inside the tube. Search the exit of one interval,
+    # the one whose entry lies closest behind (the one holding the start, unless another
+    # interval lies wholly behind it yet ends nearer: a documented limitation).
+    behind = ok & ~use_front
+    j = jnp.argmax(jnp.where(behind, front, -FAR))
+    back, t_back = interval_minimum(h, g, a[j], b[j], a_open[j], b_open[j], iterations, -1.0)
+    back = -back
+    use_back = behind[j] & (back > near_n)
     k = jnp.argmin(x)
-    x, tt = x[k], tt[k]
+    take_back = use_back & (back < x[k])
+    x = jnp.where(take_back, back, x[k])
+    tt = jnp.where(take_back, t_back, t_front[k])
     hit = x < FAR
 
     # Normal in ray space (ray point (x,0,0) minus curve point), rotated back to world.

@@ -51,7 +51,7 @@ def bench_intersect(n: int = 200_000, iterations=(5, ITERATIONS, 20), repeat: in
     rows = []
     for dtype in (np.float32, np.float64):
         args = random_pairs(n, dtype=dtype)
-        with jax.experimental.enable_x64(dtype == np.float64):
+        with jax.enable_x64(dtype == np.float64):
             for it in iterations:
                 fn = jax.jit(jax.vmap(lambda o, d, c, r, it=it: intersect(o, d, c, r, iterations=it)))
                 jargs = tuple(jax.numpy.asarray(a) for a in args)
@@ -65,18 +65,99 @@ def bench_intersect(n: int = 200_000, iterations=(5, ITERATIONS, 20), repeat: in
     return rows
 
 
-BENCHES = {"intersect": bench_intersect}
+def bench_trace(n: int = 100_000, segments: int = 10_000, **_) -> dict:
+    """`n` camera rays against a furball of `segments` segments through `tubejax.trace`:
+    wall time, rays per second and the process's peak resident memory (bounded by the
+    chunk sizes, not by rays x segments)."""
+    import resource
+
+    from . import datasets, orbit_camera, trace
+
+    tubes = datasets.furball(n_tubes=max(1, segments // 100), n_segments=segments, seed=0)
+    side = int(np.ceil(np.sqrt(n)))
+    cam = orbit_camera(tubes, width=side, height=side)
+    o, d = cam.rays()
+    o, d = o[:n], d[:n]
+    t0 = time.perf_counter()
+    res = trace(o[:4096], d[:4096], tubes)  # compile once (same chunk shapes)
+    t1 = time.perf_counter()
+    res = trace(o, d, tubes, progress=True)
+    t2 = time.perf_counter()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    row = {"rays": n, "segments": tubes.num_segments, "compile_and_first_chunk_s": t1 - t0, "seconds": t2 - t1, "rays_per_second": n / (t2 - t1), "hit_fraction": float(res.hit.mean()), "peak_rss_mib": rss}
+    print(" ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
+    return row
+
+
+def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_frames: int = 2, **_) -> list[dict]:
+    """Frame times of the GLSL renderer and the JAX reference renderer, in one run.
+
+    Furball of `segments` segments, square frames of about `n` pixels, orbits of `frames`
+    frames (evenly spaced angles) from the paper's far and close distances. GLSL: offscreen,
+    draw + glFinish per frame, with the full fragment shader and with an empty one (discards
+    everything; isolates the geometry stages, as in the paper). JAX: `render_raster` on
+    `jax_frames` frames per view (after a compile frame; 0 skips it). Ratio: mean time per
+    frame over GLSL's with the full fragment shader, same views.
+    """
+    import moderngl
+
+    from . import datasets, orbit_camera
+    from .gl import TubeRenderer, default_context
+    from .render import render_raster
+
+    tubes = datasets.furball(n_tubes=max(1, segments // 100), n_segments=segments, seed=0)
+    side = max(16, int(round(np.sqrt(n))))
+    ctx = default_context()
+    print(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}), moderngl {moderngl.__version__}; "
+          f"furball {tubes.num_segments} segments, {side}x{side} px, {frames} frames per orbit")
+    renderer = TubeRenderer(tubes, ctx=ctx)
+    rows = []
+    print(f"{'renderer':10s} {'view':5s} {'mode':6s} {'frames':>6s} {'mean ms':>9s} {'median':>9s} {'min':>9s} {'max':>9s} {'Mfrag/s':>8s} {'ratio':>6s}")
+    for view in ("far", "close"):
+        cams = [orbit_camera(tubes, angle=360.0 * k / frames, view=view, width=side, height=side) for k in range(frames)]
+        gl_rows = {}
+        for mode in ("shade", "empty"):
+            ms = 1e3 * renderer.time_frames(cams, mode=mode)
+            gl_rows[mode] = {"renderer": "glsl", "view": view, "mode": mode, "frames": frames, "mean_ms": ms.mean(), "median_ms": float(np.median(ms)), "min_ms": ms.min(), "max_ms": ms.max(), "frame_ms": ms.tolist()}
+        if jax_frames > 0:
+            render_raster(tubes, cams[0])  # compile (one chunk shape for all frames)
+        jms, nfrag = [], 0
+        for cam in cams[:jax_frames]:
+            st = {}
+            t0 = time.perf_counter()
+            render_raster(tubes, cam, stats=st)
+            jms.append(1e3 * (time.perf_counter() - t0))
+            nfrag += st["fragments"]
+        jms = np.asarray(jms)
+        jax_rows = []
+        if len(jms):
+            jax_rows.append({"renderer": "jax", "view": view, "mode": "shade", "frames": len(jms), "mean_ms": jms.mean(), "median_ms": float(np.median(jms)), "min_ms": jms.min(), "max_ms": jms.max(), "frame_ms": jms.tolist(), "fragments_per_second": nfrag / (jms.sum() / 1e3)})
+        base = gl_rows["shade"]["mean_ms"]
+        for r in [gl_rows["shade"], gl_rows["empty"], *jax_rows]:
+            r["ratio_to_glsl_shade"] = r["mean_ms"] / base
+            mf = f"{r['fragments_per_second'] / 1e6:8.3f}" if "fragments_per_second" in r else f"{'':8s}"
+            print(f"{r['renderer']:10s} {view:5s} {r['mode']:6s} {r['frames']:6d} {r['mean_ms']:9.2f} {r['median_ms']:9.2f} {r['min_ms']:9.2f} {r['max_ms']:9.2f} {mf} {r['ratio_to_glsl_shade']:6.2f}")
+            rows.append(r)
+    renderer.release()
+    return rows
+
+
+BENCHES = {"intersect": bench_intersect, "trace": bench_trace, "render": bench_render}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tubejax.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=sorted(BENCHES))
-    p.add_argument("--pairs", type=int, default=200_000)
+    p.add_argument("--pairs", type=int, default=200_000, help="intersect: (ray, sub-segment) pairs")
+    p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
+    p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
+    p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
+    p.add_argument("--jax-frames", type=int, default=2, help="render: frames per view for the JAX reference (0: skip)")
     args = p.parse_args(argv)
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
-    BENCHES[args.name](n=args.pairs)
+    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames)
     return 0
 
 
