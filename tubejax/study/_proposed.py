@@ -59,11 +59,17 @@ def intersect_distance(origin, direction, control, control_radius, *, iterations
     roots, valid = g_roots(g, iterations)
     a, b, a_open, b_open, ok = real_intervals(g, roots, valid)
     near_n = (jnp.asarray(near, dtype) - offset) / scale
+    # The selection of `tubejax.intersect`, with `interval_minimum_sampled` in place of
+    # `interval_minimum`.
     front, _ = interval_minimum_sampled(h, g, a, b, a_open, b_open, iterations, 1.0, samples)
-    back, _ = interval_minimum_sampled(h, g, a, b, a_open, b_open, iterations, -1.0, samples)
-    back = -back
     use_front = ok & (front > near_n)
-    use_back = ok & ~use_front & (back > near_n) & (front < FAR)
-    x = jnp.min(jnp.where(use_front, front, jnp.where(use_back, back, FAR)))
+    x = jnp.where(use_front, front, FAR)
+    behind = ok & ~use_front
+    j = jnp.argmax(jnp.where(behind, front, -FAR))
+    back, _ = interval_minimum_sampled(h, g, a[j], b[j], a_open[j], b_open[j], iterations, -1.0, samples)
+    back = -back
+    use_back = behind[j] & (back > near_n)
+    x = jnp.min(x)
+    x = jnp.where(use_back & (back < x), back, x)
     hit = x < FAR
     return hit, jnp.where(hit, offset + scale * x, FAR)
