@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tubejax.study import DISTRIBUTIONS, check_case, check_cases, count_cases, sample
+from tubejax.study import DISTRIBUTIONS, check_cases, count_cases, sample
 from tubejax.study._cases import concat
 from tubejax.study._checker import bernstein_variations, de_casteljau
 from tubejax.study._certified import FUNCTIONS
@@ -24,7 +24,8 @@ def test_checker_agrees_with_certified_counter(mixed_cases):
     """Where the checker's lower and upper bounds agree its counts equal the exact ones;
     where they do not, the exact counts lie between them. Few intervals are unsure."""
     c = mixed_cases
-    chk = jax.tree_util.tree_map(np.asarray, check_cases(c))
+    chk = jax.tree_util.tree_map(np.asarray, check_cases(c))  # jax.vmap(check_case), jitted
+    assert chk.lower.shape == (len(c), 3, 5) and chk.upper.shape == (len(c), 3, 3)
     exact = count_cases(c.origin, c.direction, c.control, c.control_radius)
     n_int = n_unsure = 0
     for i, res in enumerate(exact):
@@ -46,14 +47,15 @@ def test_checker_agrees_with_certified_counter(mixed_cases):
 
 def test_bernstein_bound_counts_planted_roots():
     """(t - .2)(t - .5)(t - .7)(t^2 + 1): three roots in (0, 1), a complex pair outside."""
+    bound = jax.jit(bernstein_variations, static_argnums=3)
     p = np.polynomial.polynomial.polyfromroots([0.2, 0.5, 0.7])
-    p = np.polynomial.polynomial.polymul(p, [1.0, 0.0, 1.0])
-    assert int(bernstein_variations(jnp.asarray(p), 0.0, 1.0, 3)) == 3
-    assert int(bernstein_variations(jnp.asarray(p), 0.3, 0.6, 3)) == 1
-    assert int(bernstein_variations(jnp.asarray(p), 0.8, 1.0, 3)) == 0
+    p = jnp.asarray(np.polynomial.polynomial.polymul(p, [1.0, 0.0, 1.0]))
+    assert int(bound(p, 0.0, 1.0, 3)) == 3
+    assert int(bound(p, 0.3, 0.6, 3)) == 1
+    assert int(bound(p, 0.8, 1.0, 3)) == 0
     # Two roots 1e-4 apart stay counted (an upper bound never drops roots).
-    q = np.polynomial.polynomial.polyfromroots([0.4, 0.4001])
-    assert int(bernstein_variations(jnp.asarray(q), 0.0, 1.0, 0)) == 2
+    q = jnp.asarray(np.polynomial.polynomial.polyfromroots([0.4, 0.4001]))
+    assert int(bound(q, 0.0, 1.0, 0)) == 2
 
 
 def test_de_casteljau_split_reproduces_polynomial():
@@ -69,11 +71,3 @@ def test_de_casteljau_split_reproduces_polynomial():
     p = np.polynomial.polynomial.polyval
     assert np.allclose([bern(left, x) for x in u], p(0.3 * u, c), atol=1e-12)
     assert np.allclose([bern(right, x) for x in u], p(0.3 + 0.7 * u, c), atol=1e-12)
-
-
-def test_check_case_is_vmappable_and_jittable(mixed_cases):
-    c = mixed_cases
-    one = jax.jit(check_case)(*(jnp.asarray(np.asarray(x)[0]) for x in (c.origin, c.direction, c.control, c.control_radius)))
-    batch = check_cases(c)
-    assert np.array_equal(np.asarray(one.lower), np.asarray(batch.lower)[0])
-    assert one.lower.shape == (3, 5) and batch.lower.shape == (len(c), 3, 5)

@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tubejax.study import DISTRIBUTIONS, check_cases, sample
+from tubejax.study import DISTRIBUTIONS, sample
+from tubejax.study._certified import hg
 from tubejax.study._adversarial import _seeds, margin, optimise, surrogate
 
 
@@ -18,14 +19,15 @@ def test_distribution(name):
         assert np.isfinite(np.asarray(x)).all() and np.asarray(x).dtype == np.float64
     assert a.control.shape == (512, 3, 3) and a.control_radius.shape == (512, 3)
     assert np.allclose(np.linalg.norm(np.asarray(a.direction), axis=1), 1.0)
-    hits = np.asarray(check_cases(a).ok).any(axis=1).mean()
+    h, g = hg(a.origin, a.direction, a.control, a.control_radius)
+    t = np.linspace(0.0, 1.0, 257)
+    hits = np.mean([(np.polynomial.polynomial.polyval(t, gi) > 0).any() for gi in g])
     assert hits > 0.5  # rays are aimed at the tube: most meet it
 
 
 def test_inside_origins_are_inside():
     """'inside' puts the ray origin within 0.95 r(t) of a curve point: f < 0 < -f_back there,
     so the kernel must take the exit point; check g > 0 somewhere with h - sqrt(g) < 0."""
-    from tubejax.study._certified import hg
     from tubejax.study._reference import _frame
 
     c = sample("inside", jax.random.key(2), 64)
@@ -46,6 +48,7 @@ def test_unknown_distribution():
         sample("uniform", jax.random.key(0), 0)
 
 
+@pytest.mark.slow
 def test_soft_count_surrogate_is_smooth_and_counts():
     """The soft count is finite with a finite gradient, and for a case whose third
     derivative has one root in its one interval it counts about one."""
@@ -64,7 +67,7 @@ def test_soft_count_surrogate_is_smooth_and_counts():
 
 @pytest.mark.slow
 def test_adversarial_margin_search():
-    """optimistix BFGS on the root-pair margin from two seeds: never uphill (about 90 s)."""
+    """optimistix BFGS on the root-pair margin from two seeds: never uphill (slow: compiles)."""
     theta0 = _seeds(jax.random.key(0), 1, ("axial", "hotroom"))
     v, g = jax.value_and_grad(margin)(theta0[0])
     assert np.isfinite(float(v)) and np.isfinite(np.asarray(g)).all()

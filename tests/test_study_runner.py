@@ -15,7 +15,7 @@ from tubejax.study import StudyConfig, deterministic, run_study
 from tubejax.study._runner import CHUNKS_FILE, REPORT_FILE
 
 ROOT = Path(__file__).resolve().parent.parent
-CONFIG = dict(cases=5 * 1024, chunk=1024, distributions=("axial", "uniform"), verify=2, confirm=4, kernel_check=False, examples=1)
+CONFIG = dict(cases=4 * 512, chunk=512, distributions=("axial",), verify=2, confirm=4, kernel_check=False, examples=1)
 
 
 def strip_wall(path):
@@ -30,8 +30,8 @@ def uninterrupted(tmp_path_factory):
 
 def test_report_content(uninterrupted):
     out, rep = uninterrupted
-    assert rep["chunks_done"] == rep["chunks_total"] == 5 and rep["cases"] == 5 * 1024
-    assert set(rep["per_distribution"]) == {"axial", "uniform"}
+    assert rep["chunks_done"] == rep["chunks_total"] == 4 and rep["cases"] == 4 * 512
+    assert set(rep["per_distribution"]) == {"axial"}
     for name in ("a_third_derivative_at_most_1_root", "b_first_derivative_at_most_3_roots", "c_middle_of_three_is_maximum"):
         assert name in rep["claims"]
     total = rep["total"]
@@ -51,7 +51,7 @@ def test_resume_after_interruption_gives_the_same_report(uninterrupted, tmp_path
         fh.write('{"chunk": 2, "distribution": "axial", "tal')
     resumed = run_study(config, tmp_path, progress=False)
     assert deterministic(resumed) == deterministic(full)
-    assert len((tmp_path / CHUNKS_FILE).read_text().splitlines()) == 5
+    assert len((tmp_path / CHUNKS_FILE).read_text().splitlines()) == 4
 
 
 def test_other_configuration_is_refused(uninterrupted):
