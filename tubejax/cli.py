@@ -8,7 +8,7 @@ import importlib
 import sys
 
 #: Sub-command modules, in the order `tubejax --help` lists them.
-COMMANDS = ["render", "trace", "bench"]
+COMMANDS = ["render", "trace", "bench", "fit"]
 
 
 def build_parser() -> argparse.ArgumentParser:

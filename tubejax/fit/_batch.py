@@ -17,12 +17,11 @@ from ._chain import Chain
 from ._lsq import FitConfig, fit_chains
 from ._measure import Segments, measure_tubes
 
-#: Tubes per kernel call: groups are padded to `SMALL_BATCH` when that holds them, else cut
-#: into calls of `BATCH` (two batch shapes per kernel, not one per group size).
-BATCH, SMALL_BATCH = 32, 4
+#: Tubes per kernel call (the last call of a group is padded): one batch shape per kernel.
+BATCH = 16
 #: Smallest node / point / segment buckets. Nodes and segments grow in powers of two (the
-#: dense solve is cubic in the node count), points in powers of four (cost is linear in the
-#: points, and every bucket is one more compilation).
+#: dense solve is cubic in the node count); all polylines of a call share one point bucket
+#: in powers of four (cost is linear in the points; every bucket is one more compilation).
 MIN_NODES, MIN_POINTS, MIN_SEGMENTS = 4, 32, 4
 POINT_STEP = 2
 #: Elements (points x curve samples) one measuring call may hold.
@@ -35,6 +34,12 @@ def bucket(n: int, minimum: int, step: int = 1) -> int:
     while b < n:
         b <<= step
     return b
+
+
+def points_bucket(problems) -> int:
+    """One point bucket for a whole call (the largest polyline's): fewer compilations for a
+    little padding, since the cost is linear in the points."""
+    return bucket(max(len(p["points"]) for p in problems), MIN_POINTS, POINT_STEP)
 
 
 def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:
@@ -52,12 +57,12 @@ def fit_many(problems: list[dict], config: FitConfig, dtype) -> list[tuple[dict,
     radius_tangent with n rows), `points (K,3)`, `radii (K,)`, `weight (K,)`.
     Returns, per problem, the fitted chain (n rows) and the points' parameters `u (K,)`."""
     groups = defaultdict(list)
+    kb = points_bucket(problems)
     for i, pr in enumerate(problems):
-        n, k = len(pr["chain"]["position"]), len(pr["points"])
-        groups[(bucket(n, MIN_NODES), bucket(k, MIN_POINTS, POINT_STEP))].append(i)
+        groups[(bucket(len(pr["chain"]["position"]), MIN_NODES), kb)].append(i)
     out = [None] * len(problems)
     for (nb, kb), idx in sorted(groups.items()):
-        size = SMALL_BATCH if len(idx) <= SMALL_BATCH else BATCH
+        size = BATCH
         for part in _chunks(idx, size):
             sel = part + [part[-1]] * (size - len(part))
             stack = lambda f: np.stack([f(problems[i]) for i in sel])  # noqa: E731
@@ -82,12 +87,13 @@ def measure_many(problems: list[dict], dtype, samples: int = 32) -> list[dict]:
     with `distance`, `radius_error`, `segment`, `t` (each `(K,)`)."""
     chunk = 32
     groups = defaultdict(list)
+    kb = points_bucket(problems)
     for i, pr in enumerate(problems):
-        groups[(bucket(len(pr["segments"]["position"]), MIN_SEGMENTS), bucket(len(pr["points"]), MIN_POINTS, POINT_STEP))].append(i)
+        groups[(bucket(len(pr["segments"]["position"]), MIN_SEGMENTS), kb)].append(i)
     out = [None] * len(problems)
     for (sb, kb), idx in sorted(groups.items()):
         per_tube = chunk * sb * (samples + 1)
-        size = max(1, min(BATCH if len(idx) > SMALL_BATCH else SMALL_BATCH, 1 << max(0, (MEASURE_BUDGET // per_tube).bit_length() - 1)))
+        size = max(1, min(BATCH, 1 << max(0, (MEASURE_BUDGET // per_tube).bit_length() - 1)))
         for part in _chunks(idx, size):
             sel = part + [part[-1]] * (size - len(part))
             stack = lambda f: np.stack([f(problems[i]) for i in sel])  # noqa: E731

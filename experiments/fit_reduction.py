@@ -1,0 +1,208 @@
+"""Segments needed against max error: the fitter against Catmull-Rom / RDP / splprep baselines.
+
+For each data set and tolerance, every method returns its fewest-segment result that keeps
+every input point within the tolerance (distance to the centre curve and radius error,
+measured by `tubejax.fit.measure` definitions on the returned tubes). Prints, for the
+tractography-sized input (300 streamlines, 15,000 points), the time, node and segment
+counts and errors of every method in the same run, with the fitter timed cold (including
+compilation) and warm.
+
+    python experiments/fit_reduction.py [--quick] [--seed 0] [--out experiments/out/fit_reduction.json]
+
+Writes the JSON (config, seed, git revision, versions, metrics) and draws
+`paper_figs/fit_reduction.png` from that JSON only (`plot`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+DEFAULT_OUT = HERE / "out" / "fit_reduction.json"
+FIGURE = ROOT / "paper_figs" / "fit_reduction.png"
+
+
+def datasets(seed: int, quick: bool) -> dict:
+    """Name -> (polylines, tolerances, unit)."""
+    from tubejax import flows
+    from tubejax._polylines import Polylines
+
+    s = np.linspace(0, 2 * np.pi * 4, 500 if quick else 2000)
+    helix = Polylines((np.stack([np.cos(s), np.sin(s), 0.15 * s], axis=1),), (0.05 * (1 + 0.3 * np.sin(s / 2)),))
+    tract = flows.tractography(60, 3000, seed=seed) if quick else flows.tractography(seed=seed)
+    abc = flows.abc_streamlines(8 if quick else 32, steps=200 if quick else 400, seed=seed)
+    room = flows.hotroom(40 if quick else 150, (40 if quick else 150) * 43, seed=seed)
+    return {
+        "tractography": (tract, [0.15, 0.25, 0.5, 1.0] if not quick else [0.25, 1.0], "mm"),
+        "helix (dense)": (helix, [1e-4, 1e-3, 1e-2] if not quick else [1e-3, 1e-2], "helix radii"),
+        "ABC streamlines": (abc, [1e-3, 1e-2, 3e-2] if not quick else [1e-2], "box units"),
+        "HotRoom-like": (room, [2e-3, 1e-2] if not quick else [1e-2], "m"),
+    }
+
+
+def _row(r, tol, seconds=None) -> dict:
+    return dict(
+        method=r.method,
+        tolerance=tol,
+        segments=r.num_segments,
+        nodes=r.num_nodes,
+        input_points=r.input_points,
+        max_distance=r.max_distance,
+        rms_distance=r.rms_distance,
+        max_radius_error=r.max_radius_error,
+        points_above=r.points_above,
+        seconds=r.seconds if seconds is None else seconds,
+        info={k: v for k, v in r.info.items() if isinstance(v, (int, float, bool, str))},
+    )
+
+
+def run_dataset(name, polylines, tols, *, log=print) -> list[dict]:
+    from tubejax import fit as F
+
+    rows = []
+    base = F.catmull_rom_all(polylines)
+    rows.append(_row(base, 0.0))
+    for tol in tols:
+        t0 = time.perf_counter()
+        r = F.fit(polylines, tol)
+        rows.append(_row(r, tol, time.perf_counter() - t0))
+        for fn in (F.catmull_rom_rdp, F.spline_fit, F.catmull_rom_stride):
+            rows.append(_row(fn(polylines, tol), tol))
+    for row in rows:
+        log(f"  {name:16s} tol {row['tolerance']:<8.3g} {row['method']:32s} segments {row['segments']:6d} nodes {row['nodes']:6d}  "
+            f"max dist {row['max_distance']:.4g}  rms {row['rms_distance']:.3g}  max dr {row['max_radius_error']:.3g}  above {row['points_above']}  {row['seconds']:.2f} s")
+    return rows
+
+
+def benchmark(polylines, tol, *, log=print) -> dict:
+    """Tractography-sized timing: fitter cold and warm, each baseline, in one process."""
+    from tubejax import fit as F
+
+    out = {}
+    t0 = time.perf_counter()
+    cold = F.fit(polylines, tol)
+    out["fit (cold: includes compilation)"] = _row(cold, tol, time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    warm = F.fit(polylines, tol)
+    out["fit (warm)"] = _row(warm, tol, time.perf_counter() - t0)
+    for fn in (F.catmull_rom_all, F.catmull_rom_rdp, F.spline_fit, F.catmull_rom_stride):
+        t0 = time.perf_counter()
+        r = fn(polylines, tol)
+        out[r.method] = _row(r, tol, time.perf_counter() - t0)
+    warm_s = out["fit (warm)"]["seconds"]
+    log(f"benchmark: {len(polylines)} streamlines, {polylines.num_points} points, tolerance {tol}")
+    for k, row in out.items():
+        log(f"  {k:34s} {row['seconds']:7.2f} s ({row['seconds'] / warm_s:5.2f}x fit warm)  nodes {row['nodes']:6d}  segments {row['segments']:6d}  "
+            f"max dist {row['max_distance']:.4g}  rms {row['rms_distance']:.3g}  above {row['points_above']}")
+    return out
+
+
+def _git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _versions() -> dict:
+    import jax
+    import optimistix
+    import scipy
+
+    return dict(python=platform.python_version(), numpy=np.__version__, jax=jax.__version__, optimistix=optimistix.__version__, scipy=scipy.__version__, platform=platform.platform(), device=str(jax.devices()[0]))
+
+
+def main(*, seed: int = 0, quick: bool = False, out=None, figure=FIGURE, cache: bool = False) -> dict:
+    """Run everything; `cache`: JAX's persistent compilation cache is on (then the fitter's
+    "cold" time may load kernels compiled by an earlier process instead of compiling)."""
+    from tubejax.io import atomic_write
+
+    out = Path(out) if out else DEFAULT_OUT
+    data = datasets(seed, quick)
+    config = dict(quick=quick, compilation_cache=cache, tolerances={k: v[1] for k, v in data.items()}, units={k: v[2] for k, v in data.items()})
+    result = dict(config=config, seed=seed, git_revision=_git_revision(), versions=_versions())
+    tract = data["tractography"][0]
+    result["benchmark"] = benchmark(tract, 0.25)
+    result["datasets"] = {}
+    for name, (pl, tols, _) in data.items():
+        result["datasets"][name] = dict(tubes=len(pl), points=pl.num_points, rows=run_dataset(name, pl, tols))
+    with atomic_write(out, "w") as fh:
+        json.dump(result, fh, indent=2)
+    print(f"wrote {out}")
+    if figure:
+        print(f"wrote {plot(out, figure)}")
+    return result
+
+
+STYLE = {
+    "fit": dict(color="C3", marker="o", label="tubejax fit (least squares + split/prune)"),
+    "RDP + catmull-rom": dict(color="C0", marker="s", label="RDP + Catmull-Rom"),
+    "scipy splprep": dict(color="C2", marker="^", label="scipy splprep"),
+    "catmull-rom (every m-th point)": dict(color="C1", marker="v", label="Catmull-Rom, every m-th point"),
+}
+
+
+def plot(json_path, png_path) -> Path:
+    """Segments against achieved max error, one panel per data set, from the JSON only."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tubejax.io import atomic_write
+
+    res = json.loads(Path(json_path).read_text())
+    names = list(res["datasets"])
+    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.8), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        rows = res["datasets"][name]["rows"]
+        for method, st in STYLE.items():
+            pts = sorted((r["max_distance"], r["segments"]) for r in rows if r["method"] == method)
+            if pts:
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], ls="-", ms=5, **st)
+        tols = sorted({r["tolerance"] for r in rows if r["tolerance"] > 0})
+        for t in tols:
+            ax.axvline(t, color="0.85", lw=0.8, zorder=0)
+        allpts = [r for r in rows if r["method"].startswith("catmull-rom (all")]
+        if allpts:
+            ax.axhline(allpts[0]["segments"], color="k", ls="--", lw=1, label="Catmull-Rom through every point")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        unit = res["config"]["units"].get(name, "")
+        ax.set_xlabel(f"max distance of input points to the curve [{unit}]")
+        ax.set_title(f"{name}: {res['datasets'][name]['tubes']} tubes, {res['datasets'][name]['points']} points", fontsize=9)
+        ax.grid(True, which="major", alpha=0.3)
+    axes[0][0].set_ylabel("segments needed (all points within tolerance)")
+    axes[0][-1].legend(fontsize=7, loc="best")
+    fig.suptitle("Segments needed for an error bound (grey lines: tolerances asked; every result within its tolerance)", fontsize=10)
+    fig.tight_layout()
+    png_path = Path(png_path)
+    with atomic_write(png_path) as fh:
+        fig.savefig(fh, format="png", dpi=130)
+    plt.close(fig)
+    return png_path
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small sizes (CI)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None, help=f"JSON path (default {DEFAULT_OUT.relative_to(ROOT)})")
+    ap.add_argument("--cache", action="store_true", help="use the persistent JAX compilation cache (cold timing then excludes compilation)")
+    a = ap.parse_args()
+    if a.cache:
+        from tubejax.fit import enable_compilation_cache
+
+        enable_compilation_cache()
+    main(seed=a.seed, quick=a.quick, out=a.out, cache=a.cache)
