@@ -8,7 +8,7 @@ import importlib
 import sys
 
 #: Sub-command modules, in the order `tubejax --help` lists them.
-COMMANDS = ["render", "view", "trace", "bench", "study"]
+COMMANDS = ["render", "view", "trace", "fit", "study", "bench"]
 
 
 def build_parser() -> argparse.ArgumentParser:
