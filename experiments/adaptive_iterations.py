@@ -44,7 +44,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from experiments._common import FIGS, metadata, write_json  # noqa: E402
 
-FIXED = (4, 5, 6, 7, 8, 10, 12, 16, 30)
+FIXED = (4, 5, 6, 7, 8, 10, 12, 30)
 BATCH = 8192
 VIEWS = ("far", "close", "close-1080p")
 
@@ -197,33 +197,66 @@ def image(nrays, ri, si, res, d, color_on):
     return depth, piece, colour, normal
 
 
-def clearance(o, d, control, radius, samples=4097):
-    """min over t of (distance of the ray's line to p(t)) - r(t) for one Bezier piece
-    (float64, dense samples): < 0 where the line enters the piece's tube."""
-    from math import comb
+def piece_segments(subs):
+    """The pieces as Hermite segments (`tubejax.reference.Segments`, float64): a Bezier of
+    degree k has end tangents k (b1 - b0) and k (b_k - b_{k-1})."""
+    from tubejax.reference import Segments
 
-    k = control.shape[0] - 1
-    t = np.linspace(0.0, 1.0, samples)[:, None]
-    basis = np.concatenate([comb(k, i) * t**i * (1 - t) ** (k - i) for i in range(k + 1)], axis=1)
-    p = basis @ control
-    r = basis @ radius
-    w = p - o
-    perp = w - np.outer(w @ d, d)
-    return float(np.min(np.linalg.norm(perp, axis=1) - r))
+    b = np.asarray(subs.control, np.float64)
+    r = np.asarray(subs.control_radius, np.float64)
+    k = b.shape[1] - 1
+    segs = Segments(b[:, 0], k * (b[:, 1] - b[:, 0]), b[:, -1], k * (b[:, -1] - b[:, -2]), r[:, 0], k * (r[:, 1] - r[:, 0]), r[:, -1], k * (r[:, -1] - r[:, -2]))
+    # Longest stretch of a line inside a piece's tube: its diameter plus the hull's length.
+    segs.reach = 2 * np.abs(r).max(axis=1) + np.linalg.norm(np.diff(b, axis=1), axis=-1).sum(axis=1)
+    return segs
 
 
-def compare(img, ref, pixel_angle, o=None, d=None, subs=None):
+def signed_distance(points, pieces, segs, chunk=4096):
+    """min_t |x - p(t)| - r(t) of point k to piece `pieces[k]` (float64, refined)."""
+    from tubejax.reference import tube_distance
+
+    out = [tube_distance(points[s : s + chunk], segs.take(pieces[s : s + chunk]), samples=257) for s in range(0, len(pieces), chunk)]
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def geometry_error(img, ref, o, d, segs, pixel_angle, samples=17):
+    """Per pixel, how far what the pixel shows is from the true geometry (of the method's
+    own pieces), in pixel footprints: the larger of (a) how far the hit point lies outside
+    the piece it hit and (b) how deep the ray passed through the reference's piece before
+    the hit (a missed or shifted silhouette). Both are below the pixel bound if every
+    searched parameter is as close as the bound says. Pixels hitting the reference's piece
+    within 0.01 footprint of its depth use the first-order value |delta depth| |n.d|."""
+    depth, piece, _, _ = img
+    rdepth, rpiece, _, rnormal = ref
+    o, d = o.astype(np.float64), d.astype(np.float64)
+    scale = np.where(np.isfinite(rdepth), rdepth, depth) * pixel_angle
+    err = np.zeros(depth.size)
+    both = np.isfinite(depth) & np.isfinite(rdepth)
+    delta = np.abs(np.where(both, depth, 0.0) - np.where(both, rdepth, 0.0))
+    easy = both & (piece == rpiece) & (delta < 0.01 * np.where(both, scale, 1.0))
+    err[easy] = delta[easy] * np.abs(np.sum(rnormal[easy] * d[easy], axis=1))
+    # (a) hit point outside its piece
+    k = np.flatnonzero(np.isfinite(depth) & ~easy)
+    if k.size:
+        err[k] = np.maximum(err[k], signed_distance(o[k] + depth[k, None] * d[k], piece[k], segs))
+    # (b) penetration of the reference's piece before the hit (the ray leaves it within `reach`)
+    k = np.flatnonzero(np.isfinite(rdepth) & ~easy & ~(depth <= rdepth))
+    if k.size:
+        stop = np.minimum(depth[k], rdepth[k] + segs.reach[rpiece[k]])
+        s = rdepth[k, None] + np.linspace(0, 1, samples)[None, :] * (stop - rdepth[k])[:, None]
+        pts = (o[k, None] + s[..., None] * d[k, None]).reshape(-1, 3)
+        sd = signed_distance(pts, np.repeat(rpiece[k], samples), segs).reshape(k.size, samples)
+        err[k] = np.maximum(err[k], np.max(-sd, axis=1))
+    return err / np.where(np.isfinite(scale), scale, 1.0)
+
+
+def compare(img, ref, pixel_angle, o=None, d=None, subs=None, segs=None):
     """Image error of `img` against the reference render `ref` (both `image` outputs).
 
-    Pixels where both hit the same surface (the same segment, or depths within one pixel
-    footprint): depth error in pixel footprints, the surface displacement (depth error
-    times |n.d|, the offset along the reference normal: what a lateral shift of the surface
-    gives, without the 1/cos blow-up of depth at grazing incidence) and the colour
-    difference in 8-bit levels.
-    Other pixels whose hit differs (coverage moved: a silhouette crossed the pixel centre):
-    their count and, given the rays and pieces, how far the pixel's ray passes from the
-    nearer silhouette of the two pieces involved, in pixel footprints at that depth (the
-    lateral displacement that explains the change)."""
+    `geometry_px`: `geometry_error` (needs the rays and `segs`). Pixels where both hit the
+    same surface (the same segment, or depths within one pixel footprint): depth error in
+    pixel footprints and colour difference in 8-bit levels. `coverage_changed_pixels`: the
+    others where either hits (another tube in front, or hit / miss)."""
     depth, piece, colour, _ = img
     rdepth, rpiece, rcolour, rnormal = ref
     seg = None if subs is None else np.asarray(subs.segment)
@@ -234,34 +267,23 @@ def compare(img, ref, pixel_angle, o=None, d=None, subs=None):
         same_seg &= seg[np.maximum(piece, 0)] == seg[np.maximum(rpiece, 0)]
     same = both & (same_seg | (np.abs(np.where(both, depth, 0.0) - np.where(both, rdepth, 0.0)) < foot))
     px = np.abs(depth[same] - rdepth[same]) / foot[same]
-    surf = px * np.abs(np.sum(rnormal[same] * d[same], axis=1)) if d is not None else px
     dc = np.abs(colour[same] - rcolour[same]).max(axis=1) * 255
-    moved = np.flatnonzero(~same & (np.isfinite(depth) | np.isfinite(rdepth)))
+    moved = ~same & (np.isfinite(depth) | np.isfinite(rdepth))
     out = {
         "pixels_hit": int(np.isfinite(rdepth).sum()),
         "same_surface_pixels": int(same.sum()),
         "depth_px_max": float(px.max()) if px.size else 0.0,
         "depth_px_p99": float(np.percentile(px, 99)) if px.size else 0.0,
-        "surface_px_max": float(surf.max()) if surf.size else 0.0,
         "colour_levels_max": float(dc.max()) if dc.size else 0.0,
         "colour_levels_p99": float(np.percentile(dc, 99)) if dc.size else 0.0,
         "pixels_over_2_levels": int((dc > 2).sum()),
-        "coverage_changed_pixels": int(moved.size),
+        "coverage_changed_pixels": int(moved.sum()),
     }
-    if o is not None and moved.size:
-        ctrl, rad = np.asarray(subs.control, np.float64), np.asarray(subs.control_radius, np.float64)
-        shift = []
-        for k in moved:
-            best = np.inf
-            for pc, dep in ((piece[k], depth[k]), (rpiece[k], rdepth[k])):
-                if pc >= 0:
-                    c = clearance(o[k].astype(np.float64), d[k].astype(np.float64), ctrl[pc], rad[pc])
-                    best = min(best, abs(c) / (dep * pixel_angle))
-            shift.append(best)
-        out["coverage_shift_px_max"] = float(np.max(shift))
-        out["coverage_shift_px_p99"] = float(np.percentile(shift, 99))
-    else:
-        out["coverage_shift_px_max"] = out["coverage_shift_px_p99"] = 0.0
+    if segs is not None:
+        g = geometry_error(img, ref, o, d, segs, pixel_angle)
+        out["geometry_px_max"] = float(g.max())
+        out["geometry_px_p99"] = float(np.percentile(g[np.isfinite(depth) | np.isfinite(rdepth)], 99))
+        out["pixels_over_half_px"] = int((g > 0.5).sum())
     return out
 
 
@@ -300,7 +322,8 @@ def run_view(name, tubes, view, method_name, size, variants, fixed, check_trace,
         res, seconds[n], _ = evaluate(method, o, d, subs, cam.near, ri, si, n, repeat=repeat)
         renders[n] = image(o.shape[0], ri, si, res, d, color_on)
     ref = renders[30]
-    row["fixed"] = {str(n): {"seconds": seconds[n], **compare(renders[n], ref, pixel_angle, o, d, subs)} for n in fixed}
+    segs = piece_segments(subs)
+    row["fixed"] = {str(n): {"seconds": seconds[n], **compare(renders[n], ref, pixel_angle, o, d, subs, segs)} for n in fixed}
     if check_trace:
         import tubejax
 
@@ -320,9 +343,9 @@ def run_view(name, tubes, view, method_name, size, variants, fixed, check_trace,
         img = image(o.shape[0], ri, si, res, d, color_on)
         res_g, sec_group, trips_group = evaluate_grouped(method, o, d, subs, cam.near, ri, si, counts, repeat=repeat)
         same = all(np.array_equal(a, b, equal_nan=True) for a, b in zip(res, res_g))
-        err = compare(img, ref, pixel_angle, o, d, subs)
-        # The smallest fixed count at least as accurate: depth, colour and coverage shift.
-        keys = ("surface_px_max", "colour_levels_max", "coverage_shift_px_max")
+        err = compare(img, ref, pixel_angle, o, d, subs, segs)
+        # The smallest fixed count at least as accurate in geometry and colour.
+        keys = ("geometry_px_max", "colour_levels_max")
         ok = [n for n in fixed if all(row["fixed"][str(n)][k] <= err[k] for k in keys)]
         row["adaptive"][frac] = {
             **var,
@@ -338,8 +361,8 @@ def run_view(name, tubes, view, method_name, size, variants, fixed, check_trace,
             **err,
         }
         a = row["adaptive"][frac]
-        print(f"{name:8s} {view:5s} {method_name:9s} {frac:24s} mean {a['mean_iterations']:.2f} it (max {a['max_iterations']}; fixed as accurate {a['fixed_as_accurate']}), depth {a['depth_px_max']:.2e} px (surface {a['surface_px_max']:.2e}), colour {a['colour_levels_max']:.1f} levels, "
-              f"coverage {a['coverage_changed_pixels']} px shifted <= {a['coverage_shift_px_max']:.2f} px, "
+        print(f"{name:8s} {view:5s} {method_name:9s} {frac:24s} mean {a['mean_iterations']:.2f} it (max {a['max_iterations']}; fixed as accurate {a['fixed_as_accurate']}), geometry {a['geometry_px_max']:.3f} px ({a['pixels_over_half_px']} over 0.5), depth {a['depth_px_max']:.2e} px, colour {a['colour_levels_max']:.1f} levels, "
+              f"coverage changed {a['coverage_changed_pixels']} px, "
               f"time vmap {sec_plain:.2f}s grouped {sec_group:.2f}s fixed10 {row['fixed']['10']['seconds']:.2f}s", flush=True)
     return row
 
@@ -355,7 +378,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     variants = VARIANTS[:2] if quick else VARIANTS
     fixed = (4, 6, 8, 10, 12, 16, 30) if quick else FIXED
     methods = ("bisection",) if quick else ("bisection", "cubic")
-    repeat = 1 if quick else 2
+    repeat = 1
     result = metadata({"size": size, "datasets": {k: int(v.num_segments) for k, v in sets.items()}, "variants": variants, "fixed": fixed, "methods": methods, "batch": BATCH, "dtype": "float32", "views": VIEWS, "timing": f"best of {repeat}"}, seed)
     rows = []
     for name, tubes in sets.items():
@@ -377,7 +400,7 @@ def plot(result, path):
 
     rows = result["rows"]
     fig, axes = plt.subplots(1, 3, figsize=(16, 5))
-    panels = (("coverage_shift_px_max", "max silhouette shift (pixels) vs 30 iterations", 1e-4), ("colour_levels_max", "max colour difference (8-bit levels), same surface", 1e-2))
+    panels = (("geometry_px_max", "max geometric error (pixel footprints)", 1e-5), ("colour_levels_max", "max colour difference (8-bit levels), same surface", 1e-2))
     for ax, (key, ylabel, floor) in zip(axes[:2], panels):
         for k, row in enumerate(rows):
             ns = [int(n) for n in row["fixed"]]
@@ -395,7 +418,7 @@ def plot(result, path):
     axes[0].axhline(0.5, color="k", lw=0.8, ls=":")
     axes[0].annotate("bound 0.5 px", (12, 0.55), fontsize=7)
     axes[1].legend(fontsize=6)
-    axes[0].set_title("Coverage: silhouettes move by less than the bound")
+    axes[0].set_title("Geometry: hit points and silhouettes vs the bound")
     axes[1].set_title("Shading: normal error from the parameter error")
     ax = axes[2]
     labels, vals = [], []
