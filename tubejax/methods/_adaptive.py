@@ -47,7 +47,14 @@ def adaptive_iterations(origin, control, control_radius, pixel_angle, fraction=0
 
 def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: int = MIN_ITERATIONS):
     """The `Method` `method` (name or Method) with its iteration count chosen per ray and piece
-    by `adaptive_iterations`; the `iterations` it is called with becomes the upper limit."""
+    by `adaptive_iterations`; the `iterations` it is called with becomes the upper limit.
+
+    Under `vmap` (as in `trace`) the per-pair counts make each search loop a `while_loop`
+    that runs to the batch's largest count with every lane masked, so the batch costs its
+    maximum (plus the masking): the image gets the adaptive accuracy, not the saving. To
+    save the work, run the pairs of each count as a batch of their own with a scalar count
+    (`experiments/adaptive_iterations.py`, `evaluate_grouped`); per-fragment loops (GLSL)
+    save it directly."""
     from . import Method, get_method
 
     base = get_method(method)
