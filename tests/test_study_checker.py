@@ -71,3 +71,20 @@ def test_de_casteljau_split_reproduces_polynomial():
     p = np.polynomial.polynomial.polyval
     assert np.allclose([bern(left, x) for x in u], p(0.3 * u, c), atol=1e-12)
     assert np.allclose([bern(right, x) for x in u], p(0.3 + 0.7 * u, c), atol=1e-12)
+
+
+def test_checker_is_not_fooled_on_tiny_intervals():
+    """Regression: intervals 2e-5 wide where a global float64 evaluation of f''' gives noise
+    (an earlier checker reported 0 roots with agreeing bounds; the truth is 1). Now each
+    interval is either certain with the exact counts or marked uncertain."""
+    from pathlib import Path
+
+    from tubejax.study import load_cases
+
+    c = load_cases(Path(__file__).resolve().parent / "data" / "root_claims_checker_regressions.npz")
+    chk = jax.tree_util.tree_map(np.asarray, check_cases(c))
+    for i, res in enumerate(count_cases(c.origin, c.direction, c.control, c.control_radius)):
+        for k, iv in zip(np.flatnonzero(chk.ok[i]), res.intervals):
+            assert iv.count("front", 3) == 1
+            if chk.certain[i, k]:
+                assert list(chk.lower[i, k]) == [iv.count(b, o) for b, o in FUNCTIONS]

@@ -66,3 +66,25 @@ def conditions(h: Float[Array, "3"], g: Float[Array, "5"]) -> Conditions:
     p1 = poly_add(poly_mul(poly_mul(a1, a1), g), -poly_mul(b1, b1))
     p2 = poly_add(poly_mul(poly_mul(a2, a2), g), -poly_mul(b2, b2))
     return Conditions(a1=a1, b1=b1, a2=a2, b2=b2, b3=b3, p1=p1, p2=p2)
+
+
+def conditions_abs(h: Float[Array, "3"], g: Float[Array, "5"]) -> Conditions:
+    """The same polynomials built from |coefficients| with every minus turned into a plus.
+
+    On t in [0, 1] each bounds the magnitude of every term summed in the float evaluation
+    of its counterpart (coefficients, then Horner), so a small multiple of machine epsilon
+    times it bounds the rounding error: the checker trusts a sign only above that.
+    """
+    h, g = jnp.abs(h), jnp.abs(g)
+    g1 = poly_derivative(g)
+    g2 = poly_derivative(g1)
+    g3 = poly_derivative(g2)
+    a1 = 2.0 * poly_derivative(h)
+    b1 = g1
+    a2 = 8.0 * h[2] * g
+    b2 = poly_add(2.0 * poly_mul(g, g2), poly_mul(g1, g1))
+    gg = poly_mul(g, g)
+    b3 = poly_add(poly_add(4.0 * poly_mul(gg, g3), 6.0 * poly_mul(poly_mul(g, g1), g2)), 3.0 * poly_mul(poly_mul(g1, g1), g1))
+    p1 = poly_add(poly_mul(poly_mul(a1, a1), g), poly_mul(b1, b1))
+    p2 = poly_add(poly_mul(poly_mul(a2, a2), g), poly_mul(b2, b2))
+    return Conditions(a1=a1, b1=b1, a2=a2, b2=b2, b3=b3, p1=p1, p2=p2)

@@ -102,10 +102,11 @@ _BLOCK = 16384
 
 #: Cases per device and call of the kernel-versus-reference stage.
 _KBLOCK = 1024
-#: Kernel iterations compared, with the distance tolerance (relative to the segment's
-#: ray-space scale) beyond which a kernel hit counts as wrong: the renderer's setting,
-#: and a fine one that leaves only structural misses.
-KERNEL_CHECKS = ((10, 1e-3), (40, 1e-6))
+#: Kernel settings compared with the dense reference: (label, bisection iterations,
+#: distance tolerance relative to the segment's ray-space scale beyond which a hit counts
+#: as wrong, dtype): the renderer's setting, a fine one that leaves only structural
+#: misses, and the renderer's setting in float32 (the precision of the GLSL twin).
+KERNEL_CHECKS = (("iterations_10", 10, 1e-3, "float64"), ("iterations_40", 40, 1e-6, "float64"), ("float32_iterations_10", 10, 1e-3, "float32"))
 
 _STAGE1: dict = {}
 _STAGE2: dict = {}
@@ -139,7 +140,7 @@ def _stage2(grid: int, depth: int):
     k = (grid, depth, mesh.devices.size)
     if k not in _STAGE2:
         shard = NamedSharding(mesh, PartitionSpec("cases"))
-        fn = jax.vmap(lambda h, g, a, b: interval_check(h, g, a, b, grid, depth))
+        fn = jax.vmap(lambda h, g, a, b, ao, bo: interval_check(h, g, a, b, ao, bo, grid, depth))
         _STAGE2[k] = (jax.jit(fn, in_shardings=shard, out_shardings=shard), shard)
     return _STAGE2[k]
 
@@ -157,10 +158,15 @@ def _stage3():
         from ._proposed import intersect_distance
 
         def one(o, d, c, r):
-            hits = [intersect(o, d, c, r, iterations=it) for it, _ in KERNEL_CHECKS]
-            fixed = [intersect_distance(o, d, c, r, iterations=it) for it, _ in KERNEL_CHECKS]
+            hits, fixed = [], []
+            for _, it, _, dtype in KERNEL_CHECKS:
+                args = [x.astype(dtype) for x in (o, d, c, r)]
+                k = intersect(*args, iterations=it)
+                hits.append((k.hit, k.distance.astype(o.dtype)))
+                p_hit, p_dist = intersect_distance(*args, iterations=it)
+                fixed.append((p_hit, p_dist.astype(o.dtype)))
             ref_hit, ref_dist, scale = reference_case(o, d, c, r)
-            return [(x.hit, x.distance) for x in hits], fixed, ref_hit, ref_dist, scale
+            return hits, fixed, ref_hit, ref_dist, scale
 
         _STAGE3[k] = (jax.jit(jax.vmap(one), in_shardings=shard, out_shardings=shard), shard)
     return _STAGE3[k]
@@ -171,7 +177,7 @@ def kernel_check(cases: Cases, ids) -> dict:
     `KERNEL_CHECKS`, the relative errors (inf where hit and miss disagree)."""
     ids = np.asarray(ids, np.int64)
     if not len(ids):
-        return {(name, it): np.zeros(0) for it, _ in KERNEL_CHECKS for name in ("kernel", "proposed")}
+        return {(name, label): np.zeros(0) for label, *_ in KERNEL_CHECKS for name in ("kernel", "proposed")}
     fn, shard = _stage3()
     step = _KBLOCK * jax.device_count()
     m = -(-len(ids) // step) * step
@@ -183,9 +189,9 @@ def kernel_check(cases: Cases, ids) -> dict:
         parts.append(jax.tree_util.tree_map(_host, fn(*args)))
     kern, fixed, ref_hit, ref_dist, scale = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[: len(ids)], *parts)
     out = {}
-    for (it, _), (k_hit, k_dist), (p_hit, p_dist) in zip(KERNEL_CHECKS, kern, fixed):
+    for (label, *_), (k_hit, k_dist), (p_hit, p_dist) in zip(KERNEL_CHECKS, kern, fixed):
         for name, hit, dist in (("kernel", k_hit, k_dist), ("proposed", p_hit, p_dist)):
-            out[(name, it)] = np.where(hit & ref_hit, np.abs(dist - ref_dist) / scale, np.where(hit == ref_hit, 0.0, np.inf))
+            out[(name, label)] = np.where(hit & ref_hit, np.abs(dist - ref_dist) / scale, np.where(hit == ref_hit, 0.0, np.inf))
     return out
 
 
@@ -218,7 +224,7 @@ def check_chunk(config: StudyConfig, index: int):
         step = _BLOCK * jax.device_count()
         m = -(-len(ci) // step) * step
         pad = lambda x: np.concatenate([x, np.repeat(x[:1], m - len(x), axis=0)])  # noqa: E731
-        inputs = [pad(x) for x in (h[ci], g[ci], a[ci, si], b[ci, si])]
+        inputs = [pad(x) for x in (h[ci], g[ci], a[ci, si], b[ci, si], ao[ci, si], bo[ci, si])]
         parts = []
         for lo in range(0, m, step):
             args = [jax.device_put(x[lo : lo + step], shard) for x in inputs]
@@ -310,18 +316,18 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
     for group, members in (("risk", risk), ("sample", sample_ids)):
         sel = np.isin(ids, members)
         kernel[group] = {"cases": int(sel.sum())}
-        for it, tol in KERNEL_CHECKS:
+        for label, _, tol, _ in KERNEL_CHECKS:
             for name in ("kernel", "proposed"):
-                err = errors[(name, it)][sel]
+                err = errors[(name, label)][sel]
                 wrong = ids[sel][err > tol]
                 finite = err[np.isfinite(err)]
-                kernel[group][f"{name}_iterations_{it}"] = {
+                kernel[group][f"{name}_{label}"] = {
                     "tolerance": tol,
                     "wrong_hits": len(wrong),
                     "hit_miss_disagreements": int(np.sum(np.isinf(err))),
                     "max_finite_error": float(finite.max()) if len(finite) else 0.0,
                 }
-                why = f"{name}_wrong_hit_iterations_{it}"
+                why = f"{name}_wrong_hit_{label}"
                 for i in wrong[: config.examples]:
                     if all(e["case_index"] != int(i) for e in examples.get(why, [])):
                         examples.setdefault(why, []).append(certified_example(int(i), why) | {"kernel_group": group})
