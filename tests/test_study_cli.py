@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tubejax.cli import main
-from tubejax.study import Cases, save_cases
+from tubejax.study import save_cases
 from tubejax.study._cases import concat
 
 from test_study_certified import one_interval_case, three_root_case, two_interval_case

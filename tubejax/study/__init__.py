@@ -20,6 +20,8 @@ from ._cases import Cases as Cases, load_cases as load_cases, ray_space_case as 
 from ._certified import CaseCount as CaseCount, IntervalCount as IntervalCount, count_cases as count_cases, count_polys as count_polys
 from ._checker import check_case as check_case, check_cases as check_cases
 from ._distributions import DISTRIBUTIONS as DISTRIBUTIONS, sample as sample
+from ._adversarial import adversarial_search as adversarial_search
 from ._reference import kernel_errors as kernel_errors
-from ._runner import StudyConfig as StudyConfig, deterministic as deterministic, run as run_study
+from ._runner import StudyConfig as StudyConfig, deterministic as deterministic
+from ._runner import run as run_study  # noqa: F401  (re-exported under this name)
 from ._files import count_case_file as count_case_file, provenance as provenance

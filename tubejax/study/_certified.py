@@ -188,7 +188,7 @@ class _FastIsolator:
         return self.p(a) != 0 and self.p(b) != 0 and _descartes(self.bk, self.p, a, b) == 0
 
     def roots(self, a, b, half):
-        bk, p = self.bk, self.p
+        p = self.p
         if p.degree() <= 0:
             return []
         if p(a) == 0 or p(b) == 0:
@@ -392,7 +392,7 @@ class _Counter:
 
     # --- the count -------------------------------------------------------------------------
     def count(self) -> CaseCount:
-        bk, g = self.bk, self.g
+        g = self.g
         groots = self.groots = self.g_roots()
         brk = [None] + groots + [None]  # None stands for the ends t = 0 and t = 1
         gaps = []
@@ -446,7 +446,7 @@ class _Counter:
         return left
 
     def _count_order(self, order, intervals):
-        bk, g = self.bk, self.g
+        g = self.g
         a, b = self.cond[order]
         p = b if a.is_zero() else a * a * g - b * b  # A = 0: P = -B^2 has the roots of B
         c = a * b  # sign condition for the front branch (the back branch has -c)
