@@ -4,9 +4,10 @@
     python experiments/root_claims.py --quick    # 2 chunks of 4096 cases per distribution
     python experiments/root_claims.py --figures-only   # redraw paper_figs/ from the JSON
 
-Runs `tubejax.study.run_study` (the same as `tubejax study roots`) in
-experiments/out/root_claims[_quick]/run/ (interrupt and rerun: it resumes), then the
-adversarial search, and writes experiments/out/root_claims[_quick].json (config, seed,
+Runs the adversarial search (cached in root_claims[_quick]_adversarial.json; alone:
+`--adversarial-only`), then `tubejax.study.run_study` (the same as `tubejax study roots
+--count 1e8 --seed 0 --out experiments/out/root_claims/run`) in
+experiments/out/root_claims[_quick]/run/ (interrupt and rerun: it resumes), and writes experiments/out/root_claims[_quick].json (config, seed,
 git revision, versions, the study report, the adversarial runs) and the counterexamples
 as case files beside it. Figures are drawn from that JSON by paper_figs/root_claims_figs.py.
 """
@@ -33,6 +34,32 @@ def paths(quick: bool, out=None):
     return out, HERE / "out" / name / "run"
 
 
+def run_adversarial(*, seed: int = 0, quick: bool = False, out=None) -> dict:
+    """The adversarial search, cached in <json>_adversarial.json (+ .npz case file)."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np
+
+    from tubejax.io import atomic_write
+    from tubejax.study import adversarial_search, provenance, save_cases
+
+    size = QUICK if quick else FULL
+    json_path, _ = paths(quick, out)
+    cache = json_path.with_name(json_path.stem + "_adversarial.json")
+    key = {"seed": seed, "seeds_per_distribution": size["adversarial_seeds"], "max_steps": size["adversarial_steps"]}
+    if cache.exists():
+        doc = json.loads(cache.read_text())
+        if doc.get("key") == key:
+            return doc
+    adv = adversarial_search(seed=seed, seeds_per_distribution=size["adversarial_seeds"], max_steps=size["adversarial_steps"])
+    save_cases(cache.with_suffix(".npz"), adv["cases"], label=np.array(adv["labels"]))
+    doc = {"key": key, "provenance": provenance(), "runs": adv["runs"]}
+    with atomic_write(cache, "w") as fh:
+        json.dump(doc, fh, indent=1)
+    return doc
+
+
 def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True, adversarial: bool = True) -> dict:
     import jax
 
@@ -41,18 +68,17 @@ def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True,
 
     from tubejax.io import atomic_write
     from tubejax.study import StudyConfig, provenance, run_study, save_cases
-    from tubejax.study._adversarial import adversarial_search
     from tubejax.study._runner import counterexample_cases
 
     size = QUICK if quick else FULL
     json_path, run_dir = paths(quick, out)
+    if adversarial:
+        doc_adv = run_adversarial(seed=seed, quick=quick, out=out)
     config = StudyConfig(cases=size["cases"], chunk=size["chunk"], seed=seed)
     report = run_study(config, run_dir, progress=progress)
     doc = {"experiment": "root_claims", "seed": seed, "quick": quick, "config": config.as_dict(), "provenance": provenance(), "study": report}
     if adversarial:
-        adv = adversarial_search(seed=seed, seeds_per_distribution=size["adversarial_seeds"], max_steps=size["adversarial_steps"])
-        doc["adversarial"] = adv["runs"]
-        save_cases(json_path.with_name(json_path.stem + "_adversarial.npz"), adv["cases"], label=np.array(adv["labels"]))
+        doc["adversarial"] = doc_adv["runs"]
     cases, labels = counterexample_cases(report)
     if cases is not None:
         save_cases(json_path.with_name(json_path.stem + "_counterexamples.npz"), cases, label=np.array(labels))
@@ -64,6 +90,45 @@ def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True,
     return doc
 
 
+def summary(study: dict) -> str:
+    """Markdown summary of a study report (the figures quoted in the README)."""
+    kinds = ("open", "half_open", "closed")
+    lines = [f"{study['cases']:,} cases ({study['chunks_done']}/{study['chunks_total']} chunks), seed {study['config']['seed']}", ""]
+    lines.append("| claim | holds | violating intervals (open / half-open / closed) | intervals (open / half-open / closed) |")
+    lines.append("|---|---|---|---|")
+    for name, c in study["claims"].items():
+        n = c.get("intervals", c.get("intervals_with_three_roots"))
+        viol = " / ".join(f"{c['violating_intervals'][k]:,}" for k in kinds)
+        total = " / ".join(f"{n[k]:,}" for k in kinds)
+        lines.append(f"| {name} | {c['holds']} | {viol} | {total} |")
+    t = study["total"]
+    lines.append("")
+    lines.append("| roots per interval | " + " | ".join(str(i) for i in range(6)) + " |")
+    lines.append("|---|" + "---|" * 6)
+    for kind in kinds:
+        for name in ("front1", "front2", "front3", "back1", "back2"):
+            h = t["hist"][kind][name]
+            lines.append(f"| {kind} {name} | " + " | ".join(f"{x:,}" for x in h[:6]) + " |")
+    k = study["kernel"]
+    lines.append("")
+    lines.append("| kernel check | cases | " + " | ".join(x for x in k["risk"] if x != "cases") + " |")
+    lines.append("|---|---|" + "---|" * (len(k["risk"]) - 1))
+    for group in ("risk", "sample"):
+        row = [f"{v['wrong_hits']} ({v['hit_miss_disagreements']} hit/miss), max {v['max_finite_error']:.2g}" for x, v in k[group].items() if x != "cases"]
+        lines.append(f"| {group} | {k[group]['cases']:,} | " + " | ".join(row) + " |")
+    ck = study["checker"]
+    lines.append("")
+    lines.append(
+        f"checker: {ck['intervals']:,} intervals, {ck['uncertain_intervals']:,} unsure (recounted exactly: {ck['recounted_cases']:,} cases); "
+        f"{ck['verified_cases']:,} sure cases verified exactly, {ck['verify_mismatches']} mismatches; violations confirmed exactly "
+        f"{ck['violations_confirmed']:,}/{ck['violations_recounted']:,}"
+    )
+    ps = study["paper_searches"]["per_interval_worst_observed"]
+    lines.append(f"searches per interval, worst observed: front {ps['front']}, back {ps['back']} (paper: 5); max counts: " + ", ".join(f"{n} {w['value']}" for n, w in study["worst"].items()))
+    lines.append(f"wall time {study['timing']['wall_s'] / 3600:.2f} h, {study['timing']['cases_per_s']:,.0f} cases/s")
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seed", type=int, default=0)
@@ -71,9 +136,17 @@ if __name__ == "__main__":
     ap.add_argument("--out", help="output JSON (default experiments/out/root_claims[_quick].json)")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-adversarial", action="store_true")
+    ap.add_argument("--adversarial-only", action="store_true", help="only the (cached) adversarial search")
     ap.add_argument("--figures-only", action="store_true", help="redraw the figures from an existing JSON")
+    ap.add_argument("--summary", help="print the markdown summary of a study report JSON (report.json or the experiment's JSON)")
     a = ap.parse_args()
-    if a.figures_only:
+    if a.summary:
+        doc = json.loads(Path(a.summary).read_text())
+        print(summary(doc["study"] if "experiment" in doc else doc))
+    elif a.adversarial_only:
+        for r in run_adversarial(seed=a.seed, quick=a.quick, out=a.out)["runs"]:
+            print({k: v for k, v in r.items() if k != "best"})
+    elif a.figures_only:
         import root_claims_figs
 
         root_claims_figs.draw(paths(a.quick, a.out)[0], ROOT / "paper_figs")
