@@ -1,8 +1,9 @@
 """A vmappable JAX checker: bracketed root counts of f', f'', f''' per g > 0 interval.
 
 For each of the (at most 3) maximal intervals [a, b] of [0, 1] where g > 0 (found with the
-kernel's own `g_roots` and `real_intervals`, at float64 resolution) the checker returns two
-counts per function:
+kernel's own `g_roots` and `real_intervals`, at float64 resolution) h and g are moved to
+the interval (t = a + (b - a) u, u in [0, 1]) and the checker returns two counts per
+function:
 
 - a **lower** bound: sign changes of f^(k) on a grid clustered towards both ends
   (`u = (1 - cos(pi j / N)) / 2`), evaluated through the numerators A_k S - B_k of
