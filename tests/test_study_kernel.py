@@ -86,9 +86,10 @@ def test_proposed_repair_finds_the_hit():
 
 @pytest.mark.xfail(
     strict=True,
-    reason="g has two roots 3e-8 apart (a nearly tangent ray): f and its derivatives are evaluated with g floored "
-    "at G_FLOOR = 1e-12 over a wide stretch of the first interval, their signs there are wrong and "
-    "interval_minimum misses its minimum (error 0.056 of the scale). Not a root-count claim; the claims hold here.",
+    reason="g has two roots 3e-8 apart (a nearly tangent ray): in float64 f's derivatives are evaluated with g "
+    "floored at G_FLOOR = 1e-12 (sized for float32) over a wide stretch of the first interval, their signs there "
+    "are wrong and interval_minimum misses its minimum (error 0.056 of the scale). Not a root-count claim (the "
+    "claims hold here). Fix: a float64 floor such as 1e-100 (test_float64_floor_finds_the_hit).",
 )
 def test_kernel_finds_the_hit_next_to_a_near_double_root_of_g():
     c = load_cases(DATA / "root_claims_g_near_double_root.npz")
@@ -101,3 +102,21 @@ def test_kernel_finds_the_hit_next_to_a_near_double_root_of_g():
 def test_reference_hit_needs_no_interval():
     hit, d, _ = reference_hit(np.zeros(3), np.array([-1.0, 0, 0, 0, 0]), 0.0, 1.0)
     assert not hit and d == np.inf
+
+
+def test_float64_floor_finds_the_hit(monkeypatch):
+    """The same case with the floor lowered to 1e-100 for float64 (g**2.5 stays a normal
+    float64): the kernel's hit equals the reference. Shows the change the kernel needs."""
+    import jax
+    import jax.numpy as jnp
+
+    import tubejax._intersect as kernel
+
+    c = load_cases(DATA / "root_claims_g_near_double_root.npz")
+    e = kernel_errors(c, iterations=40, tol=1e-6)
+    monkeypatch.setattr(kernel, "G_FLOOR", 1e-100)
+    args = [jnp.asarray(getattr(c, f)) for f in ("origin", "direction", "control", "control_radius")]
+    hit = jax.jit(jax.vmap(lambda o, d, cc, r: kernel.intersect(o, d, cc, r, iterations=40)))(*args)
+    _, scale = _frame()(*args)
+    assert np.asarray(hit.hit).all()
+    assert np.all(np.abs(np.asarray(hit.distance) - e["reference_distance"]) / np.asarray(scale) < 1e-6)
