@@ -11,7 +11,7 @@ could reach. Final errors use `tubejax.reference.tube_distance` (float64, refine
 ray-hit distance error of the split (bisection, 30 halvings, float64) against the reference
 hit on the cubic tube, relative to the radius.
 
-    python experiments/split_constant.py [--quick]
+    python experiments/split_constant.py [--quick] [--segments N]
 """
 
 from __future__ import annotations
@@ -44,16 +44,20 @@ def _bez(ctrl, u):
 
 
 def _pieces(seg, c):
-    """Control points of the two halves `(n,2,3,3)`, `(n,2,3)` for constant c (traced)."""
+    """Control points of the two halves `(n,2,3,3)`, `(n,2,3)` for constant c (traced; a
+    scalar or one per segment)."""
     import jax.numpy as jnp
 
-    def halves(n_i, t_i, n_j, t_j):
-        a2, b2 = n_i + c * t_i, n_j - c * t_j
+    c = jnp.asarray(c)
+    c = c[:, None] if c.ndim else c
+
+    def halves(n_i, t_i, n_j, t_j, cc):
+        a2, b2 = n_i + cc * t_i, n_j - cc * t_j
         m = 0.5 * (a2 + b2)
         return jnp.stack([jnp.stack([n_i, a2, m], axis=1), jnp.stack([m, b2, n_j], axis=1)], axis=1)
 
     f = lambda a: jnp.asarray(a)  # noqa: E731
-    return halves(f(seg.p0), f(seg.m0), f(seg.p1), f(seg.m1)), halves(f(seg.r0), f(seg.dr0), f(seg.r1), f(seg.dr1))
+    return halves(f(seg.p0), f(seg.m0), f(seg.p1), f(seg.m1), c), halves(f(seg.r0), f(seg.dr0), f(seg.r1), f(seg.dr1), c[..., 0] if c.ndim else c)
 
 
 def _cubic(seg):
@@ -120,21 +124,30 @@ def dense_error(seg, c):
     return jnp.maximum(jnp.max(d1, axis=1), jnp.max(d2, axis=1))
 
 
+def _tube_distance(points, seg, chunk=8192):
+    """`reference.tube_distance` in chunks of points (bounded memory)."""
+    from tubejax import reference
+
+    n = points.shape[0]
+    return np.concatenate([reference.tube_distance(points[s : s + chunk], seg.take(np.arange(s, min(s + chunk, n))), samples=257) for s in range(0, n, chunk)])
+
+
 def reference_error(seg, c):
-    """Per-segment error with the float64 reference distance (refined): `(n,)`."""
+    """Per-segment error with the float64 reference distance (refined): `(n,)`; `c` a scalar
+    or one per segment."""
     from tubejax import reference
 
     sp, sr, cp, cr_, (qc, qr), _ = surfaces(seg, c)
     sp, sr, cp, cr_, qc, qr = (np.asarray(a) for a in (sp, sr, cp, cr_, qc, qr))
     n, P = sp.shape[:2]
     rep = lambda s: s.take(np.repeat(np.arange(n), P))  # noqa: E731
-    d1 = np.abs(reference.tube_distance(sp.reshape(-1, 3), rep(seg), samples=257)).reshape(n, P) / sr
+    d1 = np.abs(_tube_distance(sp.reshape(-1, 3), rep(seg))).reshape(n, P) / sr
     halves = []
     for k in range(2):
         b, rb = qc[:, k], qr[:, k]
         halves.append(reference.Segments(b[:, 0], 2 * (b[:, 1] - b[:, 0]), b[:, 2], 2 * (b[:, 2] - b[:, 1]), rb[:, 0], 2 * (rb[:, 1] - rb[:, 0]), rb[:, 2], 2 * (rb[:, 2] - rb[:, 1])))
     Q = cp.shape[1]
-    d2 = np.minimum(*(reference.tube_distance(cp.reshape(-1, 3), h.take(np.repeat(np.arange(n), Q)), samples=257) for h in halves))
+    d2 = np.minimum(*(_tube_distance(cp.reshape(-1, 3), h.take(np.repeat(np.arange(n), Q))) for h in halves))
     d2 = np.abs(d2).reshape(n, Q) / cr_
     return np.maximum(d1.max(axis=1), d2.max(axis=1))
 
@@ -193,13 +206,13 @@ def stats(e):
     return {"median": float(np.median(e)), "p90": float(np.percentile(e, 90)), "max": float(np.max(e)), "mean": float(np.mean(e))}
 
 
-def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
+def main(*, seed: int = 0, quick: bool = False, out=None, segments=None) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
     from tubejax.methods.cases import realistic_segments
 
-    n = 60 if quick else 400
+    n = segments or (60 if quick else 400)
     result = metadata({"segments_per_bend": n, "bends_sigma": BENDS, "constants": CONSTANTS, "radius": [0.05, 0.3], "radius_slope": 0.3}, seed)
     result["bends"] = {}
     for b, (name, sigma) in enumerate(BENDS.items()):
@@ -210,7 +223,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
         for label, c in {**CONSTANTS, "optimum (optimistix)": c_opt}.items():
             row["surface_error"][label] = stats(reference_error(seg, c))
             row["ray_error"][label] = ray_error(seg, c, seed + 100 + b)
-        row["surface_error"]["per-segment optimum"] = stats(np.asarray([reference_error(seg.take(np.array([k])), c_seg[k])[0] for k in range(len(seg))]))
+        row["surface_error"]["per-segment optimum"] = stats(reference_error(seg, c_seg))
         result["bends"][name] = row
         print(name, f"c*={c_opt:.4f}", {k: f"{v['median']:.4f}/{v['p90']:.4f}/{v['max']:.4f}" for k, v in row["surface_error"].items()}, flush=True)
     path = write_json("split_constant", result, out)
@@ -252,5 +265,6 @@ if __name__ == "__main__":
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--segments", type=int, default=None, help="segments per bend level (default 400, 60 with --quick)")
     a = ap.parse_args()
-    main(seed=a.seed, quick=a.quick, out=a.out)
+    main(seed=a.seed, quick=a.quick, out=a.out, segments=a.segments)
