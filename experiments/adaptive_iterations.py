@@ -1,7 +1,7 @@
 """No more work than the pixel needs: adaptive iteration counts on rendered images.
 
 Renders datasets (the three helices, a 3000-segment bundle) at the paper's far and close
-views (320 x 320, and the centre tile of the paper's 1920 x 1080 close view, which has its
+views (256 x 256, and the centre tile of the paper's 1920 x 1080 close view, which has its
 pixel angle) with the JAX kernels (float32), once per fixed iteration count and once per
 adaptive variant of `tubejax.methods.adaptive_iterations` (halvings so the parameter
 bracket maps to < `fraction` of a pixel; fewest halvings; optional normal tolerance), and
@@ -88,17 +88,19 @@ def _kernel(kernel, batched: bool):
     return jax.jit(run)
 
 
-#: Adaptive variants: pixel fraction, fewest halvings, optional normal tolerance (radians).
+#: Adaptive variants: pixel fraction, fewest halvings (None: the method's default,
+#: `min_iterations_for`: 6, cubic 7), optional normal tolerance (radians).
 VARIANTS = (
     {"fraction": 0.5, "min_iterations": 4},
-    {"fraction": 0.5, "min_iterations": 6},
-    {"fraction": 0.25, "min_iterations": 6},
-    {"fraction": 0.5, "min_iterations": 6, "normal_tolerance": 0.01},
+    {"fraction": 0.5, "min_iterations": None},
+    {"fraction": 0.25, "min_iterations": None},
+    {"fraction": 0.5, "min_iterations": None, "normal_tolerance": 0.01},
 )
 
 
 def variant_name(v):
-    return f"{v['fraction']:g}px min{v['min_iterations']}" + (f" normal {v['normal_tolerance']:g}rad" if v.get("normal_tolerance") else "")
+    low = "min default" if v["min_iterations"] is None else f"min{v['min_iterations']}"
+    return f"{v['fraction']:g}px {low}" + (f" normal {v['normal_tolerance']:g}rad" if v.get("normal_tolerance") else "")
 
 
 @functools.lru_cache(maxsize=None)
@@ -336,8 +338,11 @@ def run_view(name, tubes, view, method_name, size, variants, fixed, check_trace,
         # trace reports segments, not pieces: compare as same-surface by depth only.
         row["check_against_trace_10"] = compare((renders[10][0], np.full(o.shape[0], -1), renders[10][2], None), (dep, np.full(o.shape[0], -1), col, np.asarray(tr.normal, np.float64)), pixel_angle, d=d)
     row["adaptive"] = {}
-    for var in variants:
-        frac = variant_name(var)
+    from tubejax.methods import min_iterations_for
+
+    for spec in variants:
+        frac = variant_name(spec)
+        var = {**spec, "min_iterations": spec["min_iterations"] or min_iterations_for(method)}
         counts = adaptive_counts(o, subs, ri, si, pixel_angle, var)
         res, sec_plain, trips_plain = evaluate(method, o, d, subs, cam.near, ri, si, counts, repeat=repeat)
         img = image(o.shape[0], ri, si, res, d, color_on)
@@ -349,6 +354,7 @@ def run_view(name, tubes, view, method_name, size, variants, fixed, check_trace,
         ok = [n for n in fixed if all(row["fixed"][str(n)][k] <= err[k] for k in keys)]
         row["adaptive"][frac] = {
             **var,
+            "default_minimum": spec["min_iterations"] is None,
             "mean_iterations": float(counts.mean()),
             "histogram": {str(int(k)): int(v) for k, v in zip(*np.unique(counts, return_counts=True))},
             "max_iterations": int(counts.max()),
@@ -373,7 +379,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     jax.config.update("jax_enable_x64", True)
     from tubejax import datasets
 
-    size = 96 if quick else 320
+    size = 96 if quick else 256
     sets = {"helices": datasets.default_scene(), "bundle": datasets.bundle(24 if quick else 60, 600 if quick else 3000, seed=seed)}
     variants = VARIANTS[:2] if quick else VARIANTS
     fixed = (4, 6, 8, 10, 12, 16, 30) if quick else FIXED
@@ -408,7 +414,7 @@ def plot(result, path):
             for frac, a in row["adaptive"].items():
                 if a["fraction"] != 0.5:
                     continue
-                marker = "x" if a["min_iterations"] == 4 else ("D" if a.get("normal_tolerance") else "*")
+                marker = "x" if not a["default_minimum"] else ("D" if a.get("normal_tolerance") else "*")
                 ax.plot(a["mean_iterations"], max(a[key], floor), marker, color=f"C{k}", ms=7 if marker == "*" else 5)
         ax.set_yscale("log")
         ax.set_xlim(3.5, 16.5)
@@ -423,7 +429,7 @@ def plot(result, path):
     ax = axes[2]
     labels, vals = [], []
     for row in rows:
-        a = row["adaptive"].get("0.5px min6") or next(iter(row["adaptive"].values()))
+        a = row["adaptive"].get("0.5px min default") or next(iter(row["adaptive"].values()))
         labels.append(f"{row['dataset'][:5]}\n{row['view']}\n{row['method'][:4]}")
         vals.append((10, a["fixed_as_accurate"] or 0, a["mean_iterations"], a["loop_trips_per_fragment_vmap"], a["loop_trips_per_fragment_grouped"]))
     vals = np.array(vals, float)
@@ -434,11 +440,11 @@ def plot(result, path):
     ax.set_xticks(x)
     ax.set_xticklabels(labels, fontsize=6)
     ax.set_ylabel("iterations per fragment")
-    ax.set_title("Adaptive count (0.5 px, fewest 6) against fixed counts")
+    ax.set_title("Adaptive count (0.5 px, default fewest) against fixed counts")
     ax.legend(fontsize=6)
     fig.tight_layout(rect=(0, 0.05, 1, 1))
-    fig.text(0.01, 0.01, "Lines: fixed counts. Markers: adaptive, 0.5 px bound, at their mean count: x fewest halvings 4, * fewest 6 (the default), "
-             "diamond fewest 6 + normal tolerance 0.01 rad. Errors against the 30-iteration render of the same method; 0 drawn at the floor.", fontsize=7)
+    fig.text(0.01, 0.01, "Lines: fixed counts. Markers: adaptive, 0.5 px bound, at their mean count: x fewest halvings 4, * the method's fewest (6, cubic 7: the default), "
+             "diamond that + normal tolerance 0.01 rad. Errors against the 30-iteration render of the same method; 0 drawn at the floor.", fontsize=7)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)

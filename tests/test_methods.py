@@ -9,7 +9,7 @@ import pytest
 import tubejax
 from tubejax import reference
 from tubejax.bench import random_pairs
-from tubejax.methods import METHODS, Method, adaptive, adaptive_iterations, get_method
+from tubejax.methods import METHODS, Method, adaptive, adaptive_iterations, get_method, min_iterations_for
 from tubejax.methods._adaptive import MIN_ITERATIONS
 from tubejax.methods._poly import polynomial_intersect
 from tubejax.methods.cases import bezier_pieces, errors, fast_compile, nearest_over_pieces, pieces_hits, rays_at, realistic_segments
@@ -130,7 +130,8 @@ def adaptive_case():
     o, d = rays_at(seg, seed=42, distance=(20.0, 60.0))
     ctrl, rad, t0, dt = bezier_pieces(seg, 4)
     pixel, frac = 2e-3, 0.5
-    counts = np.asarray(jax.jit(jax.vmap(lambda o, c, r: adaptive_iterations(o, c, r, pixel, frac)))(o, ctrl[:, 0], rad[:, 0]))
+    low = min_iterations_for("cubic")
+    counts = np.asarray(jax.jit(jax.vmap(lambda o, c, r: adaptive_iterations(o, c, r, pixel, frac, low)))(o, ctrl[:, 0], rad[:, 0]))
     return seg, o, d, ctrl, rad, t0, dt, pixel, frac, counts
 
 
@@ -142,7 +143,7 @@ def test_adaptive_count_and_error_bound(adaptive_case):
     counts = [int(adaptive_iterations(jnp.array([0.5, 0, z]), ctrl, rad, 1e-4, 0.5)) for z in (2.0, 20.0, 200.0)]
     assert counts[0] > counts[1] > counts[2] == MIN_ITERATIONS
     seg, o, d, ctrl, rad, t0, dt, pixel, frac, n = adaptive_case
-    assert MIN_ITERATIONS <= n.min() and n.max() < 30 and n.mean() < 20  # fewer than a fixed 30 would use
+    assert min_iterations_for("cubic") <= n.min() and n.max() < 30 and n.mean() < 20  # fewer than a fixed 30 would use
     ref = reference.intersect_pairs(o, d, seg)
     hit, dist, t, nrm = nearest_over_pieces("cubic", o, d, ctrl, rad, t0, dt, n)
     both = hit & ref["hit"]
@@ -155,7 +156,8 @@ def test_adaptive_normal_tolerance(adaptive_case):
     reference) turn by less than the tolerance (first order in the parameter error)."""
     seg, o, d, ctrl, rad, t0, dt, pixel, frac, n = adaptive_case
     tol = 0.01
-    fn = jax.jit(jax.vmap(lambda o, c, r: adaptive_iterations(o, c, r, pixel, frac, normal_tolerance=tol)))
+    low = min_iterations_for("cubic")
+    fn = jax.jit(jax.vmap(lambda o, c, r: adaptive_iterations(o, c, r, pixel, frac, low, normal_tolerance=tol)))
     m = np.asarray(fn(o, ctrl[:, 0], rad[:, 0]))
     assert (m >= n).all() and m.mean() > n.mean()
     ref = reference.intersect_pairs(o, d, seg)

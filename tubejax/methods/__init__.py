@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from . import bisection, cubic, itp, newton, quartic, sphere_tracing
-from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_iterations
+from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_iterations, min_iterations_for as min_iterations_for
 
 
 @dataclass(frozen=True)
@@ -64,4 +64,4 @@ def get_method(method) -> Method:
         raise ValueError(f"unknown intersection method {method!r}; choose one of {', '.join(METHODS)}") from None
 
 
-__all__ = ["DEFAULT_METHOD", "METHODS", "Method", "get_method", "adaptive", "adaptive_iterations"]
+__all__ = ["DEFAULT_METHOD", "METHODS", "Method", "get_method", "adaptive", "adaptive_iterations", "min_iterations_for"]

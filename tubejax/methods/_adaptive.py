@@ -22,11 +22,22 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 #: Fewest halvings an adaptive count may give. The bound above assumes every search of the
-#: root chain brackets its root; with 4 or 5 halvings the early stages (g', g, f'', f') are
-#: too coarse for that and rendered images break the bound (bundle, close view, 256 px:
-#: silhouettes 0.8 px off at 4, surfaces 0.7 px off at 5, for a 0.5 px bound); from 6 on
-#: it held on every image of `experiments/adaptive_iterations.py`.
+#: root chain brackets its root; with fewer halvings the early stages (g', g, f'', f') are
+#: too coarse for that and rendered images break the bound. Measured with
+#: `experiments/adaptive_iterations.py` (largest geometric error in pixels over its images,
+#: fixed counts 4 / 5 / 6 / 7): split methods 5.1 / 2.0 / 0.31 / 0.011, so 6; the cubic
+#: method's longer chain (18 searches, g of degree 6) 6.5 / 4.9 / 3.6 / 0.28, so 7.
 MIN_ITERATIONS: int = 6
+
+#: Methods whose fewest halvings differ from `MIN_ITERATIONS`.
+MIN_ITERATIONS_BY_METHOD: dict[str, int] = {"cubic": 7}
+
+
+def min_iterations_for(method) -> int:
+    """Fewest adaptive halvings for `method` (name or Method)."""
+    from . import get_method
+
+    return MIN_ITERATIONS_BY_METHOD.get(get_method(method).name, MIN_ITERATIONS)
 
 
 def adaptive_iterations(origin, control, control_radius, pixel_angle, fraction=0.5, min_iterations=MIN_ITERATIONS, max_iterations=30, normal_tolerance=None):
@@ -45,9 +56,10 @@ def adaptive_iterations(origin, control, control_radius, pixel_angle, fraction=0
     return jnp.clip(need, min_iterations, max_iterations).astype(jnp.int32)
 
 
-def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: int = MIN_ITERATIONS):
+def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: int | None = None):
     """The `Method` `method` (name or Method) with its iteration count chosen per ray and piece
-    by `adaptive_iterations`; the `iterations` it is called with becomes the upper limit.
+    by `adaptive_iterations`; the `iterations` it is called with becomes the upper limit;
+    `min_iterations` defaults to the method's (`min_iterations_for`).
 
     Under `vmap` (as in `trace`) the per-pair counts make each search loop a `while_loop`
     that runs to the batch's largest count with every lane masked, so the batch costs its
@@ -60,6 +72,7 @@ def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: 
     base = get_method(method)
     if base.name.startswith(("newton", "sphere_tracing")):
         raise ValueError(f"adaptive iteration counts assume halving brackets; {base.name!r} does not halve")
+    min_iterations = min_iterations_for(base) if min_iterations is None else min_iterations
 
     def intersect(origin, direction, control, control_radius, control_color=None, *, iterations=30, near=0.0):
         n = adaptive_iterations(origin, control, control_radius, pixel_angle, fraction, min_iterations, iterations)
