@@ -24,7 +24,7 @@ from typing import Callable
 
 from .._constants import CUBIC_ITERATIONS, DEFAULT_METHOD as DEFAULT_METHOD, ITERATIONS, METHOD_NAMES
 from . import bisection, cubic, itp, newton, quartic, sphere_tracing
-from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_iterations
+from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_iterations, min_iterations_for as min_iterations_for
 
 
 @dataclass(frozen=True)
@@ -85,4 +85,4 @@ def get_method(method) -> Method:
         raise ValueError(f"unknown intersection method {method!r}; choose one of {', '.join(METHODS)}") from None
 
 
-__all__ = ["DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "resolve_iterations", "Method", "get_method", "adaptive", "adaptive_iterations"]
+__all__ = ["DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "resolve_iterations", "Method", "get_method", "adaptive", "adaptive_iterations", "min_iterations_for"]
