@@ -20,7 +20,8 @@ by curvature-based squared distance minimization"). At every step
    `N_k = I - (1 - beta) t_k t_k^T`: the normal part of the residual and a fraction `beta`
    of the tangential part (`beta = 0` is pure tangent-distance minimisation, singular
    along the curve; `beta = 1` is point-distance minimisation, which converges slowly).
-   Points projected onto an end of the chain keep the full residual (they lie beyond it);
+   The first and last point are pinned to the chain's ends (`pin_ends`); points projected
+   onto an end keep the full residual (they lie beyond it);
 3. a small ridge `sqrt(mu) (theta - theta_0)` towards the warm start keeps the normal
    equations positive definite for padded nodes and for segments with few points
    (relative weight `ridge^2` of the mean data weight: a bias far below the tolerance).
@@ -48,7 +49,7 @@ class FitConfig(eqx.Module):
     iterations: int = eqx.field(static=True, default=16)  # Gauss-Newton steps per fit
     grid: int = eqx.field(static=True, default=8)  # projection grid samples per segment
     newton_steps: int = eqx.field(static=True, default=2)  # projection Newton steps
-    beta: float = eqx.field(static=True, default=0.1)  # tangential residual weight
+    beta: float = eqx.field(static=True, default=0.03)  # tangential residual weight (0.01 unstable on noisy data, 0.1 slow)
     ridge: float = eqx.field(static=True, default=1e-3)  # ridge weight, relative
 
 
@@ -124,11 +125,24 @@ def fit_attribute(
     return sol[:, 0].reshape(value0.shape), sol[:, 1].reshape(tangent0.shape)
 
 
+def pin_ends(u: Float[Array, " K"], weight: Float[Array, " K"], n_active) -> Float[Array, " K"]:
+    """The first point sits at the chain's start and the last (real) point at its end.
+
+    Without this the ends of the chain are free: no point projects onto an end segment that
+    overshoots the data, so it can wander off (the distance of the points alone does not see
+    it). Pinned, the end points pull the end nodes with their full residual.
+    """
+    k = jnp.arange(u.shape[0])
+    last = jnp.max(jnp.where(weight > 0, k, 0))
+    u = jnp.where(k == 0, 0.0, u)
+    return jnp.where(k >= last, n_active - 1.0, u)
+
+
 def projected_residual(y, args):
     """Position residuals with the points re-projected onto the current curve (gradients stopped)."""
     points, weight, n_active, y0, sqmu, config = args
     ys = jax.lax.stop_gradient(y)
-    u = project(ys[0], ys[1], n_active, points, config.grid, config.newton_steps)
+    u = pin_ends(project(ys[0], ys[1], n_active, points, config.grid, config.newton_steps), weight, n_active)
     proj = _projectors(ys[0], ys[1], n_active, u, config.beta)
     return position_residual(y, (u, points, weight, proj, n_active, y0, sqmu))
 
@@ -149,7 +163,7 @@ def fit_chain(
     sqmu = _sqmu(weight, config.ridge)
     sol = optx.least_squares(projected_residual, solver, y0, args=(points, weight, n_active, y0, sqmu, config), max_steps=config.iterations, throw=False)
     position, tangent = sol.value
-    u = project(position, tangent, n_active, points, config.grid, config.newton_steps + 1)
+    u = pin_ends(project(position, tangent, n_active, points, config.grid, config.newton_steps + 1), weight, n_active)
     radius, radius_tangent = fit_attribute(chain.radius, chain.radius_tangent, u, radii, weight, n_active, config.ridge)
     return Chain(position, tangent, radius, radius_tangent), u
 

@@ -10,8 +10,11 @@
    so float32 is enough and one set of solver constants serves every scale.
 3. **Split and refit** (top-down): start from one segment between the end points
    (Catmull-Rom tangents); fit (`_lsq.fit_chain`, batched over tubes, bucketed by node and
-   point counts); measure; split every segment holding a point above tolerance at that
-   segment's worst point, warm-starting the new node on the current curve; repeat.
+   point counts); measure; if the fit is still converging (worst error halved since the
+   last fit with as many nodes) fit again, else split every segment holding a point above
+   tolerance at its worst point, warm-starting on the current curve (or, where the curve
+   folds back at an end, restarting from Catmull-Rom through the input points at the
+   nodes); repeat.
 4. **Prune** (bottom-up, `prune=True`): try removing interior nodes, easiest first (lowest
    error on its two segments), refit, keep a removal if every point is still within
    tolerance; a tube stops after `prune_failures` failed trials in a row.
@@ -46,6 +49,10 @@ from ._result import Reduction
 WEIGHT_FLOOR = 1e-3
 
 KEYS = ("position", "tangent", "radius", "radius_tangent")
+
+#: A fit that cut its worst error to below this fraction of the previous fit's (same node
+#: count) is still converging: it gets up to `MAX_CONTINUE` more fits before nodes are added.
+CONTINUE_GAIN, MAX_CONTINUE = 0.5, 3
 
 
 def tolerances(polylines: Polylines, tol: float, relative: bool = False) -> tuple:
@@ -109,6 +116,14 @@ def merge_chain(chain: dict, i: int) -> dict:
     return new
 
 
+def node_indices(u: np.ndarray, n: int) -> np.ndarray:
+    """For each node of an n-node chain, the input point whose parameter is nearest (the
+    first and last point for the end nodes), as sorted unique indices."""
+    idx = np.abs(u[None, :] - np.arange(n)[:, None]).argmin(axis=1)
+    idx[0], idx[-1] = 0, len(u) - 1
+    return np.unique(idx)
+
+
 def _initial_chain(points, radii) -> dict:
     ends = [0, len(points) - 1]
     return catmull_rom_chain(points[ends], radii[ends])
@@ -132,6 +147,8 @@ class _Tube:
         self.chain = _initial_chain(self.points, self.radii)
         self.meas = None
         self.fallback = False
+        self.last = None  # (node count, worst ratio) of the previous fit
+        self.continued = 0
 
     def problem(self, chain=None):
         return dict(chain=self.chain if chain is None else chain, points=self.points, radii=self.radii, weight=self.weight)
@@ -209,21 +226,52 @@ def fit(
         for t, ch, m in zip(pending, chains, meas):
             t.chain, t.meas = ch, m
             ratio = t.ratio(m)
-            if ratio.max() <= 1.0:
+            worst = float(ratio.max())
+            if worst <= 1.0:
                 continue
-            # Split each segment that holds a point above tolerance, at its worst point.
-            bad = {}
-            for k in np.flatnonzero(ratio > 1.0):
-                s = int(m["segment"][k])
-                if s not in bad or ratio[k] > ratio[bad[s]]:
-                    bad[s] = k
-            n_new = len(ch["position"]) + len(bad)
-            if n_new >= len(t.points):
-                t.use_catmull_rom()
+            # Still converging (worst error down by more than `CONTINUE_GAIN` since the last fit
+            # with this node count): keep iterating before adding nodes.
+            n = len(ch["position"])
+            if t.last is not None and t.last[0] == n and worst < CONTINUE_GAIN * t.last[1] and t.continued < MAX_CONTINUE:
+                t.last, t.continued = (n, worst), t.continued + 1
+                still.append(t)
                 continue
-            for s in sorted(bad, reverse=True):
-                t.chain = split_chain(t.chain, s, float(np.clip(m["t"][bad[s]], 0.25, 0.75)))
-            t.meas = None
+            t.last, t.continued = (n, worst), 0
+            u = m["segment"] + m["t"]
+            inner = u[1:-1]
+            if np.any((inner <= 1e-6) | (inner >= n - 1 - 1e-6)):
+                # Inner points sit on an end node: the curve folds back there, and a warm start
+                # would keep the fold. Restart from Catmull-Rom through the input points at the
+                # nodes plus a new one at the worst point of each segment above tolerance (the
+                # middle point between its nodes when the worst is a node already).
+                idx = node_indices(u, n)
+                new = set()
+                for sgi in np.unique(m["segment"][ratio > 1.0]):
+                    lo, hi = idx[min(sgi, len(idx) - 2)], idx[min(sgi + 1, len(idx) - 1)]
+                    cand = [k for k in np.flatnonzero((m["segment"] == sgi) & (ratio > 1.0)) if k not in set(idx)]
+                    if cand:
+                        new.add(int(max(cand, key=lambda k: ratio[k])))
+                    elif hi - lo > 1:
+                        new.add(int((lo + hi) // 2))
+                grown = np.unique(np.r_[idx, sorted(new)]).astype(int)
+                if len(grown) <= len(idx) or len(grown) >= len(t.points):
+                    t.use_catmull_rom()
+                    continue
+                t.chain = catmull_rom_chain(t.points[grown], t.radii[grown])
+            else:
+                # Split each segment that holds a point above tolerance at its worst point,
+                # warm-starting from the current curve.
+                bad = {}
+                for k in np.flatnonzero(ratio > 1.0):
+                    sgi = int(m["segment"][k])
+                    if sgi not in bad or ratio[k] > ratio[bad[sgi]]:
+                        bad[sgi] = k
+                if n + len(bad) >= len(t.points):
+                    t.use_catmull_rom()
+                    continue
+                for sgi in sorted(bad, reverse=True):
+                    t.chain = split_chain(t.chain, sgi, float(np.clip(m["t"][bad[sgi]], 0.25, 0.75)))
+            t.meas, t.last = None, (len(t.chain["position"]), np.inf)
             still.append(t)
         if bar is not None:
             bar.update(len(pending) - len(still))
