@@ -5,7 +5,7 @@ every input point within the tolerance (distance to the centre curve and radius 
 measured by `tubejax.fit.measure` definitions on the returned tubes). Prints, for the
 tractography-sized input (300 streamlines, 15,000 points), the time, node and segment
 counts and errors of every method in the same run, with the fitter timed cold (including
-compilation) and warm.
+compilation) and warm (`tubejax.bench.bench_fit`).
 
     python experiments/fit_reduction.py [--quick] [--seed 0] [--out experiments/out/fit_reduction.json]
 
@@ -85,29 +85,6 @@ def run_dataset(name, polylines, tols, *, log=print) -> list[dict]:
     return rows
 
 
-def benchmark(polylines, tol, *, log=print) -> dict:
-    """Tractography-sized timing: fitter cold and warm, each baseline, in one process."""
-    from tubejax import fit as F
-
-    out = {}
-    t0 = time.perf_counter()
-    cold = F.fit(polylines, tol)
-    out["fit (cold: includes compilation)"] = _row(cold, tol, time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    warm = F.fit(polylines, tol)
-    out["fit (warm)"] = _row(warm, tol, time.perf_counter() - t0)
-    for fn in (F.catmull_rom_all, F.catmull_rom_rdp, F.spline_fit, F.catmull_rom_stride):
-        t0 = time.perf_counter()
-        r = fn(polylines, tol)
-        out[r.method] = _row(r, tol, time.perf_counter() - t0)
-    warm_s = out["fit (warm)"]["seconds"]
-    log(f"benchmark: {len(polylines)} streamlines, {polylines.num_points} points, tolerance {tol}")
-    for k, row in out.items():
-        log(f"  {k:34s} {row['seconds']:7.2f} s ({row['seconds'] / warm_s:5.2f}x fit warm)  nodes {row['nodes']:6d}  segments {row['segments']:6d}  "
-            f"max dist {row['max_distance']:.4g}  rms {row['rms_distance']:.3g}  above {row['points_above']}")
-    return out
-
-
 def _git_revision() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
@@ -132,8 +109,10 @@ def main(*, seed: int = 0, quick: bool = False, out=None, figure=FIGURE, cache: 
     data = datasets(seed, quick)
     config = dict(quick=quick, compilation_cache=cache, tolerances={k: v[1] for k, v in data.items()}, units={k: v[2] for k, v in data.items()})
     result = dict(config=config, seed=seed, git_revision=_git_revision(), versions=_versions())
-    tract = data["tractography"][0]
-    result["benchmark"] = benchmark(tract, 0.25)
+    from tubejax.bench import bench_fit
+
+    n = data["tractography"][0].num_points
+    result["benchmark"] = dict(points=n, streamlines=n // 50, tolerance=0.25, rows=bench_fit(n, 0.25, seed=seed))
     result["datasets"] = {}
     for name, (pl, tols, _) in data.items():
         result["datasets"][name] = dict(tubes=len(pl), points=pl.num_points, rows=run_dataset(name, pl, tols))

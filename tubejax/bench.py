@@ -1,5 +1,8 @@
 """Benchmarks that print figures (never assert times): `python -m tubejax.bench intersect`.
 
+`fit`: fitting a tractography-sized polyline set (300 streamlines, 15,000 points) under a
+tolerance: time, node counts and errors of the fitter (cold and warm) and each baseline.
+
 `intersect`: ray / sub-segment tests per second of the JAX kernel on random pairs (rays
 aimed near random curved sub-segments, about half of them hitting), for float32 and
 float64 and a few iteration counts; the ratio is against float32 at the default count,
@@ -65,18 +68,59 @@ def bench_intersect(n: int = 200_000, iterations=(5, ITERATIONS, 20), repeat: in
     return rows
 
 
-BENCHES = {"intersect": bench_intersect}
+def _fit_row(r, seconds) -> dict:
+    return dict(
+        method=r.method,
+        seconds=seconds,
+        nodes=r.num_nodes,
+        segments=r.num_segments,
+        input_points=r.input_points,
+        max_distance=r.max_distance,
+        rms_distance=r.rms_distance,
+        max_radius_error=r.max_radius_error,
+        points_above=r.points_above,
+    )
+
+
+def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0) -> dict:
+    """Fitting a tractography-like set (`n // 50` streamlines, `n` points, `tubejax.flows`) under
+    an absolute tolerance `tol` (mm): the fitter cold (with compilation, unless the persistent
+    cache holds the kernels) and warm, and every baseline, in one process; ratio = time over the
+    warm fit's."""
+    from . import fit as F
+    from .flows import tractography
+
+    pl = tractography(max(1, n // 50), n, seed=seed)
+    rows = {}
+    for label in ("fit (cold)", "fit (warm)"):
+        t0 = time.perf_counter()
+        r = F.fit(pl, tol)
+        rows[label] = _fit_row(r, time.perf_counter() - t0)
+    for fn in (F.catmull_rom_all, F.catmull_rom_rdp, F.spline_fit, F.catmull_rom_stride):
+        t0 = time.perf_counter()
+        r = fn(pl, tol)
+        rows[r.method] = _fit_row(r, time.perf_counter() - t0)
+    warm = rows["fit (warm)"]["seconds"]
+    print(f"fit: {len(pl)} streamlines, {pl.num_points} points, tolerance {tol} (distance to the centre curve and radius error per point)")
+    print(f"{'method':32s} {'seconds':>8s} {'ratio':>6s} {'nodes':>7s} {'segments':>8s} {'max dist':>9s} {'rms dist':>9s} {'above':>6s}")
+    for k, r in rows.items():
+        r["ratio_to_fit_warm"] = r["seconds"] / warm
+        print(f"{k:32s} {r['seconds']:8.2f} {r['ratio_to_fit_warm']:6.2f} {r['nodes']:7d} {r['segments']:8d} {r['max_distance']:9.4g} {r['rms_distance']:9.4g} {r['points_above']:6d}")
+    return rows
+
+
+BENCHES = {"intersect": bench_intersect, "fit": bench_fit}
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tubejax.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=sorted(BENCHES))
-    p.add_argument("--pairs", type=int, default=200_000)
+    p.add_argument("--pairs", type=int, default=None, help="problem size (default: the benchmark's own)")
     args = p.parse_args(argv)
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
-    BENCHES[args.name](n=args.pairs)
+    BENCHES[args.name](**({} if args.pairs is None else {"n": args.pairs}))
     return 0
 
 
