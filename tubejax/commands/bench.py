@@ -9,6 +9,8 @@ def register(sub) -> None:
     p = sub.add_parser("bench", help="run a benchmark and print its figures", description=__doc__)
     p.add_argument("name", choices=sorted(BENCHES), help="which benchmark")
     p.add_argument("--pairs", type=int, default=200_000, help="intersect: (ray, sub-segment) pairs")
+    p.add_argument("--points", type=int, default=15_000, help="fit: polyline points (50 per streamline)")
+    p.add_argument("--tol", type=float, default=0.25, help="fit: absolute tolerance")
     p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
     p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
     p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
@@ -19,4 +21,4 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..bench import main
 
-    return main([args.name, "--pairs", str(args.pairs), "--rays", str(args.rays), "--segments", str(args.segments), "--frames", str(args.frames), "--method", args.method])
+    return main([args.name, "--pairs", str(args.pairs), "--points", str(args.points), "--tol", str(args.tol), "--rays", str(args.rays), "--segments", str(args.segments), "--frames", str(args.frames), "--method", args.method])
