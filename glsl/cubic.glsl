@@ -4,7 +4,8 @@
 // functions and names as intersect.glsl (overloads for 4 control points), h cubic and g of
 // degree 6, so the paper's derivative chain runs one level deeper: g'''' in closed form, then
 // g''', g'', g', g by bisection between consecutive roots of the one above, up to 4 intervals
-// where g > 0, each minimised as in the paper (f''' -> f'' -> f'). Root searches are
+// where g > 0, each minimised as in the paper (f''' -> f'' -> f'; on an interval closed at
+// both ends also by sampling f', `sampled_minimum`, as in intersect.glsl). Root searches are
 // bisections (the JAX method's default root finder). Differences forced by GLSL as in
 // intersect.glsl; the polynomials of the chain are zero-padded to 7 coefficients (Horner on
 // the padded array gives the same value) so one loop searches every level.
@@ -192,9 +193,9 @@ bool _end_positive(float h[4], float g[7], float t, bool is_open, int order, boo
     return is_open ? limit : (f_derivative(h, g, t, order, hsign) > 0.0);
 }
 
-// Minimum of f = hsign*h - sqrt(g) over [a, b] (intersect.glsl's `interval_minimum`, h cubic).
-void interval_minimum(float h[4], float g[7], float a, float b, bool a_open, bool b_open, int iterations,
-                      float hsign, out float value, out float t) {
+// The paper's scheme alone (intersect.glsl's `paper_minimum`, h cubic).
+void paper_minimum(float h[4], float g[7], float a, float b, bool a_open, bool b_open, int iterations,
+                   float hsign, out float value, out float t) {
     bool p3a = _end_positive(h, g, a, a_open, 3, true, hsign);
     bool p3b = _end_positive(h, g, b, b_open, 3, false, hsign);
     float t3 = (p3a != p3b) ? bisect(fun3_f(h, g, 3, hsign), a, b, p3a, iterations) : b;
@@ -232,6 +233,54 @@ void interval_minimum(float h[4], float g[7], float a, float b, bool a_open, boo
         if (k == 0 || f < value) {
             value = f;
             t = cand_t[k];
+        }
+    }
+}
+
+// Without the root-count claims (intersect.glsl's `sampled_minimum`, h cubic).
+void sampled_minimum(float h[4], float g[7], float a, float b, int iterations, float hsign, out float value, out float t) {
+    float ts[CLOSED_SAMPLES + 1];
+    bool up[CLOSED_SAMPLES + 1];
+    for (int k = 0; k <= CLOSED_SAMPLES; ++k) {
+        ts[k] = a + (b - a) * (float(k) / float(CLOSED_SAMPLES));
+        up[k] = f_derivative(h, g, ts[k], 1, hsign) > 0.0;
+    }
+    int first = CLOSED_SAMPLES - 1, last = 0;
+    bool any_rise = false;
+    for (int k = CLOSED_SAMPLES - 1; k >= 0; --k) if (!up[k] && up[k + 1]) first = k;
+    for (int k = 0; k < CLOSED_SAMPLES; ++k) if (!up[k] && up[k + 1]) { last = k; any_rise = true; }
+    value = FAR;
+    t = ts[first];
+    if (any_rise) {
+        t = bisect(fun3_f(h, g, 1, hsign), ts[first], ts[first + 1], false, iterations);
+        value = f_derivative(h, g, t, 0, hsign);
+        float t2 = (last == first) ? t : bisect(fun3_f(h, g, 1, hsign), ts[last], ts[last + 1], false, iterations);
+        float f2 = f_derivative(h, g, t2, 0, hsign);
+        if (f2 < value) {
+            value = f2;
+            t = t2;
+        }
+    }
+    for (int k = 0; k <= CLOSED_SAMPLES; ++k) {
+        float f = f_derivative(h, g, ts[k], 0, hsign);
+        if (f < value) {
+            value = f;
+            t = ts[k];
+        }
+    }
+}
+
+// Minimum of f = hsign*h - sqrt(g) over [a, b] (intersect.glsl's `interval_minimum`, h cubic):
+// `paper_minimum`, and on an interval closed at both ends the smaller of it and `sampled_minimum`.
+void interval_minimum(float h[4], float g[7], float a, float b, bool a_open, bool b_open, int iterations,
+                      float hsign, out float value, out float t) {
+    paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, value, t);
+    if (!a_open && !b_open) {
+        float s_value, s_t;
+        sampled_minimum(h, g, a, b, iterations, hsign, s_value, s_t);
+        if (s_value < value) {
+            value = s_value;
+            t = s_t;
         }
     }
 }

@@ -1,7 +1,7 @@
 // Ray / quadratic tube sub-segment intersection, as in the paper (Sect. 3.2).
 //
 // The twin of tubejax/_intersect.py: the same functions, in the same order, with the same
-// names; the constants (G_FLOOR, SCALE_FLOOR, LINEAR_EPS, FAR, FRAME_HELPER_THRESHOLD, ITERATIONS)
+// names; the constants (G_FLOOR, CLOSED_SAMPLES, SCALE_FLOOR, LINEAR_EPS, FAR, FRAME_HELPER_THRESHOLD, ITERATIONS)
 // are the #defines that tubejax._constants.glsl_defines() prepends, never spelled here.
 // Read the Python module's docstring for the outline. Differences forced by GLSL:
 // - Polynomials are float arrays (ascending coefficients), one overload per length; the three
@@ -317,13 +317,13 @@ bool _end_positive(float h[3], float g[5], float t, bool is_open, int order, boo
     return is_open ? limit : (f_derivative(h, g, t, order, hsign) > 0.0);
 }
 
-// Minimum of f = hsign*h - sqrt(g) over [a, b]: `value` and its `t`.
-// f''' has at most one root on the interval (the paper's observation); it bounds two pieces
+// Minimum of f = hsign*h - sqrt(g) over [a, b] by the paper's scheme alone: `value`, `t`.
+// f''' has at most one root on the interval (the paper's claim (a)); it bounds two pieces
 // where f'' is monotone, whose f'' roots bound three pieces where f' is monotone. Only the
-// first and the last piece where f' rises through zero are searched (the middle one of three
-// is a maximum). Closed ends are candidates too (the end sphere).
-void interval_minimum(float h[3], float g[5], float a, float b, bool a_open, bool b_open, int iterations,
-                      float hsign, out float value, out float t) {
+// first and the last piece where f' rises through zero are searched (claim (c): the middle
+// one of three is a maximum). Closed ends are candidates too (the end sphere).
+void paper_minimum(float h[3], float g[5], float a, float b, bool a_open, bool b_open, int iterations,
+                   float hsign, out float value, out float t) {
     // f''': one root splits [a, b]; without a sign change there is none (use b).
     bool p3a = _end_positive(h, g, a, a_open, 3, true, hsign);
     bool p3b = _end_positive(h, g, b, b_open, 3, false, hsign);
@@ -365,6 +365,59 @@ void interval_minimum(float h[3], float g[5], float a, float b, bool a_open, boo
         if (k == 0 || f < value) {
             value = f;
             t = cand_t[k];
+        }
+    }
+}
+
+// Minimum of f = hsign*h - sqrt(g) over [a, b] without the root-count claims: `value`, `t`.
+// f' at CLOSED_SAMPLES + 1 equally spaced points (ends included); the first and the last cell
+// where it rises through zero are searched, and every sample is a candidate too (JAX's order:
+// the two searches, then the samples; the first smallest wins). For intervals closed at both
+// ends, where claims (a) and (c) fail (every sample finite there).
+void sampled_minimum(float h[3], float g[5], float a, float b, int iterations, float hsign, out float value, out float t) {
+    float ts[CLOSED_SAMPLES + 1];
+    bool up[CLOSED_SAMPLES + 1];
+    for (int k = 0; k <= CLOSED_SAMPLES; ++k) {
+        ts[k] = a + (b - a) * (float(k) / float(CLOSED_SAMPLES));
+        up[k] = f_derivative(h, g, ts[k], 1, hsign) > 0.0;
+    }
+    int first = CLOSED_SAMPLES - 1, last = 0;
+    bool any_rise = false;
+    for (int k = CLOSED_SAMPLES - 1; k >= 0; --k) if (!up[k] && up[k + 1]) first = k;
+    for (int k = 0; k < CLOSED_SAMPLES; ++k) if (!up[k] && up[k + 1]) { last = k; any_rise = true; }
+    value = FAR;
+    t = ts[first];
+    if (any_rise) {
+        t = bisect(fun_f(h, g, 1, hsign), ts[first], ts[first + 1], false, iterations);
+        value = f_derivative(h, g, t, 0, hsign);
+        float t2 = (last == first) ? t : bisect(fun_f(h, g, 1, hsign), ts[last], ts[last + 1], false, iterations);
+        float f2 = f_derivative(h, g, t2, 0, hsign);
+        if (f2 < value) {
+            value = f2;
+            t = t2;
+        }
+    }
+    for (int k = 0; k <= CLOSED_SAMPLES; ++k) {
+        float f = f_derivative(h, g, ts[k], 0, hsign);
+        if (f < value) {
+            value = f;
+            t = ts[k];
+        }
+    }
+}
+
+// Minimum of f = hsign*h - sqrt(g) over [a, b]: `value` and its `t`. `paper_minimum`, and on an
+// interval closed at both ends (g > 0 on all of [0, 1], where the paper's claims (a), (c) fail;
+// README, "Root-count claims") the smaller of it and `sampled_minimum`, which only runs there.
+void interval_minimum(float h[3], float g[5], float a, float b, bool a_open, bool b_open, int iterations,
+                      float hsign, out float value, out float t) {
+    paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, value, t);
+    if (!a_open && !b_open) {
+        float s_value, s_t;
+        sampled_minimum(h, g, a, b, iterations, hsign, s_value, s_t);
+        if (s_value < value) {
+            value = s_value;
+            t = s_t;
         }
     }
 }

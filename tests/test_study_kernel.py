@@ -56,19 +56,19 @@ def test_kernel_miss_cases_break_claims_a_and_c():
         assert iv.count("front", 3) == 2 and iv.kinds("front", 1) == ["fall", "rise", "fall"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="claims (a)/(c) fail on intervals closed at both ends: f''' has 2 roots of the same end signs, "
-    "interval_minimum finds no f''' root, leaves the two f'' roots unbracketed and misses the interior minimum "
-    "(error ~0.1 of the segment scale). Fix: tubejax.study._proposed.interval_minimum_sampled (see README).",
-)
 def test_kernel_finds_the_hit_when_f3_has_two_roots():
+    """Claims (a) and (c) fail here (f''' has 2 roots of the same end signs, f' runs
+    fall-rise-fall): with `sampled_minimum` on the closed-closed interval the kernel finds the
+    hit (float64, 40 halvings, within 1e-6 of the segment scale)."""
     c = load_cases(DATA / "root_claims_kernel_miss.npz")
     e = kernel_errors(c, iterations=40, tol=1e-6)
     assert not e["wrong"].any(), e["error"]
 
 
-def test_proposed_repair_finds_the_hit():
+def test_paper_scheme_alone_misses_the_hit():
+    """What the repair changes, on the same cases: the paper's per-interval minimum alone
+    (`paper_minimum`) is off by more than 1e-4 of the segment scale, the kernel's
+    `interval_minimum` is within 1e-6."""
     import jax
     import jax.numpy as jnp
 
@@ -76,22 +76,20 @@ def test_proposed_repair_finds_the_hit():
 
     c = load_cases(DATA / "root_claims_kernel_miss.npz")
     e = kernel_errors(c, iterations=40, tol=1e-6)
-    assert (e["error"] > 1e-4).all()  # the kernel is far off (relative to the segment scale)
     args = [jnp.asarray(getattr(c, f)) for f in ("origin", "direction", "control", "control_radius")]
-    hit, dist = jax.vmap(lambda o, d, cc, r: intersect_distance(o, d, cc, r, iterations=40))(*args)
     _, scale = _frame()(*args)
-    assert np.asarray(hit).all()
-    assert np.all(np.abs(np.asarray(dist) - e["reference_distance"]) / np.asarray(scale) < 1e-6)
+    for paper, check in ((True, lambda err: err > 1e-4), (False, lambda err: err < 1e-6)):
+        hit, dist = jax.vmap(lambda o, d, cc, r, paper=paper: intersect_distance(o, d, cc, r, iterations=40, paper=paper))(*args)
+        assert np.asarray(hit).all()
+        err = np.abs(np.asarray(dist) - e["reference_distance"]) / np.asarray(scale)
+        assert np.all(check(err)), (paper, err)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="g has two roots 3e-8 apart (a nearly tangent ray): in float64 f's derivatives are evaluated with g "
-    "floored at G_FLOOR = 1e-12 (sized for float32) over a wide stretch of the first interval, their signs there "
-    "are wrong and interval_minimum misses its minimum (error 0.056 of the scale). Not a root-count claim (the "
-    "claims hold here). Fix: a float64 floor such as 1e-100 (test_float64_floor_finds_the_hit).",
-)
 def test_kernel_finds_the_hit_next_to_a_near_double_root_of_g():
+    """g has two roots 3e-8 apart (a nearly tangent ray); the claims hold. With g floored at
+    the float32 floor (1e-12) the float64 kernel missed the minimum (error 0.056 of the
+    scale, `test_float32_floor_in_float64_misses_the_hit`); with `G_FLOOR_FLOAT64` it finds it
+    (float64, 40 halvings)."""
     c = load_cases(DATA / "root_claims_g_near_double_root.npz")
     (res,) = count_cases(c.origin, c.direction, c.control, c.control_radius)
     assert [iv.count("front", 1) for iv in res.intervals] == [1, 0]  # the claims hold
@@ -104,19 +102,20 @@ def test_reference_hit_needs_no_interval():
     assert not hit and d == np.inf
 
 
-def test_float64_floor_finds_the_hit(monkeypatch):
-    """The same case with the floor lowered to 1e-100 for float64 (g**2.5 stays a normal
-    float64): the kernel's hit equals the reference. Shows the change the kernel needs."""
+def test_float32_floor_in_float64_misses_the_hit(monkeypatch):
+    """The floor is what matters there: the same case with the float32 floor forced on
+    float64 (`g_floor` patched) is off by more than 1e-2 of the scale."""
     import jax
     import jax.numpy as jnp
 
     import tubejax._intersect as kernel
+    from tubejax._constants import G_FLOOR, G_FLOOR_FLOAT64
 
+    assert kernel.g_floor(jnp.float64) == G_FLOOR_FLOAT64 and kernel.g_floor(jnp.float32) == G_FLOOR
     c = load_cases(DATA / "root_claims_g_near_double_root.npz")
     e = kernel_errors(c, iterations=40, tol=1e-6)
-    monkeypatch.setattr(kernel, "G_FLOOR", 1e-100)
+    monkeypatch.setattr(kernel, "g_floor", lambda dtype: G_FLOOR)
     args = [jnp.asarray(getattr(c, f)) for f in ("origin", "direction", "control", "control_radius")]
     hit = jax.jit(jax.vmap(lambda o, d, cc, r: kernel.intersect(o, d, cc, r, iterations=40)))(*args)
     _, scale = _frame()(*args)
-    assert np.asarray(hit.hit).all()
-    assert np.all(np.abs(np.asarray(hit.distance) - e["reference_distance"]) / np.asarray(scale) < 1e-6)
+    assert np.all(np.abs(np.asarray(hit.distance) - e["reference_distance"]) / np.asarray(scale) > 1e-2)

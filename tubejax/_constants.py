@@ -39,8 +39,24 @@ ITP_N0: int = 1
 
 #: Floor for g(t) (in the segment's normalised units) where f's derivatives divide by
 #: powers of sqrt(g): keeps their signs right next to a root of g without inf or NaN,
-#: and g**2.5 stays a normal float32 (1e-30 > 1.2e-38).
+#: and g**2.5 stays a normal float32 (1e-30 > 1.2e-38). For float32 (and GLSL).
 G_FLOOR: float = 1e-12
+
+#: The same floor for float64 (`_intersect.g_floor`): g**2.5 = 1e-250 stays a normal float64
+#: (> 2.2e-308). The float32 floor is far too coarse there: next to two roots of g 3e-8 apart
+#: (a ray almost tangent to a sphere of the sweep) g < 1e-12 over a stretch much wider than
+#: float64 resolution, f's derivative signs there come out wrong and the minimum is missed
+#: (tests/data/root_claims_g_near_double_root.npz).
+G_FLOOR_FLOAT64: float = 1e-100
+
+#: Cells of the sampling of f' on intervals closed at both ends (g > 0 on all of [0, 1]):
+#: `CLOSED_SAMPLES + 1` equally spaced points (`_intersect.sampled_minimum`). There the
+#: paper's root-count claims (a) and (c) fail (README, "Root-count claims"): f''' can have
+#: up to 4 roots, and the paper's single f''' search can miss the minimum of f. The samples
+#: bracket the first and the last rise of f' through zero without relying on the claims; a
+#: minimum whose two neighbouring f' roots fall into one cell is still approached by the
+#: smallest sampled f, to within max|f''| (b - a)^2 / (8 CLOSED_SAMPLES^2).
+CLOSED_SAMPLES: int = 8
 
 #: Smallest normalising length of a segment in ray space, against division by zero.
 SCALE_FLOOR: float = 1e-30
@@ -82,6 +98,7 @@ def glsl_defines() -> str:
         f"#define ITP_K2 {float(ITP_K2):.9e}",
         f"#define ITP_N0 {ITP_N0:d}",
         f"#define G_FLOOR {G_FLOOR:.9e}",
+        f"#define CLOSED_SAMPLES {CLOSED_SAMPLES:d}",
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",
         f"#define OBB_DEGENERATE {OBB_DEGENERATE:.9e}",

@@ -15,9 +15,12 @@ Outline (`intersect`):
 4. `real_intervals`: the maximal intervals of [0, 1] where g > 0 (at most 3). An end is
    *open* when it is a root of g (f' is infinite there) and *closed* when it is t=0 or t=1
    with g > 0 (then the hit may lie on the end sphere).
-5. `interval_minimum`: min of f = h - sqrt(g) on each interval: f''' -> f'' -> f' by
-   bisection, searching f' only on pieces where it rises through zero (this is the paper's
-   "skip the middle root"): 5 searches, plus the closed ends as candidates.
+5. `interval_minimum`: min of f = h - sqrt(g) on each interval. `paper_minimum`: f''' ->
+   f'' -> f' by bisection, searching f' only on pieces where it rises through zero (the
+   paper's "skip the middle root"): 5 searches, plus the closed ends as candidates. The
+   claims behind it fail on intervals closed at both ends (g > 0 on all of [0, 1]), so
+   there `sampled_minimum` (f' at CLOSED_SAMPLES + 1 points, 2 more searches) runs too and
+   the smaller answer wins (README, "Root-count claims").
 6. The same with h -> -h gives max(h + sqrt(g)), the exit point, used when the entry lies
    behind the ray's start (origin inside the tube). Nearest candidate beyond `near` wins.
 """
@@ -29,7 +32,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from ._constants import FAR, FRAME_HELPER_THRESHOLD, G_FLOOR, ITERATIONS, LINEAR_EPS, SCALE_FLOOR
+from ._constants import CLOSED_SAMPLES, FAR, FRAME_HELPER_THRESHOLD, G_FLOOR, G_FLOOR_FLOAT64, ITERATIONS, LINEAR_EPS, SCALE_FLOOR
 
 
 class Hit(eqx.Module):
@@ -118,9 +121,15 @@ def poly_derivative(c):
     return jnp.stack([k * c[k] for k in range(1, n)])
 
 
+def g_floor(dtype) -> float:
+    """The floor of g where f's derivatives divide by it: `G_FLOOR_FLOAT64` in float64, else
+    `G_FLOOR` (float32, as in GLSL)."""
+    return G_FLOOR_FLOAT64 if jnp.dtype(dtype) == jnp.float64 else G_FLOOR
+
+
 def f_derivative(h, g, t, order: int, hsign=1.0):
-    """k-th derivative of f = hsign * h - sqrt(g) at t, k in 0..3, g floored at G_FLOOR."""
-    g0 = jnp.maximum(poly_eval(g, t), G_FLOOR)
+    """k-th derivative of f = hsign * h - sqrt(g) at t, k in 0..3, g floored (`g_floor`)."""
+    g0 = jnp.maximum(poly_eval(g, t), g_floor(jnp.result_type(g, t)))
     if order == 0:
         return hsign * poly_eval(h, t) - jnp.sqrt(g0)
     dg = poly_derivative(g)
@@ -221,37 +230,42 @@ def real_intervals(g, roots, valid):
     return ends[0::2], ends[1::2], is_root[0::2], is_root[1::2], use[1::2]
 
 
-def _end_positive(h, g, t, is_open, order, left, hsign):
+def _end_positive(h, g, t, is_open, order, left, hsign, derivative=f_derivative):
     """Sign of f^(order) at an interval end: the limit at a root of g, else evaluated.
 
     At a root of g the -sqrt(g) term dominates: at a left end (g rising) f', f'', f''' tend
     to -inf, +inf, -inf; at a right end (g falling) all three tend to +inf.
     """
     limit = True if not left else (order == 2)
-    return jnp.where(is_open, limit, f_derivative(h, g, t, order, hsign) > 0)
+    return jnp.where(is_open, limit, derivative(h, g, t, order, hsign) > 0)
 
 
-def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0):
-    """Minimum of f = hsign*h - sqrt(g) over [a, b] (elementwise): `(value, t)`.
+def paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, *, derivative=f_derivative, root=bisect):
+    """Minimum of f = hsign*h - sqrt(g) over [a, b] by the paper's scheme alone: `(value, t)`.
 
-    f''' is assumed to have at most one root on the interval (the paper's observation); it
+    f''' is assumed to have at most one root on the interval (the paper's claim (a)); it
     bounds two pieces where f'' is monotone, whose f'' roots bound three pieces where f' is
     monotone. A piece holds a minimum of f only where f' rises through zero: the first and
-    the last such piece are searched (the middle piece of three is a maximum). Closed ends
-    are candidates too (the end sphere).
+    the last such piece are searched (claim (c): the middle piece of three is a maximum).
+    Closed ends are candidates too (the end sphere). Right wherever the claims hold, which
+    the study found on every interval with an open end; `interval_minimum` adds what
+    intervals closed at both ends need. `derivative` (f^(k), `f_derivative`'s signature) and
+    `root` (`bisect`'s) let `tubejax.methods` run it for cubic h and other root finders.
     """
-    fd = lambda order: (lambda t: f_derivative(h, g, t, order, hsign))  # noqa: E731
-    pos = lambda t, is_open, order, left: _end_positive(h, g, t, is_open, order, left, hsign)  # noqa: E731
+    fd = lambda order: (lambda t: derivative(h, g, t, order, hsign))  # noqa: E731
+    pos = lambda t, is_open, order, left: _end_positive(h, g, t, is_open, order, left, hsign, derivative)  # noqa: E731
 
     # f''': one root splits [a, b]; without a sign change there is none (use b).
     p3a, p3b = pos(a, a_open, 3, True), pos(b, b_open, 3, False)
-    t3 = jnp.where(p3a != p3b, bisect(fd(3), a, b, p3a, iterations), b)
+    t3 = jnp.where(p3a != p3b, root(fd(3), a, b, p3a, iterations), b)
     t3_open = jnp.where(p3a != p3b, False, b_open)
 
-    # f'': a root in each monotone piece [a, t3], [t3, b] where it changes sign.
+    # f'': a root in each monotone piece [a, t3], [t3, b] where it changes sign (both pieces
+    # in one elementwise search: fewer loops to compile and run).
     p2a, p2m, p2b = pos(a, a_open, 2, True), pos(t3, t3_open, 2, False), pos(b, b_open, 2, False)
-    r1 = jnp.where(p2a != p2m, bisect(fd(2), a, t3, p2a, iterations), a)
-    r2 = jnp.where(p2m != p2b, bisect(fd(2), t3, b, p2m, iterations), b)
+    both = root(fd(2), jnp.stack([a, t3]), jnp.stack([t3, b]), jnp.stack([p2a, p2m]), iterations)
+    r1 = jnp.where(p2a != p2m, both[0], a)
+    r2 = jnp.where(p2m != p2b, both[1], b)
 
     # f': pieces [a, r1], [r1, r2], [r2, b]; keep those where f' goes from - to +.
     knots = [a, r1, r2, b]
@@ -264,16 +278,56 @@ def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0):
     hi = jnp.stack(knots[1:])
     pick = lambda arr, idx: jnp.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
     rise = jnp.stack(rising)
-    cand_t, cand_ok = [], []
-    for idx in (first, last):
-        cand_t.append(bisect(fd(1), pick(lo, idx), pick(hi, idx), jnp.zeros_like(a_open), iterations))
-        cand_ok.append(pick(rise, idx))
-    cand_t += [a, b]
-    cand_ok += [~a_open, ~b_open]
-    cand_t = jnp.stack(cand_t)
-    cand_f = jnp.where(jnp.stack(cand_ok), f_derivative(h, g, cand_t, 0, hsign), FAR)
+    idx = jnp.stack([first, last])
+    pick2 = lambda arr: jnp.take_along_axis(arr, idx, axis=0)  # noqa: E731
+    found = root(fd(1), pick2(lo), pick2(hi), jnp.zeros((2,) + a_open.shape, bool), iterations)
+    cand_t = jnp.stack([found[0], found[1], a, b])
+    cand_ok = jnp.stack([pick(rise, first), pick(rise, last), ~a_open, ~b_open])
+    cand_f = jnp.where(cand_ok, derivative(h, g, cand_t, 0, hsign), FAR)
     k = jnp.argmin(cand_f, axis=0)
     return pick(cand_f, k), pick(cand_t, k)
+
+
+def sampled_minimum(h, g, a, b, iterations, hsign=1.0, *, derivative=f_derivative, root=bisect):
+    """Minimum of f = hsign*h - sqrt(g) over [a, b] without the root-count claims: `(value, t)`.
+
+    f' is sampled at CLOSED_SAMPLES + 1 equally spaced points (ends included); the first and
+    the last cell where it rises through zero are searched, and every sample is a candidate
+    too. It misses a minimum only where two roots of f' share a cell, and then the smallest
+    sample is within max|f''| (b - a)^2 / (8 CLOSED_SAMPLES^2) of it. Meant for intervals
+    closed at both ends (g > 0 on all of [a, b], every sample finite), where claims (a) and
+    (c) fail; hooks as in `paper_minimum`.
+    """
+    n = CLOSED_SAMPLES
+    u = (jnp.arange(n + 1, dtype=a.dtype) / n).reshape((-1,) + (1,) * a.ndim)
+    ts = a[None] + (b - a)[None] * u
+    up = derivative(h, g, ts, 1, hsign) > 0
+    rising = ~up[:-1] & up[1:]
+    cell = jnp.arange(n).reshape((-1,) + (1,) * a.ndim)
+    idx = jnp.stack([jnp.min(jnp.where(rising, cell, n - 1), axis=0), jnp.max(jnp.where(rising, cell, 0), axis=0)])
+    lo = jnp.take_along_axis(ts, idx, axis=0)
+    hi = jnp.take_along_axis(ts, idx + 1, axis=0)
+    found = root(lambda t: derivative(h, g, t, 1, hsign), lo, hi, jnp.zeros(idx.shape, bool), iterations)
+    cand_t = jnp.concatenate([found, ts])
+    cand_f = derivative(h, g, cand_t, 0, hsign)
+    cand_f = jnp.concatenate([jnp.where(jnp.any(rising, axis=0), cand_f[:2], FAR), cand_f[2:]])
+    k = jnp.argmin(cand_f, axis=0)
+    pick = lambda arr: jnp.take_along_axis(arr, k[None], axis=0)[0]  # noqa: E731
+    return pick(cand_f), pick(cand_t)
+
+
+def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, *, derivative=f_derivative, root=bisect):
+    """Minimum of f = hsign*h - sqrt(g) over [a, b] (elementwise): `(value, t)`.
+
+    `paper_minimum`, and on an interval closed at both ends (g > 0 on all of [0, 1]) the
+    smaller of it and `sampled_minimum`: there f''' can have up to 4 roots (the paper's
+    claims (a), (c) fail; README, "Root-count claims") and the paper's scheme alone can miss
+    the minimum. Never worse than the paper's answer; hooks as in `paper_minimum`.
+    """
+    value, t = paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, derivative=derivative, root=root)
+    s_value, s_t = sampled_minimum(h, g, a, b, iterations, hsign, derivative=derivative, root=root)
+    better = ~a_open & ~b_open & (s_value < value)
+    return jnp.where(better, s_value, value), jnp.where(better, s_t, t)
 
 
 def intersect(

@@ -8,7 +8,8 @@ runs the same steps for quadratic *and* cubic Bezier tubes with any bracketing r
 2. `poly_roots`: the paper's derivative chain: the quadratic derivative in closed form, then
    each lower derivative bracketed between the roots of the one above (any degree >= 2).
 3. `real_intervals`: the intervals of [0, 1] where g > 0 (n/2 + 1 of them for degree n).
-4. `interval_minimum`: f''' -> f'' -> f' on each interval, closed ends as candidates.
+4. `interval_minimum`: f''' -> f'' -> f' on each interval, closed ends as candidates, and
+   sampled candidates on intervals closed at both ends (`_intersect.interval_minimum`).
 5. `nearest`: the nearest candidate beyond `near`, else the exit (ray starting inside).
 
 With `root = _intersect.bisect` and quadratic input this reproduces `_intersect.intersect`
@@ -22,7 +23,7 @@ from typing import Callable
 import jax.numpy as jnp
 
 from .. import _intersect as K
-from .._constants import FAR, G_FLOOR
+from .._constants import FAR
 from .._intersect import Hit, poly_derivative, poly_eval, quadratic_roots, ray_space
 
 #: `root(fun, lo, hi, lo_positive, iterations) -> t`: a root of `fun` in [lo, hi], given that
@@ -63,10 +64,10 @@ def g_coefficients(q, r):
 
 
 def f_derivative(h, g, t, order: int, hsign=1.0):
-    """k-th derivative (k <= 3) of f = hsign * h - sqrt(g), g floored at G_FLOOR; h of any degree."""
+    """k-th derivative (k <= 3) of f = hsign * h - sqrt(g), g floored (`_intersect.g_floor`); h of any degree."""
     if h.shape[0] <= 3:
         return K.f_derivative(h, g, t, order, hsign)
-    g0 = jnp.maximum(poly_eval(g, t), G_FLOOR)
+    g0 = jnp.maximum(poly_eval(g, t), K.g_floor(jnp.result_type(g, t)))
     s = jnp.sqrt(g0)
     dh, dg = poly_derivative(h), poly_derivative(g)
     if order == 0:
@@ -127,47 +128,11 @@ def real_intervals(g, roots, valid):
     return ends[0::2], ends[1::2], is_root[0::2], is_root[1::2], use[1::2]
 
 
-def _end_positive(h, g, t, is_open, order, left, hsign):
-    """Sign of f^(order) at an interval end: its limit at a root of g, else evaluated."""
-    limit = True if not left else (order == 2)
-    return jnp.where(is_open, limit, f_derivative(h, g, t, order, hsign) > 0)
-
-
 def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, root: RootFinder = K.bisect):
     """Minimum of f = hsign*h - sqrt(g) over [a, b]: `(value, t)`; `_intersect.interval_minimum`
-    with the root finder as a parameter and h of any degree."""
-    fd = lambda order: (lambda t: f_derivative(h, g, t, order, hsign))  # noqa: E731
-    pos = lambda t, is_open, order, left: _end_positive(h, g, t, is_open, order, left, hsign)  # noqa: E731
-
-    p3a, p3b = pos(a, a_open, 3, True), pos(b, b_open, 3, False)
-    t3 = jnp.where(p3a != p3b, root(fd(3), a, b, p3a, iterations), b)
-    t3_open = jnp.where(p3a != p3b, False, b_open)
-
-    p2a, p2m, p2b = pos(a, a_open, 2, True), pos(t3, t3_open, 2, False), pos(b, b_open, 2, False)
-    both = root(fd(2), jnp.stack([a, t3]), jnp.stack([t3, b]), jnp.stack([p2a, p2m]), iterations)
-    r1 = jnp.where(p2a != p2m, both[0], a)
-    r2 = jnp.where(p2m != p2b, both[1], b)
-
-    knots = [a, r1, r2, b]
-    is_open = [a_open, jnp.zeros_like(a_open), jnp.zeros_like(a_open), b_open]
-    p1 = [pos(knots[k], is_open[k], 1, k == 0) for k in range(4)]
-    rising = [(~p1[k]) & p1[k + 1] & (knots[k + 1] > knots[k]) for k in range(3)]
-    first = jnp.where(rising[0], 0, jnp.where(rising[1], 1, 2))
-    last = jnp.where(rising[2], 2, jnp.where(rising[1], 1, 0))
-    lo = jnp.stack(knots[:3])
-    hi = jnp.stack(knots[1:])
-    pick = lambda arr, idx: jnp.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
-    rise = jnp.stack(rising)
-    idx = jnp.stack([first, last])
-    pick2 = lambda arr: jnp.take_along_axis(arr, idx, axis=0)  # noqa: E731
-    found = root(fd(1), pick2(lo), pick2(hi), jnp.zeros((2,) + a_open.shape, bool), iterations)
-    cand_t, cand_ok = [found[0], found[1]], [pick(rise, first), pick(rise, last)]
-    cand_t += [a, b]
-    cand_ok += [~a_open, ~b_open]
-    cand_t = jnp.stack(cand_t)
-    cand_f = jnp.where(jnp.stack(cand_ok), f_derivative(h, g, cand_t, 0, hsign), FAR)
-    k = jnp.argmin(cand_f, axis=0)
-    return pick(cand_f, k), pick(cand_t, k)
+    (the paper's scheme, plus the sampled candidates on intervals closed at both ends) with
+    the root finder as a parameter and h of any degree."""
+    return K.interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign, derivative=f_derivative, root=root)
 
 
 def refine_distance(q, r, x, tt):

@@ -3,7 +3,9 @@
 Works on whole segments given as cubic Bezier control points (4 per attribute,
 `hermite_to_bezier`): h is cubic and g of degree 6, so the derivative chain of the paper
 runs one level deeper per step: g'''' in closed form, then g''', g'', g', g (3 + 4 + 5 + 6 =
-18 searches) and up to 4 intervals where g > 0, each minimised as in the paper. This is the
+18 searches) and up to 4 intervals where g > 0, each minimised as in the paper, and on an
+interval closed at both ends (g > 0 on all of [0, 1]) also by sampling f', where the paper's
+root-count claims fail (`_intersect.interval_minimum`, shared through `_poly`). This is the
 geometry the data describe; the split methods approximate it (see
 `experiments/split_constant.py` for how far).
 """

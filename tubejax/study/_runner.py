@@ -163,7 +163,7 @@ def _stage3():
                 args = [x.astype(dtype) for x in (o, d, c, r)]
                 k = intersect(*args, iterations=it)
                 hits.append((k.hit, k.distance.astype(o.dtype)))
-                p_hit, p_dist = intersect_distance(*args, iterations=it)
+                p_hit, p_dist = intersect_distance(*args, iterations=it, paper=True)
                 fixed.append((p_hit, p_dist.astype(o.dtype)))
             ref_hit, ref_dist, scale = reference_case(o, d, c, r)
             return hits, fixed, ref_hit, ref_dist, scale
@@ -177,7 +177,7 @@ def kernel_check(cases: Cases, ids) -> dict:
     `KERNEL_CHECKS`, the relative errors (inf where hit and miss disagree)."""
     ids = np.asarray(ids, np.int64)
     if not len(ids):
-        return {(name, label): np.zeros(0) for label, *_ in KERNEL_CHECKS for name in ("kernel", "proposed")}
+        return {(name, label): np.zeros(0) for label, *_ in KERNEL_CHECKS for name in ("kernel", "paper")}
     fn, shard = _stage3()
     step = _KBLOCK * jax.device_count()
     m = -(-len(ids) // step) * step
@@ -190,7 +190,7 @@ def kernel_check(cases: Cases, ids) -> dict:
     kern, fixed, ref_hit, ref_dist, scale = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs)[: len(ids)], *parts)
     out = {}
     for (label, *_), (k_hit, k_dist), (p_hit, p_dist) in zip(KERNEL_CHECKS, kern, fixed):
-        for name, hit, dist in (("kernel", k_hit, k_dist), ("proposed", p_hit, p_dist)):
+        for name, hit, dist in (("kernel", k_hit, k_dist), ("paper", p_hit, p_dist)):
             out[(name, label)] = np.where(hit & ref_hit, np.abs(dist - ref_dist) / scale, np.where(hit == ref_hit, 0.0, np.inf))
     return out
 
@@ -317,7 +317,7 @@ def process_chunk(config: StudyConfig, index: int) -> dict:
         sel = np.isin(ids, members)
         kernel[group] = {"cases": int(sel.sum())}
         for label, _, tol, _ in KERNEL_CHECKS:
-            for name in ("kernel", "proposed"):
+            for name in ("kernel", "paper"):
                 err = errors[(name, label)][sel]
                 wrong = ids[sel][err > tol]
                 finite = err[np.isfinite(err)]
@@ -558,7 +558,8 @@ def build_report(config: StudyConfig, records: list) -> dict:
         kernel_total = _merge_kernel(kernel_total, k)
     kernel_total = kernel_total or {}
     kernel_total["note"] = (
-        "tubejax.intersect ('kernel') and the proposed repair (tubejax.study._proposed, 'proposed'), float64, "
+        "tubejax.intersect ('kernel', with the repair for closed-closed intervals) and the paper's scheme alone "
+        "(tubejax.study._proposed, paper=True: 'paper'), float64 and float32, "
         "against a dense float64 reference minimum of f; 'risk': every case where a claim fails, 'sample': "
         "config.kernel_sample random cases per chunk; error relative to the segment's ray-space scale"
     )
