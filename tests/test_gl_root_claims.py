@@ -47,3 +47,14 @@ def test_glsl_finds_every_counterexample_hit(gl, method):
     j = run(method, jnp.float32, ITERATIONS, o, d, cc, rr)
     assert np.array_equal(np.asarray(j.hit), g.hit)
     assert np.all(np.abs(np.asarray(j.distance, np.float64) - g.distance) / scale < TOL32)
+
+
+def test_glsl_cubic_finds_the_truly_cubic_hits(gl):
+    """glsl/cubic.glsl at the default 8 halvings on truly cubic segments where the paper's
+    scheme alone misses (tests/data/root_claims_cubic_miss.npz)."""
+    from test_kernel_repair import cubic_cases
+
+    (o, d, c, r), scale, ref = cubic_cases()
+    g = gl.intersect_pairs(o, d, c, r, iterations=8, method="cubic")
+    err = errors(g.hit, g.distance, ref, scale)
+    assert np.all(err < TOL32), err

@@ -134,3 +134,41 @@ def test_hermite_conversion_is_the_same_curve():
     _, _, c, r = cases(*CLAIM_FILES)
     seg = hermite(c, r)
     np.testing.assert_allclose(np.asarray(hermite_to_bezier(seg.p0, seg.m0, seg.p1, seg.m1)).swapaxes(0, 1), elevate(c), atol=1e-12)
+
+
+CUBIC_FILE = "root_claims_cubic_miss.npz"
+
+
+def cubic_cases():
+    """Truly cubic segments (cubic Bezier controls) where the paper's scheme alone misses the
+    hit (found by experiments/kernel_repair.py), with their `tubejax.reference` hits."""
+    with np.load(DATA / CUBIC_FILE) as z:
+        o, d, c, r = (np.asarray(z[k], np.float64) for k in ("origin", "direction", "control", "control_radius"))
+    if CUBIC_FILE not in _REF:
+        seg = reference.Segments(c[:, 0], 3 * (c[:, 1] - c[:, 0]), c[:, 3], 3 * (c[:, 3] - c[:, 2]), r[:, 0], 3 * (r[:, 1] - r[:, 0]), r[:, 3], 3 * (r[:, 3] - r[:, 2]))
+        _REF[CUBIC_FILE] = reference.intersect_pairs(o, d, seg, samples=4097)
+    return (o, d, c, r), np.linalg.norm(c[:, 3] - c[:, 0], axis=1) + np.abs(r).max(1), _REF[CUBIC_FILE]
+
+
+@pytest.mark.parametrize("dtype, iterations, tol", [(jnp.float64, 40, TOL64), (jnp.float32, 8, TOL32)])
+def test_cubic_method_finds_the_truly_cubic_hits(dtype, iterations, tol):
+    """The default method at its default 8 halvings (float32) and at 40 (float64)."""
+    args, scale, ref = cubic_cases()
+    hit = run("cubic", dtype, iterations, *args)
+    err = errors(hit.hit, hit.distance, ref, scale)
+    assert np.all(err < tol), err
+
+
+def test_cubic_paper_scheme_alone_misses_them(monkeypatch):
+    """The cubic method has the quadratic kernel's weakness: with `paper_minimum` in place of
+    `interval_minimum` it is off by more than 1e-3 of the size on every case of the file."""
+    from tubejax import _intersect as K
+    from tubejax.methods import _poly
+
+    def paper_only(h, g, a, b, a_open, b_open, iterations, hsign=1.0, root=K.bisect):
+        return K.paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, derivative=_poly.f_derivative, root=root)
+
+    monkeypatch.setattr(_poly, "interval_minimum", paper_only)
+    args, scale, ref = cubic_cases()
+    hit = run("cubic", jnp.float64, 40, *args)
+    assert np.all(errors(hit.hit, hit.distance, ref, scale) > 1e-3)

@@ -323,10 +323,20 @@ def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, *, deriv
     smaller of it and `sampled_minimum`: there f''' can have up to 4 roots (the paper's
     claims (a), (c) fail; README, "Root-count claims") and the paper's scheme alone can miss
     the minimum. Never worse than the paper's answer; hooks as in `paper_minimum`.
+
+    A 1-d `a` is taken to be the intervals of one ray (`real_intervals`), of which at most
+    one is closed at both ends (the one pairing t = 0 with t = 1): only that one is sampled,
+    so vectorised JAX pays for one sampling, not one per interval (GLSL branches instead).
     """
     value, t = paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, derivative=derivative, root=root)
-    s_value, s_t = sampled_minimum(h, g, a, b, iterations, hsign, derivative=derivative, root=root)
-    better = ~a_open & ~b_open & (s_value < value)
+    closed = ~a_open & ~b_open
+    if a.ndim == 1:
+        k = jnp.argmax(closed)
+        s_value, s_t = sampled_minimum(h, g, a[k], b[k], iterations, hsign, derivative=derivative, root=root)
+        closed = closed & (jnp.arange(a.shape[0]) == k)
+    else:
+        s_value, s_t = sampled_minimum(h, g, a, b, iterations, hsign, derivative=derivative, root=root)
+    better = closed & (s_value < value)
     return jnp.where(better, s_value, value), jnp.where(better, s_t, t)
 
 
