@@ -260,12 +260,10 @@ def paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, *, derivati
     t3 = jnp.where(p3a != p3b, root(fd(3), a, b, p3a, iterations), b)
     t3_open = jnp.where(p3a != p3b, False, b_open)
 
-    # f'': a root in each monotone piece [a, t3], [t3, b] where it changes sign (both pieces
-    # in one elementwise search: fewer loops to compile and run).
+    # f'': a root in each monotone piece [a, t3], [t3, b] where it changes sign.
     p2a, p2m, p2b = pos(a, a_open, 2, True), pos(t3, t3_open, 2, False), pos(b, b_open, 2, False)
-    both = root(fd(2), jnp.stack([a, t3]), jnp.stack([t3, b]), jnp.stack([p2a, p2m]), iterations)
-    r1 = jnp.where(p2a != p2m, both[0], a)
-    r2 = jnp.where(p2m != p2b, both[1], b)
+    r1 = jnp.where(p2a != p2m, root(fd(2), a, t3, p2a, iterations), a)
+    r2 = jnp.where(p2m != p2b, root(fd(2), t3, b, p2m, iterations), b)
 
     # f': pieces [a, r1], [r1, r2], [r2, b]; keep those where f' goes from - to +.
     knots = [a, r1, r2, b]
@@ -278,12 +276,14 @@ def paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, *, derivati
     hi = jnp.stack(knots[1:])
     pick = lambda arr, idx: jnp.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
     rise = jnp.stack(rising)
-    idx = jnp.stack([first, last])
-    pick2 = lambda arr: jnp.take_along_axis(arr, idx, axis=0)  # noqa: E731
-    found = root(fd(1), pick2(lo), pick2(hi), jnp.zeros((2,) + a_open.shape, bool), iterations)
-    cand_t = jnp.stack([found[0], found[1], a, b])
-    cand_ok = jnp.stack([pick(rise, first), pick(rise, last), ~a_open, ~b_open])
-    cand_f = jnp.where(cand_ok, derivative(h, g, cand_t, 0, hsign), FAR)
+    cand_t, cand_ok = [], []
+    for idx in (first, last):
+        cand_t.append(root(fd(1), pick(lo, idx), pick(hi, idx), jnp.zeros_like(a_open), iterations))
+        cand_ok.append(pick(rise, idx))
+    cand_t += [a, b]
+    cand_ok += [~a_open, ~b_open]
+    cand_t = jnp.stack(cand_t)
+    cand_f = jnp.where(jnp.stack(cand_ok), derivative(h, g, cand_t, 0, hsign), FAR)
     k = jnp.argmin(cand_f, axis=0)
     return pick(cand_f, k), pick(cand_t, k)
 
@@ -304,11 +304,12 @@ def sampled_minimum(h, g, a, b, iterations, hsign=1.0, *, derivative=f_derivativ
     up = derivative(h, g, ts, 1, hsign) > 0
     rising = ~up[:-1] & up[1:]
     cell = jnp.arange(n).reshape((-1,) + (1,) * a.ndim)
-    idx = jnp.stack([jnp.min(jnp.where(rising, cell, n - 1), axis=0), jnp.max(jnp.where(rising, cell, 0), axis=0)])
-    lo = jnp.take_along_axis(ts, idx, axis=0)
-    hi = jnp.take_along_axis(ts, idx + 1, axis=0)
-    found = root(lambda t: derivative(h, g, t, 1, hsign), lo, hi, jnp.zeros(idx.shape, bool), iterations)
-    cand_t = jnp.concatenate([found, ts])
+    found = []
+    for k in (jnp.min(jnp.where(rising, cell, n - 1), axis=0), jnp.max(jnp.where(rising, cell, 0), axis=0)):
+        # ts[k], ts[k + 1] without a gather (the same arithmetic, so the same values)
+        lo, hi = a + (b - a) * (k.astype(a.dtype) / n), a + (b - a) * ((k + 1).astype(a.dtype) / n)
+        found.append(root(lambda t: derivative(h, g, t, 1, hsign), lo, hi, jnp.zeros_like(rising[0]), iterations))
+    cand_t = jnp.concatenate([jnp.stack(found), ts])
     cand_f = derivative(h, g, cand_t, 0, hsign)
     cand_f = jnp.concatenate([jnp.where(jnp.any(rising, axis=0), cand_f[:2], FAR), cand_f[2:]])
     k = jnp.argmin(cand_f, axis=0)
