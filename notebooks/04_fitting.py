@@ -1,0 +1,80 @@
+# %% [markdown]
+# # Fitting compact Hermite tubes to polylines
+#
+# Streamlines and trajectories come with far more points than their shape needs.
+# `tubejax.fit.fit` finds few Hermite nodes such that every input point lies within a
+# tolerance of the fitted centre curve and radius (least squares with optimistix, then
+# split-and-refit). Here: tractography-like streamlines (`tubejax.flows.tractography`, in
+# mm, 50 points each), against the baselines (Catmull-Rom through every point,
+# Ramer-Douglas-Peucker + Catmull-Rom, scipy's smoothing spline).
+
+# %%
+import matplotlib.pyplot as plt
+import numpy as np
+
+import tubejax
+from tubejax import fit as F
+from tubejax import flows
+from tubejax._split import hermite_eval
+
+lines = flows.tractography(n_streamlines=20, n_points=1000, seed=0)
+print(len(lines), "streamlines,", lines.num_points, "points")
+
+# %% [markdown]
+# One absolute tolerance: every point within 0.25 mm of the fitted centre curve, and its
+# radius within 0.25 mm of the fitted radius.
+
+# %%
+tol = 0.25
+results = [F.fit(lines, tol)] + [b(lines, tol) for b in (F.catmull_rom_all, F.catmull_rom_rdp, F.spline_fit)]
+for r in results:
+    worst = max(float(np.max(d / t)) for d, t in zip(r.distance, r.tolerance))
+    print(f"{r.method:28s} segments {int(np.sum(r.segments_per_tube)):6d}  worst distance / tolerance {worst:.2f}  ({r.seconds:.2f} s)")
+
+# %% [markdown]
+# The fitted centre curve of one streamline over its input points, nodes marked.
+
+# %%
+fitted = results[0].tubes
+seg = np.asarray(fitted.segments)
+pos, tan = np.asarray(fitted.position), np.asarray(fitted.tangent)
+k = 0
+first = int(np.sum(results[0].segments_per_tube[:k]))
+count = int(results[0].segments_per_tube[k])
+t = np.linspace(0, 1, 40)[:, None]
+curve = np.concatenate([hermite_eval(pos[i], tan[i], pos[j], tan[j], t) for i, j in seg[first : first + count]])
+nodes = pos[np.unique(seg[first : first + count])]
+pts = lines.points[k]
+fig = plt.figure(figsize=(5, 5))
+ax = fig.add_subplot(projection="3d")
+ax.plot(*pts.T, ".", ms=2, c="0.6", label=f"input ({len(pts)} points)")
+ax.plot(*curve.T, c="C0", label="fitted curve")
+ax.plot(*nodes.T, "o", c="C3", ms=4, label=f"nodes ({len(nodes)})")
+ax.legend()
+
+# %% [markdown]
+# Segments needed against the tolerance, fitter and baselines.
+
+# %%
+tols = [0.1, 0.25, 0.5, 1.0]
+fig, ax = plt.subplots(figsize=(5, 3.5))
+for name, fn in [("fit", F.fit), ("RDP + Catmull-Rom", F.catmull_rom_rdp), ("splprep", F.spline_fit)]:
+    ax.plot(tols, [int(np.sum(fn(lines, x).segments_per_tube)) for x in tols], "o-", label=name)
+ax.axhline(int(np.sum(results[1].segments_per_tube)), c="k", ls=":", label="Catmull-Rom, every point")
+ax.set_xscale("log")
+ax.set_yscale("log")
+ax.set_xlabel("tolerance (mm)")
+ax.set_ylabel("segments")
+ax.legend()
+
+# %% [markdown]
+# The fitted tubes render like any other (JAX reference renderer, small image).
+
+# %%
+from tubejax.render import render_trace
+
+cam = tubejax.orbit_camera(fitted, width=96, height=96)
+img = render_trace(fitted, cam)
+plt.figure(figsize=(3, 3))
+plt.imshow(img.color)
+plt.axis("off")
