@@ -17,7 +17,9 @@
 // lo_positive, iterations)`: METHOD_BISECTION (default; tubejax.methods.bisection),
 // METHOD_NEWTON (`newton_root`, tubejax.methods.newton) or METHOD_ITP (`itp_root`,
 // tubejax.methods.itp). METHOD_CUBIC uses the whole-segment kernel of cubic.glsl, which
-// includes this file for its shared helpers.
+// includes this file for its shared helpers; METHOD_QUARTIC this file's kernel with the
+// closed-form `g_roots` of quartic.glsl (included below), METHOD_SPHERE_TRACING the
+// `intersect` of sphere_tracing.glsl (included where this file's `intersect` is used).
 
 #ifndef METHOD
 #define METHOD METHOD_BISECTION
@@ -250,6 +252,9 @@ void quadratic_roots(float a, float b, float c, out float root_lo, out float roo
     root_hi = max(r1, r2);
 }
 
+// The `quartic` method's closed forms; under METHOD_QUARTIC its `g_roots` replaces this one.
+#include "quartic.glsl"
+#if METHOD != METHOD_QUARTIC
 // Roots of g in [0, 1] (4 slots, ascending) and which slots hold a root.
 // g'' in closed form bounds the pieces where g' is monotone; g' bisected there bounds the
 // pieces where g is monotone; g is bisected on each that changes sign. A slot without an
@@ -278,6 +283,7 @@ void g_roots(float g[5], int iterations, out float roots[4], out bool valid[4]) 
         roots[k] = valid[k] ? bisect(fun_poly(g), a, b, pa, iterations) : b;
     }
 }
+#endif
 
 // The (at most 3) intervals of [0, 1] where g > 0: ends [0 if g(0) > 0] + roots + [1 if
 // g(1) > 0], consecutive pairs (stable compaction of the used ends to the front, then the
@@ -369,6 +375,7 @@ void interval_minimum(float h[3], float g[5], float a, float b, bool a_open, boo
     }
 }
 
+#if METHOD != METHOD_SPHERE_TRACING  // sphere_tracing.glsl has its own
 // Nearest intersection beyond `near` of one ray with one quadratic tube sub-segment.
 // The tube is the union of spheres of radius |r(t)| centred on the quadratic Bezier curve
 // of `control`, t in [0, 1]; `distance` is measured along the unit direction. For a ray
@@ -436,3 +443,4 @@ Hit intersect(vec3 origin, vec3 direction, vec3 control[3], vec3 control_radius,
     vec3 color = poly_eval(cm, tt);
     return Hit(hit, hit ? offset + scale * xx : FAR, hit ? tt : 0.0, normal, hit ? color : vec3(0.0));
 }
+#endif

@@ -3,6 +3,8 @@
 // intersect.glsl). A piece has CONTROL_POINTS control points: 3 (quadratic sub-segment) or
 // 4 (whole cubic segment, METHOD_CUBIC).
 #include "cubic.glsl"
+#include "sphere_tracing.glsl"
+#include "adaptive.glsl"
 
 #ifndef CONTROL_POINTS
 #define CONTROL_POINTS 3
@@ -20,7 +22,7 @@ struct Pair {
     vec4 color[CONTROL_POINTS];    // xyz: colour control point
 };
 struct PairResult {
-    vec4 result;  // hit (0/1), distance, t, unused
+    vec4 result;  // hit (0/1), distance, t, iterations used
     vec4 normal;
     vec4 color;
 };
@@ -31,6 +33,12 @@ uniform uint u_offset;
 uniform uint u_count;
 uniform int u_iterations;
 uniform float u_near;
+#ifdef ADAPTIVE
+uniform float u_pixel_angle;
+uniform float u_fraction;
+uniform int u_min_iterations;
+uniform float u_normal_tolerance;
+#endif
 
 void main() {
     uint i = u_offset + gl_GlobalInvocationID.x;
@@ -45,8 +53,13 @@ void main() {
     vec3 radius = vec3(p.control[0].w, p.control[1].w, p.control[2].w);
     vec3 color[3] = vec3[3](p.color[0].xyz, p.color[1].xyz, p.color[2].xyz);
 #endif
-    Hit h = intersect(p.origin.xyz, p.direction.xyz, control, radius, color, u_iterations, u_near);
-    results[i].result = vec4(h.hit ? 1.0 : 0.0, h.distance, h.t, 0.0);
+#ifdef ADAPTIVE
+    int iterations = adaptive_iterations(p.origin.xyz, control, radius, u_pixel_angle, u_fraction, u_min_iterations, u_iterations, u_normal_tolerance);
+#else
+    int iterations = u_iterations;
+#endif
+    Hit h = intersect(p.origin.xyz, p.direction.xyz, control, radius, color, iterations, u_near);
+    results[i].result = vec4(h.hit ? 1.0 : 0.0, h.distance, h.t, float(iterations));
     results[i].normal = vec4(h.normal, 0.0);
     results[i].color = vec4(h.color, 0.0);
 }

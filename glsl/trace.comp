@@ -1,9 +1,12 @@
 // Compute harness: nearest hit of each ray over a whole tube set (the twin of tubejax.trace):
 // every segment is split on the fly (split.glsl) and both halves intersected, in segment
 // order; on equal distances the lower sub-segment wins, as in JAX. With METHOD_CUBIC each
-// segment is one cubic Bezier piece instead (tubejax.methods.cubic.hermite_to_bezier).
+// segment is one cubic Bezier piece instead (tubejax.methods.cubic.hermite_to_bezier). With
+// ADAPTIVE the count per piece is glsl/adaptive.glsl's (u_iterations the upper limit).
 #include "split.glsl"
 #include "cubic.glsl"
+#include "sphere_tracing.glsl"
+#include "adaptive.glsl"
 
 layout(local_size_x = 64) in;
 
@@ -26,6 +29,15 @@ uniform int u_iterations;
 uniform float u_near;
 uniform float u_split_constant;
 uniform bool u_has_color;
+#ifdef ADAPTIVE
+uniform float u_pixel_angle;
+uniform float u_fraction;
+uniform int u_min_iterations;
+uniform float u_normal_tolerance;
+#define PIECE_ITERATIONS(control, radius) adaptive_iterations(origin, control, radius, u_pixel_angle, u_fraction, u_min_iterations, u_iterations, u_normal_tolerance)
+#else
+#define PIECE_ITERATIONS(control, radius) u_iterations
+#endif
 
 Node node(int k) {
     GpuNode n = nodes[k];
@@ -47,7 +59,7 @@ void main() {
         vec4 radius = vec4(ni.radius, ni.radius + ni.radius_tangent / 3.0, nj.radius - nj.radius_tangent / 3.0, nj.radius);
         vec3 color[4] = vec3[4](vec3(1.0), vec3(1.0), vec3(1.0), vec3(1.0));
         if (u_has_color) color = vec3[4](ni.color, ni.color + ni.color_tangent / 3.0, nj.color - nj.color_tangent / 3.0, nj.color);
-        Hit h = intersect(origin, direction, control, radius, color, u_iterations, u_near);
+        Hit h = intersect(origin, direction, control, radius, color, PIECE_ITERATIONS(control, radius), u_near);
         if (h.hit && h.distance < best) {
             best = h.distance;
             best_t = h.t;
@@ -59,7 +71,8 @@ void main() {
         SubSegment subs[2];
         split(node(ij.x), node(ij.y), u_split_constant, u_has_color, subs);
         for (int k = 0; k < 2; ++k) {
-            Hit h = intersect(origin, direction, subs[k].control, subs[k].control_radius, subs[k].control_color, u_iterations, u_near);
+            int iterations = PIECE_ITERATIONS(subs[k].control, subs[k].control_radius);
+            Hit h = intersect(origin, direction, subs[k].control, subs[k].control_radius, subs[k].control_color, iterations, u_near);
             if (h.hit && h.distance < best) {
                 best = h.distance;
                 best_t = 0.5 * (float(subs[k].half_index) + h.t);

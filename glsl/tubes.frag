@@ -2,6 +2,8 @@
 // as tubejax/_intersect.py, or the METHOD's: see intersect.glsl), discard misses, write
 // depth, shaded colour and the hit data. METHOD_CUBIC: whole cubic pieces (cubic.glsl).
 #include "cubic.glsl"
+#include "sphere_tracing.glsl"
+#include "adaptive.glsl"
 #include "shade.glsl"
 
 #ifndef CONTROL_POINTS
@@ -30,6 +32,12 @@ uniform float u_near;
 uniform float u_far;
 uniform int u_iterations;
 uniform bool u_has_color;
+#ifdef ADAPTIVE
+uniform float u_pixel_angle;
+uniform float u_fraction;
+uniform int u_min_iterations;
+uniform float u_normal_tolerance;
+#endif
 
 layout(location = 0) out vec4 out_color;
 // distance, curve parameter of the cubic segment, segment id + 1, 1
@@ -39,7 +47,13 @@ void main() {
     vec2 ndc = gl_FragCoord.xy / u_viewport * 2.0 - 1.0;
     vec3 d = u_forward + (ndc.x * u_tan_half * u_aspect) * u_right + (ndc.y * u_tan_half) * u_up;
     d = d / length(d);
-    Hit hit = intersect(u_eye, d, gs_control, gs_radius, gs_color, u_iterations, u_near);
+#ifdef ADAPTIVE
+    // Per fragment: the count follows the box's projected size (u_iterations: the upper limit).
+    int iterations = adaptive_iterations(u_eye, gs_control, gs_radius, u_pixel_angle, u_fraction, u_min_iterations, u_iterations, u_normal_tolerance);
+#else
+    int iterations = u_iterations;
+#endif
+    Hit hit = intersect(u_eye, d, gs_control, gs_radius, gs_color, iterations, u_near);
     if (!hit.hit || hit.distance >= u_far) discard;
     // Linear depth: the depth buffer is 24-bit fixed point, where distance / far keeps a
     // resolution of 6e-8 far, while projective depth (near/far = 1/4000) would lose ~1e-4

@@ -112,10 +112,15 @@ def _glsl_functions(path: Path):
         ("tubejax/_intersect.py", "glsl/intersect.glsl", {}),
         ("tubejax/_split.py", "glsl/split.glsl", {}),
         ("tubejax/_obb.py", "glsl/obb.glsl", {}),
+        # None: no GLSL counterpart (quartic's intersect is intersect.glsl's with its g_roots;
+        # the adaptive method wrappers run on the host).
+        ("tubejax/methods/quartic.py", "glsl/quartic.glsl", {"intersect": None}),
+        ("tubejax/methods/sphere_tracing.py", "glsl/sphere_tracing.glsl", {}),
+        ("tubejax/methods/_adaptive.py", "glsl/adaptive.glsl", {"min_iterations_for": None, "adaptive": None}),
     ],
 )
 def test_glsl_functions_are_the_jax_functions_in_order(py, glsl, rename):
-    jax_names = [rename.get(n, n) for n in _functions(ROOT / py)]
+    jax_names = [rename.get(n, n) for n in _functions(ROOT / py) if rename.get(n, n) is not None]
     gl_names = _glsl_functions(ROOT / glsl)
     missing = [n for n in jax_names if n not in gl_names]
     assert not missing, f"{glsl} lacks {missing}"

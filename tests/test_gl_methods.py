@@ -20,6 +20,13 @@ regula falsi point anywhere in the bracket, so each side within w of the root):
   which float32 JAX misses too at some step counts; float64 finds it).
 - t: |t_gl - t_jax| <= w (bisection), 2 w (ITP) outside the band.
 - distance: |d_gl - d_jax| <= (bound on |dt|) * speed: the hit point moves with the sphere.
+- quartic: g's roots in closed form (polished in float32), then the f' searches bisect:
+  the bisection bounds.
+- sphere_tracing marches and declares a hit where |D| < tol = SPHERE_TRACING_TOLERANCE * (the
+  piece's largest radius): both sides run the same steps in float32, so hit/miss disagree on
+  at most 0.2% of the pairs (where |D| ends next to tol); a hit lies where |D| < tol, i.e.
+  within tol / |n.d| of the surface along the ray, so distances agree to 2 tol / |n.d|; false
+  hits (exact miss) only within tol of the surface, on both sides.
 - Newton has no bracket-width guarantee; it runs with enough steps (8) to converge to
   float32 resolution, and its bound is stated against that: outside the band the two sides
   agree in distance to 2^-10 * speed (the bisection bound at 10 halvings, what the renderer
@@ -42,7 +49,9 @@ DISTANCE = 8.0
 N_RANDOM, N_GRAZING = 2400, 1200
 EPS32 = float(np.finfo(np.float32).eps)
 #: Steps per method in these tests.
-STEPS = {"bisection": 10, "newton": 8, "itp": 10, "cubic": 10}
+STEPS = {"bisection": 10, "newton": 8, "itp": 10, "quartic": 10, "cubic": 10, "sphere_tracing": 32}
+#: Methods whose searches bracket a root (the band bounds above); sphere tracing marches.
+BRACKETING = tuple(m for m in GLSL_METHODS if m != "sphere_tracing")
 
 
 def bezier_basis(k, t):
@@ -143,8 +152,19 @@ def bracket(name):
         return w, 2 * w
     if name == "newton":
         return 2.0**-10, None
+    if name == "sphere_tracing":
+        raise ValueError("sphere tracing has no bracket (see sphere_tracing_bound)")
     w = 2.0**-n
     return w, w
+
+
+def sphere_tracing_bound(radius_max, normal, direction):
+    """Bound on |d_gl - d_jax| for sphere-tracing hits: 2 tol / |n.d| (world units), with
+    tol = SPHERE_TRACING_TOLERANCE * the largest radius; |n.d| floored at 1e-3."""
+    from tubejax._constants import SPHERE_TRACING_TOLERANCE
+
+    cos = np.maximum(np.abs(np.sum(np.asarray(normal, np.float64) * direction, -1)), 1e-3)
+    return 2.0 * SPHERE_TRACING_TOLERANCE * radius_max / cos
 
 
 def jax_method(name, o, d, c, r, col):
@@ -188,11 +208,10 @@ def data(k):
 
 def test_glsl_methods_are_a_subset_of_the_jax_methods():
     assert set(GLSL_METHODS) <= set(METHODS)
-    for name in ("bisection", "newton", "itp", "cubic"):
-        assert name in GLSL_METHODS
+    assert set(GLSL_METHODS) == set(METHODS), "every method has a GLSL twin"
 
 
-@pytest.mark.parametrize("name", GLSL_METHODS)
+@pytest.mark.parametrize("name", BRACKETING)
 def test_glsl_method_agrees_with_jax(gl, name):
     p = data(get_method(name).control_points)
     args = (p["o32"], p["d32"], p["c32"], p["r32"], p["col"])
@@ -225,6 +244,30 @@ def test_glsl_method_agrees_with_jax(gl, name):
         assert np.isfinite(h.distance).all() and np.isfinite(h.normal).all(), side
 
 
+def test_glsl_sphere_tracing_agrees_with_jax(gl):
+    """Sphere tracing, GLSL against JAX on the pairs (bounds in the module docstring)."""
+    from tubejax._constants import SPHERE_TRACING_TOLERANCE
+
+    name = "sphere_tracing"
+    p = data(3)
+    args = (p["o32"], p["d32"], p["c32"], p["r32"], p["col"])
+    g = gl.intersect_pairs(*args, iterations=STEPS[name], method=name)
+    j = jax_method(name, *args)
+    rmax = np.abs(p["r"]).max(1)
+    dis = g.hit != j.hit
+    both = g.hit & j.hit
+    dd = np.abs(g.distance.astype(np.float64) - j.distance)[both]
+    bound = sphere_tracing_bound(rmax, j.normal, p["d32"].astype(np.float64))[both]
+    print(f"\n{name}: {len(dis)} pairs, {g.hit.mean():.1%} hit (exact {p['truth'].mean():.1%}), disagreements {dis.sum()}, max |dd| / bound {np.max(dd / bound):.2e}")
+    assert both.sum() > 1000
+    assert dis.sum() <= 0.002 * len(dis)
+    assert np.all(dd <= bound)
+    for side, h in (("glsl", g), ("jax", j)):
+        false_hit = h.hit & ~p["truth"]
+        assert np.all(p["close"][false_hit] < SPHERE_TRACING_TOLERANCE * rmax[false_hit]), f"{side}: false hit farther than tol from the surface"
+        assert np.isfinite(h.distance).all() and np.isfinite(h.normal).all(), side
+
+
 @pytest.mark.parametrize("name", GLSL_METHODS)
 def test_trace_gl_method_matches_trace(gl, name):
     """Whole sets: `trace_gl(method=)` against `tubejax.trace(method=)` on a small scene (same
@@ -240,11 +283,15 @@ def test_trace_gl_method_matches_trace(gl, name):
     j = trace(o, d, tubes, near=cam.near, iterations=STEPS[name], method=name)
     pcs = segment_pieces(tubes) if name == "cubic" else split(tubes)
     sp = speed(np.asarray(pcs.control, np.float64), np.asarray(pcs.control_radius, np.float64)).max()
-    w, t_bound = bracket(name)
     both = g.hit & j.hit
+    if name == "sphere_tracing":
+        bound = sphere_tracing_bound(float(np.abs(np.asarray(pcs.control_radius)).max()), np.asarray(j.normal), d.astype(np.float64))[both]
+    else:
+        w, t_bound = bracket(name)
+        bound = (t_bound or w) * sp
     assert g.hit.mean() > 0.2
     assert np.mean(g.hit != j.hit) <= 0.005
-    assert np.abs(g.distance - np.asarray(j.distance))[both].max() <= (t_bound or w) * sp
+    assert np.all(np.abs(g.distance - np.asarray(j.distance))[both] <= bound)
     assert np.mean(g.segment[both] == np.asarray(j.segment)[both]) >= 0.99
 
 
@@ -255,24 +302,27 @@ def test_cli_trace_glsl_methods(gl, tmp_path, capsys):
 
     tubes = default_scene()
     save(tmp_path / "t.npz", tubes)
-    cam = orbit_camera(tubes, angle=30, view="far", width=12, height=12)
+    # The rays of test_trace_gl_method_matches_trace (its JAX compiles are reused).
+    cam = orbit_camera(tubes, angle=75, view="far", width=32, height=32)
     o, d = cam.rays(np.float32)
     np.savez(tmp_path / "rays.npz", origin=o, direction=d)
-    base = ["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--backend", "glsl"]
+    base = ["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--near", str(cam.near)]
     hits = {}
-    for name in ("bisection", "cubic"):
-        out = tmp_path / f"{name}.npz"
-        assert main(base + ["--out", str(out), "--method", name]) == 0
-        with np.load(out) as f:
-            hits[name] = f["hit"]
-    assert hits["cubic"].any() and np.mean(hits["cubic"] != hits["bisection"]) < 0.1
-    for name in sorted(set(METHODS) - set(GLSL_METHODS)):
-        assert main(base + ["--out", str(tmp_path / "x.npz"), "--method", name]) == 1
-        assert "no GLSL implementation" in capsys.readouterr().err
+    for name in GLSL_METHODS:
+        # JAX: `--method NAME` is `trace(method=NAME)` (test_trace_gl_method_matches_trace has
+        # every name; test_methods.py the CLI with cubic): here the newest twins.
+        for backend in ("glsl", "jax") if name in ("quartic", "sphere_tracing") else ("glsl",):
+            out = tmp_path / f"{name}-{backend}.npz"
+            assert main(base + ["--backend", backend, "--out", str(out), "--method", name, "--iterations", str(STEPS[name])]) == 0
+            with np.load(out) as f:
+                hits[name, backend] = f["hit"]
+        if (name, "jax") in hits:  # the name reaches the same kernel on both backends
+            assert np.mean(hits[name, "glsl"] != hits[name, "jax"]) <= 0.005, name
+    for name in GLSL_METHODS:
+        assert hits[name, "glsl"].mean() > 0.2 and np.mean(hits[name, "glsl"] != hits["cubic", "glsl"]) < 0.1, name
+    base += ["--backend", "glsl"]
     assert main(base + ["--out", str(tmp_path / "x.npz"), "--method", "nonsense"]) == 1
     assert "unknown intersection method" in capsys.readouterr().err
-    with pytest.raises(ValueError, match="no GLSL implementation"):
-        gl.intersect_pairs(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 3, 3)), np.ones((1, 3)), method="sphere_tracing")
     with pytest.raises(ValueError, match=r"\(P,4,3\)"):
         gl.intersect_pairs(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 3, 3)), np.ones((1, 3)), method="cubic")
 
@@ -313,3 +363,40 @@ def test_cubic_image_glsl_matches_jax(gl, case):
     o, d = cam.rays(np.float32)
     ref = trace(o, d, tubes, near=cam.near, iterations=it, method="cubic")
     assert np.array_equal(np.asarray(ref.hit).reshape(j.hit.shape), j.hit), "render_raster's boxes must cover every hit of the brute-force trace"
+
+
+@pytest.mark.parametrize("name", ["quartic", "sphere_tracing"])
+def test_split_method_image_glsl_matches_jax(gl, name, tmp_path):
+    """`TubeRenderer(method=)` / `tubejax render --method` with the newest twins against
+    `render_raster(method=)`: same kernel on the same fragments in float32. Per pixel the pair
+    bounds hold (quartic: depth within 2^-N * speed; sphere tracing: within 2 tol / |n.d|);
+    pixels outside them (hit on one side only: grazing) below 0.5%."""
+    from tubejax import datasets, orbit_camera, split, trace
+    from tubejax.cli import main
+    from tubejax.render import render_raster
+
+    tubes = datasets.default_scene()
+    cam = orbit_camera(tubes, width=64, height=48, view="close", angle=120.0, elevation=-10.0)
+    it = STEPS[name]
+    assert main(["render", "--size", "64", "48", "--view", "close", "--angle", "120", "--elevation", "-10", "--method", name,
+                 "--iterations", str(it), "--out", str(tmp_path / "r.png"), "--buffers", str(tmp_path / "r.npz")]) == 0
+    g = gl.render_gl(tubes, cam, iterations=it, method=name)
+    with np.load(tmp_path / "r.npz") as f:  # the CLI draws the same image
+        np.testing.assert_array_equal(np.isfinite(f["depth"]), g.hit)
+    j = render_raster(tubes, cam, iterations=it, method=name)
+    both = g.hit & j.hit
+    dd = np.abs(np.where(both, g.depth, 0.0) - np.where(both, j.depth, 0.0))
+    if name == "sphere_tracing":
+        # |n.d| from the brute-force trace's normals (an Image has none).
+        o, d = cam.rays(np.float32)
+        ref = trace(o, d, tubes, near=cam.near, iterations=it, method=name)
+        rmax = float(np.abs(np.asarray(split(tubes).control_radius)).max())
+        bound = sphere_tracing_bound(rmax, np.asarray(ref.normal), d.astype(np.float64)).reshape(g.hit.shape)
+    else:
+        pcs = split(tubes)
+        bound = 2.0**-it * speed(np.asarray(pcs.control, np.float64), np.asarray(pcs.control_radius, np.float64)).max()
+    mismatch = (g.hit != j.hit) | (dd > bound)
+    print(f"\n{name}: {g.hit.mean():.1%} hit, mismatched {mismatch.sum()} px, max depth diff {dd[both].max():.2e}")
+    assert g.hit.mean() > 0.05
+    assert mismatch.mean() < 0.005
+    assert np.mean(g.segment[both] == j.segment[both]) > 0.98

@@ -37,6 +37,26 @@ ITP_K1: float = 0.2
 ITP_K2: int = 2
 ITP_N0: int = 1
 
+#: `quartic` (tubejax.methods.quartic, glsl/quartic.glsl): Newton steps that polish each
+#: closed-form root (on g, and the resolvent's on the resolvent cubic); the leading
+#: coefficient, relative to the largest, below which g's degree is taken as lower; the
+#: resolvent's root sqrt(2 m), relative to 1 + |p|, below which the quartic is biquadratic;
+#: the largest polishing step (in t) accepted.
+QUARTIC_POLISH: int = 2
+QUARTIC_DEGREE_DROP: float = 1e-4
+QUARTIC_BIQUADRATIC: float = 1e-6
+QUARTIC_POLISH_STEP: float = 0.25
+
+#: `sphere_tracing` (tubejax.methods.sphere_tracing, glsl/sphere_tracing.glsl): hit threshold
+#: on |D| relative to the piece's largest radius; leading coefficient of the closest-point
+#: cubic, relative to the largest, below which it is solved as a quadratic.
+SPHERE_TRACING_TOLERANCE: float = 1e-3
+SPHERE_TRACING_CUBIC: float = 1e-6
+
+#: Adaptive iteration counts (tubejax.methods._adaptive, glsl/adaptive.glsl): the depth of a
+#: piece seen from inside its bounding sphere is floored at this fraction of the sphere's radius.
+ADAPTIVE_DEPTH_FLOOR: float = 1e-6
+
 #: Floor for g(t) (in the segment's normalised units) where f's derivatives divide by
 #: powers of sqrt(g): keeps their signs right next to a root of g without inf or NaN,
 #: and g**2.5 stays a normal float32 (1e-30 > 1.2e-38).
@@ -81,6 +101,13 @@ def glsl_defines() -> str:
         f"#define ITP_K1 {ITP_K1:.9e}",
         f"#define ITP_K2 {float(ITP_K2):.9e}",
         f"#define ITP_N0 {ITP_N0:d}",
+        f"#define QUARTIC_POLISH {QUARTIC_POLISH:d}",
+        f"#define QUARTIC_DEGREE_DROP {QUARTIC_DEGREE_DROP:.9e}",
+        f"#define QUARTIC_BIQUADRATIC {QUARTIC_BIQUADRATIC:.9e}",
+        f"#define QUARTIC_POLISH_STEP {QUARTIC_POLISH_STEP:.9e}",
+        f"#define SPHERE_TRACING_TOLERANCE {SPHERE_TRACING_TOLERANCE:.9e}",
+        f"#define SPHERE_TRACING_CUBIC {SPHERE_TRACING_CUBIC:.9e}",
+        f"#define ADAPTIVE_DEPTH_FLOOR {ADAPTIVE_DEPTH_FLOOR:.9e}",
         f"#define G_FLOOR {G_FLOOR:.9e}",
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",

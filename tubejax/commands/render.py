@@ -26,7 +26,7 @@ def register(sub) -> None:
     p.add_argument("--fov", type=float, default=45.0, help="vertical field of view in degrees")
     p.add_argument("--backend", choices=BACKENDS, default="glsl", help="renderer (default: %(default)s)")
     p.add_argument("--iterations", type=int, default=None, help="root-finder iterations (default: the method's, 8 for cubic, 10 for bisection)")
-    p.add_argument("--method", default=None, help="intersection method (tubejax.methods; default: cubic; GLSL backend: bisection, newton, itp, cubic)")
+    p.add_argument("--method", default=None, help="intersection method (tubejax.methods; default: cubic; the GLSL backend has every method)")
     p.set_defaults(func=run)
 
 

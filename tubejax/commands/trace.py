@@ -15,7 +15,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output .npz with hit, distance, segment, t, normal")
     p.add_argument("--iterations", type=int, default=None, help="root-finder iterations (default: the method's, 8 for cubic, 10 for bisection)")
     p.add_argument("--near", type=float, default=0.0, help="ignore hits closer than this")
-    p.add_argument("--method", default=None, help="intersection method: cubic (default), bisection (the paper's), newton, itp, quartic, sphere_tracing (GLSL backend: bisection, newton, itp, cubic)")
+    p.add_argument("--method", default=None, help="intersection method: cubic (default), bisection (the paper's), newton, itp, quartic, sphere_tracing")
     p.add_argument("--backend", choices=("jax", "glsl"), default="jax", help="intersection backend: JAX or the GLSL compute harness (float32)")
     p.set_defaults(func=run)
 

@@ -19,7 +19,7 @@ def register(sub) -> None:
     p.add_argument("tubes", nargs="?", help="tube file (.npz or another known format); default: embedded scene")
     p.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size")
     p.add_argument("--iterations", type=int, default=None, help="initial root-finder iterations (default: the method's, 8 for cubic, 10 for bisection)")
-    p.add_argument("--method", default=None, help="intersection method (default: cubic; GLSL: bisection, newton, itp, cubic)")
+    p.add_argument("--method", default=None, help="intersection method (default: cubic; every method has a GLSL twin)")
     p.add_argument("--frames", type=int, default=None, help="close after this many frames (for tests and scripts)")
     p.add_argument("--snapshot", default=None, metavar="PNG", help="write the last frame to this PNG on exit")
     p.add_argument("--boxes", action="store_true", help="start with the box wireframe on")

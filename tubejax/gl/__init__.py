@@ -4,11 +4,12 @@
   `RuntimeError` naming the missing libraries when it cannot); `default_context` caches one.
 - `load_source`, `compile_program`, `ShaderCompileError`: shader files from `glsl/` with
   `#include`, the `tubejax._constants` `#define`s, and errors naming file and line.
-- `intersect_pairs`, `trace_gl`, `split_obb_gl`: the GLSL kernel on arbitrary batches.
+- `intersect_pairs`, `trace_gl`, `split_obb_gl`: the GLSL kernel on arbitrary batches;
+  `adaptive_iterations_gl`: the GLSL adaptive count (glsl/adaptive.glsl).
 - `TubeRenderer`, `render_gl`: the paper's rasterizer pipeline, read back into an `Image`.
 """
 
-from ._compute import intersect_pairs as intersect_pairs, split_obb_gl as split_obb_gl, trace_gl as trace_gl
+from ._compute import adaptive_iterations_gl as adaptive_iterations_gl, intersect_pairs as intersect_pairs, split_obb_gl as split_obb_gl, trace_gl as trace_gl
 from ._context import create_context as create_context, default_context as default_context
 from ._render import TubeRenderer as TubeRenderer, camera_uniforms as camera_uniforms, render_gl as render_gl
 from ._shaders import ShaderCompileError as ShaderCompileError, compile_program as compile_program, load_source as load_source

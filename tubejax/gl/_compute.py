@@ -54,6 +54,19 @@ def _method_defines(method):
     return m, glsl_method_defines(m)
 
 
+def method_uniforms(method) -> dict:
+    """Uniforms a shader built for `method` needs beyond the fixed ones: an adaptive count's
+    parameters (`tubejax.methods.adaptive`, glsl/adaptive.glsl), else none."""
+    m = get_method(method)
+    return {} if m.adaptive is None else m.adaptive.uniforms()
+
+
+def _set_uniforms(prog, values: dict):
+    for k, v in values.items():
+        if k in prog:  # the compiler drops unused uniforms
+            prog[k].value = v
+
+
 def intersect_pairs(
     origins,
     directions,
@@ -68,12 +81,36 @@ def intersect_pairs(
     chunk=1 << 20,
 ) -> Hit:
     """`tubejax.methods.get_method(method).intersect` on pairs `(origins[i], directions[i],
-    control[i], ...)` in GLSL (float32); `bisection` is `tubejax.intersect`.
+    control[i], ...)` in GLSL (float32); `bisection` is `tubejax.intersect`. `method` may be an
+    `adaptive(...)` method: the count is then chosen per pair (see `adaptive_iterations_gl`),
+    `iterations` its upper limit.
 
     Shapes: origins, directions `(P,3)`, control `(P,K,3)`, control_radius `(P,K)`,
     control_color `(P,K,3)` (default ones), K = 3 (quadratic sub-segments) or 4 for `cubic`
     (cubic Bezier segments). Returns a `Hit` of numpy arrays.
     """
+    out = _run_pairs(origins, directions, control, control_radius, control_color, iterations=iterations, near=near, method=method, ctx=ctx, chunk=chunk)
+    return Hit(hit=out[:, 0, 0] > 0.5, distance=out[:, 0, 1], t=out[:, 0, 2], normal=out[:, 1, :3], color=out[:, 2, :3])
+
+
+def adaptive_iterations_gl(origins, control, control_radius, method, *, iterations=30, ctx=None) -> np.ndarray:
+    """The iteration count glsl/adaptive.glsl chooses for each `(origins[i], control[i],
+    control_radius[i])` under the `adaptive(...)` method `method`, with `iterations` the upper
+    limit (int32 `(P,)`): the GLSL twin of `tubejax.methods.adaptive_iterations`."""
+    m = get_method(method)
+    if m.adaptive is None:
+        raise ValueError(f"method {m.name!r} has no adaptive count; make one with tubejax.methods.adaptive(...)")
+    o = np.asarray(origins, np.float32)
+    d = np.zeros_like(o)
+    if d.size:
+        d[:, 0] = 1.0  # the count does not depend on the direction
+    out = _run_pairs(o, d, control, control_radius, None, iterations=iterations, near=0.0, method=m, ctx=ctx)
+    return np.rint(out[:, 0, 3]).astype(np.int32)
+
+
+def _run_pairs(origins, directions, control, control_radius, control_color, *, iterations, near, method, ctx=None, chunk=1 << 20):
+    """pairs.comp on the pairs: raw results `(P, 3, 4)` (hit, distance, t, iterations used;
+    normal; colour)."""
     m, defines = _method_defines(method)
     k = m.control_points
     o, d = check_rays(origins, directions, np.float32)
@@ -89,8 +126,7 @@ def intersect_pairs(
         raise ValueError("control points, radii and colours must be finite")
     iterations = _check_iterations(iterations)
     if p == 0:
-        z = np.zeros((0, 3), np.float32)
-        return Hit(hit=np.zeros(0, bool), distance=np.zeros(0, np.float32), t=np.zeros(0, np.float32), normal=z, color=z)
+        return np.zeros((0, 3, 4), np.float32)
     ctx = ctx or default_context()
     shader = program(ctx, "pairs", defines, compute_shader="pairs.comp")
     data = np.zeros((p, 2 + 2 * k, 4), np.float32)
@@ -105,12 +141,12 @@ def intersect_pairs(
         shader["u_count"].value = p
         shader["u_iterations"].value = iterations
         shader["u_near"].value = float(near)
+        _set_uniforms(shader, method_uniforms(m))
         _dispatch(shader, p, min(chunk, MAX_DISPATCH))
-        out = read_array(dst, np.float32, (p, 3, 4))
+        return read_array(dst, np.float32, (p, 3, 4))
     finally:
         src.release()
         dst.release()
-    return Hit(hit=out[:, 0, 0] > 0.5, distance=out[:, 0, 1], t=out[:, 0, 2], normal=out[:, 1, :3], color=out[:, 2, :3])
 
 
 def trace_gl(
@@ -129,8 +165,8 @@ def trace_gl(
 
     Same outputs as `tubejax.trace` (numpy arrays): hit, distance, segment (-1 on a miss),
     t of the cubic segment, normal, colour (ones without a colour spline). `method` names
-    the kernel (`tubejax.methods.GLSL_METHODS`); `cubic` intersects whole segments, the
-    others the two quadratic sub-segments of the split (`split_constant`).
+    the kernel (`tubejax.methods.GLSL_METHODS`, or an `adaptive(...)` method of one); `cubic`
+    intersects whole segments, the others the two quadratic sub-segments of the split (`split_constant`).
     """
     m, defines = _method_defines(method)
     iterations = m.default_iterations if iterations is None else iterations
@@ -159,6 +195,7 @@ def trace_gl(
         if "CUBIC" not in defines["METHOD"]:  # the cubic kernel does not split (no such uniform)
             shader["u_split_constant"].value = float(split_constant)
         shader["u_has_color"].value = tubes.color is not None
+        _set_uniforms(shader, method_uniforms(m))
         _dispatch(shader, nrays, min(ray_chunk, MAX_DISPATCH))
         out = read_array(bufs[3], np.float32, (nrays, 3, 4))
     finally:

@@ -16,7 +16,7 @@ from .._model import Tubes
 from ..camera import Camera
 from ..render import Image
 from ._buffers import pack_nodes, pack_segments
-from ._compute import _check_iterations, program
+from ._compute import _check_iterations, method_uniforms, program
 from ._context import default_context
 
 #: Segment ids travel as float32 in the data buffer: exact below 2^24.
@@ -64,6 +64,8 @@ class TubeRenderer:
 
         defines = glsl_method_defines(method)  # ValueError before any GL work
         self.method = get_method(method).name
+        #: An adaptive count's uniforms (`tubejax.methods.adaptive(...)`; u_iterations its upper limit).
+        self._method_uniforms = method_uniforms(method)
         #: Root-finder iterations where a call gives none (the method's default).
         self.iterations = get_method(method).default_iterations
         self.ctx = ctx or default_context()
@@ -94,7 +96,7 @@ class TubeRenderer:
         w, h = size or (camera.width, camera.height)
         ctx, mgl = self.ctx, self._mgl
         uni = camera_uniforms(camera, w, h)
-        uni.update(u_iterations=iterations, u_split_constant=self.split_constant, u_has_color=self.has_color)
+        uni.update(u_iterations=iterations, u_split_constant=self.split_constant, u_has_color=self.has_color, **self._method_uniforms)
         if self.num_segments == 0:
             return
         ctx.enable(mgl.DEPTH_TEST | mgl.CULL_FACE)
@@ -177,7 +179,8 @@ def render_gl(
 ) -> Image:
     """Render `tubes` seen by `camera` with the GLSL pipeline (headless EGL) into an `Image`.
 
-    `method`: one of `tubejax.methods.GLSL_METHODS`; `cubic` draws one box per segment and
+    `method`: one of `tubejax.methods.GLSL_METHODS` (or an `adaptive(...)` method of one:
+    the count per fragment from the box's projected size, glsl/adaptive.glsl); `cubic` draws one box per segment and
     intersects the whole cubic segment, the others two per segment (the split)."""
     r = TubeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method)
     try:

@@ -24,14 +24,16 @@ from typing import Callable
 
 from .._constants import CUBIC_ITERATIONS, DEFAULT_METHOD as DEFAULT_METHOD, ITERATIONS, METHOD_NAMES
 from . import bisection, cubic, itp, newton, quartic, sphere_tracing
-from ._adaptive import adaptive as adaptive, adaptive_iterations as adaptive_iterations, min_iterations_for as min_iterations_for
+from ._adaptive import AdaptiveCount as AdaptiveCount, adaptive as adaptive, adaptive_iterations as adaptive_iterations, min_iterations_for as min_iterations_for
 
 
 @dataclass(frozen=True)
 class Method:
     """A named intersection kernel. `control_points`: 3 = quadratic sub-segments (split with
     the split constant), 4 = whole cubic segments. `iterations`: the counts charted;
-    `default_iterations`: the count used where none is given."""
+    `default_iterations`: the count used where none is given. `base`, `adaptive`: for a
+    method made by `adaptive(...)`, the method it wraps and its `AdaptiveCount` (what the
+    GLSL twin needs to build and feed the same count)."""
 
     name: str
     intersect: Callable
@@ -39,6 +41,8 @@ class Method:
     iterations: tuple[int, ...]
     summary: str
     default_iterations: int = ITERATIONS
+    base: str | None = None
+    adaptive: "AdaptiveCount | None" = None
 
 
 
@@ -58,16 +62,21 @@ if tuple(METHODS) != METHOD_NAMES:  # the GLSL codes are indices into METHOD_NAM
     raise ImportError(f"tubejax.methods.METHODS {tuple(METHODS)} out of step with _constants.METHOD_NAMES {METHOD_NAMES}")
 
 #: Methods the GLSL twin implements (`#define METHOD METHOD_<NAME>`, `glsl_method_defines`).
-GLSL_METHODS: tuple = ("bisection", "newton", "itp", "cubic")
+GLSL_METHODS: tuple = ("bisection", "newton", "itp", "quartic", "cubic", "sphere_tracing")
 
 
 def glsl_method_defines(method) -> dict:
     """The extra `#define`s that build a shader for `method` (name or `Method`); `ValueError`
-    naming the choices for a method without a GLSL twin."""
+    naming the choices for a method without a GLSL twin. An `adaptive(...)` method builds its
+    base method with `ADAPTIVE 1` (glsl/adaptive.glsl; uniforms from `AdaptiveCount.uniforms`)."""
     m = get_method(method)
-    if m.name not in GLSL_METHODS:
+    name = m.base or m.name
+    if name not in GLSL_METHODS:
         raise ValueError(f"method {m.name!r} has no GLSL implementation; the GLSL backend supports {', '.join(GLSL_METHODS)}")
-    return {"METHOD": f"METHOD_{m.name.upper()}", "CONTROL_POINTS": m.control_points}
+    defines = {"METHOD": f"METHOD_{name.upper()}", "CONTROL_POINTS": m.control_points}
+    if m.adaptive is not None:
+        defines["ADAPTIVE"] = 1
+    return defines
 
 
 def resolve_iterations(method, iterations):
@@ -85,4 +94,4 @@ def get_method(method) -> Method:
         raise ValueError(f"unknown intersection method {method!r}; choose one of {', '.join(METHODS)}") from None
 
 
-__all__ = ["DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "resolve_iterations", "Method", "get_method", "adaptive", "adaptive_iterations", "min_iterations_for"]
+__all__ = ["AdaptiveCount", "DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "resolve_iterations", "Method", "get_method", "adaptive", "adaptive_iterations", "min_iterations_for"]

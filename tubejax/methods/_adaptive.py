@@ -14,12 +14,16 @@ normal (x - p(t)) / r(t) turns by about |p'| dt / r, which for tubes a few pixel
 far more than the pixel fraction. `normal_tolerance` (radians) also asks for
 max|p'| 2^-(N+1) <= tolerance * min r (min r from the Bezier hull: the smallest control
 radius), for images whose shading must match too. Measured on rendered images in
-`experiments/adaptive_iterations.py`.
+`experiments/adaptive_iterations.py`. GLSL twin: glsl/adaptive.glsl (same formula).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import jax.numpy as jnp
+
+from .._constants import ADAPTIVE_DEPTH_FLOOR, SCALE_FLOOR
 
 #: Fewest halvings an adaptive count may give. The bound above assumes every search of the
 #: root chain brackets its root; with fewer halvings the early stages (g', g, f'', f') are
@@ -47,19 +51,38 @@ def adaptive_iterations(origin, control, control_radius, pixel_angle, fraction=0
     speed = n * (jnp.max(jnp.linalg.norm(jnp.diff(control, axis=0), axis=-1)) + jnp.max(jnp.abs(jnp.diff(control_radius))))
     centre = jnp.mean(control, axis=0)
     bound = jnp.max(jnp.linalg.norm(control - centre, axis=-1)) + jnp.max(jnp.abs(control_radius))
-    depth = jnp.maximum(jnp.linalg.norm(centre - origin) - bound, 1e-6 * bound)
+    depth = jnp.maximum(jnp.linalg.norm(centre - origin) - bound, ADAPTIVE_DEPTH_FLOOR * bound)
     pixels = speed / (depth * pixel_angle)  # pixels per unit of t, at most
     need = jnp.ceil(jnp.log2(jnp.maximum(pixels / (2.0 * fraction), 1.0)))
     if normal_tolerance is not None:
-        r_min = jnp.maximum(jnp.min(jnp.abs(control_radius)), 1e-30)
+        r_min = jnp.maximum(jnp.min(jnp.abs(control_radius)), SCALE_FLOOR)
         need = jnp.maximum(need, jnp.ceil(jnp.log2(jnp.maximum(speed / (2.0 * normal_tolerance * r_min), 1.0))))
     return jnp.clip(need, min_iterations, max_iterations).astype(jnp.int32)
 
 
-def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: int | None = None):
+@dataclass(frozen=True)
+class AdaptiveCount:
+    """The parameters of an adaptive count (`adaptive_iterations`), carried by the `Method`
+    that `adaptive` returns so the GLSL twin (glsl/adaptive.glsl) computes the same count."""
+
+    pixel_angle: float
+    fraction: float
+    min_iterations: int
+    normal_tolerance: float | None = None
+
+    def uniforms(self) -> dict:
+        """Uniform values of glsl/adaptive.glsl's callers (normal tolerance <= 0: none)."""
+        tol = -1.0 if self.normal_tolerance is None else float(self.normal_tolerance)
+        return {"u_pixel_angle": float(self.pixel_angle), "u_fraction": float(self.fraction), "u_min_iterations": int(self.min_iterations), "u_normal_tolerance": tol}
+
+
+def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: int | None = None, normal_tolerance: float | None = None):
     """The `Method` `method` (name or Method) with its iteration count chosen per ray and piece
     by `adaptive_iterations`; the `iterations` it is called with becomes the upper limit;
-    `min_iterations` defaults to the method's (`min_iterations_for`).
+    `min_iterations` defaults to the method's (`min_iterations_for`); `normal_tolerance` as in
+    `adaptive_iterations`. The GLSL backends (`TubeRenderer`, `render_gl`, `intersect_pairs`,
+    `trace_gl`) take the returned method too and compute the same count per fragment / pair
+    (glsl/adaptive.glsl).
 
     Under `vmap` (as in `trace`) the per-pair counts make each search loop a `while_loop`
     that runs to the batch's largest count with every lane masked, so the batch costs its
@@ -75,8 +98,9 @@ def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: 
     min_iterations = min_iterations_for(base) if min_iterations is None else min_iterations
 
     def intersect(origin, direction, control, control_radius, control_color=None, *, iterations=30, near=0.0):
-        n = adaptive_iterations(origin, control, control_radius, pixel_angle, fraction, min_iterations, iterations)
+        n = adaptive_iterations(origin, control, control_radius, pixel_angle, fraction, min_iterations, iterations, normal_tolerance)
         return base.intersect(origin, direction, control, control_radius, control_color, iterations=n, near=near)
 
     name = f"{base.name}+adaptive({fraction:g}px)"
-    return Method(name, intersect, base.control_points, base.iterations, base.summary + ", adaptive count")
+    count = AdaptiveCount(float(pixel_angle), float(fraction), int(min_iterations), normal_tolerance)
+    return Method(name, intersect, base.control_points, base.iterations, base.summary + ", adaptive count", base=base.name, adaptive=count)

@@ -7,21 +7,22 @@ vanishes relative to the others (straight segments, constant radius), each polis
 `POLISH` Newton steps on g itself (closed forms lose digits in float32 near double roots).
 The resolvent's root is polished too. Spurious or double roots are removed by the signs of g between them (`sign_change_roots`).
 The minimum of f on each interval is then searched as in the paper (bisection, N halvings).
+GLSL twin: glsl/quartic.glsl (constants `_constants.QUARTIC_*`).
 """
 
 from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .._constants import ITERATIONS, LINEAR_EPS
+from .._constants import ITERATIONS, LINEAR_EPS, QUARTIC_BIQUADRATIC, QUARTIC_DEGREE_DROP, QUARTIC_POLISH, QUARTIC_POLISH_STEP
 from .._intersect import bisect, poly_derivative, poly_eval
 from ._poly import polynomial_intersect
 
-#: Newton steps that polish each closed-form root on g.
-POLISH: int = 2
+#: Newton steps that polish each closed-form root on g (`_constants.QUARTIC_POLISH`).
+POLISH: int = QUARTIC_POLISH
 
 #: Leading coefficient, relative to the largest, below which the degree is taken as lower.
-DEGREE_DROP: float = 1e-4
+DEGREE_DROP: float = QUARTIC_DEGREE_DROP
 
 
 def cubic_roots(a, b, c):
@@ -80,7 +81,7 @@ def quartic_roots(c):
         slope = (3.0 * m + 2.0 * k2) * m + k1
         m = jnp.where(slope != 0, m - val / jnp.where(slope != 0, slope, 1.0), m)
     s = jnp.sqrt(jnp.maximum(2.0 * m, 0.0))
-    biquad = s <= 1e-6 * (1.0 + jnp.abs(p))
+    biquad = s <= QUARTIC_BIQUADRATIC * (1.0 + jnp.abs(p))
     safe_s = jnp.where(biquad, 1.0, s)
     y1, v1 = _quadratic_all(-s, 0.5 * p + m + q / (2.0 * safe_s))
     y2, v2 = _quadratic_all(s, 0.5 * p + m - q / (2.0 * safe_s))
@@ -152,7 +153,7 @@ def g_roots(g, iterations=None):
     for _ in range(POLISH):
         gx, dgx = poly_eval(g, x), poly_eval(dg, x)
         step = x - gx / jnp.where(dgx == 0, 1.0, dgx)
-        better = (dgx != 0) & jnp.isfinite(step) & (jnp.abs(step - x) < 0.25)
+        better = (dgx != 0) & jnp.isfinite(step) & (jnp.abs(step - x) < QUARTIC_POLISH_STEP)
         x = jnp.where(better, step, x)
     return sign_change_roots(g, x, v)
 

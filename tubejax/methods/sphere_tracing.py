@@ -11,7 +11,7 @@ a lower bound of the distance to the boundary from inside, to the exit.
 
 A hit is declared where |D| < `TOLERANCE` * (largest radius) after the last step, so rays
 passing closer than that are false hits, and rays grazing the tube converge slowly (the
-method's known weakness, as in Reina et al. 2006).
+method's known weakness, as in Reina et al. 2006). GLSL twin: glsl/sphere_tracing.glsl.
 """
 
 from __future__ import annotations
@@ -19,13 +19,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._constants import FAR, ITERATIONS
+from .._constants import FAR, ITERATIONS, SCALE_FLOOR, SPHERE_TRACING_CUBIC, SPHERE_TRACING_TOLERANCE
 from .._intersect import poly_derivative, poly_eval, ray_space
 from ._poly import bezier_to_monomial, finish, poly_mul
 from .quartic import _quadratic_any, cubic_roots
 
-#: Hit threshold on |D| relative to the sub-segment's largest radius.
-TOLERANCE: float = 1e-3
+#: Hit threshold on |D| relative to the sub-segment's largest radius (`_constants.SPHERE_TRACING_TOLERANCE`).
+TOLERANCE: float = SPHERE_TRACING_TOLERANCE
 
 
 def closest_candidates(qm, px):
@@ -34,8 +34,8 @@ def closest_candidates(qm, px):
     dq = poly_derivative(qm)
     w = sum(poly_mul(u[:, a], dq[:, a]) for a in range(3))  # (p - P) . p', degree 3
     lead = w[3]
-    big = jnp.maximum(jnp.max(jnp.abs(w)), 1e-30)
-    cubic = jnp.abs(lead) > 1e-6 * big
+    big = jnp.maximum(jnp.max(jnp.abs(w)), SCALE_FLOOR)
+    cubic = jnp.abs(lead) > SPHERE_TRACING_CUBIC * big
     x3, v3 = cubic_roots(w[2] / jnp.where(cubic, lead, 1.0), w[1] / jnp.where(cubic, lead, 1.0), w[0] / jnp.where(cubic, lead, 1.0))
     x2, v2 = _quadratic_any(w[:3])
     x = jnp.where(cubic, x3, jnp.concatenate([x2, x2[:1]]))
