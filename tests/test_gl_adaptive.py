@@ -152,3 +152,24 @@ def test_adaptive_image(gl):
     assert mismatch.mean() < 0.002
     assert disp.max() <= fraction
     assert coverage < 0.005
+
+
+def test_cli_render_adaptive(gl, tmp_path, capsys):
+    """`tubejax render --adaptive F` draws `render_gl(method=adaptive(method, pixel angle, F))`
+    with 30 as the upper limit; bad fractions and non-halving methods are clear errors."""
+    from tubejax import datasets, orbit_camera
+    from tubejax.cli import main
+    from tubejax.methods import adaptive
+
+    args = ["render", "--size", "48", "36", "--view", "close", "--out", str(tmp_path / "a.png")]
+    assert main(args + ["--adaptive", "0.25", "--buffers", str(tmp_path / "a.npz")]) == 0
+    assert "cubic+adaptive(0.25px)" in capsys.readouterr().out
+    tubes = datasets.default_scene()
+    cam = orbit_camera(tubes, view="close", angle=30.0, width=48, height=36)
+    want = gl.render_gl(tubes, cam, iterations=30, method=adaptive("cubic", pixel_angle=2 * np.tan(np.radians(cam.fov_y) / 2) / 36, fraction=0.25))
+    with np.load(tmp_path / "a.npz") as f:
+        np.testing.assert_array_equal(f["depth"], want.depth)
+    assert main(args + ["--adaptive", "0"]) == 1
+    assert "positive pixel fraction" in capsys.readouterr().err
+    assert main(args + ["--adaptive", "0.5", "--method", "sphere_tracing"]) == 1
+    assert "does not halve" in capsys.readouterr().err

@@ -27,6 +27,8 @@ def register(sub) -> None:
     p.add_argument("--backend", choices=BACKENDS, default="glsl", help="renderer (default: %(default)s)")
     p.add_argument("--iterations", type=int, default=None, help="root-finder iterations (default: the method's, 8 for cubic, 10 for bisection)")
     p.add_argument("--method", default=None, help="intersection method (tubejax.methods; default: cubic; the GLSL backend has every method)")
+    p.add_argument("--adaptive", type=float, default=None, metavar="FRACTION",
+                   help="adaptive iteration count (tubejax.methods.adaptive): halvings per fragment so the parameter error stays below FRACTION of a pixel; --iterations is then the upper limit (default 30)")
     p.set_defaults(func=run)
 
 
@@ -49,26 +51,35 @@ def run(args: argparse.Namespace) -> int:
     w, h = args.size
     if w < 1 or h < 1:
         raise ValueError(f"image size must be positive, got {w}x{h}")
+    if args.adaptive is not None and not args.adaptive > 0:
+        raise ValueError(f"--adaptive must be a positive pixel fraction, got {args.adaptive}")
     iterations = get_method(args.method).default_iterations if args.iterations is None else args.iterations
+    if args.adaptive is not None and args.iterations is None:
+        iterations = 30
     if iterations < 1:
         raise ValueError(f"--iterations must be >= 1, got {iterations}")
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
     if tubes.num_segments == 0:
         raise ValueError(f"{args.tubes}: no segments to render")
     cam = orbit_camera(tubes, angle=args.angle, view=args.view, elevation=args.elevation, width=w, height=h, fov_y=args.fov)
+    method = args.method
+    if args.adaptive is not None:
+        from ..methods import adaptive
+
+        method = adaptive(args.method, pixel_angle=2 * np.tan(np.radians(cam.fov_y) / 2) / h, fraction=args.adaptive)
     t0 = time.perf_counter()
     if args.backend == "glsl":
         from ..gl import render_gl
 
-        img = render_gl(tubes, cam, iterations=iterations, method=args.method)
+        img = render_gl(tubes, cam, iterations=iterations, method=method)
     elif args.backend == "jax":
-        img = render_raster(tubes, cam, iterations=iterations, method=args.method, progress=w * h > 1e6)
+        img = render_raster(tubes, cam, iterations=iterations, method=method, progress=w * h > 1e6)
     else:
-        img = render_trace(tubes, cam, iterations=iterations, method=args.method, progress=w * h * tubes.num_segments > 5e7)
+        img = render_trace(tubes, cam, iterations=iterations, method=method, progress=w * h * tubes.num_segments > 5e7)
     dt = time.perf_counter() - t0
     path = save_png(args.out, img.color)
     if args.buffers:
         save_npz(args.buffers, {"color": img.color, "depth": img.depth, "t": img.t, "segment": img.segment})
     name = "embedded default scene" if args.tubes is None else args.tubes
-    print(f"wrote {path.resolve()} ({name}: {w}x{h}, {tubes.num_segments} segments, {np.mean(img.hit):.1%} pixels hit, {dt:.2f} s, backend {args.backend}, method {args.method})")
+    print(f"wrote {path.resolve()} ({name}: {w}x{h}, {tubes.num_segments} segments, {np.mean(img.hit):.1%} pixels hit, {dt:.2f} s, backend {args.backend}, method {get_method(method).name})")
     return 0
