@@ -17,9 +17,15 @@ Peers (`experiments/_embree.py`, `experiments/_tessellation.py`):
   radius for a radius slope k = |dr/ds|.
 - Tessellated swept circles (the paper's baseline): rings of 6..30 vertices, 1..6 intervals
   per segment, hemisphere caps, Moller-Trumbore in JAX over the segment's triangles.
-Not done here: GLSL per-frame times.
+GLSL (`glsl_points`, second panel): per method and iteration count, the error of the GLSL
+twin (`tubejax.gl.intersect_pairs`, float32, the same pairs and reference) against the time
+per frame of `tubejax.gl.TubeRenderer` (draw + glFinish) on the furball of
+`tubejax.bench.bench_render` (the paper's far and close orbits; median over the frames,
+best of 2 (quick) or 3 interleaved rounds) on
+the OpenGL driver found (llvmpipe here: a CPU rasteriser sharing the 2 cores, so the
+times rank the methods, they are not GPU times). `--no-glsl` skips it.
 
-    python experiments/speed_accuracy.py [--quick] [--pairs N]
+    python experiments/speed_accuracy.py [--quick] [--pairs N] [--no-glsl]
 """
 
 from __future__ import annotations
@@ -58,7 +64,57 @@ def time_method(method, o, d, ctrl, rad, iterations, repeat=3):
     return rows
 
 
-def main(*, seed: int = 0, quick: bool = False, out=None, pairs=None) -> dict:
+def glsl_points(o, d, seg, ref, r, quick):
+    """GLSL points: error of `intersect_pairs` on the pairs and frame time of the renderer,
+    per GLSL method and iteration count; `{"glsl": {...config}, "glsl_points": [...]}`, or
+    `{"glsl_error": why}` without an OpenGL 4.3 context."""
+    from tubejax import datasets, orbit_camera
+    from tubejax.gl import TubeRenderer, default_context, intersect_pairs
+    from tubejax.methods import GLSL_METHODS, METHODS
+    from tubejax.methods.cases import bezier_pieces, errors
+
+    try:
+        ctx = default_context()
+    except RuntimeError as exc:
+        return {"glsl_error": str(exc)}
+    segments, side, frames, rounds = (2000, 256, 3, 2) if quick else (10000, 512, 8, 3)
+    tubes = datasets.furball(n_tubes=max(1, segments // 100), n_segments=segments, seed=0)
+    cams = [orbit_camera(tubes, angle=360.0 * k / frames, view=view, width=side, height=side) for view in ("far", "close") for k in range(frames)]
+    config = {"renderer": ctx.info["GL_RENDERER"], "gl_version": ctx.info["GL_VERSION"], "scene": f"furball {tubes.num_segments} segments", "pixels": [side, side], "frames": len(cams), "views": ["far", "close"]}
+    n = len(o)
+    points, renderers = [], {}
+    try:
+        for name in GLSL_METHODS:
+            m = METHODS[name]
+            ctrl, rad, t0, dt = bezier_pieces(seg, m.control_points)
+            pieces = ctrl.shape[1]
+            renderers[name] = TubeRenderer(tubes, ctx=ctx, method=name)
+            for it in m.iterations[::3] if quick else m.iterations[::2]:
+                h = intersect_pairs(np.repeat(o, pieces, 0), np.repeat(d, pieces, 0), ctrl.reshape(-1, m.control_points, 3), rad.reshape(-1, m.control_points), iterations=it, method=name, ctx=ctx)
+                dist = np.where(h.hit, h.distance.astype(np.float64), np.inf).reshape(n, pieces)
+                k = np.argmin(dist, axis=1)
+                rows = np.arange(n)
+                hit = np.isfinite(dist[rows, k])
+                tt = t0[k] + dt * h.t.astype(np.float64).reshape(n, pieces)[rows, k]
+                e = errors(ref, hit, dist[rows, k], tt, h.normal.astype(np.float64).reshape(n, pieces, 3)[rows, k], r)
+                points.append({"method": name, "iterations": int(it), "frame_ms_rounds": [], **e})
+        # Timing rounds over all configurations in turn, so drifting load on the shared CPU
+        # hits every method alike; a configuration's time is its best round's median.
+        for _ in range(rounds):
+            for p in points:
+                ms = 1e3 * renderers[p["method"]].time_frames(cams, iterations=p["iterations"])
+                p["frame_ms_rounds"].append(ms.tolist())
+    finally:
+        for rr in renderers.values():
+            rr.release()
+    for p in points:
+        p["frame_ms"] = float(min(np.median(x) for x in p["frame_ms_rounds"]))
+        print(f"glsl {p['method']:15s} {p['iterations']:3d} {p['frame_ms']:9.1f} ms/frame p99 {p['distance_rel_p99']:.2e} med {p['distance_rel_median']:.2e} miss {p['missed']} false {p['false_hits']}", flush=True)
+    config["rounds"] = rounds
+    return {"glsl": config, "glsl_points": points, "glsl_pareto": pareto([{**p, "segment_tests_per_second": 1.0 / p["frame_ms"]} for p in points])}
+
+
+def main(*, seed: int = 0, quick: bool = False, out=None, pairs=None, glsl: bool = True) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -98,6 +154,8 @@ def main(*, seed: int = 0, quick: bool = False, out=None, pairs=None) -> dict:
         result["embree_error"] = str(exc)
     result["points"] = points
     result["pareto"] = pareto(points)
+    if glsl:
+        result.update(glsl_points(o, d, seg, ref, r, quick))
     path = write_json("speed_accuracy", result, out)
     plot(result, FIGS / "speed_accuracy.png")
     print("wrote", path)
@@ -167,7 +225,11 @@ def plot(result, path):
     import matplotlib.pyplot as plt
 
     pts = result["points"]
-    fig, ax = plt.subplots(figsize=(8, 5.5))
+    gpts = result.get("glsl_points") or []
+    if gpts:
+        fig, (ax, gx) = plt.subplots(1, 2, figsize=(14, 5.5), gridspec_kw={"width_ratios": [1.35, 1]})
+    else:
+        fig, ax = plt.subplots(figsize=(8, 5.5))
     names = list(dict.fromkeys(p["method"] for p in pts))
     floor = 1e-9
     for k, name in enumerate(names):
@@ -189,6 +251,26 @@ def plot(result, path):
     ax.set_title("Speed against accuracy (labels: iterations; tessellation: ring vertices x intervals)")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3, which="both")
+    if gpts:
+        jax_names = list(dict.fromkeys(p["method"] for p in pts))
+        for name in dict.fromkeys(p["method"] for p in gpts):
+            sel = [p for p in gpts if p["method"] == name]
+            color = f"C{jax_names.index(name)}" if name in jax_names else None
+            x = [p["frame_ms"] for p in sel]
+            y = [max(p["distance_rel_p99"], floor) for p in sel]
+            gx.plot(x, y, "o-", label=name, color=color, ms=4)
+            for p, xx, yy in zip(sel, x, y):
+                gx.annotate(str(p["iterations"]), (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
+        gfront = sorted((gpts[i] for i in result.get("glsl_pareto", [])), key=lambda p: p["frame_ms"])
+        gx.plot([p["frame_ms"] for p in gfront], [max(p["distance_rel_p99"], floor) for p in gfront], "k--", lw=1, label="Pareto front")
+        cfg = result["glsl"]
+        gx.set_xscale("log")
+        gx.set_yscale("log")
+        gx.set_xlabel(f"ms per frame ({cfg['scene']}, {cfg['pixels'][0]}x{cfg['pixels'][1]} px, far + close orbits, median)")
+        gx.set_ylabel("99th pct |distance error| / radius (GLSL twin, same pairs)")
+        gx.set_title(f"GLSL renderer on {cfg['renderer'].split(' (')[0]} (shared CPU; labels: iterations)", fontsize=9)
+        gx.legend(fontsize=7)
+        gx.grid(alpha=0.3, which="both")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
@@ -201,5 +283,6 @@ if __name__ == "__main__":
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None)
     ap.add_argument("--pairs", type=int, default=None, help="ray / segment pairs (default 10000, 2000 with --quick)")
+    ap.add_argument("--no-glsl", action="store_true", help="skip the GLSL points (second panel)")
     a = ap.parse_args()
-    main(seed=a.seed, quick=a.quick, out=a.out, pairs=a.pairs)
+    main(seed=a.seed, quick=a.quick, out=a.out, pairs=a.pairs, glsl=not a.no_glsl)
