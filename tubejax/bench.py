@@ -92,7 +92,7 @@ def bench_trace(n: int = 100_000, segments: int = 10_000, **_) -> dict:
     return row
 
 
-def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_frames: int = 2, methods=("bisection",), **_) -> list[dict]:
+def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_frames: int = 2, methods=("bisection",), adaptive=None, **_) -> list[dict]:
     """Frame times of the GLSL renderer and the JAX reference renderer, in one run.
 
     Furball of `segments` segments, square frames of about `n` pixels, orbits of `frames`
@@ -102,6 +102,9 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_
     `jax_frames` frames per view (after a compile frame; 0 skips it). `methods`: the
     intersection methods to time (each at its default iteration count), in turn. Ratio: mean
     time per frame over GLSL's with the full fragment shader of the first method, same views.
+    `adaptive` (a pixel fraction): each halving method is also timed as
+    `tubejax.methods.adaptive(method, pixel angle, adaptive)` with 30 as the upper limit
+    (named `<method>+adaptive(<f>px)`).
     """
     import moderngl
 
@@ -115,22 +118,31 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_
     print(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}), moderngl {moderngl.__version__}; "
           f"furball {tubes.num_segments} segments, {side}x{side} px, {frames} frames per orbit")
     rows = []
-    print(f"{'method':10s} {'renderer':10s} {'view':5s} {'mode':6s} {'frames':>6s} {'mean ms':>9s} {'median':>9s} {'min':>9s} {'max':>9s} {'Mfrag/s':>8s} {'ratio':>6s}")
+    print(f"{'method':14s} {'renderer':10s} {'view':5s} {'mode':6s} {'frames':>6s} {'mean ms':>9s} {'median':>9s} {'min':>9s} {'max':>9s} {'Mfrag/s':>8s} {'ratio':>6s}")
     base = {}
-    for method, view in [(m, v) for m in methods for v in ("far", "close")]:
+    runs = list(methods)
+    if adaptive is not None:
+        from .methods import adaptive as make_adaptive
+
+        pixel_angle = 2 * np.tan(np.radians(45.0) / 2) / side  # orbit_camera's default fov
+        runs += [make_adaptive(m, pixel_angle=pixel_angle, fraction=adaptive) for m in methods if m not in ("newton", "sphere_tracing")]
+    for method, view in [(m, v) for m in runs for v in ("far", "close")]:
         renderer = TubeRenderer(tubes, ctx=ctx, method=method)
+        label = method if isinstance(method, str) else method.name
+        if not isinstance(method, str):  # an adaptive method: 30 halvings at most
+            renderer.iterations = 30
         cams = [orbit_camera(tubes, angle=360.0 * k / frames, view=view, width=side, height=side) for k in range(frames)]
         gl_rows = {}
         for mode in ("shade", "empty"):
             ms = 1e3 * renderer.time_frames(cams, mode=mode)
             gl_rows[mode] = {"renderer": "glsl", "view": view, "mode": mode, "frames": frames, "mean_ms": ms.mean(), "median_ms": float(np.median(ms)), "min_ms": ms.min(), "max_ms": ms.max(), "frame_ms": ms.tolist()}
         if jax_frames > 0:
-            render_raster(tubes, cams[0], method=method)  # compile (one chunk shape for all frames)
+            render_raster(tubes, cams[0], method=method, iterations=renderer.iterations)  # compile (one chunk shape for all frames)
         jms, nfrag = [], 0
         for cam in cams[:jax_frames]:
             st = {}
             t0 = time.perf_counter()
-            render_raster(tubes, cam, stats=st, method=method)
+            render_raster(tubes, cam, stats=st, method=method, iterations=renderer.iterations)
             jms.append(1e3 * (time.perf_counter() - t0))
             nfrag += st["fragments"]
         jms = np.asarray(jms)
@@ -139,11 +151,11 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_
             jax_rows.append({"renderer": "jax", "view": view, "mode": "shade", "frames": len(jms), "mean_ms": jms.mean(), "median_ms": float(np.median(jms)), "min_ms": jms.min(), "max_ms": jms.max(), "frame_ms": jms.tolist(), "fragments_per_second": nfrag / (jms.sum() / 1e3)})
         base.setdefault(view, gl_rows["shade"]["mean_ms"])
         for r in [gl_rows["shade"], gl_rows["empty"], *jax_rows]:
-            r["method"] = method
+            r["method"] = label
             r["iterations"] = renderer.iterations
             r["ratio_to_glsl_shade"] = r["mean_ms"] / base[view]
             mf = f"{r['fragments_per_second'] / 1e6:8.3f}" if "fragments_per_second" in r else f"{'':8s}"
-            print(f"{method:10s} {r['renderer']:10s} {view:5s} {r['mode']:6s} {r['frames']:6d} {r['mean_ms']:9.2f} {r['median_ms']:9.2f} {r['min_ms']:9.2f} {r['max_ms']:9.2f} {mf} {r['ratio_to_glsl_shade']:6.2f}")
+            print(f"{label:14s} {r['renderer']:10s} {view:5s} {r['mode']:6s} {r['frames']:6d} {r['mean_ms']:9.2f} {r['median_ms']:9.2f} {r['min_ms']:9.2f} {r['max_ms']:9.2f} {mf} {r['ratio_to_glsl_shade']:6.2f}")
             rows.append(r)
         renderer.release()
     return rows
@@ -204,6 +216,7 @@ def main(argv=None) -> int:
     p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
     p.add_argument("--jax-frames", type=int, default=2, help="render: frames per view for the JAX reference (0: skip)")
     p.add_argument("--method", default="bisection,cubic", help="render: comma-separated methods, the first is the ratio's baseline (default: %(default)s)")
+    p.add_argument("--adaptive", type=float, default=None, metavar="FRACTION", help="render: also time each halving method with the adaptive count (pixel fraction)")
     args = p.parse_args(argv)
     methods = tuple(m.strip() for m in args.method.split(",") if m.strip())
     if args.name == "render":
@@ -214,7 +227,7 @@ def main(argv=None) -> int:
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
-    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.points, tol=args.tol) if args.name == "fit" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames, methods=methods)
+    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.points, tol=args.tol) if args.name == "fit" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames, methods=methods, adaptive=args.adaptive)
     return 0
 
 
