@@ -375,12 +375,12 @@ void interval_minimum(float h[3], float g[5], float a, float b, bool a_open, boo
     }
 }
 
-#if METHOD != METHOD_SPHERE_TRACING  // sphere_tracing.glsl has its own
 // Nearest intersection beyond `near` of one ray with one quadratic tube sub-segment.
 // The tube is the union of spheres of radius |r(t)| centred on the quadratic Bezier curve
 // of `control`, t in [0, 1]; `distance` is measured along the unit direction. For a ray
 // starting inside the tube the hit is where it leaves the sub-segment. (JAX's optional
 // control_color is always given here: pass ones for none.)
+#if METHOD != METHOD_SPHERE_TRACING  // sphere_tracing.glsl has its own
 Hit intersect(vec3 origin, vec3 direction, vec3 control[3], vec3 control_radius, vec3 control_color[3],
               int iterations, float near) {
     vec3 q[3], r, frame[3];
