@@ -50,6 +50,7 @@ ax = fig.add_subplot(projection="3d")
 ax.plot(*pts.T, ".", ms=2, c="0.6", label=f"input ({len(pts)} points)")
 ax.plot(*curve.T, c="C0", label="fitted curve")
 ax.plot(*nodes.T, "o", c="C3", ms=4, label=f"nodes ({len(nodes)})")
+ax.set_box_aspect(np.ptp(pts, axis=0))  # true proportions
 ax.legend()
 
 # %% [markdown]
@@ -66,6 +67,7 @@ ax.set_yscale("log")
 ax.set_xlabel("tolerance (mm)")
 ax.set_ylabel("segments")
 ax.legend()
+fig.tight_layout()
 
 # %% [markdown]
 # The fitted tubes render like any other (JAX reference renderer, small image).
@@ -73,7 +75,7 @@ ax.legend()
 # %%
 from tubejax.render import render_trace
 
-cam = tubejax.orbit_camera(fitted, width=96, height=96)
+cam = tubejax.orbit_camera(fitted, width=128, height=128)
 img = render_trace(fitted, cam)
 plt.figure(figsize=(3, 3))
 plt.imshow(img.color)
