@@ -8,13 +8,15 @@
    `tubejax.fit._measure`).
 2. **Frame**: each tube is fitted in its own frame (centred, scaled to a half-extent of 1),
    so float32 is enough and one set of solver constants serves every scale.
-3. **Split and refit** (top-down): start from one segment between the end points
-   (Catmull-Rom tangents); fit (`_lsq.fit_chain`, batched over tubes, bucketed by node and
-   point counts); measure; if the fit is still converging (worst error halved since the
-   last fit with as many nodes) fit again, else split every segment holding a point above
-   tolerance at its worst point, warm-starting on the current curve (or, where the curve
-   folds back at an end, restarting from Catmull-Rom through the input points at the
-   nodes); repeat.
+3. **Split and refit** (top-down): the nodes start at input points (`idx`), first the two
+   end points, with Catmull-Rom tangents; fit (`_lsq.fit_chain`, batched over tubes,
+   bucketed by node and point counts); measure; if the fit is still converging (worst
+   error halved since the last fit with as many nodes) fit again, else add a node in every
+   span of input points (between consecutive node indices) holding a point above
+   tolerance (`refine_indices`: into equal pieces, as many as the fourth root of the
+   error over the tolerance), and restart from Catmull-Rom through the input points at the nodes; repeat. Spans by input order are
+   well defined however a coarse fit lies (a fit far from the data can fold back; a warm
+   start would keep the fold).
 4. **Prune** (bottom-up, `prune=True`): try removing interior nodes, easiest first (lowest
    error on its two segments), refit, keep a removal if every point is still within
    tolerance; a tube stops after `prune_failures` failed trials in a row.
@@ -76,31 +78,41 @@ def catmull_rom_chain(points: np.ndarray, radii: np.ndarray) -> dict:
     return dict(position=points.copy(), tangent=catmull_rom_tangents(points), radius=radii.copy(), radius_tangent=catmull_rom_tangents(radii[:, None])[:, 0])
 
 
+def chord_tangents(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shared node tangents (dp/du, dr/du) for a chain through `points` whose spans differ in length.
+
+    Uniform Catmull-Rom gives a node between a short and a long span a tangent as long as
+    their mean, which loops on the short side. Here the direction is the three-point
+    derivative under chord-length parameters and the length is the harmonic mean of the two
+    chords (at most twice the shorter); the radius tangent follows the same parameter scale.
+    Equal spans give uniform Catmull-Rom.
+    """
+    if len(points) < 3:
+        return catmull_rom_tangents(points), catmull_rom_tangents(radii[:, None])[:, 0]
+    d = np.diff(points, axis=0)
+    dr = np.diff(radii)
+    h = np.maximum(np.linalg.norm(d, axis=1), 1e-12)  # chords
+    a, b = h[:-1], h[1:]
+    w = (b / (a + b))[:, None]
+    direction = w * d[:-1] / a[:, None] + (1 - w) * d[1:] / b[:, None]  # dp/ds, chord length s
+    rate = w[:, 0] * dr[:-1] / a + (1 - w[:, 0]) * dr[1:] / b
+    length = 2 * a * b / (a + b)  # ds/du at the node
+    tan = np.concatenate([d[:1], direction * length[:, None], d[-1:]])
+    rtan = np.concatenate([dr[:1], rate * length, dr[-1:]])
+    return tan, rtan
+
+
+def node_chain(points: np.ndarray, radii: np.ndarray) -> dict:
+    """Chain through `points` (a subset of the input) with `chord_tangents`: the refit's start."""
+    tan, rtan = chord_tangents(points, radii)
+    return dict(position=points.copy(), tangent=tan, radius=radii.copy(), radius_tangent=rtan)
+
+
 def _hermite_and_derivative(a0, d0, a1, d1, t):
     t2, t3 = t * t, t * t * t
     val = (2 * t3 - 3 * t2 + 1) * a0 + (t3 - 2 * t2 + t) * d0 + (-2 * t3 + 3 * t2) * a1 + (t3 - t2) * d1
     der = (6 * t2 - 6 * t) * a0 + (3 * t2 - 4 * t + 1) * d0 + (-6 * t2 + 6 * t) * a1 + (3 * t2 - 2 * t) * d1
     return val, der
-
-
-def split_chain(chain: dict, s: int, t: float) -> dict:
-    """Insert a node on segment `s` at local parameter `t`, on the current curve.
-
-    The new node gets the curve's point and half its derivative (each half spans about half
-    the old parameter range); the end tangents of the split segment are scaled towards the
-    halves' (t, 1 - t) but only halfway where a neighbouring segment shares them. A warm
-    start for the refit, not an exact subdivision (none exists with shared tangents).
-    """
-    n = len(chain["position"])
-    new = {}
-    for key_v, key_d in (("position", "tangent"), ("radius", "radius_tangent")):
-        v, d = chain[key_v].copy(), chain[key_d].copy()
-        val, der = _hermite_and_derivative(v[s], d[s], v[s + 1], d[s + 1], t)
-        d[s] = d[s] * (t if s == 0 else 0.5 * (1 + t))
-        d[s + 1] = d[s + 1] * ((1 - t) if s + 1 == n - 1 else 0.5 * (2 - t))
-        new[key_v] = np.insert(v, s + 1, val, axis=0)
-        new[key_d] = np.insert(d, s + 1, 0.5 * der, axis=0)
-    return new
 
 
 def merge_chain(chain: dict, i: int) -> dict:
@@ -116,17 +128,32 @@ def merge_chain(chain: dict, i: int) -> dict:
     return new
 
 
-def node_indices(u: np.ndarray, n: int) -> np.ndarray:
-    """For each node of an n-node chain, the input point whose parameter is nearest (the
-    first and last point for the end nodes), as sorted unique indices."""
-    idx = np.abs(u[None, :] - np.arange(n)[:, None]).argmin(axis=1)
-    idx[0], idx[-1] = 0, len(u) - 1
-    return np.unique(idx)
+#: Most pieces one refinement splits a span into.
+MAX_PIECES = 8
 
 
-def _initial_chain(points, radii) -> dict:
-    ends = [0, len(points) - 1]
-    return catmull_rom_chain(points[ends], radii[ends])
+def refine_indices(idx: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """Node indices (into the input points) with more nodes in every span above tolerance.
+
+    Span `i` holds the points between nodes `idx[i]` and `idx[i + 1]` (by input order, so the
+    spans are well defined however the fitted curve lies). A cubic's error falls like the
+    fourth power of its length, so a span whose worst error is `rho` tolerances is cut into
+    `ceil(rho^(1/4))` (at least 2, at most `MAX_PIECES`) pieces of equal point count: a
+    coarse start reaches the needed node count in a few rounds, and pruning removes any
+    excess. Equal pieces, not cuts at the worst point: the chain's nodes share one tangent,
+    and neighbouring spans of very different lengths (5 and 15 points, alternating) made
+    the refit fold where equal ones did not (measured on a sampled helix).
+    """
+    new = []
+    for lo, hi in zip(idx[:-1], idx[1:]):
+        rho = float(ratio[lo : hi + 1].max())
+        if hi - lo < 2 or rho <= 1.0:
+            continue
+        pieces = int(np.clip(np.ceil(rho**0.25), 2, min(MAX_PIECES, hi - lo)))
+        new.extend(int(round(x)) for x in np.linspace(lo, hi, pieces + 1)[1:-1])
+    if not new and ratio.max() > 1.0:  # bad points only on nodes of 1-point spans: nothing to split
+        return np.arange(len(ratio))
+    return np.unique(np.r_[idx, new]).astype(int)
 
 
 def _uniform_chain(points, radii, n) -> dict:
@@ -144,7 +171,8 @@ class _Tube:
         self.tau = tau / self.scale
         med = float(np.median(self.tau)) if np.any(self.tau > 0) else 1.0
         self.weight = 1.0 / np.maximum(self.tau, max(WEIGHT_FLOOR * med, 1e-12))
-        self.chain = _initial_chain(self.points, self.radii)
+        self.idx = np.array([0, len(points) - 1])  # input points the nodes started from
+        self.chain = node_chain(self.points[self.idx], self.radii[self.idx])
         self.meas = None
         self.fallback = False
         self.last = None  # (node count, worst ratio) of the previous fit
@@ -237,40 +265,14 @@ def fit(
                 still.append(t)
                 continue
             t.last, t.continued = (n, worst), 0
-            u = m["segment"] + m["t"]
-            inner = u[1:-1]
-            if np.any((inner <= 1e-6) | (inner >= n - 1 - 1e-6)):
-                # Inner points sit on an end node: the curve folds back there, and a warm start
-                # would keep the fold. Restart from Catmull-Rom through the input points at the
-                # nodes plus a new one at the worst point of each segment above tolerance (the
-                # middle point between its nodes when the worst is a node already).
-                idx = node_indices(u, n)
-                new = set()
-                for sgi in np.unique(m["segment"][ratio > 1.0]):
-                    lo, hi = idx[min(sgi, len(idx) - 2)], idx[min(sgi + 1, len(idx) - 1)]
-                    cand = [k for k in np.flatnonzero((m["segment"] == sgi) & (ratio > 1.0)) if k not in set(idx)]
-                    if cand:
-                        new.add(int(max(cand, key=lambda k: ratio[k])))
-                    elif hi - lo > 1:
-                        new.add(int((lo + hi) // 2))
-                grown = np.unique(np.r_[idx, sorted(new)]).astype(int)
-                if len(grown) <= len(idx) or len(grown) >= len(t.points):
-                    t.use_catmull_rom()
-                    continue
-                t.chain = catmull_rom_chain(t.points[grown], t.radii[grown])
-            else:
-                # Split each segment that holds a point above tolerance at its worst point,
-                # warm-starting from the current curve.
-                bad = {}
-                for k in np.flatnonzero(ratio > 1.0):
-                    sgi = int(m["segment"][k])
-                    if sgi not in bad or ratio[k] > ratio[bad[sgi]]:
-                        bad[sgi] = k
-                if n + len(bad) >= len(t.points):
-                    t.use_catmull_rom()
-                    continue
-                for sgi in sorted(bad, reverse=True):
-                    t.chain = split_chain(t.chain, sgi, float(np.clip(m["t"][bad[sgi]], 0.25, 0.75)))
+            grown = refine_indices(t.idx, ratio)
+            if len(grown) >= len(t.points):
+                t.use_catmull_rom()
+                continue
+            # Restart from a chain through the input points at the nodes: a fit far from
+            # the data (a coarse chain on a helix) can fold, and a warm start would keep the fold.
+            t.idx = grown
+            t.chain = node_chain(t.points[grown], t.radii[grown])
             t.meas, t.last = None, (len(t.chain["position"]), np.inf)
             still.append(t)
         if bar is not None:
@@ -340,6 +342,7 @@ def _prune(tubes: list[_Tube], config, compute, max_failures, progress) -> tuple
         for (t, i), ch, m in zip(proposals, fitted, meas):
             if t.ratio(m).max() <= 1.0:
                 t.chain, t.meas = ch, m
+                t.idx = np.delete(t.idx, i)
                 tried[id(t)] = {j - 1 if j > i else j for j in tried[id(t)]}  # indices shift
                 failures[id(t)] = 0
                 removed += 1
