@@ -20,7 +20,7 @@ SAMPLES = 2000  # per segment, for the independent check
 
 
 def chains(tubes):
-    """Segment index arrays, one per chain (consecutive segments sharing a node)."""
+    """Segment index arrays, one per chain of segments sharing their node (by node index)."""
     seg = np.asarray(tubes.segments)
     out, cur = [], [0]
     for k in range(1, len(seg)):
@@ -33,14 +33,21 @@ def chains(tubes):
     return out
 
 
-def dense_errors(tubes, polylines):
-    """Per polyline: (distance, radius error, distance slack, radius slack), each per point."""
+def dense_errors(result, polylines):
+    """Per polyline: (distance, radius error, distance slack, radius slack), each per point.
+
+    The tubes' segments are taken in order, `result.segments_per_tube` of them per polyline
+    (a baseline may store two nodes per segment, so chains are not found by shared nodes).
+    """
+    tubes = result.tubes
     pos, tan = np.asarray(tubes.position, np.float64), np.asarray(tubes.tangent, np.float64)
     rad, rtan = np.asarray(tubes.radius, np.float64), np.asarray(tubes.radius_tangent, np.float64)
     seg = np.asarray(tubes.segments)
+    counts = np.asarray(result.segments_per_tube)
+    assert counts.sum() == len(seg) and len(counts) == len(polylines)
     t = np.linspace(0.0, 1.0, SAMPLES + 1)
     out = []
-    for c, p, r in zip(chains(tubes), polylines.points, polylines.radii()):
+    for c, p, r in zip(np.split(np.arange(len(seg)), np.cumsum(counts)[:-1]), polylines.points, polylines.radii()):
         curve = np.concatenate([hermite_eval(pos[seg[k, 0]], tan[seg[k, 0]], pos[seg[k, 1]], tan[seg[k, 1]], t[:, None]) for k in c])
         radius = np.concatenate([hermite_eval(rad[seg[k, 0]], rtan[seg[k, 0]], rad[seg[k, 1]], rtan[seg[k, 1]], t) for k in c])
         gap = np.linalg.norm(np.diff(curve, axis=0), axis=1).max()
@@ -53,7 +60,7 @@ def dense_errors(tubes, polylines):
 
 def assert_within(result, polylines, taus):
     """Every input point within its tolerance, by the independent dense check."""
-    for k, ((d, e, slack, rslack), tau) in enumerate(zip(dense_errors(result.tubes, polylines), taus)):
+    for k, ((d, e, slack, rslack), tau) in enumerate(zip(dense_errors(result, polylines), taus)):
         assert np.all(d <= tau + slack), f"tube {k}: distance {d.max()} > tolerance {tau.min()} (+{slack:.2g})"
         assert np.all(e <= tau + rslack), f"tube {k}: radius error {e.max()} > tolerance {tau.min()} (+{rslack:.2g})"
 
@@ -122,18 +129,22 @@ def test_relative_tolerance_on_radius():
 
 
 def test_helix_fewer_segments_than_catmull_rom_at_same_error():
-    pl = helix(400)
-    tol = 1e-3
+    pl = helix(128)  # 3 turns, 43 points per turn
+    tol = 1e-3  # helix radii
     fitted = F.fit(pl, tol)
+    assert fitted.within_tolerance, fitted.summary()
     assert_within(fitted, pl, F.tolerances(pl, tol))
+    honest_chains(fitted)
     every = F.catmull_rom_all(pl, tol)
     stride = F.catmull_rom_stride(pl, tol)
     assert every.within_tolerance and stride.within_tolerance
     assert_within(stride, pl, F.tolerances(pl, tol))
-    # Catmull-Rom through all points has 399 segments (and error 0); the best subsampled
-    # Catmull-Rom within the same tolerance needs more than the fit.
-    assert fitted.num_segments < stride.num_segments < every.num_segments == 399
-    assert fitted.num_segments <= 0.5 * stride.num_segments, (fitted.num_segments, stride.num_segments)
+    # Catmull-Rom through all points has 127 segments (and error 0); the best subsampled
+    # Catmull-Rom within the same tolerance is held back by its end segments (one-sided
+    # tangents). The fit needs a small fraction of either (about 4 segments per turn).
+    assert every.num_segments == 127 and stride.num_segments <= every.num_segments
+    assert fitted.num_segments <= 0.25 * stride.num_segments, (fitted.num_segments, stride.num_segments)
+    assert fitted.num_segments <= 24, fitted.summary()
 
 
 def test_baselines_meet_the_tolerance(tract):
@@ -159,25 +170,34 @@ def test_rdp_keeps_corner_and_bounds_chord_distance():
 def test_measure_matches_independent_check(tract):
     r = F.fit(tract, 0.5)
     m = F.measure(r.tubes, tract, 0.5)
-    for (d, e, slack, _), dm in zip(dense_errors(r.tubes, tract), m.distance):
+    for (d, e, slack, _), dm in zip(dense_errors(r, tract), m.distance):
         # measure's value is the distance to an actual curve point: never below the true
         # distance (>= dense - slack), and it refines beyond the dense samples (<= dense).
         assert np.all(dm <= d + 1e-9) and np.all(dm >= d - slack - 1e-9)
 
 
 def test_never_above_tolerance_silently():
-    rng = np.random.default_rng(0)
-    pl = Polylines([rng.normal(size=(20, 3))])
+    pl = helix()
+    # Out of rounds before the tolerance is met: the tube falls back to Catmull-Rom through
+    # every point (exact at the points), and says so in `info`.
+    r = F.fit(pl, 1e-3, max_rounds=1)
+    assert r.within_tolerance and r.info["fallback_tubes"] == 1 and r.num_nodes == 120
+    assert_within(r, pl, F.tolerances(pl, 1e-3))
+    # A tolerance below float32 storage precision cannot be met: a warning, the summary and
+    # `points_above` say so, and they count at least every point the independent check finds above.
     with pytest.warns(RuntimeWarning, match="ABOVE tolerance"):
-        r = F.fit(pl, 1e-12)  # below float32 storage precision: cannot be met
+        r = F.fit(pl, 1e-12, max_rounds=1)
     assert not r.within_tolerance and r.points_above > 0
     assert "WARNING" in r.summary()
+    (d, e, slack, rslack), = dense_errors(r, pl)
+    assert r.points_above >= int(((d > 1e-12 + slack) | (e > 1e-12 + rslack)).sum())
     # A zero tolerance on float32-exact points is met by Catmull-Rom through every point.
-    pts = np.round(rng.normal(size=(20, 3)) * 8) / 8
+    rng = np.random.default_rng(0)
+    pts = np.round(rng.normal(size=(100, 3)) * 8) / 8
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        r = F.fit(Polylines([pts]), 0.0)
-    assert r.within_tolerance and r.num_nodes == 20
+        r = F.fit(Polylines([pts], [np.full(100, 0.25)]), 0.0)
+    assert r.within_tolerance and r.num_nodes == 100
 
 
 def test_bad_tolerance():
@@ -222,11 +242,20 @@ def test_rk4_streamline_of_rotation_is_a_circle():
     assert np.abs(xs - exact).max() < 2e-5
 
 
+def test_flow_datasets_small():
+    tr = flows.tractography(10, 500, seed=1)
+    assert len(tr) == 10 and tr.num_points == 500 and tr.value is not None and tr.radius is None
+    room = flows.hotroom(6, 6 * 43, seed=1)
+    assert len(room) == 6 and room.radius is not None and room.value is not None
+    assert all(np.all(r > 0) for r in room.radius)
+    abc = flows.abc_streamlines(4, steps=50)
+    assert len(abc) == 4 and all(len(p) == 51 for p in abc.points)
+
+
+@pytest.mark.slow
 def test_flow_datasets_sizes():
     tr = flows.tractography()
     assert len(tr) == 300 and tr.num_points == 15_000 and tr.value is not None
     room = flows.hotroom()
     assert len(room) == 722 and int((room.counts - 1).sum()) == 30_948
     assert room.radius is not None and room.value is not None
-    abc = flows.abc_streamlines(4, steps=50)
-    assert len(abc) == 4 and all(len(p) == 51 for p in abc.points)

@@ -13,11 +13,12 @@
    bucketed by node and point counts); measure; if the fit is still converging (worst
    error halved since the last fit with as many nodes) fit again, else add a node in every
    span of input points (between consecutive node indices) holding a point above
-   tolerance (`refine_indices`: into equal pieces, as many as the fourth root of the
-   error over the tolerance), and restart from Catmull-Rom through the input points at the nodes; repeat. Spans by input order are
+   tolerance (`refine_indices`: into 2, 4 or 8 equal pieces by the fourth root of
+   the error over the tolerance), and restart from Catmull-Rom through the input points at the nodes; repeat. Spans by input order are
    well defined however a coarse fit lies (a fit far from the data can fold back; a warm
    start would keep the fold).
-4. **Prune** (bottom-up, `prune=True`): try removing interior nodes, easiest first (lowest
+4. **Prune** (bottom-up, `prune=True`): first remove every second node while the
+   tolerance holds (`_coarsen`), then try removing single interior nodes, easiest first (lowest
    error on its two segments), refit, keep a removal if every point is still within
    tolerance; a tube stops after `prune_failures` failed trials in a row.
 5. **Never above tolerance silently**: a tube that does not reach the tolerance within
@@ -138,18 +139,20 @@ def refine_indices(idx: np.ndarray, ratio: np.ndarray) -> np.ndarray:
     Span `i` holds the points between nodes `idx[i]` and `idx[i + 1]` (by input order, so the
     spans are well defined however the fitted curve lies). A cubic's error falls like the
     fourth power of its length, so a span whose worst error is `rho` tolerances is cut into
-    `ceil(rho^(1/4))` (at least 2, at most `MAX_PIECES`) pieces of equal point count: a
-    coarse start reaches the needed node count in a few rounds, and pruning removes any
-    excess. Equal pieces, not cuts at the worst point: the chain's nodes share one tangent,
-    and neighbouring spans of very different lengths (5 and 15 points, alternating) made
-    the refit fold where equal ones did not (measured on a sampled helix).
+    `rho^(1/4)` pieces rounded up to a power of two (at least 2, at most `MAX_PIECES`), of
+    equal point count: a coarse start reaches the needed node count in a few rounds, and
+    pruning removes any excess. Powers of two keep the nodes on a dyadic grid of the input
+    points, so removing a node can restore the parent span exactly (an exactly-Hermite input
+    is recovered with its own nodes). Equal pieces, not cuts at the worst point: the chain's
+    nodes share one tangent, and neighbouring spans of very different lengths (5 and 15
+    points, alternating) made the refit fold where equal ones did not (measured on a helix).
     """
     new = []
     for lo, hi in zip(idx[:-1], idx[1:]):
         rho = float(ratio[lo : hi + 1].max())
         if hi - lo < 2 or rho <= 1.0:
             continue
-        pieces = int(np.clip(np.ceil(rho**0.25), 2, min(MAX_PIECES, hi - lo)))
+        pieces = min(MAX_PIECES, 1 << max(1, int(np.ceil(np.log2(rho) / 4))), hi - lo)
         new.extend(int(round(x)) for x in np.linspace(lo, hi, pieces + 1)[1:-1])
     if not new and ratio.max() > 1.0:  # bad points only on nodes of 1-point spans: nothing to split
         return np.arange(len(ratio))
@@ -305,12 +308,58 @@ def fit(
     return result
 
 
-def _prune(tubes: list[_Tube], config, compute, max_failures, progress) -> tuple[int, int]:
-    """Bottom-up node removal, one trial per tube and round; returns (rounds, nodes removed).
+def _every_second(chain: dict) -> dict:
+    """Warm start without every second interior node: the kept nodes of the fitted chain, with
+    tangents scaled to the merged spans (x2 where both neighbouring spans merge; exact for a
+    curve that the finer chain had subdivided at span midpoints)."""
+    n = len(chain["position"])
+    keep = np.unique(np.r_[np.arange(0, n, 2), n - 1])
+    scale = np.full(len(keep), 2.0)
+    if n % 2 == 0:  # the last span is not merged
+        scale[-1], scale[-2] = 1.0, 1.5
+    return {k: chain[k][keep] * (scale[:, None] if chain[k].ndim == 2 and "tangent" in k else scale if "tangent" in k else 1.0) for k in KEYS}
 
-    Each round every tube proposes its easiest untried interior node (lowest error ratio on
-    the two segments beside it); a tube stops after `max_failures` failed trials in a row.
+
+def _coarsen(tubes: list[_Tube], config, compute) -> tuple[int, int]:
+    """Remove every second interior node at once while every point stays within tolerance.
+
+    Undoes in one refit per level what a split into 4 or 8 pieces may have overshot (the
+    refinement's nodes lie on a dyadic grid of the input points, so the kept nodes are the
+    previous level's). Returns (rounds, nodes removed).
     """
+    active = [t for t in tubes if not t.fallback and len(t.chain["position"]) >= 4]
+    rounds = removed = 0
+    while active:
+        rounds += 1
+        keep = [np.unique(np.r_[t.idx[::2], t.idx[-1]]) for t in active]
+        trial = [_every_second(t.chain) for t in active]
+        fitted = _fit(active, trial, config, compute)
+        meas = _measure(active, fitted, compute)
+        # Close but not yet within (a tight tolerance): one more fit, as in the refinement.
+        again = [j for j, (t, m) in enumerate(zip(active, meas)) if 1.0 < t.ratio(m).max() < 8.0]
+        if again:
+            refit = _fit([active[j] for j in again], [fitted[j] for j in again], config, compute)
+            for j, ch, m in zip(again, refit, _measure([active[j] for j in again], refit, compute)):
+                fitted[j], meas[j] = ch, m
+        nxt = []
+        for t, k, ch, m in zip(active, keep, fitted, meas):
+            if t.ratio(m).max() <= 1.0:
+                removed += len(t.idx) - len(k)
+                t.idx, t.chain, t.meas = k, ch, m
+                if len(k) >= 4:
+                    nxt.append(t)
+        active = nxt
+    return rounds, removed
+
+
+def _prune(tubes: list[_Tube], config, compute, max_failures, progress) -> tuple[int, int]:
+    """Bottom-up node removal; returns (rounds, nodes removed).
+
+    First `_coarsen`; then one trial per tube and round: every tube proposes its easiest
+    untried interior node (lowest error ratio on the two segments beside it); a tube stops
+    after `max_failures` failed trials in a row.
+    """
+    rounds, removed = _coarsen(tubes, config, compute)
     active = [t for t in tubes if not t.fallback and len(t.chain["position"]) > 2]
     missing = [t for t in active if t.meas is None]
     if missing:
@@ -318,7 +367,6 @@ def _prune(tubes: list[_Tube], config, compute, max_failures, progress) -> tuple
             t.meas = m
     tried = {id(t): set() for t in active}
     failures = {id(t): 0 for t in active}
-    rounds = removed = 0
     bar = None
     if progress and active:
         from tqdm.auto import tqdm
