@@ -143,29 +143,41 @@ def plot(json_path, png_path) -> Path:
 
     res = json.loads(Path(json_path).read_text())
     names = list(res["datasets"])
-    fig, axes = plt.subplots(1, len(names), figsize=(4.2 * len(names), 3.8), squeeze=False)
-    for ax, name in zip(axes[0], names):
+    cols = 2 if len(names) > 1 else 1
+    nrows = -(-len(names) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(5.2 * cols, 3.9 * nrows), squeeze=False)
+    above = 0
+    for ax, name in zip(axes.flat, names):
         rows = res["datasets"][name]["rows"]
+        above += sum(r["points_above"] > 0 for r in rows)
         for method, st in STYLE.items():
             pts = sorted((r["max_distance"], r["segments"]) for r in rows if r["method"] == method)
             if pts:
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], ls="-", ms=5, **st)
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], ls="-", ms=6, **st)
         tols = sorted({r["tolerance"] for r in rows if r["tolerance"] > 0})
         for t in tols:
-            ax.axvline(t, color="0.85", lw=0.8, zorder=0)
+            ax.axvline(t, color="0.6", lw=0.8, ls=":", zorder=0)
         allpts = [r for r in rows if r["method"].startswith("catmull-rom (all")]
         if allpts:
-            ax.axhline(allpts[0]["segments"], color="k", ls="--", lw=1, label="Catmull-Rom through every point")
+            ax.axhline(allpts[0]["segments"], color="k", ls="--", lw=1, label="Catmull-Rom through every point (error 0)")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        # Whole decades around the tolerances asked, so that the ticks stay readable.
+        errs = [r["max_distance"] for r in rows if r["max_distance"] > 0] + tols
+        ax.set_xlim(10 ** np.floor(np.log10(min(errs)) - 0.3), 10 ** np.ceil(np.log10(max(errs)) + 0.05))
         unit = res["config"]["units"].get(name, "")
-        ax.set_xlabel(f"max distance of input points to the curve [{unit}]")
+        ax.set_xlabel(f"max distance of input points to the curve [{unit}]", fontsize=8)
+        ax.set_ylabel("segments (all points within tolerance)", fontsize=8)
         ax.set_title(f"{name}: {res['datasets'][name]['tubes']} tubes, {res['datasets'][name]['points']} points", fontsize=9)
         ax.grid(True, which="major", alpha=0.3)
-    axes[0][0].set_ylabel("segments needed (all points within tolerance)")
-    axes[0][-1].legend(fontsize=7, loc="best")
-    fig.suptitle("Segments needed for an error bound (grey lines: tolerances asked; every result within its tolerance)", fontsize=10)
-    fig.tight_layout()
+    for ax in list(axes.flat)[len(names):]:
+        ax.set_visible(False)
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    status = "every result within its tolerance" if above == 0 else f"{above} results ABOVE their tolerance"
+    mode = "quick sizes" if res["config"].get("quick") else "full sizes"
+    fig.suptitle(f"Segments needed for an error bound ({mode}; dotted: tolerances asked; {status})", fontsize=10)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     png_path = Path(png_path)
     with atomic_write(png_path) as fh:
         fig.savefig(fh, format="png", dpi=130)
