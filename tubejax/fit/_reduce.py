@@ -9,17 +9,17 @@
 2. **Frame**: each tube is fitted in its own frame (centred, scaled to a half-extent of 1),
    so float32 is enough and one set of solver constants serves every scale.
 3. **Split and refit** (top-down): the nodes start at input points (`idx`), first the two
-   end points, with Catmull-Rom tangents; fit (`_lsq.fit_chain`, batched over tubes,
-   bucketed by node and point counts); measure; if the fit is still converging (worst
-   error halved since the last fit with as many nodes) fit again, else add a node in every
-   span of input points (between consecutive node indices) holding a point above
-   tolerance (`refine_indices`: into 2, 4 or 8 equal pieces by the fourth root of
-   the error over the tolerance), and restart from Catmull-Rom through the input points at the nodes; repeat. Spans by input order are
-   well defined however a coarse fit lies (a fit far from the data can fold back; a warm
-   start would keep the fold).
+   end points; fit (`_lsq.fit_chain`, batched over tubes, bucketed by node and point
+   counts); measure; if the fit is still converging (worst error halved since the last fit
+   with as many nodes) fit again, else cut every span of input points (between consecutive
+   node indices) that holds a point above tolerance into 2, 4 or 8 equal pieces
+   (`refine_indices`, by the fourth root of error over tolerance) and restart from a chain
+   through the input points at the nodes (`node_chain`, chord-length tangents); repeat.
+   Spans by input order stay well defined however a coarse fit lies (a fit far from the
+   data can fold back; a warm start would keep the fold).
 4. **Prune** (bottom-up, `prune=True`): first remove every second node while the
-   tolerance holds (`_coarsen`), then try removing single interior nodes, easiest first (lowest
-   error on its two segments), refit, keep a removal if every point is still within
+   tolerance holds (`_coarsen`), then try removing single interior nodes, easiest first
+   (lowest error on its two segments), refit, keep a removal if every point is still within
    tolerance; a tube stops after `prune_failures` failed trials in a row.
 5. **Never above tolerance silently**: a tube that does not reach the tolerance within
    `max_rounds`, or would need as many nodes as points, falls back to Catmull-Rom through
