@@ -73,9 +73,9 @@ vec3 poly_eval(vec3 c[4], float t) { return ((c[3] * t + c[2]) * t + c[1]) * t +
 float[6] poly_derivative(float c[7]) { return float[6](c[1], 2.0 * c[2], 3.0 * c[3], 4.0 * c[4], 5.0 * c[5], 6.0 * c[6]); }
 float[5] poly_derivative(float c[6]) { return float[5](c[1], 2.0 * c[2], 3.0 * c[3], 4.0 * c[4], 5.0 * c[5]); }
 
-// k-th derivative (k <= 3) of f = hsign * h - sqrt(g) at t, g floored at G_FLOOR; h cubic.
+// k-th derivative (k <= 3) of f = hsign * h - sqrt(g) at t, g floored (g_floor); h cubic.
 float f_derivative(float h[4], float g[7], float t, int order, float hsign) {
-    float g0 = max(poly_eval(g, t), G_FLOOR);
+    float g0 = max(poly_eval(g, t), g_floor());
     float s = sqrt(g0);
     float dh[3] = poly_derivative(h);
     float dg[6] = poly_derivative(g);

@@ -114,9 +114,13 @@ float[4] poly_derivative(float c[5]) { return float[4](c[1], 2.0 * c[2], 3.0 * c
 float[3] poly_derivative(float c[4]) { return float[3](c[1], 2.0 * c[2], 3.0 * c[3]); }
 float[2] poly_derivative(float c[3]) { return float[2](c[1], 2.0 * c[2]); }
 
-// k-th derivative of f = hsign * h - sqrt(g) at t, k in 0..3 (4 for Newton), g floored at G_FLOOR.
+// The floor of g where f's derivatives divide by it: GLSL is float32, so G_FLOOR (the JAX
+// twin returns G_FLOOR_FLOAT64 in float64).
+float g_floor() { return G_FLOOR; }
+
+// k-th derivative of f = hsign * h - sqrt(g) at t, k in 0..3 (4 for Newton), g floored (g_floor).
 float f_derivative(float h[3], float g[5], float t, int order, float hsign) {
-    float g0 = max(poly_eval(g, t), G_FLOOR);
+    float g0 = max(poly_eval(g, t), g_floor());
     if (order == 0) return hsign * poly_eval(h, t) - sqrt(g0);
     float dg[4] = poly_derivative(g);
     float g1 = poly_eval(dg, t);
