@@ -3,6 +3,7 @@
     python experiments/root_claims.py            # 1e8 cases (about 2 h on 2 cores), resumable
     python experiments/root_claims.py --quick    # 2 chunks of 4096 cases per distribution
     python experiments/root_claims.py --figures-only   # redraw paper_figs/ from the JSON
+    python experiments/root_claims.py --from-report DIR/report.json   # JSON + figures from a run made elsewhere
 
 Runs the adversarial search (cached in root_claims[_quick]_adversarial.json; alone:
 `--adversarial-only`), then `tubejax.study.run_study` (the same as `tubejax study roots
@@ -60,7 +61,9 @@ def run_adversarial(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     return doc
 
 
-def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True, adversarial: bool = True) -> dict:
+def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True, adversarial: bool = True, report=None) -> dict:
+    """The experiment; `report` (a study report.json path) skips the study and uses that
+    report instead (a run done elsewhere, or a partial one: its chunks_done says so)."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -74,9 +77,13 @@ def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True,
     json_path, run_dir = paths(quick, out)
     if adversarial:
         doc_adv = run_adversarial(seed=seed, quick=quick, out=out)
-    config = StudyConfig(cases=size["cases"], chunk=size["chunk"], seed=seed)
-    report = run_study(config, run_dir, progress=progress)
-    doc = {"experiment": "root_claims", "seed": seed, "quick": quick, "config": config.as_dict(), "provenance": provenance(), "study": report}
+    if report is None:
+        config = StudyConfig(cases=size["cases"], chunk=size["chunk"], seed=seed).as_dict()
+        report = run_study(StudyConfig(**config), run_dir, progress=progress)
+    else:
+        report = json.loads(Path(report).read_text())
+        config = report["config"]
+    doc = {"experiment": "root_claims", "seed": config["seed"], "quick": quick, "config": config, "provenance": provenance(), "study": report}
     if adversarial:
         doc["adversarial"] = doc_adv["runs"]
     cases, labels = counterexample_cases(report)
@@ -138,6 +145,7 @@ if __name__ == "__main__":
     ap.add_argument("--no-adversarial", action="store_true")
     ap.add_argument("--adversarial-only", action="store_true", help="only the (cached) adversarial search")
     ap.add_argument("--figures-only", action="store_true", help="redraw the figures from an existing JSON")
+    ap.add_argument("--from-report", help="write the JSON and figures from this study report.json (no new chunks)")
     ap.add_argument("--summary", help="print the markdown summary of a study report JSON (report.json or the experiment's JSON)")
     a = ap.parse_args()
     if a.summary:
@@ -151,5 +159,5 @@ if __name__ == "__main__":
 
         root_claims_figs.draw(paths(a.quick, a.out)[0], ROOT / "paper_figs")
     else:
-        doc = main(seed=a.seed, quick=a.quick, out=a.out, progress=not a.no_progress, adversarial=not a.no_adversarial)
+        doc = main(seed=a.seed, quick=a.quick, out=a.out, progress=not a.no_progress, adversarial=not a.no_adversarial, report=a.from_report)
         print("claims false:", ", ".join(doc["study"]["claims_false"]) or "none")
