@@ -1,4 +1,5 @@
-"""Shared bits of the experiment scripts: run metadata and JSON output paths."""
+"""Shared bits of the experiment scripts: run metadata, JSON and figure output, the common
+command-line options."""
 
 from __future__ import annotations
 
@@ -38,3 +39,29 @@ def write_json(name: str, payload: dict, path=None) -> Path:
     with atomic_write(path, "w") as f:
         f.write(text)
     return path
+
+
+def save_figure(fig, path, dpi: int = 120) -> Path:
+    """Write a matplotlib figure atomically (a half-written PNG never replaces the old one)
+    and close it."""
+    import matplotlib.pyplot as plt
+
+    from tubejax.io import atomic_write
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format=path.suffix.lstrip(".") or "png", dpi=dpi)
+    plt.close(fig)
+    return path
+
+
+def parser(doc: str):
+    """An argument parser with the options every experiment takes: --quick, --seed, --out."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="small sizes (CI)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=None, help="output JSON (default experiments/out/<name>.json)")
+    return ap

@@ -33,7 +33,6 @@ nearest entry per pixel); the fixed-10 helices image is checked against `tubejax
 
 from __future__ import annotations
 
-import argparse
 import functools
 import sys
 import time
@@ -42,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, metadata, write_json  # noqa: E402
+from experiments._common import FIGS, metadata, parser, save_figure, write_json  # noqa: E402
 
 FIXED = (4, 5, 6, 7, 8, 10, 12, 30)
 BATCH = 8192
@@ -445,15 +444,10 @@ def plot(result, path):
     fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.text(0.01, 0.01, "Lines: fixed counts. Markers: adaptive, 0.5 px bound, at their mean count: x fewest halvings 4, * the method's fewest (6, cubic 7: the default), "
              "diamond that + normal tolerance 0.01 rad. Errors against the 30-iteration render of the same method; 0 drawn at the floor.", fontsize=7)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=None)
+    ap = parser(__doc__)
     a = ap.parse_args()
     main(seed=a.seed, quick=a.quick, out=a.out)

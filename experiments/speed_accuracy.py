@@ -30,7 +30,6 @@ times rank the methods, they are not GPU times). `--no-glsl` skips it.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from pathlib import Path
@@ -38,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, metadata, write_json  # noqa: E402
+from experiments._common import FIGS, metadata, parser, save_figure, write_json  # noqa: E402
 
 
 def time_method(method, o, d, ctrl, rad, iterations, repeat=3):
@@ -272,16 +271,11 @@ def plot(result, path):
         gx.legend(fontsize=7)
         gx.grid(alpha=0.3, which="both")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=None)
+    ap = parser(__doc__)
     ap.add_argument("--pairs", type=int, default=None, help="ray / segment pairs (default 10000, 2000 with --quick)")
     ap.add_argument("--no-glsl", action="store_true", help="skip the GLSL points (second panel)")
     a = ap.parse_args()

@@ -16,14 +16,13 @@ hit on the cubic tube, relative to the radius.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, metadata, write_json  # noqa: E402
+from experiments._common import FIGS, metadata, parser, save_figure, write_json  # noqa: E402
 
 CONSTANTS = {"paper 1/3": 1.0 / 3.0, "CGV 0.25": 0.25, "OnTubeVis 0.2667": 0.2667}
 BENDS = {"gentle": 0.15, "moderate": 1.0 / 3.0, "strong": 0.6}
@@ -255,16 +254,11 @@ def plot(result, path):
     ax.set_title("Two-quadratic split vs cubic Hermite tube (Hausdorff-type, per segment)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path, dpi=120)
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=None)
+    ap = parser(__doc__)
     ap.add_argument("--segments", type=int, default=None, help="segments per bend level (default 400, 60 with --quick)")
     a = ap.parse_args()
     main(seed=a.seed, quick=a.quick, out=a.out, segments=a.segments)

@@ -13,14 +13,13 @@ agreeing hits. Writes JSON, a markdown table and a PNG table.
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, OUT, metadata, write_json  # noqa: E402
+from experiments._common import FIGS, OUT, metadata, parser, save_figure, write_json  # noqa: E402
 
 #: Iterations per method for the table (the defaults a renderer would use).
 ITERATIONS = {"bisection": 10, "newton": 6, "itp": 8, "quartic": 10, "cubic": 10, "sphere_tracing": 64}
@@ -202,14 +201,10 @@ def plot(result, path):
     ax.set_yticks(range(len(names)), names, fontsize=8)
     ax.set_title("Hard cases, float32: ok/rays, m=missed f=false n=NaN, max distance error / radius", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    save_figure(fig, path, dpi=130)
 
 
 if __name__ == "__main__":
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default=None)
+    ap = parser(__doc__)
     a = ap.parse_args()
     main(seed=a.seed, quick=a.quick, out=a.out)
