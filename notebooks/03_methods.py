@@ -71,4 +71,5 @@ fig.colorbar(im, ax=ax, label="log10 |distance error| / r")
 # The split methods agree with one another to the root finder's accuracy, so their error
 # map is the split's: the two quadratic tubes leave the cubic tube where the segment bends
 # most (the split's misses and false hits sit on that silhouette too). `cubic` removes that
-# floor. Sphere tracing against a distance bound stops short at grazing silhouettes.
+# floor. Sphere tracing against a distance bound has its own disagreements at grazing
+# silhouettes (its missed and false counts above), where steps along the ray run out.
