@@ -52,19 +52,11 @@ def datasets(seed: int, quick: bool) -> dict:
 
 
 def _row(r, tol, seconds=None) -> dict:
-    return dict(
-        method=r.method,
-        tolerance=tol,
-        segments=r.num_segments,
-        nodes=r.num_nodes,
-        input_points=r.input_points,
-        max_distance=r.max_distance,
-        rms_distance=r.rms_distance,
-        max_radius_error=r.max_radius_error,
-        points_above=r.points_above,
-        seconds=r.seconds if seconds is None else seconds,
-        info={k: v for k, v in r.info.items() if isinstance(v, (int, float, bool, str))},
-    )
+    row = r.row()
+    row.update(tolerance=tol, info={k: v for k, v in r.info.items() if isinstance(v, (int, float, bool, str))})
+    if seconds is not None:
+        row["seconds"] = seconds
+    return row
 
 
 def run_dataset(name, polylines, tols, *, log=print) -> list[dict]:

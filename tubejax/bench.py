@@ -162,17 +162,7 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_
 
 
 def _fit_row(r, seconds) -> dict:
-    return dict(
-        method=r.method,
-        seconds=seconds,
-        nodes=r.num_nodes,
-        segments=r.num_segments,
-        input_points=r.input_points,
-        max_distance=r.max_distance,
-        rms_distance=r.rms_distance,
-        max_radius_error=r.max_radius_error,
-        points_above=r.points_above,
-    )
+    return {**r.row(), "seconds": seconds}
 
 
 def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:

@@ -84,6 +84,20 @@ class Reduction:
     def within_tolerance(self) -> bool:
         return self.points_above == 0
 
+    def row(self) -> dict:
+        """The counts and errors as a flat dict (for JSON reports and benchmark tables)."""
+        return dict(
+            method=self.method,
+            seconds=self.seconds,
+            nodes=self.num_nodes,
+            segments=self.num_segments,
+            input_points=self.input_points,
+            max_distance=self.max_distance,
+            rms_distance=self.rms_distance,
+            max_radius_error=self.max_radius_error,
+            points_above=self.points_above,
+        )
+
     def summary(self) -> str:
         """One line: counts, errors, time, and whether every point is within tolerance."""
         s = (
