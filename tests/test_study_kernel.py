@@ -18,12 +18,16 @@ def labels(name):
         return [str(x) for x in d["label"]]
 
 
-def test_counterexamples_violate_the_claims():
-    """Certified counts of the saved counterexamples: each breaks the claim in its label,
-    on an interval closed at both ends (g > 0 on all of [0, 1])."""
-    c = load_cases(DATA / "root_claims_counterexamples.npz")
+@pytest.mark.parametrize("name", ["root_claims_counterexamples.npz", "root_claims_1e8_counterexamples.npz"])
+def test_counterexamples_violate_the_claims(name):
+    """Certified counts of the saved counterexamples (an early run's, and those of the 1e8-case
+    run of `experiments/root_claims.py`): each breaks the claim in its label, on an interval
+    closed at both ends (g > 0 on all of [0, 1])."""
+    c = load_cases(DATA / name)
+    keep = np.array([i for i, label in enumerate(labels(name)) if "wrong_hit" not in label])
+    c = c.take(keep)
     res = count_cases(c.origin, c.direction, c.control, c.control_radius)
-    for label, r in zip(labels("root_claims_counterexamples.npz"), res):
+    for label, r in zip([labels(name)[i] for i in keep], res):
         (iv,) = r.intervals
         assert not iv.open0 and not iv.open1
         why = label.split(" | ")[0]
@@ -35,6 +39,8 @@ def test_counterexamples_violate_the_claims():
             assert iv.count("back", 2) >= 3
         elif why == "front_middle_min":
             assert iv.kinds("front", 1) == ["fall", "rise", "fall"]
+        elif why == "back_middle_min":
+            assert iv.kinds("back", 1) == ["fall", "rise", "fall"]
         else:
             raise AssertionError(f"unexpected label {label}")
 
@@ -119,3 +125,25 @@ def test_float32_floor_in_float64_misses_the_hit(monkeypatch):
     hit = jax.jit(jax.vmap(lambda o, d, cc, r: kernel.intersect(o, d, cc, r, iterations=40)))(*args)
     _, scale = _frame()(*args)
     assert np.all(np.abs(np.asarray(hit.distance) - e["reference_distance"]) / np.asarray(scale) > 1e-2)
+
+
+def _origin_inside(c, i, samples=20001):
+    """Whether ray i starts inside its quadratic tube (dense float64 sampling)."""
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    basis = np.hstack([(1 - t) ** 2, 2 * t * (1 - t), t**2])
+    q, r = basis @ np.asarray(c.control[i]), basis @ np.asarray(c.control_radius[i])
+    return bool((np.linalg.norm(q - np.asarray(c.origin[i]), axis=1) - r).min() < 0)
+
+
+def test_kernel_on_the_1e8_runs_wrong_hit_cases():
+    """Cases where the 1e8 run's kernel (before the repair) or the proposed repair was wrong:
+    the repaired kernel (float64, 40 halvings) is right against the dense reference on every
+    one whose ray starts outside the tube; it is still wrong only where the ray starts inside
+    (the pair kernel's exit search covers one interval: documented, `trace` follows union exits)."""
+    name = "root_claims_1e8_counterexamples.npz"
+    idx = np.array([i for i, label in enumerate(labels(name)) if "wrong_hit" in label])
+    c = load_cases(DATA / name)
+    e = kernel_errors(c.take(idx), iterations=40, tol=1e-3)
+    inside = np.array([_origin_inside(c, i) for i in idx])
+    assert (~inside).sum() > 10
+    assert not e["wrong"][~inside].any(), [labels(name)[i] for i in idx[e["wrong"] & ~inside]]
