@@ -23,17 +23,6 @@ import pytest
 pytestmark = pytest.mark.gl
 
 
-@pytest.fixture(scope="module")
-def gl():
-    from tubejax import gl
-
-    try:
-        gl.default_context()
-    except RuntimeError as exc:
-        pytest.skip(f"no OpenGL 4.3 context: {exc}")
-    return gl
-
-
 def _pieces(control_points):
     from tubejax import datasets, split
     from tubejax.methods.cubic import segment_pieces

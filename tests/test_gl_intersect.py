@@ -61,17 +61,6 @@ def jax_pairs(o, d, c, r, col=None, iterations=ITERATIONS, near=0.0):
 
 
 @pytest.fixture(scope="module")
-def gl():
-    from tubejax import gl
-
-    try:
-        gl.default_context()
-    except RuntimeError as exc:
-        pytest.skip(f"no OpenGL 4.3 context: {exc}")
-    return gl
-
-
-@pytest.fixture(scope="module")
 def pairs(gl):
     rng = np.random.default_rng(20240611)
     a, b = random_pairs(80_000, rng), grazing_pairs(40_000, rng)

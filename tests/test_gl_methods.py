@@ -174,17 +174,6 @@ def jax_method(name, o, d, c, r, col):
     return jax.tree_util.tree_map(np.asarray, h)
 
 
-@pytest.fixture(scope="module")
-def gl():
-    from tubejax import gl
-
-    try:
-        gl.default_context()
-    except RuntimeError as exc:
-        pytest.skip(f"no OpenGL 4.3 context: {exc}")
-    return gl
-
-
 _DATA = {}
 
 

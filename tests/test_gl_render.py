@@ -23,17 +23,6 @@ pytestmark = pytest.mark.gl
 W = 2.0**-ITERATIONS
 
 
-@pytest.fixture(scope="module")
-def gl():
-    from tubejax import gl
-
-    try:
-        gl.default_context()
-    except RuntimeError as exc:
-        pytest.skip(f"no OpenGL 4.3 context: {exc}")
-    return gl
-
-
 def max_speed(tubes):
     subs = split(tubes)
     return float(sphere_speed(np.asarray(subs.control, np.float64), np.asarray(subs.control_radius, np.float64)).max())

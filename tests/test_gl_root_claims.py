@@ -22,17 +22,6 @@ pytestmark = pytest.mark.gl
 ITERATIONS = 10
 
 
-@pytest.fixture(scope="module")
-def gl():
-    from tubejax import gl
-
-    try:
-        gl.default_context()
-    except RuntimeError as exc:
-        pytest.skip(f"no OpenGL 4.3 context: {exc}")
-    return gl
-
-
 @pytest.mark.parametrize("method", ["bisection", "cubic"])
 def test_glsl_finds_every_counterexample_hit(gl, method):
     o, d, c, r = cases(*CLAIM_FILES)
