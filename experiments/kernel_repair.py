@@ -1,28 +1,42 @@
-"""What the closed-closed repair of `interval_minimum` changes: wrong hits before and after.
+"""The guaranteed kernel against the kernel before it: wrong hits and cost, in one process.
 
-Quadratic kernel (`tubejax.intersect`): on the study's risk distributions (axial rays, ray
-origins inside, HotRoom-like, strongly varying radius: where the study's kernel misses came
-from), the cases of the study run's first chunks (same keys, so the same cases), every case is compared with the study's dense float64
-reference (`tubejax.study._runner.kernel_check`: `reference_case`, 1,025 samples per g > 0
-interval + golden section) for the kernel ("kernel", with the repair) and the paper's
-per-interval minimum alone ("paper", `paper_minimum`, same floor of g), at the settings of
-`_runner.KERNEL_CHECKS` (10 halvings float64 / float32, 40 float64).
+Three kernels, all compiled here:
+- "before": the kernel as it was at `--before` (default 7bd81e3: the paper's scheme plus 9
+  samples of f' on intervals closed at both ends, one-interval exit for rays starting
+  inside), restored from git into a temporary package (`git show REV:tubejax/...`), so it
+  is importable here only;
+- "paper": today's pipeline with the paper's per-interval minimum
+  (`tubejax.kernel.intersect(..., extremes=paper_extremes)`);
+- "kernel": today's `tubejax.intersect` (`chord_extremes`: candidates from every root of P1).
 
-Cubic method (`tubejax.methods.cubic`, no dense JAX reference of its own): the same cases
-as cubic Bezier segments (degree-elevated, and with the inner control points perturbed so
-the curve is truly cubic); "paper" is `_poly` with `paper_minimum` in place of
-`interval_minimum`. Cases where the two answers differ by more than the tolerance are checked
-against `tubejax.reference` (float64 brute force): which one is right.
+Cases and references:
+- the study run's first `--chunks` chunks (65,536 cases each) of its risk distributions
+  (axial rays, origins inside, HotRoom-like, strongly varying radius), the same cases as the
+  run's chunks, against the study's dense float64 reference (`tubejax.study.reference_case`:
+  1,025 samples per g > 0 interval + golden section; the exit of the union of the chords for
+  a ray starting inside), at 40 halvings in float64 (tolerance 1e-6 of the ray-space
+  scale) and 10 in float32 (1e-3);
+- every case file in tests/data against `tubejax.reference` (independent float64 brute force),
+  the same settings;
+- cubic (`--parts cubic`): the same distributions as truly cubic segments (degree-elevated,
+  inner controls perturbed), `cubic` method before / kernel / paper; where they differ the
+  cases are checked against `tubejax.reference`;
+- cost (`--parts cost`): tests/s of each kernel on `tubejax.bench.random_pairs` (quadratic
+  pieces at 10 halvings, the same pieces degree-elevated for cubic at 8), float32 and
+  float64, compiled here and timed alternately (best of `repeat`).
 
-    python experiments/kernel_repair.py [--quick] [--chunks K] [--cubic-cases N] [--parts quadratic,cubic,cost]
+    python experiments/kernel_repair.py [--quick] [--chunks K] [--parts quadratic,files,cubic,cost]
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import importlib
 import json
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,200 +47,244 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 
+HERE = Path(__file__).resolve().parent
+DATA = HERE.parent / "tests" / "data"
 DISTRIBUTIONS = ("axial", "inside", "hotroom", "varying_radius")
-OUT = Path(__file__).resolve().parent / "out" / "kernel_repair.json"
+OUT = HERE / "out" / "kernel_repair.json"
+BEFORE = "7bd81e3"
+#: (label, dtype, halvings, tolerance relative to the piece's scale): the acceptance settings.
+SETTINGS = (("float64_iterations_40", jnp.float64, 40, 1e-6), ("float32_iterations_10", jnp.float32, 10, 1e-3))
+KERNELS = ("before", "paper", "kernel")
+
+
+@functools.cache
+def before_package(rev: str = BEFORE):
+    """The kernel at `rev` as a temporary package `tubejax_before` (its `_intersect` and
+    `methods.cubic` with what they import), for this comparison only."""
+    root = Path(tempfile.mkdtemp(prefix="kernel_before_"))
+    pkg = root / "tubejax_before"
+    for name in ("__init__.py", "methods/__init__.py"):
+        (pkg / name).parent.mkdir(parents=True, exist_ok=True)
+        (pkg / name).write_text("")
+    for name in ("_constants.py", "_intersect.py", "methods/_poly.py", "methods/cubic.py"):
+        text = subprocess.run(["git", "show", f"{rev}:tubejax/{name}"], cwd=HERE, capture_output=True, text=True, check=True).stdout
+        (pkg / name).write_text(text)
+    sys.path.insert(0, str(root))
+    return importlib.import_module("tubejax_before._intersect"), importlib.import_module("tubejax_before.methods.cubic")
+
+
+def kernel_fn(name: str, cubic: bool):
+    """`intersect(o, d, c, r, *, iterations)` of kernel `name` for quadratic or cubic pieces."""
+    from tubejax.kernel import intersect, paper_extremes
+
+    if name == "before":
+        quad, cub = before_package()
+        return cub.intersect if cubic else quad.intersect
+    if name == "paper":
+        return functools.partial(intersect, extremes=paper_extremes)
+    return intersect
+
+
+_JIT: dict = {}
+
+
+def run(name, cubic, dtype, iterations, args):
+    """Hit and distance (float64) of kernel `name` on the cases `args` (one compile per setting)."""
+    key = (name, cubic, np.dtype(dtype).name, iterations, args[0].shape[0])
+    if key not in _JIT:
+        fn = kernel_fn(name, cubic)
+        _JIT[key] = jax.jit(jax.vmap(lambda *x: fn(*x, iterations=iterations)))
+    h = _JIT[key](*(jnp.asarray(x, dtype) for x in args))
+    return np.asarray(h.hit), np.asarray(h.distance, np.float64)
+
+
+def relative_errors(hit, dist, ref_hit, ref_dist, scale):
+    """|distance error| / scale, inf where hit and miss disagree."""
+    return np.where(hit & ref_hit, np.abs(dist - ref_dist) / scale, np.where(hit == ref_hit, 0.0, np.inf))
+
+
+def elevate(b):
+    """Quadratic Bezier controls `(P, 3, ...)` -> the same curve as a cubic `(P, 4, ...)`."""
+    return np.stack([b[:, 0], (b[:, 0] + 2 * b[:, 1]) / 3, (2 * b[:, 1] + b[:, 2]) / 3, b[:, 2]], 1)
 
 
 def study_chunks(dist, chunks, seed):
     """The cases of the study run's first `chunks` chunks of `dist` (`tubejax study roots`
     with its default distributions and chunk size: chunk i draws from distribution i % D with
     key fold_in(key(seed), i)), so a case here is the study's case of the same index."""
-    from tubejax.study import sample
-    from tubejax.study._cases import Cases
-    from tubejax.study._distributions import DISTRIBUTIONS as ALL
-    from tubejax.study._runner import StudyConfig
+    from tubejax.study import DISTRIBUTIONS as ALL, StudyConfig, sample
 
     chunk, order = StudyConfig().chunk, tuple(ALL)
     parts = [sample(dist, jax.random.fold_in(jax.random.key(seed), order.index(dist) + len(order) * k), chunk) for k in range(chunks)]
-    return Cases(*(np.concatenate([np.asarray(getattr(p, f)) for p in parts]) for f in ("origin", "direction", "control", "control_radius"))), chunk
+    return [np.concatenate([np.asarray(getattr(p, f)) for p in parts]) for f in ("origin", "direction", "control", "control_radius")], chunk
 
 
-def quadratic(dist, chunks, seed, examples=10):
-    from tubejax.study._runner import KERNEL_CHECKS, kernel_check
+@functools.cache
+def _reference_fn():
+    from tubejax.study import reference_case
 
-    cases, chunk = study_chunks(dist, chunks, seed)
-    n = len(cases.origin)
-    t0 = time.perf_counter()
-    errs = kernel_check(cases, np.arange(n))
-    out = {"cases": n, "study_chunks": chunks, "seconds": time.perf_counter() - t0}
-    for label, _, tol, _ in KERNEL_CHECKS:
-        for name in ("paper", "kernel"):
-            e = errs[(name, label)]
+    return jax.jit(jax.vmap(reference_case))
+
+
+def dense_reference(args, block=8192):
+    """The study's dense float64 reference on the cases: `(hit, distance, scale)`."""
+    out = []
+    n = args[0].shape[0]
+    for lo in range(0, n, block):
+        part = [np.asarray(x[lo : lo + block]) for x in args]
+        m = part[0].shape[0]
+        part = [np.concatenate([x, np.repeat(x[-1:], block - m, 0)]) for x in part]
+        out.append([np.asarray(y)[:m] for y in _reference_fn()(*(jnp.asarray(x) for x in part))])
+    return [np.concatenate(ys) for ys in zip(*out)]
+
+
+def tally(args, ref, cubic=False, examples=5):
+    """Wrong hits of every kernel at every setting against `ref = (hit, distance, scale)`."""
+    out = {}
+    for label, dtype, it, tol in SETTINGS:
+        for name in KERNELS:
+            e = relative_errors(*run(name, cubic, dtype, it, args), *ref)
             wrong = np.flatnonzero(e > tol)
-            out[f"{name}_{label}"] = {
-                "tolerance": tol,
-                "wrong_hits": len(wrong),
-                "hit_miss_disagreements": int(np.sum(np.isinf(e))),
-                "examples": [{"chunk_case": int(i % chunk), "chunk_k": int(i // chunk), "error": float(e[i])} for i in wrong[:examples]],
-            }
+            out[f"{name}_{label}"] = {"tolerance": tol, "wrong_hits": int(len(wrong)), "hit_miss": int(np.isinf(e).sum()), "examples": [{"case": int(i), "error": float(e[i])} for i in wrong[:examples]]}
     return out
 
 
-def elevate(b):
-    return np.stack([b[:, 0], (b[:, 0] + 2 * b[:, 1]) / 3, (2 * b[:, 1] + b[:, 2]) / 3, b[:, 2]], 1)
+def quadratic(dist, chunks, seed):
+    args, _ = study_chunks(dist, chunks, seed)
+    t0 = time.perf_counter()
+    ref = dense_reference(args)
+    return {"cases": int(args[0].shape[0]), "study_chunks": chunks} | tally(args, ref) | {"seconds": time.perf_counter() - t0}
 
 
-_CUBIC = {}
+def hermite(c, r):
+    """Bezier pieces (3 or 4 control points) as `tubejax.reference.Segments` (the same curves)."""
+    from tubejax import reference
+
+    k = c.shape[1] - 1  # Bezier degree: end tangents k (b1 - b0), k (b_n - b_{n-1})
+    return reference.Segments(c[:, 0], k * (c[:, 1] - c[:, 0]), c[:, -1], k * (c[:, -1] - c[:, -2]), r[:, 0], k * (r[:, 1] - r[:, 0]), r[:, -1], k * (r[:, -1] - r[:, -2]))
 
 
-def cubic_run(paper, dtype, iterations, args):
-    """Cubic method (jitted once per setting); `paper`: `paper_minimum` in place of
-    `interval_minimum` in `_poly` while it is traced."""
-    from tubejax import _intersect as K
-    from tubejax.methods import _poly, cubic
-
-    key = (paper, np.dtype(dtype).name, iterations)
-    if key not in _CUBIC:
-        _CUBIC[key] = jax.jit(jax.vmap(lambda *x: cubic.intersect(*x, iterations=iterations)))
-    orig = _poly.interval_minimum
-    if paper:
-
-        def paper_only(h, g, a, b, a_open, b_open, iterations, hsign=1.0, root=K.bisect):
-            return K.paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, derivative=_poly.f_derivative, root=root)
-
-        _poly.interval_minimum = paper_only
-    try:
-        h = _CUBIC[key](*(jnp.asarray(x, dtype) for x in args))
-        return np.asarray(h.hit), np.asarray(h.distance, np.float64)
-    finally:
-        _poly.interval_minimum = orig
+def piece_scale(c, r):
+    return np.linalg.norm(c[:, -1] - c[:, 0], axis=1) + np.abs(r).max(1)
 
 
-def cubic_cases(dist, n, seed, kind):
+def case_files():
+    """Every case file of tests/data against `tubejax.reference` (quadratic pieces, and the
+    truly cubic file with the `cubic` method)."""
+    from tubejax import reference
+
+    out = {}
+    for path in sorted(DATA.glob("*.npz")):
+        with np.load(path) as z:
+            args = [np.asarray(z[k], np.float64) for k in ("origin", "direction", "control", "control_radius")]
+        cubic = args[2].shape[1] == 4
+        ref = reference.intersect_pairs(args[0], args[1], hermite(args[2], args[3]), samples=4097)
+        out[path.name] = {"cases": int(args[0].shape[0]), "cubic": cubic, "inside": int(ref["inside"].sum())} | tally(args, (ref["hit"], ref["distance"], piece_scale(args[2], args[3])), cubic)
+    return out
+
+
+def cubic_cases(dist, n, seed):
+    """Truly cubic segments from the study's distribution: degree-elevated, inner controls
+    perturbed by N(0, 0.15) of the piece's size, inner radii by U(0.7, 1.3)."""
     from tubejax.study import sample
 
     cs = sample(dist, jax.random.key(seed + 1), n)
     q, qr = np.asarray(cs.control), np.asarray(cs.control_radius)
     c, r = elevate(q), elevate(qr[..., None])[..., 0]
-    size = np.linalg.norm(q[:, 2] - q[:, 0], axis=1) + np.abs(qr).max(1)
-    if kind == "perturbed":
-        rng = np.random.default_rng(seed)
-        c, r = c.copy(), r.copy()
-        c[:, 1:3] += rng.normal(0, 0.15, (n, 2, 3)) * size[:, None, None]
-        r[:, 1:3] *= rng.uniform(0.7, 1.3, (n, 2))
-    return (np.asarray(cs.origin), np.asarray(cs.direction), c, r), size
+    size = piece_scale(q, qr)
+    rng = np.random.default_rng(seed)
+    c[:, 1:3] += rng.normal(0, 0.15, (n, 2, 3)) * size[:, None, None]
+    r[:, 1:3] *= rng.uniform(0.7, 1.3, (n, 2))
+    return [np.asarray(cs.origin), np.asarray(cs.direction), c, r]
 
 
-def cubic(dist, n, seed, kind, check_max=200):
+def cubic(dist, n, seed, check_max=400):
+    """Cubic method: where the kernels' answers differ, which one is right (`tubejax.reference`)."""
     from tubejax import reference
 
-    args, size = cubic_cases(dist, n, seed, kind)
+    args = cubic_cases(dist, n, seed)
     o, d, c, r = args
+    size = piece_scale(c, r)
     out = {"cases": n}
-    for dtype, it, tol in ((jnp.float64, 40, 1e-6), (jnp.float64, 8, 1e-3), (jnp.float32, 8, 1e-3)):
-        label = f"{np.dtype(dtype).name}_iterations_{it}"
-        ph, pd = cubic_run(True, dtype, it, args)
-        kh, kd = cubic_run(False, dtype, it, args)
-        diff = np.where(ph & kh, np.abs(pd - kd) / size, np.where(ph == kh, 0.0, np.inf))
-        ids = np.flatnonzero(diff > tol)
-        row = {"tolerance": tol, "differ": len(ids)}
-        chk = ids[:check_max]
-        if len(chk):
-            seg = reference.Segments(c[chk, 0], 3 * (c[chk, 1] - c[chk, 0]), c[chk, 3], 3 * (c[chk, 3] - c[chk, 2]), r[chk, 0], 3 * (r[chk, 1] - r[chk, 0]), r[chk, 3], 3 * (r[chk, 3] - r[chk, 2]))
-            ref = reference.intersect_pairs(o[chk], d[chk], seg, samples=4097)
-            err = lambda hh, dd: np.where(hh & ref["hit"], np.abs(dd - ref["distance"]) / size[chk], np.where(hh == ref["hit"], 0.0, np.inf))  # noqa: E731
-            row |= {"checked": len(chk), "paper_wrong": int(np.sum(err(ph[chk], pd[chk]) > tol)), "kernel_wrong": int(np.sum(err(kh[chk], kd[chk]) > tol))}
+    for label, dtype, it, tol in SETTINGS:
+        res = {name: run(name, True, dtype, it, args) for name in KERNELS}
+        kh, kd = res["kernel"]
+        differ = np.zeros(n, bool)
+        for name in ("before", "paper"):
+            ph, pd = res[name]
+            differ |= relative_errors(ph, pd, kh, kd, size) > tol
+        ids = np.flatnonzero(differ)[:check_max]
+        row = {"tolerance": tol, "differ": int(differ.sum()), "checked": int(len(ids))}
+        if len(ids):
+            ref = reference.intersect_pairs(o[ids], d[ids], hermite(c[ids], r[ids]), samples=4097)
+            for name, (hh, dd) in res.items():
+                row[f"{name}_wrong"] = int(np.sum(relative_errors(hh[ids], dd[ids], ref["hit"], ref["distance"], size[ids]) > tol))
         out[label] = row
     return out
 
 
-def _paper_patch(module, name):
-    """Context: `module.name` (an `interval_minimum`) replaced by the paper's scheme alone."""
-    import contextlib
-
-    from tubejax import _intersect as K
-
-    @contextlib.contextmanager
-    def ctx():
-        orig = getattr(module, name)
-
-        def paper_only(h, g, a, b, a_open, b_open, iterations, hsign=1.0, root=K.bisect, **kw):
-            if module is K:
-                return K.paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, **kw)
-            return K.paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, derivative=module.f_derivative, root=root)
-
-        setattr(module, name, paper_only)
-        try:
-            yield
-        finally:
-            setattr(module, name, orig)
-
-    return ctx()
-
-
 def cost(pairs, repeat=7):
-    """Tests/s of the kernel and of the paper's scheme alone, compiled in this process and
-    timed alternately (best of `repeat`), on `tubejax.bench.random_pairs` (quadratic pieces)
-    and the same pieces degree-elevated for `cubic`, float32 and float64."""
-    import contextlib
-
-    from tubejax import _intersect as K
+    """Tests/s of each kernel, compiled in this process and timed alternately (best of
+    `repeat`): `bisection` pieces at 10 halvings, the same pieces elevated for `cubic` at 8."""
     from tubejax.bench import random_pairs
-    from tubejax.methods import _poly, cubic as cubic_method
 
     rows = []
-    for method, it in (("bisection", 10), ("cubic", 8)):
+    for is_cubic, it in ((False, 10), (True, 8)):
         for dtype in (np.float32, np.float64):
             o, d, c, r = random_pairs(pairs, dtype=np.float64)
-            if method == "cubic":
+            if is_cubic:
                 c, r = elevate(c), elevate(r[..., None])[..., 0]
             args = tuple(jnp.asarray(x, dtype) for x in (o, d, c, r))
-            fn = K.intersect if method == "bisection" else cubic_method.intersect
             fns = {}
-            for variant in ("paper", "kernel"):
-                patch = (_paper_patch(K, "interval_minimum") if method == "bisection" else _paper_patch(_poly, "interval_minimum")) if variant == "paper" else contextlib.nullcontext()
-                f = jax.jit(jax.vmap(lambda *x, fn=fn: fn(*x, iterations=it)))
-                with patch:
-                    f(*args).distance.block_until_ready()  # traced and compiled under the patch
-                fns[variant] = f
-            best = {v: np.inf for v in fns}
+            for name in KERNELS:
+                fn = kernel_fn(name, is_cubic)
+                fns[name] = jax.jit(jax.vmap(lambda *x, fn=fn: fn(*x, iterations=it)))
+                fns[name](*args).distance.block_until_ready()
+            best = dict.fromkeys(fns, np.inf)
             for _ in range(repeat):
-                for v, f in fns.items():
+                for name, f in fns.items():
                     t0 = time.perf_counter()
                     f(*args).distance.block_until_ready()
-                    best[v] = min(best[v], time.perf_counter() - t0)
-            row = {"method": method, "dtype": np.dtype(dtype).name, "iterations": it, "pairs": pairs}
-            row |= {f"{v}_tests_per_second": pairs / best[v] for v in best}
+                    best[name] = min(best[name], time.perf_counter() - t0)
+            row = {"method": "cubic" if is_cubic else "bisection", "dtype": np.dtype(dtype).name, "iterations": it, "pairs": pairs}
+            row |= {f"{name}_tests_per_second": pairs / best[name] for name in best}
+            row["kernel_over_before"] = best["before"] / best["kernel"]
             row["kernel_over_paper"] = best["paper"] / best["kernel"]
             rows.append(row)
             print("cost", json.dumps(row), flush=True)
     return rows
 
 
-def main(*, seed: int = 0, quick: bool = False, chunks: int = 3, cubic_cases_n: int = 20_000, parts=("quadratic", "cubic"), out: Path = OUT) -> dict:
-    """Quadratic: the study's first `chunks` chunks (65,536 cases each) of every distribution;
-    cubic: `cubic_cases_n` cases per distribution and kind (quick: 1 chunk, 1,024)."""
-    k, m = (1, 1024) if quick else (chunks, cubic_cases_n)
-    res = {"config": {"seed": seed, "quick": quick, "quadratic_study_chunks": k, "cubic_cases": m, "distributions": DISTRIBUTIONS, "parts": list(parts)}}
-    try:
-        res["git"] = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent).stdout.strip()
-    except OSError:
-        res["git"] = None
-    res["versions"] = {"python": sys.version.split()[0], "jax": jax.__version__, "numpy": np.__version__}
-    res["quadratic"], res["cubic"] = {}, {}
+def main(*, seed: int = 0, quick: bool = False, chunks: int = 1, cubic_cases_n: int = 20_000, parts=("quadratic", "files", "cubic", "cost"), out: Path = OUT) -> dict:
+    """Quadratic: the study's first `chunks` chunks (65,536 cases each) of every risk
+    distribution; cubic: `cubic_cases_n` cases per distribution (quick: 8,192 cases of the
+    first chunk, 1,024 cubic, 20,000 pairs for the cost)."""
+    sys.path.insert(0, str(HERE))
+    from _common import metadata, write_json
+
+    res = metadata({"quick": quick, "chunks": chunks, "cubic_cases": cubic_cases_n, "parts": list(parts), "before": BEFORE}, seed)
+    print("load", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(), flush=True)
     if "cost" in parts:
         res["cost"] = cost(20_000 if quick else 100_000)
-    for dist in DISTRIBUTIONS if "quadratic" in parts else ():
-        res["quadratic"][dist] = quadratic(dist, k, seed)
-        print("quadratic", dist, json.dumps(res["quadratic"][dist]), flush=True)
-    for dist in DISTRIBUTIONS if "cubic" in parts else ():
-        for kind in ("elevated", "perturbed"):
-            res["cubic"][f"{dist}_{kind}"] = cubic(dist, m, seed, kind)
-            print("cubic", dist, kind, json.dumps(res["cubic"][f"{dist}_{kind}"]), flush=True)
-    from tubejax.io import atomic_write
-
-    with atomic_write(out, "w") as fh:
-        json.dump(res, fh, indent=1)
+    if "files" in parts:
+        res["files"] = case_files()
+        print("files", json.dumps({k: {kk: vv["wrong_hits"] for kk, vv in v.items() if isinstance(vv, dict)} for k, v in res["files"].items()}), flush=True)
+    if "quadratic" in parts:
+        res["quadratic"] = {}
+        for dist in DISTRIBUTIONS:
+            if quick:
+                args, _ = study_chunks(dist, 1, seed)
+                args = [x[:8192] for x in args]
+                res["quadratic"][dist] = {"cases": 8192} | tally(args, dense_reference(args))
+            else:
+                res["quadratic"][dist] = quadratic(dist, chunks, seed)
+            print("quadratic", dist, json.dumps({k: v["wrong_hits"] if isinstance(v, dict) else v for k, v in res["quadratic"][dist].items()}), flush=True)
+    if "cubic" in parts:
+        res["cubic"] = {}
+        for dist in DISTRIBUTIONS:
+            res["cubic"][dist] = cubic(dist, 1024 if quick else cubic_cases_n, seed)
+            print("cubic", dist, json.dumps(res["cubic"][dist]), flush=True)
+    write_json("kernel_repair", res, out)
     return res
 
 
@@ -234,9 +292,9 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--chunks", type=int, default=3, help="quadratic: study chunks (65,536 cases) per distribution")
-    p.add_argument("--cubic-cases", type=int, default=20_000, help="cubic cases per distribution and kind")
-    p.add_argument("--parts", default="quadratic,cubic", help="comma-separated: quadratic, cubic, cost")
+    p.add_argument("--chunks", type=int, default=1, help="quadratic: study chunks (65,536 cases) per distribution")
+    p.add_argument("--cubic-cases", type=int, default=20_000, help="cubic cases per distribution")
+    p.add_argument("--parts", default="quadratic,files,cubic,cost", help="comma-separated: quadratic, files, cubic, cost")
     p.add_argument("--out", type=Path, default=OUT)
     a = p.parse_args()
     main(seed=a.seed, quick=a.quick, chunks=a.chunks, cubic_cases_n=a.cubic_cases, parts=tuple(a.parts.split(",")), out=a.out)

@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import tubejax
-from tubejax._intersect import f_derivative, g_coefficients, ray_space
+from tubejax.kernel import f_derivative, g_coefficients, ray_space
 
 jax.config.update("jax_enable_x64", True)
 

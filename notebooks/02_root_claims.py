@@ -18,7 +18,7 @@ import numpy as np
 
 import tubejax
 from tubejax import study
-from tubejax._intersect import f_derivative, g_coefficients, poly_eval, ray_space
+from tubejax.kernel import f_derivative, g_coefficients, poly_eval, ray_space
 
 jax.config.update("jax_enable_x64", True)
 ROOT = Path.cwd() if (Path.cwd() / "tests").exists() else Path.cwd().parent

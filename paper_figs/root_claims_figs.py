@@ -37,7 +37,7 @@ def _curves(case, lo=0.0, hi=1.0, n=4001):
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
 
-    from tubejax._intersect import f_derivative, g_coefficients, poly_eval, ray_space
+    from tubejax.kernel import f_derivative, g_coefficients, poly_eval, ray_space
 
     args = [jnp.asarray(case[k], jnp.float64) for k in ("origin", "direction", "control", "control_radius")]
     q, r, _, offset, scale = ray_space(*args)

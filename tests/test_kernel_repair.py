@@ -110,8 +110,7 @@ def test_kernel_finds_the_near_double_root_hit_in_float64():
 
 @pytest.mark.parametrize("method, iterations", [("newton", 40), ("itp", 40), ("quartic", 40)])
 def test_split_methods_find_every_counterexample_hit(method, iterations):
-    """The generic pipeline (`tubejax.methods._poly`, shared `interval_minimum`) with other
-    root finders, float64."""
+    """The same pipeline with the other root finders and the closed-form g, float64."""
     o, d, c, r = cases(*CLAIM_FILES)
     hit = run(method, jnp.float64, iterations, o, d, c, r)
     err = errors(hit.hit, hit.distance, truth(CLAIM_FILES), size(c, r))
@@ -159,16 +158,13 @@ def test_cubic_method_finds_the_truly_cubic_hits(dtype, iterations, tol):
     assert np.all(err < tol), err
 
 
-def test_cubic_paper_scheme_alone_misses_them(monkeypatch):
-    """The cubic method has the quadratic kernel's weakness: with `paper_minimum` in place of
-    `interval_minimum` it is off by more than 1e-3 of the size on every case of the file."""
-    from tubejax import _intersect as K
-    from tubejax.methods import _poly
+def test_cubic_paper_scheme_misses_them():
+    """The paper's scheme fails on cubic pieces as on quadratic ones: the same pipeline with
+    its per-interval minimum (`extremes=paper_extremes`) is off by more than 1e-3 of the size
+    on every case of the file, where the kernel's strategy is within 1e-6 (above)."""
+    from tubejax.kernel import intersect, paper_extremes
 
-    def paper_only(h, g, a, b, a_open, b_open, iterations, hsign=1.0, root=K.bisect):
-        return K.paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, derivative=_poly.f_derivative, root=root)
-
-    monkeypatch.setattr(_poly, "interval_minimum", paper_only)
     args, scale, ref = cubic_cases()
-    hit = run("cubic", jnp.float64, 40, *args)
+    f = jax.jit(jax.vmap(lambda *a: intersect(*a, iterations=40, extremes=paper_extremes)))
+    hit = f(*(jnp.asarray(x, jnp.float64) for x in args))
     assert np.all(errors(hit.hit, hit.distance, ref, scale) > 1e-3)

@@ -9,33 +9,13 @@ import pytest
 import tubejax
 from tubejax import reference
 from tubejax.bench import random_pairs
-from tubejax.methods import METHODS, Method, adaptive, adaptive_iterations, get_method, min_iterations_for
+from tubejax.methods import METHODS, adaptive, adaptive_iterations, get_method, min_iterations_for
 from tubejax.methods._adaptive import MIN_ITERATIONS
-from tubejax.methods._poly import polynomial_intersect
-from tubejax.methods.cases import bezier_pieces, errors, fast_compile, nearest_over_pieces, pieces_hits, rays_at, realistic_segments
+from tubejax.methods.cases import bezier_pieces, errors, fast_compile, nearest_over_pieces, rays_at, realistic_segments
 
 # Compiles dominate these tests: share one per kernel and dtype (fixed shapes, batched
 # iteration counts) and skip LLVM optimisation (same arithmetic, see cases.FAST_COMPILE_OPTIONS).
 fast_compile()
-
-
-def test_generic_pipeline_with_bisection_is_the_paper_kernel_bit_for_bit():
-    """Random pairs (the bench's) and realistic split halves, float32: every field equal.
-    The shape (512 rays x 2 halves, float32) is the stability table's: one compile for both."""
-    o, d, c, r = random_pairs(512, seed=3, dtype=np.float64)
-    seg = realistic_segments(512, seed=4)
-    o2, d2 = rays_at(seg, seed=5)
-    c2, r2, _, _ = bezier_pieces(seg, 3)
-    # Two halves per ray: a random pair beside a realistic half.
-    ctrl, rad = np.stack([c, c2[:, 0]], axis=1), np.stack([r, r2[:, 0]], axis=1)
-    generic = Method("generic", polynomial_intersect, 3, (), "")
-    for args in ((o, d, ctrl, rad), (o2, d2, c2, r2)):
-        ref = pieces_hits("bisection", *args, 10, dtype=np.float32)
-        gen = pieces_hits(generic, *args, 10, dtype=np.float32)
-        assert ref.hit.sum() > 100
-        for x, y in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(gen)):
-            np.testing.assert_array_equal(x, y)
-    assert METHODS["bisection"].intersect is tubejax.intersect
 
 
 def test_registry_names_and_errors():
@@ -56,6 +36,23 @@ def quadratic_case():
     q = reference.Segments(b[:, 0], 2 * (b[:, 1] - b[:, 0]), b[:, 2], 2 * (b[:, 2] - b[:, 1]), rb[:, 0], 2 * (rb[:, 1] - rb[:, 0]), rb[:, 2], 2 * (rb[:, 2] - rb[:, 1]))
     ref = reference.intersect_pairs(o, d, q)
     return o, d, ctrl[:, :1], rad[:, :1], ref, q.radius(ref["t"][:, None])[:, 0]
+
+
+def test_one_pipeline_for_both_degrees(quadratic_case):
+    """A quadratic piece and the same piece degree-elevated to a cubic Bezier are one tube;
+    the one pipeline runs them at degree 2 (g quartic, P1 of degree 6) and degree 3 (g of
+    degree 6, P1 of degree 10) and finds the same hits (float64, 30 halvings: both within
+    1e-7 r of the reference above, so within 2e-7 r of each other)."""
+    o, d, ctrl, rad, ref, r = quadratic_case
+    b, rb = ctrl[:, 0], rad[:, 0]
+    elev = lambda x: np.stack([x[:, 0], (x[:, 0] + 2 * x[:, 1]) / 3, (2 * x[:, 1] + x[:, 2]) / 3, x[:, 2]], 1)[:, None]  # noqa: E731
+    two = nearest_over_pieces("bisection", o, d, ctrl, rad, np.zeros(1), 1.0, 30)
+    three = nearest_over_pieces("cubic", o, d, elev(b), elev(rb[..., None])[..., 0], np.zeros(1), 1.0, 30)
+    assert two[0].sum() > 150
+    np.testing.assert_array_equal(two[0], three[0])
+    h = two[0]
+    assert np.all(np.abs(two[1][h] - three[1][h]) <= 2e-7 * r[h])
+    assert METHODS["bisection"].intersect is tubejax.intersect
 
 
 # (method, iterations, max and 99th-percentile relative distance error, allowed misses +

@@ -56,7 +56,7 @@ def test_soft_count_surrogate_is_smooth_and_counts():
     v, g = jax.jit(jax.value_and_grad(surrogate))(theta0[0])
     assert np.isfinite(float(v)) and np.isfinite(np.asarray(g)).all()
     from test_study_certified import one_interval_case
-    from tubejax._intersect import ray_space
+    from tubejax.kernel import ray_space
 
     c = one_interval_case()
     q, r, *_ = ray_space(*(jnp.asarray(getattr(c, f)[0]) for f in ("origin", "direction", "control", "control_radius")))

@@ -64,31 +64,39 @@ def test_kernel_miss_cases_break_claims_a_and_c():
 
 def test_kernel_finds_the_hit_when_f3_has_two_roots():
     """Claims (a) and (c) fail here (f''' has 2 roots of the same end signs, f' runs
-    fall-rise-fall): with `sampled_minimum` on the closed-closed interval the kernel finds the
-    hit (float64, 40 halvings, within 1e-6 of the segment scale)."""
+    fall-rise-fall): the kernel, whose candidates are the roots of P1 (no root-count claim),
+    finds the hit (float64, 40 halvings, within 1e-6 of the segment scale)."""
     c = load_cases(DATA / "root_claims_kernel_miss.npz")
     e = kernel_errors(c, iterations=40, tol=1e-6)
     assert not e["wrong"].any(), e["error"]
 
 
-def test_paper_scheme_alone_misses_the_hit():
-    """What the repair changes, on the same cases: the paper's per-interval minimum alone
-    (`paper_minimum`) is off by more than 1e-4 of the segment scale, the kernel's
-    `interval_minimum` is within 1e-6."""
+def _distances(c, **kwargs):
+    """`tubejax.kernel.intersect` (float64, 40 halvings) on the cases `c`, with `kwargs`:
+    `(hit, distance, ray-space scale)`."""
     import jax
     import jax.numpy as jnp
 
-    from tubejax.study._proposed import intersect_distance
+    from tubejax.kernel import intersect
+
+    args = [jnp.asarray(getattr(c, f)) for f in ("origin", "direction", "control", "control_radius")]
+    hit = jax.jit(jax.vmap(lambda o, d, cc, r: intersect(o, d, cc, r, iterations=40, **kwargs)))(*args)
+    return np.asarray(hit.hit), np.asarray(hit.distance), np.asarray(_frame()(*args)[1])
+
+
+def test_paper_scheme_alone_misses_the_hit():
+    """What the kernel's strategy changes, on the same cases: the same pipeline with the
+    paper's per-interval minimum (`extremes=paper_extremes`) is off by more than 1e-4 of the
+    segment scale, the kernel's `chord_extremes` within 1e-6."""
+    from tubejax.kernel import chord_extremes, paper_extremes
 
     c = load_cases(DATA / "root_claims_kernel_miss.npz")
     e = kernel_errors(c, iterations=40, tol=1e-6)
-    args = [jnp.asarray(getattr(c, f)) for f in ("origin", "direction", "control", "control_radius")]
-    _, scale = _frame()(*args)
-    for paper, check in ((True, lambda err: err > 1e-4), (False, lambda err: err < 1e-6)):
-        hit, dist = jax.vmap(lambda o, d, cc, r, paper=paper: intersect_distance(o, d, cc, r, iterations=40, paper=paper))(*args)
-        assert np.asarray(hit).all()
-        err = np.abs(np.asarray(dist) - e["reference_distance"]) / np.asarray(scale)
-        assert np.all(check(err)), (paper, err)
+    for extremes, check in ((paper_extremes, lambda err: err > 1e-4), (chord_extremes, lambda err: err < 1e-6)):
+        hit, dist, scale = _distances(c, extremes=extremes)
+        assert hit.all()
+        err = np.abs(dist - e["reference_distance"]) / scale
+        assert np.all(check(err)), (extremes.__name__, err)
 
 
 def test_kernel_finds_the_hit_next_to_a_near_double_root_of_g():
@@ -109,41 +117,33 @@ def test_reference_hit_needs_no_interval():
 
 
 def test_float32_floor_in_float64_misses_the_hit(monkeypatch):
-    """The floor is what matters there: the same case with the float32 floor forced on
-    float64 (`g_floor` patched) is off by more than 1e-2 of the scale."""
-    import jax
+    """The paper's scheme divides by powers of sqrt(g), floored per dtype (`g_floor`); with
+    the float32 floor forced on float64 it is off by more than 1e-2 of the scale on the
+    near-double-root case. The kernel's strategy evaluates no such quotient (no floor)."""
     import jax.numpy as jnp
 
-    import tubejax._intersect as kernel
+    import tubejax._paper_scheme as paper
     from tubejax._constants import G_FLOOR, G_FLOOR_FLOAT64
+    from tubejax.kernel import paper_extremes
 
-    assert kernel.g_floor(jnp.float64) == G_FLOOR_FLOAT64 and kernel.g_floor(jnp.float32) == G_FLOOR
+    assert paper.g_floor(jnp.float64) == G_FLOOR_FLOAT64 and paper.g_floor(jnp.float32) == G_FLOOR
     c = load_cases(DATA / "root_claims_g_near_double_root.npz")
     e = kernel_errors(c, iterations=40, tol=1e-6)
-    monkeypatch.setattr(kernel, "g_floor", lambda dtype: G_FLOOR)
-    args = [jnp.asarray(getattr(c, f)) for f in ("origin", "direction", "control", "control_radius")]
-    hit = jax.jit(jax.vmap(lambda o, d, cc, r: kernel.intersect(o, d, cc, r, iterations=40)))(*args)
-    _, scale = _frame()(*args)
-    assert np.all(np.abs(np.asarray(hit.distance) - e["reference_distance"]) / np.asarray(scale) > 1e-2)
-
-
-def _origin_inside(c, i, samples=20001):
-    """Whether ray i starts inside its quadratic tube (dense float64 sampling)."""
-    t = np.linspace(0.0, 1.0, samples)[:, None]
-    basis = np.hstack([(1 - t) ** 2, 2 * t * (1 - t), t**2])
-    q, r = basis @ np.asarray(c.control[i]), basis @ np.asarray(c.control_radius[i])
-    return bool((np.linalg.norm(q - np.asarray(c.origin[i]), axis=1) - r).min() < 0)
+    _, dist, scale = _distances(c, extremes=paper_extremes)
+    assert np.all(np.abs(dist - e["reference_distance"]) / scale < 1e-6)
+    monkeypatch.setattr(paper, "g_floor", lambda dtype: G_FLOOR)
+    _, dist, scale = _distances(c, extremes=paper_extremes)
+    assert np.all(np.abs(dist - e["reference_distance"]) / scale > 1e-2)
 
 
 def test_kernel_on_the_1e8_runs_wrong_hit_cases():
-    """Cases where the 1e8 run's kernel (before the repair) or the proposed repair was wrong:
-    the repaired kernel (float64, 40 halvings) is right against the dense reference on every
-    one whose ray starts outside the tube; it is still wrong only where the ray starts inside
-    (the pair kernel's exit search covers one interval: documented, `trace` follows union exits)."""
+    """Every case where the 1e8 run's kernel (before the guaranteed strategy) or its proposed
+    repair was wrong, rays starting inside the tube included: the kernel (float64, 40
+    halvings) is right on every one against the dense reference (which, like the kernel,
+    returns the exit of the union of the piece's chords for a ray starting inside)."""
     name = "root_claims_1e8_counterexamples.npz"
     idx = np.array([i for i, label in enumerate(labels(name)) if "wrong_hit" in label])
+    assert len(idx) > 20
     c = load_cases(DATA / name)
-    e = kernel_errors(c.take(idx), iterations=40, tol=1e-3)
-    inside = np.array([_origin_inside(c, i) for i in idx])
-    assert (~inside).sum() > 10
-    assert not e["wrong"][~inside].any(), [labels(name)[i] for i in idx[e["wrong"] & ~inside]]
+    e = kernel_errors(c.take(idx), iterations=40, tol=1e-6)
+    assert not e["wrong"].any(), [(labels(name)[i], err) for i, err in zip(idx[e["wrong"]], e["error"][e["wrong"]])]

@@ -69,14 +69,12 @@ G_FLOOR: float = 1e-12
 #: (tests/data/root_claims_g_near_double_root.npz).
 G_FLOOR_FLOAT64: float = 1e-100
 
-#: Cells of the sampling of f' on intervals closed at both ends (g > 0 on all of [0, 1]):
-#: `CLOSED_SAMPLES + 1` equally spaced points (`_intersect.sampled_minimum`). There the
-#: paper's root-count claims (a) and (c) fail (README, "Root-count claims"): f''' can have
-#: up to 4 roots, and the paper's single f''' search can miss the minimum of f. The samples
-#: bracket the first and the last rise of f' through zero without relying on the claims; a
-#: minimum whose two neighbouring f' roots fall into one cell is still approached by the
-#: smallest sampled f, to within max|f''| (b - a)^2 / (8 CLOSED_SAMPLES^2).
-CLOSED_SAMPLES: int = 8
+#: Newton steps on the curve parameter of each interval's min f and max e
+#: (`_intersect.polish`). The root search leaves t within ~2^-iterations, or further where
+#: P1's root is ill-conditioned in float32 (flat minima); each step squares that error, with
+#: a large constant next to the silhouette (g small): 1.7e-3 -> 1.2e-4 -> 5e-10 on a
+#: near-grazing hit at 8 halvings, hence two.
+POLISH_STEPS: int = 2
 
 #: Smallest normalising length of a segment in ray space, against division by zero.
 SCALE_FLOOR: float = 1e-30
@@ -125,7 +123,7 @@ def glsl_defines() -> str:
         f"#define SPHERE_TRACING_CUBIC {SPHERE_TRACING_CUBIC:.9e}",
         f"#define ADAPTIVE_DEPTH_FLOOR {ADAPTIVE_DEPTH_FLOOR:.9e}",
         f"#define G_FLOOR {G_FLOOR:.9e}",
-        f"#define CLOSED_SAMPLES {CLOSED_SAMPLES:d}",
+        f"#define POLISH_STEPS {POLISH_STEPS:d}",
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",
         f"#define OBB_DEGENERATE {OBB_DEGENERATE:.9e}",

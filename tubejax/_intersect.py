@@ -1,45 +1,64 @@
-"""Ray / quadratic tube sub-segment intersection, as in the paper (Sect. 3.2).
+"""Ray / tube piece intersection: one pipeline for quadratic and cubic pieces that cannot miss
+a minimum of f (after the paper, Sect. 3.2).
 
-The kernel is written for one ray and one sub-segment; batches are `jax.vmap` wrappers.
-`glsl/intersect.glsl` is its twin: the same functions, in the same order, with the same
-names and the constants of `tubejax._constants`.
+A piece is the union of spheres of radius |r(t)| centred on a Bezier curve p(t), t in
+[0, 1], of K = 3 (the paper's quadratic sub-segments) or K = 4 control points (whole cubic
+segments). The kernel is written for one ray and one piece; batches are `jax.vmap` wrappers.
+`glsl/intersect.glsl` is its twin (the same functions, in the same order, with the same
+names, sizes from `CONTROL_POINTS`).
 
-Outline (`intersect`):
-1. `ray_frame`, `ray_space`: move the sub-segment into ray space (ray along +x), with the
-   origin shifted along the ray to the foot of the segment's centre and lengths divided
-   by the segment's size, so float32 keeps its digits for far and offset cameras.
-2. `bezier_to_monomial`, `g_coefficients`: h(t) = x(t) (degree 2) and
-   g(t) = r(t)^2 - y(t)^2 - z(t)^2 (degree 4).
-3. `g_roots`: g'' in closed form (`quadratic_roots`), then g' and g by `bisect` between
-   consecutive extrema: at most 3 + 4 = 7 searches.
-4. `real_intervals`: the maximal intervals of [0, 1] where g > 0 (at most 3). An end is
-   *open* when it is a root of g (f' is infinite there) and *closed* when it is t=0 or t=1
-   with g > 0 (then the hit may lie on the end sphere).
-5. `interval_minimum`: min of f = h - sqrt(g) on each interval. `paper_minimum`: f''' ->
-   f'' -> f' by bisection, searching f' only on pieces where it rises through zero (the
-   paper's "skip the middle root"): 5 searches, plus the closed ends as candidates. The
-   claims behind it fail on intervals closed at both ends (g > 0 on all of [0, 1]), so
-   there `sampled_minimum` (f' at CLOSED_SAMPLES + 1 points, 2 more searches) runs too and
-   the smaller answer wins (README, "Root-count claims").
-6. The same with h -> -h gives max(h + sqrt(g)), the exit point, used when the entry lies
-   behind the ray's start (origin inside the tube). Nearest candidate beyond `near` wins.
+Outline (`intersect`; n = K - 1 the degree):
+1. `ray_frame`, `ray_space`: the piece in ray space (ray along +x), the origin moved along
+   the ray to the foot of the piece's centre and lengths divided by the piece's size, so
+   float32 keeps its digits for far and offset cameras.
+2. `g_coefficients`: h(t) = x(t) (degree n) and g(t) = r^2 - y^2 - z^2 (degree 2n). The
+   sphere at t meets the ray iff g(t) >= 0, in the chord [f(t), e(t)], f = h - sqrt(g) (the
+   entry), e = h + sqrt(g) (the exit).
+3. `g_roots`: the roots of g in [0, 1] by the derivative cascade (`tubejax._roots.poly_roots`;
+   `g_solver` replaces it, e.g. the closed-form quartic).
+4. `real_intervals`: the maximal intervals of [0, 1] where g > 0 (at most n + 1). An end is
+   open where it is a root of g, closed where it is t = 0 or 1 with g > 0 (an end sphere).
+5. `chord_extremes` (the default strategy `extremes`): lo_i = min f, hi_i = max e on each
+   interval; the ray meets the interval's spheres exactly in [lo_i, hi_i] (f and e are
+   continuous). The guarantee: on g > 0, f' = h' - g'/(2 sqrt g) and e' = h' + g'/(2 sqrt g),
+   so 4 g f' e' = 4 h'^2 g - g'^2 = P1 (`p1_coefficients`, degree 4n - 2). Every point where
+   f or e changes direction is a root of P1 where P1 changes sign, except where f' and e'
+   vanish together (h' = g' = 0: a double root of P1, found as a root of h'); if P1 vanishes
+   identically, f or e is constant and the other one turns where h' does. So the candidates
+   of `stationary_points` (every root of P1 and P1' in [0, 1] by the cascade, which skips
+   none, and the roots of h') contain every extremum of f and e. At an open end f' -> -inf
+   (left) or +inf (right), and e' the opposite, so an open end is neither min f nor max e:
+   the extremes on an interval are among its closed ends and the candidates inside it.
+   Evaluating f or e at any other point of the interval gives a real chord end, never below
+   min f or above max e, so no root needs classifying, and an interval's own ends (f = e = h
+   at an open end) are candidates too, so every interval has one. Exact up to the root
+   finder's resolution; none of the paper's root-count claims is used.
+   `tubejax._paper_scheme.paper_extremes` is the paper's scheme under the same interface.
+6. `union_hit`: the ray covers the union of the [lo_i, hi_i]; the hit is its first boundary
+   beyond `near`: the exit of the union's piece that holds `near` (a ray starting inside),
+   else the nearest entry lo_i > near.
+7. `hit_record`: distance, curve parameter, normal (ray point minus curve point), colour.
+
+f and e are evaluated from the curve's coordinates (`chord`), not from g's expanded
+coefficients, which cancel for thin tubes in float32.
 """
 
 from __future__ import annotations
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from ._constants import CLOSED_SAMPLES, FAR, FRAME_HELPER_THRESHOLD, G_FLOOR, G_FLOOR_FLOAT64, ITERATIONS, LINEAR_EPS, SCALE_FLOOR
+from ._constants import FAR, FRAME_HELPER_THRESHOLD, ITERATIONS, POLISH_STEPS, SCALE_FLOOR
+from ._poly import bezier_to_monomial, poly_derivative, poly_eval, poly_mul
+from ._roots import bisect, poly_roots, quadratic_roots
 
 
 class Hit(eqx.Module):
-    """Result of a ray / sub-segment (or ray / tube set) intersection.
+    """Result of a ray / piece (or ray / tube set) intersection.
 
     `distance` is the ray parameter along the unit direction, `t` the curve parameter
-    (local to the sub-segment in `intersect`, of the cubic segment in `trace`), `normal` the
+    (local to the piece in `intersect`, of the cubic segment in `trace`), `normal` the
     outward unit surface normal. Where `hit` is False the other fields are filler
     (distance = FAR, t = 0, normal = 0).
     """
@@ -62,10 +81,10 @@ def ray_frame(direction: Float[Array, "3"]) -> Float[Array, "3 3"]:
     return jnp.stack([d, y, z])
 
 
-def ray_space(origin, direction, control, control_radius):
+def ray_space(origin: Float[Array, "3"], direction: Float[Array, "3"], control: Float[Array, "K 3"], control_radius: Float[Array, "K"]):
     """Control points in normalised ray space.
 
-    Returns `(q (3,3), r (3,), frame (3,3), offset, scale)`: world point
+    Returns `(q (K,3), r (K,), frame (3,3), offset, scale)`: world point
     `p = origin + (offset + scale * q_x) d + scale * (q_y y + q_z z)` and radius `scale * r`.
     """
     frame = ray_frame(direction)
@@ -80,319 +99,192 @@ def ray_space(origin, direction, control, control_radius):
     return q / scale, control_radius / scale, frame, offset, scale
 
 
-def bezier_to_monomial(b: Float[Array, "3 ..."]) -> Float[Array, "3 ..."]:
-    """Quadratic Bezier control points -> ascending monomial coefficients."""
-    return jnp.stack([b[0], 2.0 * (b[1] - b[0]), b[0] - 2.0 * b[1] + b[2]])
-
-
-def poly_mul2(a, b):
-    """Product of two quadratics (ascending coefficients) -> degree 4."""
-    return jnp.stack(
-        [
-            a[0] * b[0],
-            a[0] * b[1] + a[1] * b[0],
-            a[0] * b[2] + a[1] * b[1] + a[2] * b[0],
-            a[1] * b[2] + a[2] * b[1],
-            a[2] * b[2],
-        ]
-    )
-
-
-def g_coefficients(q, r):
-    """h(t) (3 coefficients) and g(t) = r^2 - y^2 - z^2 (5 coefficients), ascending."""
-    m = bezier_to_monomial(q)  # (3 coeffs, 3 axes)
+def g_coefficients(q: Float[Array, "K 3"], r: Float[Array, "K"]):
+    """h(t) = x(t) (K coefficients) and g(t) = r^2 - y^2 - z^2 (2K - 1), ascending."""
+    m = bezier_to_monomial(q)  # (K coeffs, 3 axes)
     rm = bezier_to_monomial(r)
-    h = m[:, 0]
-    g = poly_mul2(rm, rm) - poly_mul2(m[:, 1], m[:, 1]) - poly_mul2(m[:, 2], m[:, 2])
-    return h, g
+    return m[:, 0], poly_mul(rm, rm) - poly_mul(m[:, 1], m[:, 1]) - poly_mul(m[:, 2], m[:, 2])
 
 
-def poly_eval(c, t):
-    """Horner evaluation of ascending coefficients `c` (leading axis) at `t`."""
-    acc = c[-1] + 0.0 * t
-    for k in range(c.shape[0] - 2, -1, -1):
-        acc = acc * t + c[k]
-    return acc
+def p1_coefficients(h, g):
+    """P1 = 4 h'^2 g - g'^2 (degree 4n - 2 for h of degree n), ascending: 4 g f' e' on g > 0,
+    so its roots hold every stationary point of f = h - sqrt(g) and of e = h + sqrt(g)."""
+    dh, dg = poly_derivative(h), poly_derivative(g)
+    return 4.0 * poly_mul(poly_mul(dh, dh), g) - poly_mul(dg, dg)
 
 
-def poly_derivative(c):
-    """Ascending coefficients of the derivative."""
-    n = c.shape[0]
-    return jnp.stack([k * c[k] for k in range(1, n)])
-
-
-def g_floor(dtype) -> float:
-    """The floor of g where f's derivatives divide by it: `G_FLOOR_FLOAT64` in float64, else
-    `G_FLOOR` (float32, as in GLSL)."""
-    return G_FLOOR_FLOAT64 if jnp.dtype(dtype) == jnp.float64 else G_FLOOR
-
-
-def f_derivative(h, g, t, order: int, hsign=1.0):
-    """k-th derivative of f = hsign * h - sqrt(g) at t, k in 0..3, g floored (`g_floor`)."""
-    g0 = jnp.maximum(poly_eval(g, t), g_floor(jnp.result_type(g, t)))
-    if order == 0:
-        return hsign * poly_eval(h, t) - jnp.sqrt(g0)
-    dg = poly_derivative(g)
-    g1 = poly_eval(dg, t)
-    s = jnp.sqrt(g0)
-    if order == 1:
-        return hsign * poly_eval(poly_derivative(h), t) - g1 / (2.0 * s)
-    d2g = poly_derivative(dg)
-    g2 = poly_eval(d2g, t)
-    if order == 2:
-        return hsign * 2.0 * h[2] - g2 / (2.0 * s) + g1 * g1 / (4.0 * g0 * s)
-    g3 = poly_eval(poly_derivative(d2g), t)
-    return -g3 / (2.0 * s) + 3.0 * g1 * g2 / (4.0 * g0 * s) - 3.0 * g1 * g1 * g1 / (8.0 * g0 * g0 * s)
-
-
-def bisect(fun, lo, hi, lo_positive, iterations):
-    """Bisection on [lo, hi] given the sign at `lo` only; returns the final midpoint.
-
-    Only midpoints are evaluated, so `fun` may be singular at the ends. Works elementwise
-    on arrays; `iterations` may be traced.
-    """
-
-    def body(_, carry):
-        lo, hi = carry
-        mid = 0.5 * (lo + hi)
-        same = (fun(mid) > 0) == lo_positive
-        return jnp.where(same, mid, lo), jnp.where(same, hi, mid)
-
-    lo, hi = jax.lax.fori_loop(0, iterations, body, (lo, hi))
-    return 0.5 * (lo + hi)
-
-
-def quadratic_roots(a, b, c):
-    """Real roots of a t^2 + b t + c inside (0, 1), sorted; a missing root is 1.0."""
-    one = jnp.ones_like(a)
-    disc = b * b - 4.0 * a * c
-    linear = jnp.abs(a) <= LINEAR_EPS * (jnp.abs(b) + jnp.abs(c))
-    sq = jnp.sqrt(jnp.maximum(disc, 0.0))
-    qq = -0.5 * (b + jnp.where(b >= 0, sq, -sq))
-    safe_a = jnp.where(linear, one, a)
-    safe_q = jnp.where(qq == 0, one, qq)
-    r1 = jnp.where(linear, -c / jnp.where(b == 0, one, b), qq / safe_a)
-    r2 = jnp.where(linear, one, c / safe_q)
-    ok1 = jnp.where(linear, b != 0, disc >= 0)
-    ok2 = ~linear & (disc >= 0) & (qq != 0)
-    r1 = jnp.where(ok1 & (r1 > 0) & (r1 < 1), r1, one)
-    r2 = jnp.where(ok2 & (r2 > 0) & (r2 < 1), r2, one)
-    return jnp.minimum(r1, r2), jnp.maximum(r1, r2)
-
-
-def g_roots(g, iterations):
-    """Roots of g in [0, 1] (4 slots, ascending) and which slots hold a root.
-
-    Breakpoints: roots of g'' (closed form) bound intervals where g' is monotone; roots of
-    g' found there by bisection bound intervals where g is monotone; g is bisected on each
-    of those that changes sign. A slot without a root repeats its interval's right end, so
-    the breakpoints stay sorted.
-    """
-    dg = poly_derivative(g)
-    d2g = poly_derivative(dg)
-    zero = jnp.zeros_like(g[0])
-    one = jnp.ones_like(g[0])
-    s1, s2 = quadratic_roots(d2g[2], d2g[1], d2g[0])
-    knots = [zero, s1, s2, one]
-    ext = [zero]
-    for k in range(3):
-        a, b = knots[k], knots[k + 1]
-        pa = poly_eval(dg, a) > 0
-        change = pa != (poly_eval(dg, b) > 0)
-        root = bisect(lambda t: poly_eval(dg, t), a, b, pa, iterations)
-        ext.append(jnp.where(change & (b > a), root, b))
-    ext.append(one)
-    roots, valid = [], []
-    for k in range(4):
-        a, b = ext[k], ext[k + 1]
-        pa = poly_eval(g, a) > 0
-        change = pa != (poly_eval(g, b) > 0)
-        roots.append(bisect(lambda t: poly_eval(g, t), a, b, pa, iterations))
-        valid.append(change & (b > a))
-    return jnp.stack(roots), jnp.stack(valid)
+def g_roots(g, iterations, find_root=bisect):
+    """Roots of g in [0, 1] (2n slots, ascending) and which slots hold one: the derivative
+    cascade (`poly_roots`; for a quartic g: g'' in closed form, 3 + 4 = 7 searches)."""
+    return poly_roots(g, iterations, find_root)
 
 
 def real_intervals(g, roots, valid):
-    """The (at most 3) intervals of [0, 1] where g > 0.
+    """The maximal intervals of [0, 1] where g > 0, from its sorted sign-changing roots.
 
-    Returns `(a, b, a_open, b_open, ok)`, each `(3,)`. The sorted end list is
-    [0 if g(0) > 0] + roots + [1 if g(1) > 0]; consecutive pairs are the intervals, because g
-    changes sign exactly at the detected roots.
+    Returns `(a, b, a_open, b_open, ok)`, each `(n + 1,)` for 2n root slots. The sorted end
+    list is [0 if g(0) > 0] + roots + [1 if g(1) > 0]; consecutive pairs are the intervals,
+    because g changes sign exactly at the detected roots.
     """
-    zero = jnp.zeros_like(roots[:1])
-    one = jnp.ones_like(roots[:1])
+    n = roots.shape[0]
+    zero, one = jnp.zeros_like(roots[:1]), jnp.ones_like(roots[:1])
     ends = jnp.concatenate([zero, roots, one])
-    is_root = jnp.concatenate([jnp.zeros(1, bool), jnp.ones(4, bool), jnp.zeros(1, bool)])
+    is_root = jnp.concatenate([jnp.zeros(1, bool), jnp.ones(n, bool), jnp.zeros(1, bool)])
     use = jnp.concatenate([poly_eval(g, zero) > 0, valid, poly_eval(g, one) > 0])
     # Stable compaction of the used ends to the front.
-    order = jnp.argsort(jnp.where(use, 0, 1) * 8 + jnp.arange(6))
+    order = jnp.argsort(jnp.where(use, 0, 1) * (n + 4) + jnp.arange(n + 2))
     ends, is_root, use = ends[order], is_root[order], use[order]
     return ends[0::2], ends[1::2], is_root[0::2], is_root[1::2], use[1::2]
 
 
-def _end_positive(h, g, t, is_open, order, left, hsign, derivative=f_derivative):
-    """Sign of f^(order) at an interval end: the limit at a root of g, else evaluated.
+def stationary_points(h, g, iterations, find_root=bisect):
+    """Candidate parameters in [0, 1] that hold every stationary point of f and e (module
+    docstring, step 5): all slots of the roots of P1 and of P1' (`poly_roots`, 2 levels), and
+    the roots of h' (closed form; 1.0 where missing). `(8n - 3,)`; slots without a root hold
+    some point of [0, 1], harmless as a candidate."""
+    p1_t, _ = poly_roots(p1_coefficients(h, g), iterations, find_root, levels=2)
+    dh = poly_derivative(h)
+    dh = jnp.concatenate([dh, jnp.zeros((3 - dh.shape[0],) + dh.shape[1:], dh.dtype)]) if dh.shape[0] < 3 else dh
+    s1, s2 = quadratic_roots(dh[2], dh[1], dh[0])
+    return jnp.concatenate([p1_t, jnp.stack([s1, s2])])
 
-    At a root of g the -sqrt(g) term dominates: at a left end (g rising) f', f'', f''' tend
-    to -inf, +inf, -inf; at a right end (g falling) all three tend to +inf.
+
+def chord(qm, rm, t):
+    """The chord of the sphere at `t` (any shape): `(f, e, g)`, entry f = x - sqrt(g), exit
+    e = x + sqrt(g), with g = r^2 - y^2 - z^2 evaluated from the curve's monomial
+    coefficients `qm (K,3)`, `rm (K,)` (f = e = x where g <= 0)."""
+    p = poly_eval(qm, t[..., None])
+    rr = poly_eval(rm, t)
+    gv = rr * rr - p[..., 1] * p[..., 1] - p[..., 2] * p[..., 2]
+    s = jnp.sqrt(jnp.maximum(gv, 0.0))
+    return p[..., 0] - s, p[..., 0] + s, gv
+
+
+def polish(qm, rm, x, t, side):
+    """One Newton step on the curve parameter of a chord end at a stationary point:
+    `(x1, t1, g1)`, the new chord end on the same `side` (-1 entry, +1 exit) and g there.
+
+    X = (x, 0, 0) lies on the sphere at t, and f (or e) is stationary there iff
+    F(t) = (x - p_x) p_x' - p_y p_y' - p_z p_z' + r r' = 0 (half the t-derivative of
+    r^2 - |X - p(t)|^2 at fixed X). A root search leaves t off by about its resolution, and
+    by more where P1's root is ill-conditioned in float32 (a flat minimum); x is off by the
+    square of that, the normal and t by its first power. A Newton step on F at fixed x
+    squares the error of t (elementwise).
     """
-    limit = True if not left else (order == 2)
-    return jnp.where(is_open, limit, derivative(h, g, t, order, hsign) > 0)
+    d1, d2 = poly_derivative(qm), poly_derivative(rm)
+    p, dp, ddp = poly_eval(qm, t[..., None]), poly_eval(d1, t[..., None]), poly_eval(poly_derivative(d1), t[..., None])
+    r, dr, ddr = poly_eval(rm, t), poly_eval(d2, t), poly_eval(poly_derivative(d2), t)
+    u = jnp.stack([x - p[..., 0], -p[..., 1], -p[..., 2]], axis=-1)  # X - p(t)
+    fun = jnp.sum(u * dp, axis=-1) + r * dr
+    slope = -jnp.sum(dp * dp, axis=-1) + jnp.sum(u * ddp, axis=-1) + dr * dr + r * ddr
+    t1 = t - fun / jnp.where(slope != 0, slope, 1.0)
+    f1, e1, g1 = chord(qm, rm, t1)
+    return jnp.where(side < 0, f1, e1), t1, jnp.where(slope != 0, g1, -1.0)
 
 
-def paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, *, derivative=f_derivative, root=bisect):
-    """Minimum of f = hsign*h - sqrt(g) over [a, b] by the paper's scheme alone: `(value, t)`.
+def chord_extremes(h, g, qm, rm, intervals, iterations, find_root=bisect):
+    """The kernel's strategy: `(lo, t_lo, hi, t_hi)` per interval, lo = min f and hi = max e
+    over the `stationary_points` inside the interval with g > 0 and its ends (module
+    docstring, step 5); lo = FAR, hi = -FAR for an unused slot.
 
-    f''' is assumed to have at most one root on the interval (the paper's claim (a)); it
-    bounds two pieces where f'' is monotone, whose f'' roots bound three pieces where f' is
-    monotone. A piece holds a minimum of f only where f' rises through zero: the first and
-    the last such piece are searched (claim (c): the middle piece of three is a maximum).
-    Closed ends are candidates too (the end sphere). Right wherever the claims hold, which
-    the study found on every interval with an open end; `interval_minimum` adds what
-    intervals closed at both ends need. `derivative` (f^(k), `f_derivative`'s signature) and
-    `root` (`bisect`'s) let `tubejax.methods` run it for cubic h and other root finders.
+    Only real chord ends count: an end where g < 0 (a root of g found slightly outside the
+    interval) is used only by an interval without any other candidate (a grazing ray, the
+    interval narrower than the search resolution). A winner inside the interval is then
+    `polish`ed `POLISH_STEPS` times, each step kept where it stays in the interval, on g > 0,
+    and does not worsen the value (every chord end is a valid candidate, so this never
+    overshoots min f or max e); an end winner keeps t = a or b exactly (0 or 1 when closed).
     """
-    fd = lambda order: (lambda t: derivative(h, g, t, order, hsign))  # noqa: E731
-    pos = lambda t, is_open, order, left: _end_positive(h, g, t, is_open, order, left, hsign, derivative)  # noqa: E731
-
-    # f''': one root splits [a, b]; without a sign change there is none (use b).
-    p3a, p3b = pos(a, a_open, 3, True), pos(b, b_open, 3, False)
-    t3 = jnp.where(p3a != p3b, root(fd(3), a, b, p3a, iterations), b)
-    t3_open = jnp.where(p3a != p3b, False, b_open)
-
-    # f'': a root in each monotone piece [a, t3], [t3, b] where it changes sign.
-    p2a, p2m, p2b = pos(a, a_open, 2, True), pos(t3, t3_open, 2, False), pos(b, b_open, 2, False)
-    r1 = jnp.where(p2a != p2m, root(fd(2), a, t3, p2a, iterations), a)
-    r2 = jnp.where(p2m != p2b, root(fd(2), t3, b, p2m, iterations), b)
-
-    # f': pieces [a, r1], [r1, r2], [r2, b]; keep those where f' goes from - to +.
-    knots = [a, r1, r2, b]
-    is_open = [a_open, jnp.zeros_like(a_open), jnp.zeros_like(a_open), b_open]
-    p1 = [pos(knots[k], is_open[k], 1, k == 0) for k in range(4)]
-    rising = [(~p1[k]) & p1[k + 1] & (knots[k + 1] > knots[k]) for k in range(3)]
-    first = jnp.where(rising[0], 0, jnp.where(rising[1], 1, 2))
-    last = jnp.where(rising[2], 2, jnp.where(rising[1], 1, 0))
-    lo = jnp.stack(knots[:3])
-    hi = jnp.stack(knots[1:])
-    pick = lambda arr, idx: jnp.take_along_axis(arr, idx[None], axis=0)[0]  # noqa: E731
-    rise = jnp.stack(rising)
-    cand_t, cand_ok = [], []
-    for idx in (first, last):
-        cand_t.append(root(fd(1), pick(lo, idx), pick(hi, idx), jnp.zeros_like(a_open), iterations))
-        cand_ok.append(pick(rise, idx))
-    cand_t += [a, b]
-    cand_ok += [~a_open, ~b_open]
-    cand_t = jnp.stack(cand_t)
-    cand_f = jnp.where(jnp.stack(cand_ok), derivative(h, g, cand_t, 0, hsign), FAR)
-    k = jnp.argmin(cand_f, axis=0)
-    return pick(cand_f, k), pick(cand_t, k)
+    a, b, _, _, ok = intervals
+    ts = stationary_points(h, g, iterations, find_root)
+    f, e, gv = chord(qm, rm, ts)
+    inside = (ts >= a[:, None]) & (ts <= b[:, None]) & (gv > 0)  # (intervals, candidates)
+    fa, ea, ga = chord(qm, rm, a)
+    fb, eb, gb = chord(qm, rm, b)
+    real = jnp.stack([ga >= 0, gb >= 0], axis=1)
+    lonely = ~jnp.any(inside, axis=1) & ~jnp.any(real, axis=1)  # no real chord end at all
+    real = real | lonely[:, None]
+    cand_t = jnp.concatenate([a[:, None], b[:, None], jnp.broadcast_to(ts, inside.shape)], axis=1)
+    cand_f = jnp.concatenate([jnp.where(real, jnp.stack([fa, fb], axis=1), FAR), jnp.where(inside, f, FAR)], axis=1)
+    cand_e = jnp.concatenate([jnp.where(real, jnp.stack([ea, eb], axis=1), -FAR), jnp.where(inside, e, -FAR)], axis=1)
+    i, j = jnp.argmin(cand_f, axis=1), jnp.argmax(cand_e, axis=1)
+    pick = lambda arr, k: jnp.take_along_axis(arr, k[:, None], axis=1)[:, 0]  # noqa: E731
+    lo, t_lo, hi, t_hi = pick(cand_f, i), pick(cand_t, i), pick(cand_e, j), pick(cand_t, j)
+    for _ in range(POLISH_STEPS):
+        lo1, t_lo1, g_lo1 = polish(qm, rm, lo, t_lo, -1.0)
+        hi1, t_hi1, g_hi1 = polish(qm, rm, hi, t_hi, 1.0)
+        keep_lo = (i >= 2) & (t_lo1 >= a) & (t_lo1 <= b) & (g_lo1 > 0) & (lo1 <= lo)
+        keep_hi = (j >= 2) & (t_hi1 >= a) & (t_hi1 <= b) & (g_hi1 > 0) & (hi1 >= hi)
+        lo, t_lo = jnp.where(keep_lo, lo1, lo), jnp.where(keep_lo, t_lo1, t_lo)
+        hi, t_hi = jnp.where(keep_hi, hi1, hi), jnp.where(keep_hi, t_hi1, t_hi)
+    return jnp.where(ok, lo, FAR), t_lo, jnp.where(ok, hi, -FAR), t_hi
 
 
-def sampled_minimum(h, g, a, b, iterations, hsign=1.0, *, derivative=f_derivative, root=bisect):
-    """Minimum of f = hsign*h - sqrt(g) over [a, b] without the root-count claims: `(value, t)`.
-
-    f' is sampled at CLOSED_SAMPLES + 1 equally spaced points (ends included); the first and
-    the last cell where it rises through zero are searched, and every sample is a candidate
-    too. It misses a minimum only where two roots of f' share a cell, and then the smallest
-    sample is within max|f''| (b - a)^2 / (8 CLOSED_SAMPLES^2) of it. Meant for intervals
-    closed at both ends (g > 0 on all of [a, b], every sample finite), where claims (a) and
-    (c) fail; hooks as in `paper_minimum`.
-    """
-    n = CLOSED_SAMPLES
-    u = (jnp.arange(n + 1, dtype=a.dtype) / n).reshape((-1,) + (1,) * a.ndim)
-    ts = a[None] + (b - a)[None] * u
-    up = derivative(h, g, ts, 1, hsign) > 0
-    rising = ~up[:-1] & up[1:]
-    cell = jnp.arange(n).reshape((-1,) + (1,) * a.ndim)
-    found = []
-    for k in (jnp.min(jnp.where(rising, cell, n - 1), axis=0), jnp.max(jnp.where(rising, cell, 0), axis=0)):
-        # ts[k], ts[k + 1] without a gather (the same arithmetic, so the same values)
-        lo, hi = a + (b - a) * (k.astype(a.dtype) / n), a + (b - a) * ((k + 1).astype(a.dtype) / n)
-        found.append(root(lambda t: derivative(h, g, t, 1, hsign), lo, hi, jnp.zeros_like(rising[0]), iterations))
-    cand_t = jnp.concatenate([jnp.stack(found), ts])
-    cand_f = derivative(h, g, cand_t, 0, hsign)
-    cand_f = jnp.concatenate([jnp.where(jnp.any(rising, axis=0), cand_f[:2], FAR), cand_f[2:]])
-    k = jnp.argmin(cand_f, axis=0)
-    pick = lambda arr: jnp.take_along_axis(arr, k[None], axis=0)[0]  # noqa: E731
-    return pick(cand_f), pick(cand_t)
+def union_hit(lo, t_lo, hi, t_hi, near_n):
+    """First boundary beyond `near_n` of the union of the intervals [lo_i, hi_i]: `(x, t)`
+    (x = FAR on a miss). Where near_n lies in an interval (lo_i <= near_n < hi_i) the
+    intervals it reaches are merged (one pass per interval suffices) and the exit of that
+    piece of the union is returned; else the nearest entry lo_i > near_n."""
+    reach, t_reach = near_n + 0.0 * lo[0], 0.0 * t_hi[0]
+    for _ in range(lo.shape[0]):
+        extend = (lo <= reach) & (hi > reach)
+        k = jnp.argmax(jnp.where(extend, hi, -FAR))
+        reach, t_reach = jnp.where(extend[k], hi[k], reach), jnp.where(extend[k], t_hi[k], t_reach)
+    ahead = jnp.where(lo > near_n, lo, FAR)
+    k = jnp.argmin(ahead)
+    exits = reach > near_n
+    return jnp.where(exits, reach, ahead[k]), jnp.where(exits, t_reach, t_lo[k])
 
 
-def interval_minimum(h, g, a, b, a_open, b_open, iterations, hsign=1.0, *, derivative=f_derivative, root=bisect):
-    """Minimum of f = hsign*h - sqrt(g) over [a, b] (elementwise): `(value, t)`.
-
-    `paper_minimum`, and on an interval closed at both ends (g > 0 on all of [0, 1]) the
-    smaller of it and `sampled_minimum`: there f''' can have up to 4 roots (the paper's
-    claims (a), (c) fail; README, "Root-count claims") and the paper's scheme alone can miss
-    the minimum. Never worse than the paper's answer; hooks as in `paper_minimum`.
-
-    A 1-d `a` is taken to be the intervals of one ray (`real_intervals`), of which at most
-    one is closed at both ends (the one pairing t = 0 with t = 1): only that one is sampled,
-    so vectorised JAX pays for one sampling, not one per interval (GLSL branches instead).
-    """
-    value, t = paper_minimum(h, g, a, b, a_open, b_open, iterations, hsign, derivative=derivative, root=root)
-    closed = ~a_open & ~b_open
-    if a.ndim == 1:
-        k = jnp.argmax(closed)
-        s_value, s_t = sampled_minimum(h, g, a[k], b[k], iterations, hsign, derivative=derivative, root=root)
-        closed = closed & (jnp.arange(a.shape[0]) == k)
-    else:
-        s_value, s_t = sampled_minimum(h, g, a, b, iterations, hsign, derivative=derivative, root=root)
-    better = closed & (s_value < value)
-    return jnp.where(better, s_value, value), jnp.where(better, s_t, t)
-
-
-def intersect(
-    origin: Float[Array, "3"],
-    direction: Float[Array, "3"],
-    control: Float[Array, "3 3"],
-    control_radius: Float[Array, "3"],
-    control_color: Float[Array, "3 3"] | None = None,
-    *,
-    iterations=ITERATIONS,
-    near=0.0,
-) -> Hit:
-    """Nearest intersection beyond `near` of one ray with one quadratic tube sub-segment.
-
-    The tube is the union of spheres of radius |r(t)| centred on the quadratic Bezier curve
-    of `control`, t in [0, 1]. `direction` need not be unit length; `distance` is measured
-    along the unit direction. For a ray starting inside the tube the hit is where it leaves
-    the sub-segment. Jit-able, vmappable; float32 or float64 from the inputs.
-    """
-    dtype = jnp.result_type(origin, direction, control, control_radius)
-    origin, direction = origin.astype(dtype), direction.astype(dtype)
-    control, control_radius = control.astype(dtype), control_radius.astype(dtype)
-    q, r, frame, offset, scale = ray_space(origin, direction, control, control_radius)
-    h, g = g_coefficients(q, r)
-    roots, valid = g_roots(g, iterations)
-    a, b, a_open, b_open, ok = real_intervals(g, roots, valid)
-
-    near_n = (jnp.asarray(near, dtype) - offset) / scale
-    front, t_front = interval_minimum(h, g, a, b, a_open, b_open, iterations, 1.0)
-    use_front = ok & (front > near_n)
-    x = jnp.where(use_front, front, FAR)
-    # Entry behind `near`: the ray may start inside the tube. Search the exit of one interval,
-    # the one whose entry lies closest behind (the one holding the start, unless another
-    # interval lies wholly behind it yet ends nearer: a documented limitation).
-    behind = ok & ~use_front
-    j = jnp.argmax(jnp.where(behind, front, -FAR))
-    back, t_back = interval_minimum(h, g, a[j], b[j], a_open[j], b_open[j], iterations, -1.0)
-    back = -back
-    use_back = behind[j] & (back > near_n)
-    k = jnp.argmin(x)
-    take_back = use_back & (back < x[k])
-    x = jnp.where(take_back, back, x[k])
-    tt = jnp.where(take_back, t_back, t_front[k])
-    hit = x < FAR
-
-    # Normal in ray space (ray point (x,0,0) minus curve point), rotated back to world.
-    qm = bezier_to_monomial(q)
-    pc = poly_eval(qm, tt)
+def hit_record(qm, frame, offset, scale, x, t, hit, control_color=None) -> Hit:
+    """The `Hit` from the normalised ray parameter `x` and curve parameter `t`: the normal is
+    ray point (x, 0, 0) minus curve point in ray space, rotated back to world (it faces the
+    ray at an entry and points along it at an exit); colour from the colour spline."""
+    pc = poly_eval(qm, t)
     n_rs = jnp.stack([x - pc[0], -pc[1], -pc[2]])
     n_len = jnp.linalg.norm(n_rs)
     normal = jnp.where(hit & (n_len > 0), (n_rs / jnp.where(n_len > 0, n_len, 1.0)) @ frame, 0.0)
     distance = jnp.where(hit, offset + scale * x, FAR)
     if control_color is None:
-        color = jnp.zeros(3, dtype)
+        color = jnp.zeros(3, x.dtype)
     else:
-        color = poly_eval(bezier_to_monomial(control_color.astype(dtype)), tt)
-    return Hit(hit=hit, distance=distance, t=jnp.where(hit, tt, 0.0), normal=normal, color=jnp.where(hit, color, 0.0))
+        color = poly_eval(bezier_to_monomial(control_color.astype(x.dtype)), t)
+    return Hit(hit=hit, distance=distance, t=jnp.where(hit, t, 0.0), normal=normal, color=jnp.where(hit, color, 0.0))
+
+
+def intersect(
+    origin: Float[Array, "3"],
+    direction: Float[Array, "3"],
+    control: Float[Array, "K 3"],
+    control_radius: Float[Array, "K"],
+    control_color: Float[Array, "K 3"] | None = None,
+    *,
+    iterations=ITERATIONS,
+    near=0.0,
+    find_root=bisect,
+    g_solver=None,
+    extremes=chord_extremes,
+) -> Hit:
+    """Nearest intersection beyond `near` of one ray with one tube piece (K = 3 or 4 Bezier
+    control points).
+
+    The piece is the union of spheres of radius |r(t)| centred on the Bezier curve of
+    `control`, t in [0, 1]. `direction` need not be unit length; `distance` is measured
+    along the unit direction. A ray whose point at `near` lies inside the piece hits where
+    it leaves the union of the piece's chords. Jit-able, vmappable; float32 or float64 from
+    the inputs. The stages are parameters: `find_root` (every root search, `bisect`'s
+    signature), `g_solver(g, iterations) -> (roots, valid)` in place of `g_roots`, and
+    `extremes` (`chord_extremes`'s signature; `tubejax._paper_scheme.paper_extremes`).
+    """
+    if control.shape[0] not in (3, 4) or control_radius.shape != control.shape[:1] or control.shape[1:] != (3,):
+        raise ValueError(f"a piece has 3 or 4 control points (K, 3) and K radii, got control {control.shape} and radius {control_radius.shape}")
+    dtype = jnp.result_type(origin, direction, control, control_radius)
+    origin, direction = origin.astype(dtype), direction.astype(dtype)
+    control, control_radius = control.astype(dtype), control_radius.astype(dtype)
+    q, r, frame, offset, scale = ray_space(origin, direction, control, control_radius)
+    qm, rm = bezier_to_monomial(q), bezier_to_monomial(r)
+    h, g = g_coefficients(q, r)
+    roots, valid = g_roots(g, iterations, find_root) if g_solver is None else g_solver(g, iterations)
+    intervals = real_intervals(g, roots, valid)
+    lo, t_lo, hi, t_hi = extremes(h, g, qm, rm, intervals, iterations, find_root)
+    x, tt = union_hit(lo, t_lo, hi, t_hi, (jnp.asarray(near, dtype) - offset) / scale)
+    return hit_record(qm, frame, offset, scale, x, tt, x < FAR, control_color)

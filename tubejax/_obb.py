@@ -7,7 +7,9 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._constants import OBB_DEGENERATE, OBB_LENGTH_FLOOR
-from ._intersect import bezier_to_monomial, poly_derivative, poly_eval, quadratic_roots, ray_frame
+from ._intersect import ray_frame
+from ._poly import bezier_to_monomial, poly_derivative, poly_eval
+from ._roots import quadratic_roots
 
 
 class OBB(eqx.Module):
@@ -94,13 +96,11 @@ def obb_cubic(control: Float[Array, "4 3"], control_radius: Float[Array, "4"]) -
     Axes as `obb_axes` (chord, start tangent); extents the exact extrema of q_axis(t) -/+ r(t)
     over [0, 1], from t = 0, 1 and the roots of the (quadratic) derivative in closed form.
     """
-    from .methods._poly import bezier_to_monomial as monomial  # degree 2 or 3
-
     axes = obb_axes(control, control_radius)
     q = control @ axes.T  # (4 points, 3 axes)
     lows, highs = [], []
     for s in (-1.0, 1.0):
-        u = monomial(q + s * control_radius[:, None])  # (4 coeffs, 3 axes)
+        u = bezier_to_monomial(q + s * control_radius[:, None])  # (4 coeffs, 3 axes)
         du = poly_derivative(u)
         t1, t2 = quadratic_roots(du[2], du[1], du[0])  # a missing root is 1.0
         ts = jnp.stack([jnp.zeros_like(t1), jnp.ones_like(t1), t1, t2])

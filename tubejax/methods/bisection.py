@@ -1,12 +1,14 @@
-"""`bisection`: the paper's kernel, N halvings per root search (`tubejax._intersect.intersect`).
+"""`bisection`: the kernel with bisection in every root search, N halvings each
+(`tubejax.intersect` itself).
 
-The baseline of every chart (the default is `cubic`, see `_constants.DEFAULT_METHOD`). Its
-root finder `root` returns the midpoint of the final bracket, so after N halvings the
-parameter is known to 2^-(N+1) of the bracket it started from.
+The paper's root finder (the authors' shaders use 10 halvings). `bisect` returns the
+midpoint of the final bracket, so after N halvings the parameter is known to 2^-(N+1) of the
+bracket it started from. The default method is `cubic` (see `_constants.DEFAULT_METHOD`).
 """
 
 from __future__ import annotations
 
-from .._intersect import bisect as root, intersect as intersect
+from .._intersect import intersect as intersect
+from .._roots import bisect as bisect
 
-__all__ = ["intersect", "root"]
+__all__ = ["bisect", "intersect"]

@@ -1,12 +1,11 @@
 """`cubic`: the exact cubic Hermite tube, without the quadratic split.
 
 Works on whole segments given as cubic Bezier control points (4 per attribute,
-`hermite_to_bezier`): h is cubic and g of degree 6, so the derivative chain of the paper
-runs one level deeper per step: g'''' in closed form, then g''', g'', g', g (3 + 4 + 5 + 6 =
-18 searches) and up to 4 intervals where g > 0, each minimised as in the paper, and on an
-interval closed at both ends (g > 0 on all of [0, 1]) also by sampling f', where the paper's
-root-count claims fail (`_intersect.interval_minimum`, shared through `_poly`). This is the
-geometry the data describe; the split methods approximate it (see
+`hermite_to_bezier`), through the same pipeline as every method (`tubejax._intersect`): h
+is cubic and g of degree 6, so the derivative cascade for g runs deeper (g'''' in closed
+form, then g''', g'', g', g: 3 + 4 + 5 + 6 = 18 searches), up to 4 intervals where g > 0,
+and P1 of degree 10 (3 + 4 + ... + 10 = 52 searches) for the candidates of min f and max e.
+This is the geometry the data describe; the split methods approximate it (see
 `experiments/split_constant.py` for how far).
 """
 
@@ -15,8 +14,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .._constants import ITERATIONS
-from .._intersect import bisect
-from ._poly import polynomial_intersect
+from .._intersect import intersect as _intersect
 
 #: Control points per attribute of one piece for this method (a whole cubic segment).
 CONTROL_POINTS = 4
@@ -28,13 +26,13 @@ def hermite_to_bezier(n_i, t_i, n_j, t_j):
     return jnp.stack([n_i, n_i + t_i / 3.0, n_j - t_j / 3.0, n_j])
 
 
-def intersect(origin, direction, control, control_radius, control_color=None, *, iterations=ITERATIONS, near=0.0, root=bisect):
+def intersect(origin, direction, control, control_radius, control_color=None, *, iterations=ITERATIONS, near=0.0):
     """Nearest hit beyond `near` of one ray with one cubic Bezier tube segment
     (`control (4,3)`, `control_radius (4,)`, optional `control_color (4,3)`); same outputs
     as `tubejax.intersect`, `t` the segment's own parameter."""
     if control.shape[-2] != CONTROL_POINTS:
         raise ValueError(f"the cubic method takes 4 control points per segment, got {control.shape[-2]}")
-    return polynomial_intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near, root=root)
+    return _intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near)
 
 
 def segment_pieces(tubes):

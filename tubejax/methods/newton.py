@@ -1,12 +1,12 @@
-"""`newton`: safeguarded Newton on the paper's brackets.
+"""`newton`: safeguarded Newton on the kernel's brackets.
 
-Every root search of the paper's scheme (g' and g between the extrema of the derivative
-above, f''' -> f'' -> f' on each interval) keeps its isolating bracket, but steps by Newton
-from the bracket's midpoint; a step that leaves the bracket (or is not finite) is replaced by
-bisection, and the bracket shrinks with the sign of every evaluation (Numerical Recipes'
-`rtsafe`). The derivative comes from `jax.jvp` of the same function, so one iteration costs
-about two evaluations. Convergence is quadratic once in range: N = 4..6 reaches float32
-precision where bisection needs ~24 halvings.
+Every root search of the pipeline (the roots of g and of P1 in the derivative cascade)
+keeps its isolating bracket, but steps by Newton from the bracket's midpoint; a step that
+leaves the bracket (or is not finite) is replaced by bisection, and the bracket shrinks with
+the sign of every evaluation (Numerical Recipes' `rtsafe`). The derivative comes from
+`jax.jvp` of the same function, so one iteration costs about two evaluations. Convergence
+is quadratic once in range: N = 4..6 reaches float32 precision where bisection needs ~24
+halvings. GLSL twin: glsl/newton.glsl.
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ import jax
 import jax.numpy as jnp
 
 from .._constants import ITERATIONS
-from ._poly import polynomial_intersect
+from .._intersect import intersect as _intersect
 
 
-def root(fun, lo, hi, lo_positive, iterations):
+def newton_root(fun, lo, hi, lo_positive, iterations):
     """Root of `fun` in [lo, hi] (sign change, fun(lo) > 0 iff `lo_positive`) by `iterations`
     safeguarded Newton steps from the midpoint; only interior points are evaluated."""
 
@@ -38,4 +38,4 @@ def root(fun, lo, hi, lo_positive, iterations):
 
 def intersect(origin, direction, control, control_radius, control_color=None, *, iterations=ITERATIONS, near=0.0):
     """`tubejax.intersect` with safeguarded Newton in place of bisection (same inputs/outputs)."""
-    return polynomial_intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near, root=root)
+    return _intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near, find_root=newton_root)

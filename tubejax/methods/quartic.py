@@ -6,7 +6,7 @@ Viete), with the degree dropping to a cubic or a quadratic where the leading coe
 vanishes relative to the others (straight segments, constant radius), each polished by
 `POLISH` Newton steps on g itself (closed forms lose digits in float32 near double roots).
 The resolvent's root is polished too. Spurious or double roots are removed by the signs of g between them (`sign_change_roots`).
-The minimum of f on each interval is then searched as in the paper (bisection, N halvings).
+The rest is the kernel's pipeline (`tubejax._intersect`: bisection, N halvings).
 GLSL twin: glsl/quartic.glsl (constants `_constants.QUARTIC_*`).
 """
 
@@ -15,8 +15,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 from .._constants import ITERATIONS, LINEAR_EPS, QUARTIC_BIQUADRATIC, QUARTIC_DEGREE_DROP, QUARTIC_POLISH, QUARTIC_POLISH_STEP
-from .._intersect import bisect, poly_derivative, poly_eval
-from ._poly import polynomial_intersect
+from .._intersect import intersect as _intersect
+from .._poly import poly_derivative, poly_eval
 
 #: Newton steps that polish each closed-form root on g (`_constants.QUARTIC_POLISH`).
 POLISH: int = QUARTIC_POLISH
@@ -160,6 +160,6 @@ def g_roots(g, iterations=None):
 
 def intersect(origin, direction, control, control_radius, control_color=None, *, iterations=ITERATIONS, near=0.0):
     """`tubejax.intersect` with g's roots in closed form (same inputs/outputs)."""
-    return polynomial_intersect(
-        origin, direction, control, control_radius, control_color, iterations=iterations, near=near, root=bisect, g_solver=g_roots
-    )
+    if control.shape[0] != 3:
+        raise ValueError(f"the quartic method takes quadratic pieces (3 control points), got {control.shape[0]}")
+    return _intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near, g_solver=g_roots)

@@ -20,8 +20,8 @@ import jax
 import jax.numpy as jnp
 
 from .._constants import FAR, ITERATIONS, SCALE_FLOOR, SPHERE_TRACING_CUBIC, SPHERE_TRACING_TOLERANCE
-from .._intersect import poly_derivative, poly_eval, ray_space
-from ._poly import bezier_to_monomial, finish, poly_mul
+from .._intersect import hit_record, ray_space
+from .._poly import bezier_to_monomial, poly_derivative, poly_eval, poly_mul
 from .quartic import _quadratic_any, cubic_roots
 
 #: Hit threshold on |D| relative to the sub-segment's largest radius (`_constants.SPHERE_TRACING_TOLERANCE`).
@@ -92,4 +92,4 @@ def intersect(origin, direction, control, control_radius, control_color=None, *,
     tol = TOLERANCE * jnp.max(jnp.abs(r))
     hit = (disc > 0) & (near_n <= x_out) & (x <= x_out) & (jnp.abs(d) < tol)
     x = jnp.where(hit, x, FAR)
-    return finish(q, frame, offset, scale, x, tt, hit, control_color, dtype)
+    return hit_record(qm, frame, offset, scale, x, tt, hit, control_color)

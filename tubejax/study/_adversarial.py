@@ -24,7 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from .._intersect import g_coefficients, poly_eval, ray_space
+from .._intersect import g_coefficients, ray_space
+from .._poly import poly_eval
 from ._cases import Cases, ray_space_case
 from ._certified import count_cases, require_x64
 from ._conditions import conditions

@@ -31,7 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from .._intersect import g_coefficients, g_roots, poly_eval, ray_space, real_intervals
+from .._intersect import g_coefficients, g_roots, ray_space, real_intervals
+from .._poly import poly_eval
 from ._conditions import conditions, conditions_abs
 
 #: Grid cells per interval for the sign-change (lower) counts.

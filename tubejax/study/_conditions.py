@@ -17,7 +17,7 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .._intersect import poly_derivative
+from .._poly import poly_derivative
 
 
 def poly_mul(a: Float[Array, " n"], b: Float[Array, " m"]) -> Float[Array, " n+m-1"]:

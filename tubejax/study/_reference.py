@@ -3,8 +3,9 @@
 `reference_hit` minimises f = h - sqrt(g) on every g > 0 interval of [0, 1] (interval ends
 from the certified counter, so no interval is missed) by dense sampling (clustered at the
 ends) and a bounded scalar refinement (`scipy.optimize.minimize_scalar`), and maximises
-h + sqrt(g) likewise; it then makes the kernel's own choice (front point if beyond `near`,
-else the exit point, nearest over intervals). `kernel_errors` compares
+h + sqrt(g) likewise, so the ray covers [min f, max (h + sqrt g)] per interval; the hit is
+the first boundary beyond `near` of the union of those: the exit of the union's piece that
+holds `near` (a ray starting inside), else the nearest entry. `kernel_errors` compares
 `tubejax.intersect` (float64) with it: a *wrong hit* is a hit/miss disagreement or a
 distance off by more than `tol` times the segment's ray-space scale.
 """
@@ -50,21 +51,27 @@ def reference_hit(h, g, offset, scale, near=0.0, intervals=None):
         intervals = count_polys(h, g).intervals
     near_n = (near - offset) / scale
     s = lambda t: np.sqrt(np.maximum(_poly(g, t), 0.0))  # noqa: E731
-    best = (False, np.inf, 0.0)
+    lo, hi, t_lo, t_hi = [], [], [], []
     for iv in intervals:
         front, tf = _extreme(lambda t: _poly(h, t) - s(t), iv.t0, iv.t1)
         back, tb = _extreme(lambda t: -(_poly(h, t) + s(t)), iv.t0, iv.t1)
-        back = -back
-        if front > near_n:
-            x, t = front, tf
-        elif back > near_n:
-            x, t = back, tb
-        else:
-            continue
-        d = offset + scale * x
-        if d < best[1]:
-            best = (True, d, t)
-    return best
+        lo, hi, t_lo, t_hi = lo + [front], hi + [-back], t_lo + [tf], t_hi + [tb]
+    # Pieces of the union, by entry; the one with start <= near_n < end gives the exit.
+    start = reach = t_exit = None
+    for k in np.argsort(lo):
+        if start is None or lo[k] > reach:
+            if start is not None and start <= near_n < reach:
+                break
+            start, reach, t_exit = lo[k], hi[k], t_hi[k]
+        elif hi[k] > reach:
+            reach, t_exit = hi[k], t_hi[k]
+    if start is not None and start <= near_n < reach:
+        return True, offset + scale * reach, t_exit
+    ahead = [(x, t) for x, t in zip(lo, t_lo) if x > near_n]
+    if not ahead:
+        return False, np.inf, 0.0
+    x, t = min(ahead)
+    return True, offset + scale * x, t
 
 
 @functools.cache
@@ -137,7 +144,7 @@ def dense_extreme(h, g, a, b, hsign, samples=JAX_SAMPLES):
     """Min over [a, b] of hsign * h - sqrt(g): dense Chebyshev-clustered samples + golden section."""
     import jax.numpy as jnp
 
-    from .._intersect import poly_eval
+    from .._poly import poly_eval
 
     fun = lambda t: hsign * poly_eval(h, t) - jnp.sqrt(jnp.maximum(poly_eval(g, t), 0.0))  # noqa: E731
     u = 0.5 * (1.0 - jnp.cos(jnp.pi * jnp.arange(samples, dtype=g.dtype) / (samples - 1)))
@@ -166,6 +173,18 @@ def reference_case(origin, direction, control, control_radius, samples=JAX_SAMPL
     front = jax.vmap(lambda aa, bb: dense_extreme(h, g, aa, bb, 1.0, samples)[0])(a, b)
     back = -jax.vmap(lambda aa, bb: dense_extreme(h, g, aa, bb, -1.0, samples)[0])(a, b)
     near_n = (near - offset) / scale
-    x = jnp.where(ok & (front > near_n), front, jnp.where(ok & (back > near_n), back, FAR))
-    xm = jnp.min(x)
-    return xm < FAR, jnp.where(xm < FAR, offset + scale * xm, FAR), scale
+    front, back = jnp.where(ok, front, FAR), jnp.where(ok, back, -FAR)
+    # Sweep the intervals by entry (as `reference_hit`): a piece of the union
+    # closes at a gap; the hit is the exit of the piece with start <= near_n < end, if any.
+    order = jnp.argsort(front)
+    start, reach, exit_ = FAR + 0.0 * front[0], -FAR + 0.0 * front[0], FAR + 0.0 * front[0]
+    for k in range(front.shape[0] + 1):
+        lo_k = front[order[k]] if k < front.shape[0] else FAR
+        hi_k = back[order[k]] if k < front.shape[0] else -FAR
+        gap = lo_k > reach
+        exit_ = jnp.where(gap & (start <= near_n) & (reach > near_n), reach, exit_)
+        start = jnp.where(gap, lo_k, start)
+        reach = jnp.where(gap, hi_k, jnp.maximum(reach, hi_k))
+    entry = jnp.min(jnp.where(front > near_n, front, FAR))
+    x = jnp.where(exit_ < FAR, exit_, entry)
+    return x < FAR, jnp.where(x < FAR, offset + scale * x, FAR), scale

@@ -34,7 +34,8 @@ import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
 from ..io import atomic_write
-from .._intersect import g_coefficients, g_roots, ray_space, real_intervals
+from .._intersect import chord_extremes, g_coefficients, g_roots, ray_space, real_intervals
+from .._paper_scheme import paper_extremes
 from ._cases import Cases, save_cases
 from ._certified import count_polys, require_x64
 from ._checker import DEPTH, G_ITERATIONS, GRID, interval_check
@@ -108,6 +109,10 @@ _KBLOCK = 1024
 #: misses, and the renderer's setting in float32 (the precision of the GLSL twin).
 KERNEL_CHECKS = (("iterations_10", 10, 1e-3, "float64"), ("iterations_40", 40, 1e-6, "float64"), ("float32_iterations_10", 10, 1e-3, "float32"))
 
+#: The minimum strategies compared with the dense reference (`tubejax.intersect`'s
+#: `extremes`): the kernel's, and the paper's scheme under the same pipeline.
+STRATEGIES = {"kernel": chord_extremes, "paper": paper_extremes}
+
 _STAGE1: dict = {}
 _STAGE2: dict = {}
 _STAGE3: dict = {}
@@ -155,16 +160,13 @@ def _stage3():
 
         shard = NamedSharding(mesh, PartitionSpec("cases"))
 
-        from ._proposed import intersect_distance
-
         def one(o, d, c, r):
             hits, fixed = [], []
             for _, it, _, dtype in KERNEL_CHECKS:
                 args = [x.astype(dtype) for x in (o, d, c, r)]
-                k = intersect(*args, iterations=it)
-                hits.append((k.hit, k.distance.astype(o.dtype)))
-                p_hit, p_dist = intersect_distance(*args, iterations=it, paper=True)
-                fixed.append((p_hit, p_dist.astype(o.dtype)))
+                for out, extremes in ((hits, STRATEGIES["kernel"]), (fixed, STRATEGIES["paper"])):
+                    k = intersect(*args, iterations=it, extremes=extremes)
+                    out.append((k.hit, k.distance.astype(o.dtype)))
             ref_hit, ref_dist, scale = reference_case(o, d, c, r)
             return hits, fixed, ref_hit, ref_dist, scale
 
@@ -558,8 +560,8 @@ def build_report(config: StudyConfig, records: list) -> dict:
         kernel_total = _merge_kernel(kernel_total, k)
     kernel_total = kernel_total or {}
     kernel_total["note"] = (
-        "tubejax.intersect ('kernel', with the repair for closed-closed intervals) and the paper's scheme alone "
-        "(tubejax.study._proposed, paper=True: 'paper'), float64 and float32, "
+        "tubejax.intersect with the kernel's minimum strategy ('kernel', chord_extremes) and with the paper's scheme "
+        "('paper', extremes=paper_extremes), float64 and float32, "
         "against a dense float64 reference minimum of f; 'risk': every case where a claim fails, 'sample': "
         "config.kernel_sample random cases per chunk; error relative to the segment's ray-space scale"
     )
