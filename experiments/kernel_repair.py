@@ -138,14 +138,33 @@ def dense_reference(args, block=8192):
     return [np.concatenate(ys) for ys in zip(*out)]
 
 
+def grazing_band(args, iterations):
+    """Rays within the kernel's resolution of touching the piece (quadratic pieces): closer
+    to the surface than the sphere moves over one final bracket, w (max|c'| + max|r'|) with
+    w = 2^-iterations (tests/_gl_pairs.py: exact float64 critical values of g)."""
+    sys.path.insert(0, str(HERE.parent / "tests"))
+    from _gl_pairs import sphere_speed, tangency
+
+    o, d, c, r = (np.asarray(x, np.float64) for x in args)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    _, close = tangency(o, d, c, r)
+    return close < 2.0**-iterations * sphere_speed(c, r)
+
+
 def tally(args, ref, cubic=False, examples=5):
-    """Wrong hits of every kernel at every setting against `ref = (hit, distance, scale)`."""
+    """Wrong hits of every kernel at every setting against `ref = (hit, distance, scale)`;
+    for quadratic pieces in float32 also those outside the grazing band."""
     out = {}
     for label, dtype, it, tol in SETTINGS:
+        band = grazing_band(args, it) if (dtype == jnp.float32 and not cubic) else None
         for name in KERNELS:
             e = relative_errors(*run(name, cubic, dtype, it, args), *ref)
             wrong = np.flatnonzero(e > tol)
-            out[f"{name}_{label}"] = {"tolerance": tol, "wrong_hits": int(len(wrong)), "hit_miss": int(np.isinf(e).sum()), "examples": [{"case": int(i), "error": float(e[i])} for i in wrong[:examples]]}
+            row = {"tolerance": tol, "wrong_hits": int(len(wrong)), "hit_miss": int(np.isinf(e).sum()), "examples": [{"case": int(i), "error": float(e[i])} for i in wrong[:examples]]}
+            if band is not None:
+                row["wrong_outside_band"] = int(np.sum((e > tol) & ~band))
+                row["examples_outside_band"] = [{"case": int(i), "error": float(e[i])} for i in np.flatnonzero((e > tol) & ~band)[:examples]]
+            out[f"{name}_{label}"] = row
     return out
 
 

@@ -1,7 +1,9 @@
-// Oriented bounding boxes of quadratic tube sub-segments (paper Sect. 3.2, Fig. 2).
+// Oriented bounding boxes of tube pieces (paper Sect. 3.2, Fig. 2).
 // The twin of tubejax/_obb.py: same functions, same order, same names; OBB_DEGENERATE and
-// OBB_LENGTH_FLOOR come from the prepended #defines.
-#include "cubic.glsl"
+// OBB_LENGTH_FLOOR come from the prepended #defines. One body for CONTROL_POINTS 3 (`obb`,
+// quadratic sub-segments) and 4 (`obb_cubic`, the `cubic` method's whole segments).
+#include "frame.glsl"
+#include "roots.glsl"
 
 // Box {R^T u : lower <= u <= upper}: rows of `axes` are the box's x, y, z directions.
 struct OBB {
@@ -29,14 +31,20 @@ vec3 _unit_or(vec3 v, vec3 fallback) {
     return n > 0.0 ? v / n : fallback;
 }
 
-// Box frame: x along the chord, y the start tangent made orthogonal to x, z = x cross y.
-// Degenerate cases as in JAX: a chord shorter than OBB_DEGENERATE (relative to the segment's
-// size) uses the start tangent; if that is short too, world x. A tangent collinear with x
-// takes any unit vector orthogonal to x.
-// The frame from the first, second and last control point and the size of the piece (any degree).
-void obb_axes(vec3 b0, vec3 b1, vec3 b2, float size, out vec3 axes[3]) {
+// Box frame: x along the chord (last - first control point), y the start tangent
+// (control[1] - control[0]) made orthogonal to x, z = x cross y. Degenerate cases as in JAX:
+// a chord shorter than OBB_DEGENERATE (relative to the piece's size) uses the start tangent;
+// if that is short too, world x. A tangent collinear with x takes any unit vector orthogonal
+// to x.
+void obb_axes(vec3 control[CONTROL_POINTS], Radii control_radius, out vec3 axes[3]) {
+    vec3 b0 = control[0];
+    float size = 0.0;
+    for (int k = 0; k < CONTROL_POINTS; ++k) {
+        vec3 dk = abs(control[k] - b0);  // zero for k = 0, so it does not change the maximum
+        size = max(size, max(max(dk.x, dk.y), max(dk.z, abs(control_radius[k]))));
+    }
     float eps = OBB_DEGENERATE * max(size, OBB_LENGTH_FLOOR);
-    vec3 chord = b2 - b0, tan = b1 - b0;
+    vec3 chord = control[CONTROL_POINTS - 1] - b0, tan = control[1] - b0;
     vec3 ex = vec3(1.0, 0.0, 0.0);
     vec3 x = length(chord) > eps ? chord / max(length(chord), OBB_LENGTH_FLOOR)
            : (length(tan) > eps ? tan / max(length(tan), OBB_LENGTH_FLOOR) : ex);
@@ -48,70 +56,26 @@ void obb_axes(vec3 b0, vec3 b1, vec3 b2, float size, out vec3 axes[3]) {
     vec3 z = cross(x, y);
     axes = vec3[3](x, y, z);
 }
-void obb_axes(vec3 control[3], vec3 control_radius, out vec3 axes[3]) {
-    vec3 b0 = control[0];
-    vec3 d1 = abs(control[1] - b0), d2 = abs(control[2] - b0), ar = abs(control_radius);
-    // control[0] - b0 is zero, so it does not change the maximum.
-    float size = max(max(max(d1.x, max(d1.y, d1.z)), max(d2.x, max(d2.y, d2.z))), max(ar.x, max(ar.y, ar.z)));
-    obb_axes(control[0], control[1], control[2], size, axes);
-}
-void obb_axes(vec3 control[4], vec4 control_radius, out vec3 axes[3]) {
-    vec3 b0 = control[0];
-    vec3 d1 = abs(control[1] - b0), d2 = abs(control[2] - b0), d3 = abs(control[3] - b0);
-    vec4 ar = abs(control_radius);
-    float size = max(max(max(d1.x, max(d1.y, d1.z)), max(d2.x, max(d2.y, d2.z))),
-                     max(max(d3.x, max(d3.y, d3.z)), max(max(ar.x, ar.y), max(ar.z, ar.w))));
-    obb_axes(control[0], control[1], control[3], size, axes);
-}
 
-// Tight oriented box of one quadratic sub-segment's tube. Extents are the exact extrema of
-// q_axis(t) -/+ r(t) over [0, 1], from t = 0, 1 and the root of the (linear) derivative;
-// both signs bound each side so a radius curve dipping below zero stays covered.
-OBB obb(vec3 control[3], vec3 control_radius) {
+// Tight oriented box of one piece's tube. Extents are the exact extrema of q_axis(t) -/+ r(t)
+// over [0, 1], from t = 0, 1 and the roots of the derivative (linear or quadratic); both signs
+// bound each side so a radius curve dipping below zero stays covered.
+OBB obb(vec3 control[CONTROL_POINTS], Radii control_radius) {
     OBB box;
     obb_axes(control, control_radius, box.axes);
-    vec3 q[3];
-    for (int k = 0; k < 3; ++k) q[k] = vec3(dot(control[k], box.axes[0]), dot(control[k], box.axes[1]), dot(control[k], box.axes[2]));
     vec3 lows[2], highs[2];
     for (int side = 0; side < 2; ++side) {
         float s = side == 0 ? -1.0 : 1.0;
-        vec3 shifted[3] = vec3[3](q[0] + s * control_radius[0], q[1] + s * control_radius[1], q[2] + s * control_radius[2]);
-        vec3 u[3];
+        vec4 shifted[CONTROL_POINTS], u[CONTROL_POINTS], du[CONTROL_POINTS];
+        for (int k = 0; k < CONTROL_POINTS; ++k) {
+            shifted[k] = vec4(dot(control[k], box.axes[0]), dot(control[k], box.axes[1]), dot(control[k], box.axes[2]), 0.0) + s * control_radius[k];
+        }
         bezier_to_monomial(shifted, u);
-        vec3 c2 = u[2];
-        bvec3 nz = notEqual(c2, vec3(0.0));
-        vec3 safe = mix(vec3(1.0), c2, nz);
-        vec3 tv = mix(vec3(0.0), -u[1] / (2.0 * safe), nz);
-        tv = clamp(tv, 0.0, 1.0);
-        vec3 v0 = u[0], v1 = u[0] + u[1] + u[2], v2 = u[0] + u[1] * tv + u[2] * tv * tv;
-        lows[side] = min(min(v0, v1), v2);
-        highs[side] = max(max(v0, v1), v2);
-    }
-    box.lower = min(lows[0], lows[1]);
-    box.upper = max(highs[0], highs[1]);
-    return box;
-}
-
-// Tight oriented box of one cubic Bezier tube segment (the `cubic` method's piece): axes as
-// obb_axes (chord, start tangent), extents the exact extrema of q_axis(t) -/+ r(t) over
-// [0, 1], from t = 0, 1 and the roots of the quadratic derivative in closed form.
-OBB obb_cubic(vec3 control[4], vec4 control_radius) {
-    OBB box;
-    obb_axes(control, control_radius, box.axes);
-    vec3 q[4];
-    for (int k = 0; k < 4; ++k) q[k] = vec3(dot(control[k], box.axes[0]), dot(control[k], box.axes[1]), dot(control[k], box.axes[2]));
-    vec3 lows[2], highs[2];
-    for (int side = 0; side < 2; ++side) {
-        float s = side == 0 ? -1.0 : 1.0;
-        vec3 shifted[4];
-        for (int k = 0; k < 4; ++k) shifted[k] = q[k] + s * control_radius[k];
-        vec3 u[4];
-        bezier_to_monomial(shifted, u);
+        poly_derivative(u, du);
         for (int a = 0; a < 3; ++a) {
             float t1, t2;
-            quadratic_roots(3.0 * u[3][a], 2.0 * u[2][a], u[1][a], t1, t2);  // a missing root is 1.0
-            float c[4] = float[4](u[0][a], u[1][a], u[2][a], u[3][a]);
-            float v0 = c[0], v1 = poly_eval(c, 1.0), v2 = poly_eval(c, t1), v3 = poly_eval(c, t2);
+            quadratic_roots(du[2][a], du[1][a], du[0][a], t1, t2);  // a missing root is 1.0
+            float v0 = u[0][a], v1 = poly_eval(u, 1.0)[a], v2 = poly_eval(u, t1)[a], v3 = poly_eval(u, t2)[a];
             lows[side][a] = min(min(v0, v1), min(v2, v3));
             highs[side][a] = max(max(v0, v1), max(v2, v3));
         }
@@ -120,3 +84,8 @@ OBB obb_cubic(vec3 control[4], vec4 control_radius) {
     box.upper = max(highs[0], highs[1]);
     return box;
 }
+
+#if CONTROL_POINTS == 4
+// `obb` of one cubic Bezier tube segment (the `cubic` method's piece).
+OBB obb_cubic(vec3 control[4], vec4 control_radius) { return obb(control, control_radius); }
+#endif

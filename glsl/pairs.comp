@@ -2,7 +2,7 @@
 // Validates the GLSL twin number for number against tubejax.methods (METHOD, see
 // intersect.glsl). A piece has CONTROL_POINTS control points: 3 (quadratic sub-segment) or
 // 4 (whole cubic segment, METHOD_CUBIC).
-#include "cubic.glsl"
+#include "intersect.glsl"
 #include "sphere_tracing.glsl"
 #include "adaptive.glsl"
 

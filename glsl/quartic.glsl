@@ -1,18 +1,16 @@
-// The `quartic` method: the roots of g (degree 4) in closed form, then bisection for f'.
+// The `quartic` method: the roots of g (degree 4) in closed form.
 //
 // The twin of tubejax/methods/quartic.py: the same functions, names and order; constants
 // QUARTIC_POLISH, QUARTIC_DEGREE_DROP, QUARTIC_BIQUADRATIC, QUARTIC_POLISH_STEP, LINEAR_EPS
 // from tubejax._constants (glsl_defines()). Roots by Ferrari's resolvent cubic (Cardano /
 // Viete), the degree dropping to a cubic or a quadratic where the leading coefficient
 // vanishes, each root polished by Newton steps on g; spurious and double roots removed by
-// the signs of g between them. The closed-form helpers are always compiled (sphere_tracing.glsl
-// uses `cubic_roots` and `_quadratic_any`, as the JAX module imports them); `g_roots` only with
-// METHOD_QUARTIC, where it replaces intersect.glsl's derivative chain (intersect.glsl
-// includes this file), so `intersect` is intersect.glsl's (JAX: `_poly.polynomial_intersect` with this
-// g_roots, which for quadratic pieces is the same pipeline). Differences forced by GLSL:
-// arrays of fixed length with a `valid` flag per slot (as JAX); cbrt is sign * pow(|x|, 1/3);
-// jnp.sort is an insertion sort of 4 values. Included by intersect.glsl (before its own
-// `g_roots`, after the polynomial helpers this file uses), never on its own.
+// the signs of g between them. Under METHOD_QUARTIC intersect.glsl's `g_roots` calls
+// `closed_form_g_roots` (JAX: the pipeline's `g_solver`); sphere_tracing.glsl uses
+// `cubic_roots` and `_quadratic_any`. Differences forced by GLSL: arrays of fixed length with
+// a `valid` flag per slot (as JAX); g is poly.glsl's padded array of degree 4; cbrt is
+// sign * pow(|x|, 1/3); jnp.sort is an insertion sort of 4 values.
+#include "poly.glsl"
 
 // Real roots of the monic cubic x^3 + a x^2 + b x + c: three by Viete's trigonometric form,
 // else the one real root by Cardano (in all three slots, only the first valid).
@@ -131,7 +129,7 @@ void _quadratic_any(float c[3], out float x[2], out bool valid[2]) {
 // Sorted roots in (0, 1) where g changes sign: candidates sorted (invalid ones moved to 1),
 // g's sign read in the middle of each piece between consecutive candidates (an empty piece
 // inherits its left neighbour's); a candidate is a root where the sign differs on its sides.
-void sign_change_roots(float g[5], float x[4], bool valid[4], out float roots[4], out bool changes[4]) {
+void sign_change_roots(float g[POLY_SIZE], float x[4], bool valid[4], out float roots[4], out bool changes[4]) {
     for (int k = 0; k < 4; ++k) {
         bool inside = valid[k] && (x[k] > 0.0) && (x[k] < 1.0) && !isnan(x[k]) && !isinf(x[k]);
         roots[k] = inside ? x[k] : 1.0;
@@ -148,22 +146,21 @@ void sign_change_roots(float g[5], float x[4], bool valid[4], out float roots[4]
     float knots[6] = float[6](0.0, roots[0], roots[1], roots[2], roots[3], 1.0);
     bool signs[5];
     for (int k = 0; k < 5; ++k) {
-        bool s = poly_eval(g, 0.5 * (knots[k] + knots[k + 1])) > 0.0;
+        bool s = poly_eval(g, 4, 0.5 * (knots[k] + knots[k + 1])) > 0.0;
         signs[k] = (k == 0 || knots[k + 1] > knots[k]) ? s : signs[k - 1];
     }
     for (int k = 0; k < 4; ++k) changes[k] = (signs[k] != signs[k + 1]) && (roots[k] < 1.0);
 }
 
-#if METHOD == METHOD_QUARTIC
-// Roots of g (degree <= 4) in closed form, polished (replaces intersect.glsl's `g_roots`).
-void g_roots(float g[5], int iterations, out float roots[4], out bool valid[4]) {
+// Roots of g (degree <= 4) in closed form, polished (METHOD_QUARTIC's `g_roots`).
+void closed_form_g_roots(float g[POLY_SIZE], int iterations, out float roots[4], out bool valid[4]) {
     float big = 0.0;
     for (int k = 0; k < 5; ++k) big = max(big, abs(g[k]));
     big = big > 0.0 ? big : 1.0;
     float x[4];
     bool v[4];
     if (abs(g[4]) > QUARTIC_DEGREE_DROP * big) {
-        quartic_roots(g, x, v);
+        quartic_roots(float[5](g[0], g[1], g[2], g[3], g[4]), x, v);
     } else if (abs(g[3]) > QUARTIC_DEGREE_DROP * big) {
         float x3[3];
         bool v3[3];
@@ -177,10 +174,10 @@ void g_roots(float g[5], int iterations, out float roots[4], out bool valid[4]) 
         x = float[4](x2[0], x2[1], x2[0], x2[1]);
         v = bool[4](v2[0], v2[1], false, false);
     }
-    float dg[4] = poly_derivative(g);
+    float dg[POLY_SIZE] = poly_derivative(g);
     for (int i = 0; i < QUARTIC_POLISH; ++i) {
         for (int k = 0; k < 4; ++k) {
-            float gx = poly_eval(g, x[k]), dgx = poly_eval(dg, x[k]);
+            float gx = poly_eval(g, 4, x[k]), dgx = poly_eval(dg, 3, x[k]);
             float step = x[k] - gx / (dgx == 0.0 ? 1.0 : dgx);
             bool better = (dgx != 0.0) && !isnan(step) && !isinf(step) && (abs(step - x[k]) < QUARTIC_POLISH_STEP);
             x[k] = better ? step : x[k];
@@ -188,4 +185,3 @@ void g_roots(float g[5], int iterations, out float roots[4], out bool valid[4]) 
     }
     sign_change_roots(g, x, v, roots, valid);
 }
-#endif

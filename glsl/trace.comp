@@ -4,7 +4,7 @@
 // segment is one cubic Bezier piece instead (tubejax.methods.cubic.hermite_to_bezier). With
 // ADAPTIVE the count per piece is glsl/adaptive.glsl's (u_iterations the upper limit).
 #include "split.glsl"
-#include "cubic.glsl"
+#include "intersect.glsl"
 #include "sphere_tracing.glsl"
 #include "adaptive.glsl"
 

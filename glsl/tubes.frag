@@ -1,7 +1,7 @@
 // Fragment shader: cast the pixel's ray against the box's sub-segment (the same `intersect`
 // as tubejax/_intersect.py, or the METHOD's: see intersect.glsl), discard misses, write
 // depth, shaded colour and the hit data. METHOD_CUBIC: whole cubic pieces (cubic.glsl).
-#include "cubic.glsl"
+#include "intersect.glsl"
 #include "sphere_tracing.glsl"
 #include "adaptive.glsl"
 #include "shade.glsl"

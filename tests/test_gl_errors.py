@@ -54,11 +54,12 @@ def test_sources_start_with_version_and_constants():
     src = load_source("tubes.frag")
     assert src.text.startswith("#version 430 core\n")
     assert glsl_defines() in src.text
-    # Every file once, even when included twice (obb.glsl includes cubic.glsl, which includes
-    # intersect.glsl; the two overloads of `intersect` are the quadratic and the cubic kernel).
+    # Every file once, even when included several times (poly.glsl by roots.glsl, quartic.glsl
+    # and obb.glsl); the box stage includes the library layer, not the kernel.
+    assert src.text.count("void bezier_to_monomial(") == 1 and src.text.count("Hit intersect(") == 2  # + sphere tracing's
     text = load_source("tubes.geom").text
-    assert text.count("Hit intersect(vec3 origin, vec3 direction, vec3 control[3]") == 1
-    assert text.count("Hit intersect(vec3 origin, vec3 direction, vec3 control[4]") == 1
+    assert text.count("void bezier_to_monomial(") == 1 and text.count("float bisect(") == 1
+    assert "Hit intersect(" not in text
     assert load_source("trace.comp", defines={"METHOD": 1}).text.count("#define METHOD 1") == 1
 
 
@@ -106,19 +107,38 @@ def _glsl_functions(path: Path):
     return re.findall(r"^[A-Za-z_][\w\[\]]*\s+([A-Za-z_]\w*)\s*\([^;{]*\)\s*\{", code, flags=re.M)
 
 
-@pytest.mark.parametrize(
-    "py, glsl, rename",
-    [
-        ("tubejax/_intersect.py", "glsl/intersect.glsl", {}),
-        ("tubejax/_split.py", "glsl/split.glsl", {}),
-        ("tubejax/_obb.py", "glsl/obb.glsl", {}),
-        # None: no GLSL counterpart (quartic's intersect is intersect.glsl's with its g_roots;
-        # the adaptive method wrappers run on the host).
-        ("tubejax/methods/quartic.py", "glsl/quartic.glsl", {"intersect": None}),
-        ("tubejax/methods/sphere_tracing.py", "glsl/sphere_tracing.glsl", {}),
-        ("tubejax/methods/_adaptive.py", "glsl/adaptive.glsl", {"min_iterations_for": None, "adaptive": None}),
-    ],
-)
+#: Every JAX module of the intersection with its GLSL twin. `rename` maps a JAX function to its
+#: GLSL name, None where it has no GLSL counterpart: a method's `intersect` is intersect.glsl's
+#: (one body, `#define METHOD`), `_pick` is JAX's gather-free indexing, the adaptive method
+#: wrappers run on the host, `hermite_to_bezier` / `segment_pieces` are the geometry stage's.
+TWINS = [
+    ("tubejax/_poly.py", "glsl/poly.glsl", {}),
+    ("tubejax/_roots.py", "glsl/roots.glsl", {}),
+    ("tubejax/_frame.py", "glsl/frame.glsl", {}),
+    ("tubejax/_intersect.py", "glsl/intersect.glsl", {"_pick": None}),
+    ("tubejax/_split.py", "glsl/split.glsl", {}),
+    ("tubejax/_obb.py", "glsl/obb.glsl", {}),
+    ("tubejax/methods/bisection.py", "glsl/roots.glsl", {}),
+    ("tubejax/methods/newton.py", "glsl/newton.glsl", {"intersect": None}),
+    ("tubejax/methods/itp.py", "glsl/itp.glsl", {"intersect": None}),
+    ("tubejax/methods/quartic.py", "glsl/quartic.glsl", {"intersect": None}),
+    ("tubejax/methods/cubic.py", "glsl/intersect.glsl", {"hermite_to_bezier": None, "segment_pieces": None}),
+    ("tubejax/methods/sphere_tracing.py", "glsl/sphere_tracing.glsl", {}),
+    ("tubejax/methods/_adaptive.py", "glsl/adaptive.glsl", {"min_iterations_for": None, "adaptive": None}),
+]
+
+
+def test_every_method_has_its_twins():
+    """Every method module (and every GLSL method file) appears in TWINS."""
+    from tubejax.methods import METHODS
+
+    listed = {py for py, _, _ in TWINS}
+    assert {f"tubejax/methods/{name}.py" for name in METHODS} <= listed
+    glsl = {g for _, g, _ in TWINS} | {"glsl/adaptive.glsl", "glsl/shade.glsl"}
+    assert {f"glsl/{p.name}" for p in (ROOT / "glsl").glob("*.glsl")} <= glsl
+
+
+@pytest.mark.parametrize("py, glsl, rename", TWINS)
 def test_glsl_functions_are_the_jax_functions_in_order(py, glsl, rename):
     jax_names = [rename.get(n, n) for n in _functions(ROOT / py) if rename.get(n, n) is not None]
     gl_names = _glsl_functions(ROOT / glsl)

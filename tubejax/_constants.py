@@ -69,12 +69,28 @@ G_FLOOR: float = 1e-12
 #: (tests/data/root_claims_g_near_double_root.npz).
 G_FLOOR_FLOAT64: float = 1e-100
 
-#: Newton steps on the curve parameter of each interval's min f and max e
-#: (`_intersect.polish`). The root search leaves t within ~2^-iterations, or further where
-#: P1's root is ill-conditioned in float32 (flat minima); each step squares that error, with
-#: a large constant next to the silhouette (g small): 1.7e-3 -> 1.2e-4 -> 5e-10 on a
-#: near-grazing hit at 8 halvings, hence two.
-POLISH_STEPS: int = 2
+#: Newton steps on the curve parameter of the hit (`_intersect.polish_hit`, `polish`). The
+#: root searches leave t within ~2^-iterations, or further where P1 is ill-conditioned in
+#: float32 (flat minima; for cubic pieces its expanded coefficients can lose a pair of roots
+#: of a derivative, leaving the nearest candidate 0.03 away in t); each step squares the
+#: error once close. Measured (tests/test_gl_methods.py's pairs, float32): with 2 steps t is
+#: still 4e-3 off on such a cubic case (GLSL and JAX land apart), with 4 within 2e-5.
+POLISH_STEPS: int = 4
+
+#: A polishing step may raise an entry (lower an exit) by this many ulps of 1 + |x| (x in the
+#: piece's normalised units): at a flat extremum the better t can round to a slightly worse
+#: value, and refusing it would leave t and the normal first-order off.
+POLISH_SLACK: int = 16
+
+#: `newton` (tubejax.methods.newton, glsl/newton.glsl): an iterate whose Newton correction
+#: is at most this many ulps (of float32 in GLSL, of the dtype in JAX) is converged and stays.
+#: Without it a sign of f read from rounding noise next to the root could shrink the bracket
+#: past the root (seen in float32: the root of g at 0.18852 left the bracket, and 8 steps
+#: ended at 0.2015).
+NEWTON_CONVERGED: int = 4
+
+#: float32 machine epsilon (2^-23), for GLSL, whose floats are float32.
+EPS32: float = 2.0**-23
 
 #: Smallest normalising length of a segment in ray space, against division by zero.
 SCALE_FLOOR: float = 1e-30
@@ -124,6 +140,9 @@ def glsl_defines() -> str:
         f"#define ADAPTIVE_DEPTH_FLOOR {ADAPTIVE_DEPTH_FLOOR:.9e}",
         f"#define G_FLOOR {G_FLOOR:.9e}",
         f"#define POLISH_STEPS {POLISH_STEPS:d}",
+        f"#define POLISH_SLACK {POLISH_SLACK:d}",
+        f"#define NEWTON_CONVERGED {NEWTON_CONVERGED:d}",
+        f"#define EPS32 {EPS32:.9e}",
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",
         f"#define OBB_DEGENERATE {OBB_DEGENERATE:.9e}",

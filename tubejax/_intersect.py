@@ -8,9 +8,9 @@ segments). The kernel is written for one ray and one piece; batches are `jax.vma
 names, sizes from `CONTROL_POINTS`).
 
 Outline (`intersect`; n = K - 1 the degree):
-1. `ray_frame`, `ray_space`: the piece in ray space (ray along +x), the origin moved along
-   the ray to the foot of the piece's centre and lengths divided by the piece's size, so
-   float32 keeps its digits for far and offset cameras.
+1. `ray_space` (frame from `tubejax._frame.ray_frame`): the piece in ray space (ray along
+   +x), the origin moved along the ray to the foot of the piece's centre and lengths
+   divided by the piece's size, so float32 keeps its digits for far and offset cameras.
 2. `g_coefficients`: h(t) = x(t) (degree n) and g(t) = r^2 - y^2 - z^2 (degree 2n). The
    sphere at t meets the ray iff g(t) >= 0, in the chord [f(t), e(t)], f = h - sqrt(g) (the
    entry), e = h + sqrt(g) (the exit).
@@ -37,7 +37,9 @@ Outline (`intersect`; n = K - 1 the degree):
 6. `union_hit`: the ray covers the union of the [lo_i, hi_i]; the hit is its first boundary
    beyond `near`: the exit of the union's piece that holds `near` (a ray starting inside),
    else the nearest entry lo_i > near.
-7. `hit_record`: distance, curve parameter, normal (ray point minus curve point), colour.
+7. `polish_hit`: Newton steps on the hit's curve parameter (`polish`): the root searches
+   leave t first-order off, so the normal too; x is second-order accurate already.
+8. `hit_record`: distance, curve parameter, normal (ray point minus curve point), colour.
 
 f and e are evaluated from the curve's coordinates (`chord`), not from g's expanded
 coefficients, which cancel for thin tubes in float32.
@@ -49,8 +51,9 @@ import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
-from ._constants import FAR, FRAME_HELPER_THRESHOLD, ITERATIONS, POLISH_STEPS, SCALE_FLOOR
-from ._poly import bezier_to_monomial, poly_derivative, poly_eval, poly_mul
+from ._constants import FAR, ITERATIONS, POLISH_SLACK, POLISH_STEPS, SCALE_FLOOR
+from ._frame import ray_frame
+from ._poly import bezier_to_monomial, g_value, p1_value, poly_derivative, poly_eval, poly_mul
 from ._roots import bisect, poly_roots, quadratic_roots
 
 
@@ -68,17 +71,6 @@ class Hit(eqx.Module):
     t: Float[Array, "..."]
     normal: Float[Array, "... 3"]
     color: Float[Array, "... 3"]
-
-
-def ray_frame(direction: Float[Array, "3"]) -> Float[Array, "3 3"]:
-    """Rows: unit ray direction and two unit vectors completing a right-handed frame."""
-    d = direction / jnp.linalg.norm(direction)
-    # Helper axis: the world axis least aligned with d (never parallel to it).
-    helper = jnp.where(jnp.abs(d[0]) < FRAME_HELPER_THRESHOLD, jnp.array([1.0, 0.0, 0.0], d.dtype), jnp.array([0.0, 1.0, 0.0], d.dtype))
-    y = jnp.cross(d, helper)
-    y = y / jnp.linalg.norm(y)
-    z = jnp.cross(d, y)
-    return jnp.stack([d, y, z])
 
 
 def ray_space(origin: Float[Array, "3"], direction: Float[Array, "3"], control: Float[Array, "K 3"], control_radius: Float[Array, "K"]):
@@ -113,36 +105,40 @@ def p1_coefficients(h, g):
     return 4.0 * poly_mul(poly_mul(dh, dh), g) - poly_mul(dg, dg)
 
 
-def g_roots(g, iterations, find_root=bisect):
+def g_roots(g, iterations, find_root=bisect, value=None):
     """Roots of g in [0, 1] (2n slots, ascending) and which slots hold one: the derivative
-    cascade (`poly_roots`; for a quartic g: g'' in closed form, 3 + 4 = 7 searches)."""
-    return poly_roots(g, iterations, find_root)
+    cascade (`poly_roots`; for a quartic g: g'' in closed form, 3 + 4 = 7 searches), g itself
+    evaluated by `value(t)` where given (the pipeline's `g_value`)."""
+    return poly_roots(g, iterations, find_root, value=value)
 
 
-def real_intervals(g, roots, valid):
+def real_intervals(g, roots, valid, value=None):
     """The maximal intervals of [0, 1] where g > 0, from its sorted sign-changing roots.
 
     Returns `(a, b, a_open, b_open, ok)`, each `(n + 1,)` for 2n root slots. The sorted end
     list is [0 if g(0) > 0] + roots + [1 if g(1) > 0]; consecutive pairs are the intervals,
-    because g changes sign exactly at the detected roots.
+    because g changes sign exactly at the detected roots. `value(t)`: g's evaluation, as
+    in `g_roots` (default Horner on `g`).
     """
+    value = (lambda t: poly_eval(g, t)) if value is None else value
     n = roots.shape[0]
     zero, one = jnp.zeros_like(roots[:1]), jnp.ones_like(roots[:1])
     ends = jnp.concatenate([zero, roots, one])
     is_root = jnp.concatenate([jnp.zeros(1, bool), jnp.ones(n, bool), jnp.zeros(1, bool)])
-    use = jnp.concatenate([poly_eval(g, zero) > 0, valid, poly_eval(g, one) > 0])
+    use = jnp.concatenate([value(zero) > 0, valid, value(one) > 0])
     # Stable compaction of the used ends to the front.
     order = jnp.argsort(jnp.where(use, 0, 1) * (n + 4) + jnp.arange(n + 2))
     ends, is_root, use = ends[order], is_root[order], use[order]
     return ends[0::2], ends[1::2], is_root[0::2], is_root[1::2], use[1::2]
 
 
-def stationary_points(h, g, iterations, find_root=bisect):
+def stationary_points(h, g, iterations, find_root=bisect, value=None):
     """Candidate parameters in [0, 1] that hold every stationary point of f and e (module
-    docstring, step 5): all slots of the roots of P1 and of P1' (`poly_roots`, 2 levels), and
-    the roots of h' (closed form; 1.0 where missing). `(8n - 3,)`; slots without a root hold
-    some point of [0, 1], harmless as a candidate."""
-    p1_t, _ = poly_roots(p1_coefficients(h, g), iterations, find_root, levels=2)
+    docstring, step 5): all slots of the roots of P1 and of P1' (`poly_roots`, 2 levels; P1
+    itself evaluated by `value(t)` where given, the pipeline's `p1_value`), and the roots of
+    h' (closed form; 1.0 where missing). `(8n - 3,)`; slots without a root hold some point
+    of [0, 1], harmless as a candidate."""
+    p1_t, _ = poly_roots(p1_coefficients(h, g), iterations, find_root, levels=2, value=value)
     dh = poly_derivative(h)
     dh = jnp.concatenate([dh, jnp.zeros((3 - dh.shape[0],) + dh.shape[1:], dh.dtype)]) if dh.shape[0] < 3 else dh
     s1, s2 = quadratic_roots(dh[2], dh[1], dh[0])
@@ -153,86 +149,99 @@ def chord(qm, rm, t):
     """The chord of the sphere at `t` (any shape): `(f, e, g)`, entry f = x - sqrt(g), exit
     e = x + sqrt(g), with g = r^2 - y^2 - z^2 evaluated from the curve's monomial
     coefficients `qm (K,3)`, `rm (K,)` (f = e = x where g <= 0)."""
-    p = poly_eval(qm, t[..., None])
-    rr = poly_eval(rm, t)
-    gv = rr * rr - p[..., 1] * p[..., 1] - p[..., 2] * p[..., 2]
+    x = poly_eval(qm[:, 0], t)
+    gv = g_value(qm, rm, t)
     s = jnp.sqrt(jnp.maximum(gv, 0.0))
-    return p[..., 0] - s, p[..., 0] + s, gv
+    return x - s, x + s, gv
 
 
-def polish(qm, rm, x, t, side):
+def chord_extremes(h, g, qm, rm, intervals, iterations, find_root=bisect):
+    """The kernel's strategy: `(lo, t_lo, hi, t_hi)` per interval, lo = min f and hi = max e
+    over the interval's ends and the `stationary_points` inside it (module docstring, step
+    5); lo = FAR, hi = -FAR for an unused slot. Ties go to the ends, so an end hit has t = a
+    or b exactly (0 or 1 at a closed end).
+
+    A candidate within the resolution of an open end can fall where g < 0 (the root of g or
+    of P1 found on the wrong side); its f = e = x is then off by at most |x'| times that
+    resolution, where leaving it out can lose the minimum next to the end altogether.
+    `polish_hit` moves such a winner onto the tube.
+    """
+    a, b, _, _, ok = intervals
+    ts = stationary_points(h, g, iterations, find_root, lambda t: p1_value(qm, rm, t))
+    f, e, _ = chord(qm, rm, ts)
+    inside = (ts >= a[:, None]) & (ts <= b[:, None])  # (intervals, candidates)
+    fa, ea, _ = chord(qm, rm, a)
+    fb, eb, _ = chord(qm, rm, b)
+    cand_t = jnp.concatenate([a[:, None], b[:, None], jnp.broadcast_to(ts, inside.shape)], axis=1)
+    cand_f = jnp.concatenate([fa[:, None], fb[:, None], jnp.where(inside, f, FAR)], axis=1)
+    cand_e = jnp.concatenate([ea[:, None], eb[:, None], jnp.where(inside, e, -FAR)], axis=1)
+    i, j = jnp.argmin(cand_f, axis=1), jnp.argmax(cand_e, axis=1)
+    lo, t_lo, hi, t_hi = _pick(cand_f, i), _pick(cand_t, i), _pick(cand_e, j), _pick(cand_t, j)
+    return jnp.where(ok, lo, FAR), t_lo, jnp.where(ok, hi, -FAR), t_hi
+
+
+def _pick(arr, k):
+    """arr[..., k] along the last axis by a one-hot sum, not a gather (faster vmapped)."""
+    return jnp.sum(jnp.where(jnp.arange(arr.shape[-1]) == jnp.expand_dims(k, -1), arr, 0.0), axis=-1)
+
+
+def union_hit(lo, t_lo, hi, t_hi, near_n):
+    """First boundary beyond `near_n` of the union of the intervals [lo_i, hi_i]:
+    `(x, t, k, exits)`, x = FAR on a miss, k the interval that gives the hit and `exits`
+    whether it is an exit. Where near_n lies in an interval (lo_i <= near_n < hi_i) the
+    intervals it reaches are merged (one pass per interval suffices) and the exit of that
+    piece of the union is returned; else the nearest entry lo_i > near_n."""
+    reach, t_reach, k_reach = near_n + 0.0 * lo[0], 0.0 * t_hi[0], jnp.int32(0)
+    for _ in range(lo.shape[0]):
+        extend = jnp.where((lo <= reach) & (hi > reach), hi, -FAR)
+        k = jnp.argmax(extend)
+        longer = _pick(extend, k) > -FAR
+        reach, t_reach, k_reach = jnp.where(longer, _pick(hi, k), reach), jnp.where(longer, _pick(t_hi, k), t_reach), jnp.where(longer, k, k_reach)
+    ahead = jnp.where(lo > near_n, lo, FAR)
+    k = jnp.argmin(ahead)
+    exits = reach > near_n
+    return jnp.where(exits, reach, _pick(ahead, k)), jnp.where(exits, t_reach, _pick(t_lo, k)), jnp.where(exits, k_reach, k), exits
+
+
+def polish(qm, rm, x, t, exits):
     """One Newton step on the curve parameter of a chord end at a stationary point:
-    `(x1, t1, g1)`, the new chord end on the same `side` (-1 entry, +1 exit) and g there.
+    `(x1, t1, g1)`, the new chord end on the same side (entry, or exit where `exits`) and g
+    there (-1 where the step is undefined).
 
     X = (x, 0, 0) lies on the sphere at t, and f (or e) is stationary there iff
     F(t) = (x - p_x) p_x' - p_y p_y' - p_z p_z' + r r' = 0 (half the t-derivative of
     r^2 - |X - p(t)|^2 at fixed X). A root search leaves t off by about its resolution, and
     by more where P1's root is ill-conditioned in float32 (a flat minimum); x is off by the
     square of that, the normal and t by its first power. A Newton step on F at fixed x
-    squares the error of t (elementwise).
+    squares the error of t.
     """
     d1, d2 = poly_derivative(qm), poly_derivative(rm)
-    p, dp, ddp = poly_eval(qm, t[..., None]), poly_eval(d1, t[..., None]), poly_eval(poly_derivative(d1), t[..., None])
+    p, dp, ddp = poly_eval(qm, t), poly_eval(d1, t), poly_eval(poly_derivative(d1), t)
     r, dr, ddr = poly_eval(rm, t), poly_eval(d2, t), poly_eval(poly_derivative(d2), t)
-    u = jnp.stack([x - p[..., 0], -p[..., 1], -p[..., 2]], axis=-1)  # X - p(t)
-    fun = jnp.sum(u * dp, axis=-1) + r * dr
-    slope = -jnp.sum(dp * dp, axis=-1) + jnp.sum(u * ddp, axis=-1) + dr * dr + r * ddr
+    u = jnp.stack([x - p[0], -p[1], -p[2]])  # X - p(t)
+    fun = jnp.dot(u, dp) + r * dr
+    slope = -jnp.dot(dp, dp) + jnp.dot(u, ddp) + dr * dr + r * ddr
     t1 = t - fun / jnp.where(slope != 0, slope, 1.0)
     f1, e1, g1 = chord(qm, rm, t1)
-    return jnp.where(side < 0, f1, e1), t1, jnp.where(slope != 0, g1, -1.0)
+    return jnp.where(exits, e1, f1), t1, jnp.where(slope != 0, g1, -1.0)
 
 
-def chord_extremes(h, g, qm, rm, intervals, iterations, find_root=bisect):
-    """The kernel's strategy: `(lo, t_lo, hi, t_hi)` per interval, lo = min f and hi = max e
-    over the `stationary_points` inside the interval with g > 0 and its ends (module
-    docstring, step 5); lo = FAR, hi = -FAR for an unused slot.
-
-    Only real chord ends count: an end where g < 0 (a root of g found slightly outside the
-    interval) is used only by an interval without any other candidate (a grazing ray, the
-    interval narrower than the search resolution). A winner inside the interval is then
-    `polish`ed `POLISH_STEPS` times, each step kept where it stays in the interval, on g > 0,
-    and does not worsen the value (every chord end is a valid candidate, so this never
-    overshoots min f or max e); an end winner keeps t = a or b exactly (0 or 1 when closed).
-    """
-    a, b, _, _, ok = intervals
-    ts = stationary_points(h, g, iterations, find_root)
-    f, e, gv = chord(qm, rm, ts)
-    inside = (ts >= a[:, None]) & (ts <= b[:, None]) & (gv > 0)  # (intervals, candidates)
-    fa, ea, ga = chord(qm, rm, a)
-    fb, eb, gb = chord(qm, rm, b)
-    real = jnp.stack([ga >= 0, gb >= 0], axis=1)
-    lonely = ~jnp.any(inside, axis=1) & ~jnp.any(real, axis=1)  # no real chord end at all
-    real = real | lonely[:, None]
-    cand_t = jnp.concatenate([a[:, None], b[:, None], jnp.broadcast_to(ts, inside.shape)], axis=1)
-    cand_f = jnp.concatenate([jnp.where(real, jnp.stack([fa, fb], axis=1), FAR), jnp.where(inside, f, FAR)], axis=1)
-    cand_e = jnp.concatenate([jnp.where(real, jnp.stack([ea, eb], axis=1), -FAR), jnp.where(inside, e, -FAR)], axis=1)
-    i, j = jnp.argmin(cand_f, axis=1), jnp.argmax(cand_e, axis=1)
-    pick = lambda arr, k: jnp.take_along_axis(arr, k[:, None], axis=1)[:, 0]  # noqa: E731
-    lo, t_lo, hi, t_hi = pick(cand_f, i), pick(cand_t, i), pick(cand_e, j), pick(cand_t, j)
+def polish_hit(qm, rm, x, t, k, exits, intervals, near_n):
+    """The hit `(x, t)` after `POLISH_STEPS` `polish` steps, each kept where it stays in the
+    hit's interval k, lands on g > 0, and does not worsen the value by more than its rounding
+    (`POLISH_SLACK` ulps; an entry stays beyond near_n) unless the hit was not on the tube
+    (g <= 0 there, `chord_extremes`): every chord end of the interval is a valid candidate,
+    so this never overshoots min f or max e. A closed-end hit (t = 0 or 1) is left alone, so
+    t stays exact."""
+    a, b = _pick(intervals[0], k), _pick(intervals[1], k)
+    inner = (t > 0) & (t < 1) & (x < FAR)
     for _ in range(POLISH_STEPS):
-        lo1, t_lo1, g_lo1 = polish(qm, rm, lo, t_lo, -1.0)
-        hi1, t_hi1, g_hi1 = polish(qm, rm, hi, t_hi, 1.0)
-        keep_lo = (i >= 2) & (t_lo1 >= a) & (t_lo1 <= b) & (g_lo1 > 0) & (lo1 <= lo)
-        keep_hi = (j >= 2) & (t_hi1 >= a) & (t_hi1 <= b) & (g_hi1 > 0) & (hi1 >= hi)
-        lo, t_lo = jnp.where(keep_lo, lo1, lo), jnp.where(keep_lo, t_lo1, t_lo)
-        hi, t_hi = jnp.where(keep_hi, hi1, hi), jnp.where(keep_hi, t_hi1, t_hi)
-    return jnp.where(ok, lo, FAR), t_lo, jnp.where(ok, hi, -FAR), t_hi
-
-
-def union_hit(lo, t_lo, hi, t_hi, near_n):
-    """First boundary beyond `near_n` of the union of the intervals [lo_i, hi_i]: `(x, t)`
-    (x = FAR on a miss). Where near_n lies in an interval (lo_i <= near_n < hi_i) the
-    intervals it reaches are merged (one pass per interval suffices) and the exit of that
-    piece of the union is returned; else the nearest entry lo_i > near_n."""
-    reach, t_reach = near_n + 0.0 * lo[0], 0.0 * t_hi[0]
-    for _ in range(lo.shape[0]):
-        extend = (lo <= reach) & (hi > reach)
-        k = jnp.argmax(jnp.where(extend, hi, -FAR))
-        reach, t_reach = jnp.where(extend[k], hi[k], reach), jnp.where(extend[k], t_hi[k], t_reach)
-    ahead = jnp.where(lo > near_n, lo, FAR)
-    k = jnp.argmin(ahead)
-    exits = reach > near_n
-    return jnp.where(exits, reach, ahead[k]), jnp.where(exits, t_reach, t_lo[k])
+        x1, t1, g1 = polish(qm, rm, x, t, exits)
+        slack = POLISH_SLACK * jnp.finfo(x.dtype).eps * (1.0 + jnp.abs(x))  # rounding of x at a flat extremum
+        better = jnp.where(exits, x1 >= x - slack, (x1 <= x + slack) & (x1 > near_n)) | (g_value(qm, rm, t) <= 0)
+        keep = inner & (t1 >= a) & (t1 <= b) & (g1 > 0) & better
+        x, t = jnp.where(keep, x1, x), jnp.where(keep, t1, t)
+    return x, t
 
 
 def hit_record(qm, frame, offset, scale, x, t, hit, control_color=None) -> Hit:
@@ -283,8 +292,11 @@ def intersect(
     q, r, frame, offset, scale = ray_space(origin, direction, control, control_radius)
     qm, rm = bezier_to_monomial(q), bezier_to_monomial(r)
     h, g = g_coefficients(q, r)
-    roots, valid = g_roots(g, iterations, find_root) if g_solver is None else g_solver(g, iterations)
-    intervals = real_intervals(g, roots, valid)
+    g_at = lambda t: g_value(qm, rm, t)  # noqa: E731
+    roots, valid = g_roots(g, iterations, find_root, g_at) if g_solver is None else g_solver(g, iterations)
+    intervals = real_intervals(g, roots, valid, g_at)
     lo, t_lo, hi, t_hi = extremes(h, g, qm, rm, intervals, iterations, find_root)
-    x, tt = union_hit(lo, t_lo, hi, t_hi, (jnp.asarray(near, dtype) - offset) / scale)
+    near_n = (jnp.asarray(near, dtype) - offset) / scale
+    x, tt, k, exits = union_hit(lo, t_lo, hi, t_hi, near_n)
+    x, tt = polish_hit(qm, rm, x, tt, k, exits, intervals, near_n)
     return hit_record(qm, frame, offset, scale, x, tt, x < FAR, control_color)

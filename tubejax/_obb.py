@@ -7,7 +7,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._constants import OBB_DEGENERATE, OBB_LENGTH_FLOOR
-from ._intersect import ray_frame
+from ._frame import ray_frame
 from ._poly import bezier_to_monomial, poly_derivative, poly_eval
 from ._roots import quadratic_roots
 
@@ -68,43 +68,31 @@ def obb_axes(control: Float[Array, "K 3"], control_radius: Float[Array, "K"]) ->
     return jnp.stack([x, y, z])
 
 
-def obb(control: Float[Array, "3 3"], control_radius: Float[Array, "3"]) -> OBB:
-    """Tight oriented box of one quadratic sub-segment's tube (vmappable).
+def obb(control: Float[Array, "K 3"], control_radius: Float[Array, "K"]) -> OBB:
+    """Tight oriented box of one tube piece (K = 3: a quadratic sub-segment, K = 4: a cubic
+    Bezier segment, the `cubic` method's piece); vmappable.
 
-    Extents are the exact extrema of q_axis(t) -/+ r(t) over t in [0, 1], from t = 0, 1 and
-    the root of the (linear) derivative. Both signs bound each side so that a radius
-    curve dipping below zero (|r| is the tube) stays covered.
+    Axes as `obb_axes` (chord, start tangent). Extents are the exact extrema of
+    q_axis(t) -/+ r(t) over t in [0, 1], from t = 0, 1 and the roots of the derivative (linear
+    or quadratic, `quadratic_roots`). Both signs bound each side so that a radius curve
+    dipping below zero (|r| is the tube) stays covered.
     """
     axes = obb_axes(control, control_radius)
-    q = control @ axes.T  # (3 points, 3 axes)
+    q = control @ axes.T  # (K points, 3 axes)
     lows, highs = [], []
     for s in (-1.0, 1.0):
-        u = bezier_to_monomial(q + s * control_radius[:, None])  # (3 coeffs, 3 axes)
-        c2 = u[2]
-        safe = jnp.where(c2 != 0, c2, 1.0)
-        tv = jnp.where(c2 != 0, -u[1] / (2.0 * safe), 0.0)
-        tv = jnp.clip(tv, 0.0, 1.0)
-        vals = jnp.stack([u[0], u[0] + u[1] + u[2], u[0] + u[1] * tv + u[2] * tv * tv])
+        u = bezier_to_monomial(q + s * control_radius[:, None])  # (K coeffs, 3 axes)
+        du = poly_derivative(u)
+        du = jnp.concatenate([du, jnp.zeros((3 - du.shape[0], 3), du.dtype)]) if du.shape[0] < 3 else du
+        t1, t2 = quadratic_roots(du[2], du[1], du[0])  # a missing root is 1.0
+        vals = poly_eval(u, jnp.stack([jnp.zeros_like(t1), jnp.ones_like(t1), t1, t2]))
         lows.append(vals.min(axis=0))
         highs.append(vals.max(axis=0))
     return OBB(axes=axes, lower=jnp.minimum(*lows), upper=jnp.maximum(*highs))
 
 
 def obb_cubic(control: Float[Array, "4 3"], control_radius: Float[Array, "4"]) -> OBB:
-    """Tight oriented box of one cubic Bezier tube segment (the `cubic` method's piece).
-
-    Axes as `obb_axes` (chord, start tangent); extents the exact extrema of q_axis(t) -/+ r(t)
-    over [0, 1], from t = 0, 1 and the roots of the (quadratic) derivative in closed form.
-    """
-    axes = obb_axes(control, control_radius)
-    q = control @ axes.T  # (4 points, 3 axes)
-    lows, highs = [], []
-    for s in (-1.0, 1.0):
-        u = bezier_to_monomial(q + s * control_radius[:, None])  # (4 coeffs, 3 axes)
-        du = poly_derivative(u)
-        t1, t2 = quadratic_roots(du[2], du[1], du[0])  # a missing root is 1.0
-        ts = jnp.stack([jnp.zeros_like(t1), jnp.ones_like(t1), t1, t2])
-        vals = poly_eval(u, ts)
-        lows.append(vals.min(axis=0))
-        highs.append(vals.max(axis=0))
-    return OBB(axes=axes, lower=jnp.minimum(*lows), upper=jnp.maximum(*highs))
+    """`obb` of one cubic Bezier tube segment (the `cubic` method's piece)."""
+    if control.shape[0] != 4:
+        raise ValueError(f"obb_cubic takes 4 control points, got {control.shape[0]}")
+    return obb(control, control_radius)

@@ -9,6 +9,8 @@ are static (array shapes); everything is jit-able and vmappable.
 - `poly_eval`: Horner evaluation.
 - `poly_derivative`: coefficients of the derivative.
 - `poly_mul`: product of two polynomials.
+- `g_value`, `p1_value`: the kernel's g = r^2 - y^2 - z^2 and P1 = 4 x'^2 g - g'^2 of a
+  curve, evaluated from its coordinates rather than from their expanded coefficients.
 
 GLSL twin: glsl/poly.glsl (same functions, same order).
 """
@@ -61,3 +63,26 @@ def poly_mul(a: Float[Array, "N ..."], b: Float[Array, "M ..."]) -> Float[Array,
             acc = acc + term
         out.append(acc)
     return jnp.stack(out)
+
+
+def g_value(qm: Float[Array, "K 3"], rm: Float[Array, "K"], t):
+    """g(t) = r(t)^2 - y(t)^2 - z(t)^2 of the curve with monomial coefficients `qm`, `rm`,
+    from the coordinates at t (any shape). g's expanded coefficients are as large as the
+    piece while g is as small as r^2 on the tube, so they lose float32 digits (thin tubes);
+    the coordinates do not."""
+    p = poly_eval(qm, t[..., None])
+    rr = poly_eval(rm, t)
+    return rr * rr - p[..., 1] * p[..., 1] - p[..., 2] * p[..., 2]
+
+
+def p1_value(qm: Float[Array, "K 3"], rm: Float[Array, "K"], t):
+    """P1(t) = 4 x'^2 g - g'^2 (`tubejax._intersect.p1_coefficients`) from the coordinates
+    and their derivatives at t, g' = 2 (r r' - y y' - z z'). Next to a root of g P1 is
+    flattened by the factor g (P1 = 4 g f' e'), so its expanded coefficients (up to ~1e4
+    for ordinary pieces) leave its roots there to float32 noise; this form keeps them."""
+    dq, dr = poly_derivative(qm), poly_derivative(rm)
+    p, dp = poly_eval(qm, t[..., None]), poly_eval(dq, t[..., None])
+    r, drt = poly_eval(rm, t), poly_eval(dr, t)
+    g = r * r - p[..., 1] * p[..., 1] - p[..., 2] * p[..., 2]
+    half_dg = r * drt - p[..., 1] * dp[..., 1] - p[..., 2] * dp[..., 2]
+    return 4.0 * (dp[..., 0] * dp[..., 0] * g - half_dg * half_dg)

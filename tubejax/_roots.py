@@ -72,7 +72,7 @@ def quadratic_roots(a, b, c):
     return jnp.minimum(r1, r2), jnp.maximum(r1, r2)
 
 
-def poly_roots(c, iterations, find_root: FindRoot = bisect, levels: int = 1):
+def poly_roots(c, iterations, find_root: FindRoot = bisect, levels: int = 1, value=None):
     """Sign-changing roots in [0, 1] of `c` (degree n >= 3, ascending, leading axis) and of
     its first `levels - 1` derivatives, by the derivative cascade (module docstring).
 
@@ -81,7 +81,8 @@ def poly_roots(c, iterations, find_root: FindRoot = bisect, levels: int = 1):
     right end and `valid` False, so the slots stay sorted and serve as the knots of the
     level below. The pieces of one level are searched together, elementwise: one loop per
     level (n - 2 loops, 3 + 4 + ... + n searches; GLSL searches only the pieces that change
-    sign, with the same results).
+    sign, with the same results). `value(t)`, where given, evaluates c itself (the last
+    level's sign tests and search) in a better-conditioned form than Horner on `c`.
     """
     derivs = [c]
     while derivs[-1].shape[0] > 3:
@@ -93,11 +94,12 @@ def poly_roots(c, iterations, find_root: FindRoot = bisect, levels: int = 1):
     s1, s2 = quadratic_roots(quad[2], quad[1], quad[0])
     knots = jnp.concatenate([zero, jnp.stack([s1, s2]), one])
     found = []
-    for p in derivs[-2::-1]:
+    for depth, p in enumerate(derivs[-2::-1]):
+        fun = value if (value is not None and depth == len(derivs) - 2) else (lambda x, p=p: poly_eval(p, x))
         a, b = knots[:-1], knots[1:]
-        pa = poly_eval(p, a) > 0
-        change = pa != (poly_eval(p, b) > 0)
-        t = find_root(lambda x, p=p: poly_eval(p, x), a, b, pa, iterations)
+        pa = fun(a) > 0
+        change = pa != (fun(b) > 0)
+        t = find_root(fun, a, b, pa, iterations)
         valid = change & (b > a)
         t = jnp.where(valid, t, b)
         found.append((t, valid))

@@ -9,7 +9,7 @@ in brackets.
 Pipeline (`tubejax/_intersect.py`, [glsl/intersect.glsl])
     `intersect`            the whole pipeline; `find_root=`, `g_solver=`, `extremes=`
     `Hit`                  its result (hit, distance, t, normal, color)
-    `ray_frame`            unit ray direction and two unit vectors completing a frame
+    `ray_frame`            unit ray direction and two unit vectors completing a frame [frame.glsl]
     `ray_space`            the piece in normalised ray space: q, r, frame, offset, scale
     `g_coefficients`       h(t) = x(t) and g(t) = r^2 - y^2 - z^2
     `p1_coefficients`      P1 = 4 h'^2 g - g'^2 = 4 g f' e': every stationary point of f, e
@@ -29,7 +29,7 @@ Strategies and root finders
     `g_floor`              the floor of g in `f_derivative`, per dtype
     `bisect`               bisection, the default `find_root` ([glsl/roots.glsl])
     `newton_root`, `itp_root`   the `newton` and `itp` methods' root finders
-    `quartic_g_roots`      the `quartic` method's closed-form g solver
+    `closed_form_g_roots`  the `quartic` method's g solver (Ferrari)
 
 Polynomials (`tubejax/_poly.py`, `tubejax/_roots.py`, [glsl/poly.glsl, glsl/roots.glsl])
     `bezier_to_monomial`, `poly_eval`, `poly_derivative`, `poly_mul`,
@@ -46,11 +46,11 @@ from ._intersect import g_roots as g_roots
 from ._intersect import hit_record as hit_record
 from ._intersect import intersect as intersect
 from ._intersect import p1_coefficients as p1_coefficients
-from ._intersect import ray_frame as ray_frame
 from ._intersect import ray_space as ray_space
 from ._intersect import real_intervals as real_intervals
 from ._intersect import stationary_points as stationary_points
 from ._intersect import union_hit as union_hit
+from ._frame import ray_frame as ray_frame
 from ._paper_scheme import f_derivative as f_derivative
 from ._paper_scheme import g_floor as g_floor
 from ._paper_scheme import paper_extremes as paper_extremes
@@ -65,4 +65,4 @@ from ._roots import poly_roots as poly_roots
 from ._roots import quadratic_roots as quadratic_roots
 from .methods.itp import itp_root as itp_root
 from .methods.newton import newton_root as newton_root
-from .methods.quartic import g_roots as quartic_g_roots
+from .methods.quartic import closed_form_g_roots as closed_form_g_roots

@@ -9,12 +9,15 @@ method=NAME)` dispatches on `Method.control_points`.
 
 | name | what | iterations mean |
 | --- | --- | --- |
-| `bisection` | the paper's kernel (`tubejax._intersect`) | halvings per root search |
+| `bisection` | the kernel (`tubejax.intersect`) with bisection | halvings per root search |
 | `newton` | safeguarded Newton on the same brackets | Newton steps per search |
 | `itp` | ITP (interpolate-truncate-project) on the same brackets | steps per search |
-| `quartic` | g's roots in closed form (Ferrari), then bisection for f' | halvings for f' |
+| `quartic` | g's roots in closed form (Ferrari), then bisection | halvings per search |
 | `cubic` | exact cubic tube (g of degree 6), no split | halvings per search |
 | `sphere_tracing` | Hart 1996 against the distance to the tube | marching steps |
+
+All but `sphere_tracing` are the one pipeline of `tubejax._intersect` (`tubejax.kernel`) with
+their root finder or g solver as its parameter.
 """
 
 from __future__ import annotations
@@ -79,11 +82,6 @@ def glsl_method_defines(method) -> dict:
     return defines
 
 
-def resolve_iterations(method, iterations):
-    """`iterations`, or the method's `default_iterations` where it is None."""
-    return get_method(method).default_iterations if iterations is None else iterations
-
-
 def get_method(method) -> Method:
     """A `Method` from its name (or the `Method` itself); `ValueError` naming the choices."""
     if isinstance(method, Method):
@@ -94,4 +92,4 @@ def get_method(method) -> Method:
         raise ValueError(f"unknown intersection method {method!r}; choose one of {', '.join(METHODS)}") from None
 
 
-__all__ = ["AdaptiveCount", "DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "resolve_iterations", "Method", "get_method", "adaptive", "adaptive_iterations", "min_iterations_for"]
+__all__ = ["AdaptiveCount", "DEFAULT_METHOD", "GLSL_METHODS", "METHODS", "glsl_method_defines", "Method", "get_method", "adaptive", "adaptive_iterations", "min_iterations_for"]

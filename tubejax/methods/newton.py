@@ -14,22 +14,28 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._constants import ITERATIONS
+from .._constants import ITERATIONS, NEWTON_CONVERGED
 from .._intersect import intersect as _intersect
 
 
 def newton_root(fun, lo, hi, lo_positive, iterations):
     """Root of `fun` in [lo, hi] (sign change, fun(lo) > 0 iff `lo_positive`) by `iterations`
-    safeguarded Newton steps from the midpoint; only interior points are evaluated."""
+    safeguarded Newton steps from the midpoint; only interior points are evaluated.
+
+    An iterate whose Newton correction is below NEWTON_CONVERGED ulps of it is the root to
+    working precision and stays: there the sign of fun is rounding noise, and shrinking the
+    bracket by it could leave the root outside (the later steps would then walk away)."""
+    tiny = NEWTON_CONVERGED * jnp.finfo(lo.dtype).eps
 
     def body(_, carry):
         lo, hi, x = carry
         fx, dfx = jax.jvp(fun, (x,), (jnp.ones_like(x),))
+        done = jnp.abs(fx) <= tiny * jnp.abs(x * dfx)
         same = (fx > 0) == lo_positive
-        lo, hi = jnp.where(same, x, lo), jnp.where(same, hi, x)
+        lo, hi = jnp.where(same & ~done, x, lo), jnp.where(same | done, hi, x)
         step = x - fx / jnp.where(dfx == 0, jnp.ones_like(dfx), dfx)
         ok = (dfx != 0) & jnp.isfinite(step) & (step >= lo) & (step <= hi)
-        return lo, hi, jnp.where(ok, step, 0.5 * (lo + hi))
+        return lo, hi, jnp.where(done, x, jnp.where(ok, step, 0.5 * (lo + hi)))
 
     x0 = 0.5 * (lo + hi)
     _, _, x = jax.lax.fori_loop(0, iterations, body, (lo, hi, x0))

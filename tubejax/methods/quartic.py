@@ -134,7 +134,7 @@ def sign_change_roots(g, x, valid):
     return x, change & inside
 
 
-def g_roots(g, iterations=None):
+def closed_form_g_roots(g, iterations=None):
     """Roots of g (degree <= 4) in closed form, polished: `(roots (4,), valid (4,))`."""
     big = jnp.max(jnp.abs(g))
     big = jnp.where(big > 0, big, 1.0)
@@ -162,4 +162,4 @@ def intersect(origin, direction, control, control_radius, control_color=None, *,
     """`tubejax.intersect` with g's roots in closed form (same inputs/outputs)."""
     if control.shape[0] != 3:
         raise ValueError(f"the quartic method takes quadratic pieces (3 control points), got {control.shape[0]}")
-    return _intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near, g_solver=g_roots)
+    return _intersect(origin, direction, control, control_radius, control_color, iterations=iterations, near=near, g_solver=closed_form_g_roots)
