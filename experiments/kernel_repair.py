@@ -15,7 +15,8 @@ Cases and references:
   run's chunks, against the study's dense float64 reference (`tubejax.study.reference_case`:
   1,025 samples per g > 0 interval + golden section; the exit of the union of the chords for
   a ray starting inside), at 40 halvings in float64 (tolerance 1e-6 of the ray-space
-  scale) and 10 in float32 (1e-3);
+  scale) and the method's default in float32 (10, 8 for cubic; tolerance 1e-3), float32
+  wrong hits also counted outside the grazing band (`grazing_band`);
 - every case file in tests/data against `tubejax.reference` (independent float64 brute force),
   the same settings;
 - cubic (`--parts cubic`): the same distributions as truly cubic segments (degree-elevated,
@@ -52,8 +53,15 @@ DATA = HERE.parent / "tests" / "data"
 DISTRIBUTIONS = ("axial", "inside", "hotroom", "varying_radius")
 OUT = HERE / "out" / "kernel_repair.json"
 BEFORE = "7bd81e3"
-#: (label, dtype, halvings, tolerance relative to the piece's scale): the acceptance settings.
-SETTINGS = (("float64_iterations_40", jnp.float64, 40, 1e-6), ("float32_iterations_10", jnp.float32, 10, 1e-3))
+#: (label, dtype, halvings, tolerance relative to the piece's scale): the acceptance settings;
+#: halvings None: the method's default (10 for quadratic pieces, `CUBIC_ITERATIONS` = 8 for cubic).
+SETTINGS = (("float64_iterations_40", jnp.float64, 40, 1e-6), ("float32_default_iterations", jnp.float32, None, 1e-3))
+
+
+def halvings(it, cubic):
+    from tubejax._constants import CUBIC_ITERATIONS, ITERATIONS
+
+    return it if it is not None else (CUBIC_ITERATIONS if cubic else ITERATIONS)
 KERNELS = ("before", "paper", "kernel")
 
 
@@ -139,15 +147,13 @@ def dense_reference(args, block=8192):
 
 
 def grazing_band(args, iterations):
-    """Rays within the kernel's resolution of touching the piece (quadratic pieces): closer
-    to the surface than the sphere moves over one final bracket, w (max|c'| + max|r'|) with
-    w = 2^-iterations (tests/_gl_pairs.py: exact float64 critical values of g)."""
-    sys.path.insert(0, str(HERE.parent / "tests"))
-    from _gl_pairs import sphere_speed, tangency
+    """Rays within the kernel's resolution of touching the piece: closer to the surface than
+    the sphere moves over one final bracket, 2^-iterations `sphere_speed`
+    (`tubejax.testing.tangency`: exact float64 critical values of g)."""
+    from tubejax.testing import sphere_speed, tangency
 
     o, d, c, r = (np.asarray(x, np.float64) for x in args)
-    d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    _, close = tangency(o, d, c, r)
+    _, close, _ = tangency(o, d / np.linalg.norm(d, axis=1, keepdims=True), c, r)
     return close < 2.0**-iterations * sphere_speed(c, r)
 
 
@@ -156,7 +162,8 @@ def tally(args, ref, cubic=False, examples=5):
     for quadratic pieces in float32 also those outside the grazing band."""
     out = {}
     for label, dtype, it, tol in SETTINGS:
-        band = grazing_band(args, it) if (dtype == jnp.float32 and not cubic) else None
+        it = halvings(it, cubic)
+        band = grazing_band(args, it) if dtype == jnp.float32 else None
         for name in KERNELS:
             e = relative_errors(*run(name, cubic, dtype, it, args), *ref)
             wrong = np.flatnonzero(e > tol)
@@ -188,8 +195,11 @@ def piece_scale(c, r):
 
 
 def case_files():
-    """Every case file of tests/data against `tubejax.reference` (quadratic pieces, and the
-    truly cubic file with the `cubic` method)."""
+    """Every case file of tests/data against `tubejax.reference` (independent brute force;
+    quadratic pieces, and the truly cubic file with the `cubic` method) and, for quadratic
+    pieces, against the study's dense reference too (`dense`): the brute force samples t at
+    4,097 points and misses g > 0 intervals narrower than that (grazing rays), which the
+    dense reference takes from the roots of g."""
     from tubejax import reference
 
     out = {}
@@ -198,7 +208,11 @@ def case_files():
             args = [np.asarray(z[k], np.float64) for k in ("origin", "direction", "control", "control_radius")]
         cubic = args[2].shape[1] == 4
         ref = reference.intersect_pairs(args[0], args[1], hermite(args[2], args[3]), samples=4097)
-        out[path.name] = {"cases": int(args[0].shape[0]), "cubic": cubic, "inside": int(ref["inside"].sum())} | tally(args, (ref["hit"], ref["distance"], piece_scale(args[2], args[3])), cubic)
+        row = {"cases": int(args[0].shape[0]), "cubic": cubic, "inside": int(ref["inside"].sum())}
+        row["brute_force"] = tally(args, (ref["hit"], ref["distance"], piece_scale(args[2], args[3])), cubic)
+        if not cubic:
+            row["dense"] = tally(args, dense_reference(args))
+        out[path.name] = row
     return out
 
 
@@ -226,7 +240,7 @@ def cubic(dist, n, seed, check_max=400):
     size = piece_scale(c, r)
     out = {"cases": n}
     for label, dtype, it, tol in SETTINGS:
-        res = {name: run(name, True, dtype, it, args) for name in KERNELS}
+        res = {name: run(name, True, dtype, halvings(it, True), args) for name in KERNELS}
         kh, kd = res["kernel"]
         differ = np.zeros(n, bool)
         for name in ("before", "paper"):
@@ -236,8 +250,11 @@ def cubic(dist, n, seed, check_max=400):
         row = {"tolerance": tol, "differ": int(differ.sum()), "checked": int(len(ids))}
         if len(ids):
             ref = reference.intersect_pairs(o[ids], d[ids], hermite(c[ids], r[ids]), samples=4097)
+            band = grazing_band([x[ids] for x in args], halvings(it, True)) if dtype == jnp.float32 else np.zeros(len(ids), bool)
             for name, (hh, dd) in res.items():
-                row[f"{name}_wrong"] = int(np.sum(relative_errors(hh[ids], dd[ids], ref["hit"], ref["distance"], size[ids]) > tol))
+                wrong = relative_errors(hh[ids], dd[ids], ref["hit"], ref["distance"], size[ids]) > tol
+                row[f"{name}_wrong"] = int(wrong.sum())
+                row[f"{name}_wrong_outside_band"] = int(np.sum(wrong & ~band))
         out[label] = row
     return out
 
@@ -287,7 +304,8 @@ def main(*, seed: int = 0, quick: bool = False, chunks: int = 1, cubic_cases_n: 
         res["cost"] = cost(20_000 if quick else 100_000)
     if "files" in parts:
         res["files"] = case_files()
-        print("files", json.dumps({k: {kk: vv["wrong_hits"] for kk, vv in v.items() if isinstance(vv, dict)} for k, v in res["files"].items()}), flush=True)
+        for k, v in res["files"].items():
+            print("files", k, json.dumps({ref: {kk: vv["wrong_hits"] for kk, vv in v[ref].items()} for ref in ("brute_force", "dense") if ref in v}), flush=True)
     if "quadratic" in parts:
         res["quadratic"] = {}
         for dist in DISTRIBUTIONS:

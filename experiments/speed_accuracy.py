@@ -70,7 +70,7 @@ def glsl_points(o, d, seg, ref, r, quick):
     from tubejax import datasets, orbit_camera
     from tubejax.gl import TubeRenderer, default_context, intersect_pairs
     from tubejax.methods import GLSL_METHODS, METHODS
-    from tubejax.methods.cases import bezier_pieces, errors
+    from tubejax.testing import bezier_pieces, errors
 
     try:
         ctx = default_context()
@@ -120,7 +120,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None, pairs=None, glsl: bool
     from experiments import _tessellation as tess
     from tubejax import reference
     from tubejax.methods import METHODS
-    from tubejax.methods.cases import bezier_pieces, errors, rays_at, realistic_segments
+    from tubejax.testing import bezier_pieces, errors, rays_at, realistic_segments
 
     n = pairs or (2000 if quick else 10000)
     seg = realistic_segments(n, seed=seed)
@@ -166,7 +166,7 @@ def embree(seg, o, d, ref, r, points, seed):
     the constant-radius harness check."""
     from experiments._embree import intersect_pairs as embree_pairs
     from tubejax import reference
-    from tubejax.methods.cases import errors, rays_at, realistic_segments
+    from tubejax.testing import errors, rays_at, realistic_segments
 
     n = len(seg)
     res = embree_pairs(o, d, seg, caps=True)

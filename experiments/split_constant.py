@@ -1,6 +1,6 @@
 """The split constant c: how far the two-quadratic tube lies from the cubic Hermite tube.
 
-For each realistic segment (`tubejax.methods.cases.realistic_segments`, three bend levels)
+For each realistic segment (`tubejax.testing.realistic_segments`, three bend levels)
 points are sampled on both surfaces (characteristic circles of the canal surface: on the
 sphere at t, where (x - p).p' = -r r') and their distance to the *other* tube is taken; the
 per-segment Hausdorff-type error is the largest of those, relative to the local radius.
@@ -193,7 +193,7 @@ class _Seg:
 def ray_error(seg, c, seed):
     """Ray-hit error of the split (bisection, 30 halvings, float64) against the cubic tube."""
     from tubejax import reference
-    from tubejax.methods.cases import bezier_pieces, errors, nearest_over_pieces, rays_at
+    from tubejax.testing import bezier_pieces, errors, nearest_over_pieces, rays_at
 
     o, d = rays_at(seg, seed=seed)
     ref = reference.intersect_pairs(o, d, seg)
@@ -209,7 +209,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None, segments=None) -> dict
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from tubejax.methods.cases import realistic_segments
+    from tubejax.testing import realistic_segments
 
     n = segments or (60 if quick else 400)
     result = metadata({"segments_per_bend": n, "bends_sigma": BENDS, "constants": CONSTANTS, "radius": [0.05, 0.3], "radius_slope": 0.3}, seed)

@@ -93,7 +93,7 @@ def catalogue(n: int = 64, seed: int = 0) -> dict:
 
 def split_halves(seg, c=0.25):
     """The two quadratic halves of each segment as exact Hermite cubics (for the reference)."""
-    from tubejax.methods.cases import bezier_pieces
+    from tubejax.testing import bezier_pieces
     from tubejax.reference import Segments
 
     ctrl, rad, _, _ = bezier_pieces(seg, 3, c)
@@ -120,16 +120,17 @@ def reference_for(seg, o, d, near, control_points):
     return r, seg.radius(r["t"][:, None])[:, 0]
 
 
-def run_case(name, case, method, iterations, dtype=np.float32):
-    """Outcome of one method on one case: dict of counts and the largest error / radius."""
+def run_case(name, case, method, iterations, dtype=np.float32, fast=False):
+    """Outcome of one method on one case: dict of counts and the largest error / radius
+    (`fast`: `tubejax.testing`'s quicker compiles, for tests)."""
     from tubejax.methods import get_method
-    from tubejax.methods.cases import bezier_pieces, errors, nearest_over_pieces
+    from tubejax.testing import bezier_pieces, errors, nearest_over_pieces
 
     seg, o, d, near = case
     m = get_method(method)
     ref, r = reference_for(seg, o, d, near, m.control_points)
     ctrl, rad, t0, dt = bezier_pieces(seg, m.control_points)
-    res = nearest_over_pieces(method, o, d, ctrl, rad, t0, dt, iterations, near=near, dtype=dtype)
+    res = nearest_over_pieces(method, o, d, ctrl, rad, t0, dt, iterations, near=near, dtype=dtype, fast=fast)
     e = errors(ref, *res, r)
     e["ok"] = e["rays"] - e["missed"] - e["false_hits"]
     return e

@@ -42,6 +42,7 @@ import pytest
 
 from tubejax._constants import ITP_N0
 from tubejax.methods import GLSL_METHODS, METHODS, get_method
+from tubejax.testing import monomial, sphere_speed as speed, tangency
 
 pytestmark = pytest.mark.gl
 
@@ -60,16 +61,6 @@ def bezier_basis(k, t):
 
     n = k - 1
     return np.concatenate([comb(n, i) * t**i * (1 - t) ** (n - i) for i in range(k)], 1)
-
-
-def monomial(b):
-    """Bezier controls `(P, K, ...)` -> ascending monomial coefficients `(P, K, ...)` (float64)."""
-    k = b.shape[1]
-    if k == 3:
-        mat = np.array([[1, 0, 0], [-2, 2, 0], [1, -2, 1]], float)
-    else:
-        mat = np.array([[1, 0, 0, 0], [-3, 3, 0, 0], [3, -6, 3, 0], [-1, 3, -3, 1]], float)
-    return np.einsum("ij,pj...->pi...", mat, b)
 
 
 def pieces(n, k, rng):
@@ -107,40 +98,6 @@ def grazing_pairs(n, k, rng):
     off = r * 10 ** rng.uniform(-7, -1, n) * rng.choice([-1.0, 1.0], n)
     q = p + (r + off)[:, None] * nrm
     return q - DISTANCE * d, d, ctrl, rad
-
-
-def tangency(o, d, ctrl, rad):
-    """Exact (float64) hit flag and closeness of the ray to touching the surface (world units).
-
-    g(t) = r(t)^2 - dist(c(t), line)^2 (degree 4 or 6); the line meets the tube iff max g > 0
-    on [0, 1], and touches it where a critical value of g (t = 0, 1, real roots of g') is 0;
-    the closeness is min |r - dist| over those t. Also returns sum |g_k| (world units^2; the
-    same across the ray as in the kernel's ray space), which bounds float32 rounding of g.
-    """
-    m = monomial(ctrl - o[:, None])
-    m = m - np.einsum("pkj,pj->pk", m, d)[..., None] * d[:, None]
-    rm = monomial(rad)
-    hit, close, size = np.zeros(len(o), bool), np.zeros(len(o)), np.zeros(len(o))
-    for i in range(len(o)):
-        g = np.polynomial.polynomial.polymul(rm[i], rm[i])
-        for j in range(3):
-            g = np.polynomial.polynomial.polysub(g, np.polynomial.polynomial.polymul(m[i, :, j], m[i, :, j]))
-        crit = np.polynomial.polynomial.polyroots(np.polynomial.polynomial.polyder(g)) if np.any(g[1:]) else np.zeros(0)
-        crit = crit[np.abs(crit.imag) < 1e-9].real
-        ts = np.concatenate([[0.0, 1.0], crit[(crit > 0) & (crit < 1)]])
-        vals = np.polynomial.polynomial.polyval(ts, g)
-        r = np.abs(np.polynomial.polynomial.polyval(ts, rm[i]))
-        rho = np.sqrt(np.maximum(r * r - vals, 0.0))
-        hit[i] = vals.max() > 0
-        close[i] = np.min(np.abs(vals) / (r + rho + 1e-300))
-        size[i] = np.sum(np.abs(g))
-    return hit, close, size
-
-
-def speed(ctrl, rad):
-    """Bound on how far the sphere moves per unit of t: n max|b_{k+1} - b_k| (+ radius)."""
-    n = ctrl.shape[1] - 1
-    return n * (np.linalg.norm(np.diff(ctrl, axis=1), axis=2).max(1) + np.abs(np.diff(rad, axis=1)).max(1))
 
 
 def bracket(name):

@@ -1,21 +1,23 @@
 """Every method against the float64 reference on random cases (bounds stated per method),
 the registry, `trace(method=...)` and `tubejax trace --method`."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import tubejax
-from tubejax import reference
+from tubejax import reference, testing
 from tubejax.bench import random_pairs
 from tubejax.methods import METHODS, adaptive, adaptive_iterations, get_method, min_iterations_for
 from tubejax.methods._adaptive import MIN_ITERATIONS
-from tubejax.methods.cases import bezier_pieces, errors, fast_compile, nearest_over_pieces, rays_at, realistic_segments
+from tubejax.testing import bezier_pieces, errors, rays_at, realistic_segments
 
-# Compiles dominate these tests: share one per kernel and dtype (fixed shapes, batched
-# iteration counts) and skip LLVM optimisation (same arithmetic, see cases.FAST_COMPILE_OPTIONS).
-fast_compile()
+# Compiles dominate these tests: one per kernel and dtype (fixed shapes, batched iteration
+# counts), without LLVM optimisation (same arithmetic, `testing.FAST_COMPILE_OPTIONS`).
+nearest_over_pieces = functools.partial(testing.nearest_over_pieces, fast=True)
 
 
 def test_registry_names_and_errors():

@@ -1,13 +1,17 @@
 """The float64 reference of the cubic tube against closed forms (capsule, sphere), and the
 exact `cubic` kernel against the reference."""
 
+import functools
+
 import numpy as np
 import pytest
 
-from tubejax import reference
-from tubejax.methods.cases import bezier_pieces, errors, fast_compile, nearest_over_pieces, rays_at, realistic_segments
+from tubejax import reference, testing
+from tubejax.testing import bezier_pieces, errors, rays_at, realistic_segments
 
-fast_compile()  # same arithmetic, half the compile time (cases.FAST_COMPILE_OPTIONS)
+# Compiles dominate these tests: one per kernel and dtype (fixed shapes, batched iteration
+# counts), without LLVM optimisation (same arithmetic, `testing.FAST_COMPILE_OPTIONS`).
+nearest_over_pieces = functools.partial(testing.nearest_over_pieces, fast=True)
 
 
 def capsule(p0, p1, r, n):

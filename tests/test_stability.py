@@ -10,9 +10,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from experiments.stability import catalogue, run_case  # noqa: E402
 
 from tubejax.methods import DEFAULT_METHOD  # noqa: E402
-from tubejax.methods.cases import fast_compile  # noqa: E402
-
-fast_compile()  # same arithmetic, half the compile time (cases.FAST_COMPILE_OPTIONS)
 
 CASES = catalogue(24, seed=0)
 
@@ -27,7 +24,7 @@ MISSES = {"grazing": 1}
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_default_method_row(name):
-    e = run_case(name, CASES[name], DEFAULT_METHOD, 10)
+    e = run_case(name, CASES[name], DEFAULT_METHOD, 10, fast=True)  # same arithmetic, half the compile time
     assert e["nan"] == 0 and e["false_hits"] == 0, e
     assert e["missed"] <= MISSES.get(name, 0), e
     assert e["distance_rel_max"] < BOUND.get(name, 1e-4), e

@@ -4,11 +4,13 @@ Public API:
 
 - `Tubes`, `validate`: the tube model (node buffer + segment index buffer).
 - `split`, `SubSegments`: Hermite segments -> two quadratic Bezier sub-segments.
-- `intersect`, `Hit`: one ray against one quadratic sub-segment (vmappable kernel).
+- `intersect`, `Hit`: one ray against one tube piece, quadratic or cubic (vmappable kernel);
+  its stages, strategies and root finders are public in `tubejax.kernel`.
 - `trace`, `TraceResult`: nearest hit of many rays over a whole tube set.
 - `obb`, `OBB`: oriented bounding box of a sub-segment.
 - `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`).
 - `datasets`: procedural helix, furball, bundle.
+- `testing`: cases and a method harness for tests and experiments.
 """
 
 from . import datasets as datasets

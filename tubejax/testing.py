@@ -1,4 +1,7 @@
-"""Test and study cases: realistic Hermite segments and rays aimed at them (numpy, float64).
+"""Helpers for tests and experiments: realistic Hermite segments, rays aimed at them, a
+harness that runs a method on them, and an exact measure of how close a ray comes to grazing
+a piece (`tangency`, `sphere_speed`: the grazing band) (numpy, float64), as `numpy.testing`
+is to numpy.
 
 `realistic_segments` follows the authors' furball generator (random walk, step 1, direction
 noise N(0, sigma) per component, tangents 0.75 * step along the averaged direction) and
@@ -13,7 +16,7 @@ import functools
 
 import numpy as np
 
-from ..reference import Segments
+from .reference import Segments
 
 
 def realistic_segments(n: int, seed: int = 0, sigma: float = 1.0 / 3.0, radius=(0.05, 0.3), radius_slope: float = 0.3) -> Segments:
@@ -71,17 +74,11 @@ def bezier_pieces(seg: Segments, control_points: int, c: float = 0.25):
 
 _CHUNK = 512
 
-#: XLA options of the harness's compiles when `fast_compile` is on: no LLVM optimisation.
-#: The kernels' arithmetic is the same (no fast-math either way); compiles take about half
-#: as long, runs are slower, which only matters for timing (use `speed_accuracy`'s own).
+#: XLA options of the harness's compiles with `fast=True`: no LLVM optimisation. The kernels'
+#: arithmetic is the same (no fast-math either way); compiles take about half as long, runs
+#: are slower, which only matters for timing (tests pass fast=True; experiments time with
+#: the default).
 FAST_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
-_fast_compile = False
-
-
-def fast_compile(on: bool = True) -> None:
-    """Compile the harness's functions with `FAST_COMPILE_OPTIONS` from now on (tests)."""
-    global _fast_compile
-    _fast_compile = bool(on)
 
 
 @functools.lru_cache(maxsize=None)
@@ -95,19 +92,20 @@ def _pieces_fn(kernel, fast: bool = False):
     return jax.jit(jax.vmap(inner, in_axes=(0, 0, 0, 0, 0, 0)), compiler_options=FAST_COMPILE_OPTIONS if fast else None)
 
 
-def pieces_hits(method, origins, directions, control, radius, iterations, near=0.0, dtype=np.float64):
+def pieces_hits(method, origins, directions, control, radius, iterations, near=0.0, dtype=np.float64, fast=False):
     """Raw `Hit` of ray k with each piece of segment k (`bezier_pieces` layout), fields
     `(n, P, ...)` as numpy. `iterations` and `near`: scalars or one per ray.
 
     Runs in fixed chunks of 512 rays so one compilation serves every call of a method and
     dtype (the per-ray iteration count is always batched, so fixed and adaptive counts
-    share it; a batch's loops run to its largest count)."""
+    share it; a batch's loops run to its largest count). `fast`: compile with
+    `FAST_COMPILE_OPTIONS`."""
     import jax
     import jax.numpy as jnp
 
-    from . import get_method
+    from .methods import get_method
 
-    fn = _pieces_fn(get_method(method).intersect, _fast_compile)
+    fn = _pieces_fn(get_method(method).intersect, bool(fast))
     n = origins.shape[0]
     near = np.broadcast_to(np.asarray(near, np.float64), (n,))
     its = np.broadcast_to(np.asarray(iterations, np.int32), (n,))
@@ -122,11 +120,11 @@ def pieces_hits(method, origins, directions, control, radius, iterations, near=0
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
 
 
-def nearest_over_pieces(method, origins, directions, control, radius, t0, dt, iterations, near=0.0, dtype=np.float64):
+def nearest_over_pieces(method, origins, directions, control, radius, t0, dt, iterations, near=0.0, dtype=np.float64, fast=False):
     """Nearest hit of ray k over the pieces of segment k (`bezier_pieces` layout), in `dtype`
     (`pieces_hits`, then the nearest piece). Returns numpy `(hit, distance, t (segment
     parameter), normal)`; distance inf on a miss."""
-    h = pieces_hits(method, origins, directions, control, radius, iterations, near, dtype)
+    h = pieces_hits(method, origins, directions, control, radius, iterations, near, dtype, fast)
     n = origins.shape[0]
     dist = np.where(h.hit, h.distance.astype(np.float64), np.inf)
     k = np.argmin(dist, axis=1)
@@ -153,3 +151,47 @@ def errors(ref, hit, distance, t, normal, radius):
         "t_err_max": float(np.abs(t - ref["t"])[both].max()) if both.any() else 0.0,
         "normal_deg_p99": q(ang, 99),
     }
+
+
+def monomial(b):
+    """Bezier controls `(P, K, ...)` -> ascending monomial coefficients `(P, K, ...)` (float64)."""
+    k = b.shape[1]
+    if k == 3:
+        mat = np.array([[1, 0, 0], [-2, 2, 0], [1, -2, 1]], float)
+    else:
+        mat = np.array([[1, 0, 0, 0], [-3, 3, 0, 0], [3, -6, 3, 0], [-1, 3, -3, 1]], float)
+    return np.einsum("ij,pj...->pi...", mat, b)
+
+
+def tangency(o, d, ctrl, rad):
+    """Exact (float64) hit flag and closeness of the ray to touching the surface (world units).
+
+    g(t) = r(t)^2 - dist(c(t), line)^2 (degree 4 or 6); the line meets the tube iff max g > 0
+    on [0, 1], and touches it where a critical value of g (t = 0, 1, real roots of g') is 0;
+    the closeness is min |r - dist| over those t. Also returns sum |g_k| (world units^2; the
+    same across the ray as in the kernel's ray space), which bounds float32 rounding of g.
+    """
+    m = monomial(ctrl - o[:, None])
+    m = m - np.einsum("pkj,pj->pk", m, d)[..., None] * d[:, None]
+    rm = monomial(rad)
+    hit, close, size = np.zeros(len(o), bool), np.zeros(len(o)), np.zeros(len(o))
+    for i in range(len(o)):
+        g = np.polynomial.polynomial.polymul(rm[i], rm[i])
+        for j in range(3):
+            g = np.polynomial.polynomial.polysub(g, np.polynomial.polynomial.polymul(m[i, :, j], m[i, :, j]))
+        crit = np.polynomial.polynomial.polyroots(np.polynomial.polynomial.polyder(g)) if np.any(g[1:]) else np.zeros(0)
+        crit = crit[np.abs(crit.imag) < 1e-9].real
+        ts = np.concatenate([[0.0, 1.0], crit[(crit > 0) & (crit < 1)]])
+        vals = np.polynomial.polynomial.polyval(ts, g)
+        r = np.abs(np.polynomial.polynomial.polyval(ts, rm[i]))
+        rho = np.sqrt(np.maximum(r * r - vals, 0.0))
+        hit[i] = vals.max() > 0
+        close[i] = np.min(np.abs(vals) / (r + rho + 1e-300))
+        size[i] = np.sum(np.abs(g))
+    return hit, close, size
+
+
+def sphere_speed(ctrl, rad):
+    """Bound on how far the sphere moves per unit of t: n max|b_{k+1} - b_k| (+ radius)."""
+    n = ctrl.shape[1] - 1
+    return n * (np.linalg.norm(np.diff(ctrl, axis=1), axis=2).max(1) + np.abs(np.diff(rad, axis=1)).max(1))
