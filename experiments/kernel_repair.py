@@ -26,7 +26,11 @@ Cases and references:
   pieces at 10 halvings, the same pieces degree-elevated for cubic at 8), float32 and
   float64, compiled here and timed alternately (best of `repeat`).
 
-    python experiments/kernel_repair.py [--quick] [--chunks K] [--parts quadratic,files,cubic,cost]
+- adversarial (`--parts adversarial`): every case of `tubejax.study.adversarial_search`
+  (optimised cases that maximise the claims' root counts, and their perturbed probes), against
+  the dense reference, the same settings.
+
+    python experiments/kernel_repair.py [--quick] [--chunks K] [--parts cost,files,quadratic,adversarial,cubic]
 """
 
 from __future__ import annotations
@@ -63,6 +67,7 @@ def halvings(it, cubic):
 
     return it if it is not None else (CUBIC_ITERATIONS if cubic else ITERATIONS)
 KERNELS = ("before", "paper", "kernel")
+PARTS = ("cost", "files", "quadratic", "adversarial", "cubic")
 
 
 @functools.cache
@@ -259,6 +264,19 @@ def cubic(dist, n, seed, check_max=400):
     return out
 
 
+def adversarial(seed, seeds, steps):
+    """The adversarial search's cases (`tubejax.study.adversarial_search`: every optimised
+    case and its perturbed probes, for every target and interval kind), against the dense
+    reference."""
+    from tubejax.study import adversarial_search
+
+    t0 = time.perf_counter()
+    cases = adversarial_search(seed=seed, seeds_per_distribution=seeds, max_steps=steps)["cases"]
+    args = [np.asarray(getattr(cases, f), np.float64) for f in ("origin", "direction", "control", "control_radius")]
+    search = time.perf_counter() - t0
+    return {"cases": int(args[0].shape[0]), "seeds_per_distribution": seeds, "max_steps": steps, "search_seconds": search} | tally(args, dense_reference(args))
+
+
 def cost(pairs, repeat=7):
     """Tests/s of each kernel, compiled in this process and timed alternately (best of
     `repeat`): `bisection` pieces at 10 halvings, the same pieces elevated for `cubic` at 8."""
@@ -291,14 +309,16 @@ def cost(pairs, repeat=7):
     return rows
 
 
-def main(*, seed: int = 0, quick: bool = False, chunks: int = 1, cubic_cases_n: int = 20_000, parts=("quadratic", "files", "cubic", "cost"), out: Path = OUT) -> dict:
+def main(*, seed: int = 0, quick: bool = False, chunks: int = 1, cubic_cases_n: int = 20_000, adversarial_seeds: int = 2, adversarial_steps: int = 100, parts=PARTS, out: Path = OUT) -> dict:
     """Quadratic: the study's first `chunks` chunks (65,536 cases each) of every risk
-    distribution; cubic: `cubic_cases_n` cases per distribution (quick: 8,192 cases of the
-    first chunk, 1,024 cubic, 20,000 pairs for the cost)."""
+    distribution; cubic: `cubic_cases_n` cases per distribution; adversarial: the search with
+    `adversarial_seeds` seeds per distribution and `adversarial_steps` BFGS steps (quick:
+    8,192 cases of the first chunk, 1,024 cubic, 20,000 pairs for the cost, 1 seed and 30
+    steps)."""
     sys.path.insert(0, str(HERE))
     from _common import metadata, write_json
 
-    res = metadata({"quick": quick, "chunks": chunks, "cubic_cases": cubic_cases_n, "parts": list(parts), "before": BEFORE}, seed)
+    res = metadata({"quick": quick, "chunks": chunks, "cubic_cases": cubic_cases_n, "adversarial_seeds": adversarial_seeds, "adversarial_steps": adversarial_steps, "parts": list(parts), "before": BEFORE}, seed)
     print("load", subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip(), flush=True)
     if "cost" in parts:
         res["cost"] = cost(20_000 if quick else 100_000)
@@ -316,6 +336,9 @@ def main(*, seed: int = 0, quick: bool = False, chunks: int = 1, cubic_cases_n: 
             else:
                 res["quadratic"][dist] = quadratic(dist, chunks, seed)
             print("quadratic", dist, json.dumps({k: v["wrong_hits"] if isinstance(v, dict) else v for k, v in res["quadratic"][dist].items()}), flush=True)
+    if "adversarial" in parts:
+        res["adversarial"] = adversarial(seed, *((1, 30) if quick else (adversarial_seeds, adversarial_steps)))
+        print("adversarial", json.dumps({k: v["wrong_hits"] if isinstance(v, dict) else v for k, v in res["adversarial"].items()}), flush=True)
     if "cubic" in parts:
         res["cubic"] = {}
         for dist in DISTRIBUTIONS:
@@ -331,7 +354,9 @@ if __name__ == "__main__":
     p.add_argument("--quick", action="store_true")
     p.add_argument("--chunks", type=int, default=1, help="quadratic: study chunks (65,536 cases) per distribution")
     p.add_argument("--cubic-cases", type=int, default=20_000, help="cubic cases per distribution")
-    p.add_argument("--parts", default="quadratic,files,cubic,cost", help="comma-separated: quadratic, files, cubic, cost")
+    p.add_argument("--adversarial-seeds", type=int, default=2, help="adversarial search: seeds per distribution")
+    p.add_argument("--adversarial-steps", type=int, default=100, help="adversarial search: BFGS steps")
+    p.add_argument("--parts", default=",".join(PARTS), help="comma-separated: " + ", ".join(PARTS))
     p.add_argument("--out", type=Path, default=OUT)
     a = p.parse_args()
-    main(seed=a.seed, quick=a.quick, chunks=a.chunks, cubic_cases_n=a.cubic_cases, parts=tuple(a.parts.split(",")), out=a.out)
+    main(seed=a.seed, quick=a.quick, chunks=a.chunks, cubic_cases_n=a.cubic_cases, adversarial_seeds=a.adversarial_seeds, adversarial_steps=a.adversarial_steps, parts=tuple(a.parts.split(",")), out=a.out)
