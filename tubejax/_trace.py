@@ -13,11 +13,12 @@ from jaxtyping import Array, Bool, Float, Int
 from ._constants import DEFAULT_METHOD, FAR, SPLIT_CONSTANT
 from ._intersect import intersect
 from ._model import Tubes, validate
+from ._recentre import scene_offset, shift_points, shift_tubes
 from ._split import SubSegments, split
 
 
 class TraceResult(eqx.Module):
-    """Per ray: `hit`, `distance` (along the unit direction), `segment` (index into
+    """Per ray: `hit`, `distance` (along the unit direction, inf on a miss), `segment` (index into
     `tubes.segments`, -1 on a miss), `t` (the cubic segment's parameter), outward `normal`
     and interpolated `color`."""
 
@@ -227,6 +228,8 @@ def trace(
     kernel = get_method(method)
     iterations = kernel.default_iterations if iterations is None else iterations
     validate(tubes)
+    offset = scene_offset(tubes)  # float64 re-centring before any float32 work
+    tubes, origins = shift_tubes(tubes, offset), shift_points(origins, offset)
     dtype = np.dtype(tubes.position.dtype)
     o, d = check_rays(origins, directions, dtype)
     if iterations < 1:
@@ -273,4 +276,4 @@ def trace(
     seg = np.where(hit, seg_of_sub[np.maximum(sub, 0)], -1).astype(np.int32)
     pieces = 2 if kernel.control_points == 3 else 1
     t = np.where(hit, (half_of_sub[np.maximum(sub, 0)] + tloc) / pieces, 0.0).astype(dtype)
-    return TraceResult(hit=hit, distance=dist, segment=seg, t=t, normal=normal, color=color)
+    return TraceResult(hit=hit, distance=np.where(hit, dist, np.inf).astype(dtype), segment=seg, t=t, normal=normal, color=color)

@@ -1,4 +1,5 @@
-"""Benchmarks that print figures (never assert times): `python -m tubejax.bench intersect`.
+"""Benchmarks that print figures (never assert times): `tubejax bench intersect` (or
+`python -m tubejax.bench intersect`; one command line, `tubejax/commands/bench.py`).
 
 `fit`: fitting a tractography-sized polyline set (300 streamlines, 15,000 points) under a
 tolerance: time, node counts and errors of the fitter (cold and warm) and each baseline.
@@ -11,8 +12,10 @@ run in the same process.
 
 from __future__ import annotations
 
-import argparse
+import sys
 import time
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -192,33 +195,30 @@ def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
     return rows
 
 
-BENCHES = {"intersect": bench_intersect, "trace": bench_trace, "render": bench_render, "fit": bench_fit}
+@dataclass(frozen=True)
+class Benchmark:
+    """A benchmark of `tubejax bench NAME`: the function and the command-line options it
+    takes, as {option dest: keyword of `fn`} (the options are declared once, in
+    `tubejax/commands/bench.py`)."""
+
+    fn: Callable
+    options: dict
+
+
+#: `tubejax bench NAME` (and `python -m tubejax.bench NAME`); a new benchmark is one line here.
+BENCHES = {
+    "intersect": Benchmark(bench_intersect, {"pairs": "n"}),
+    "trace": Benchmark(bench_trace, {"rays": "n", "segments": "segments"}),
+    "render": Benchmark(bench_render, {"rays": "n", "segments": "segments", "frames": "frames", "jax_frames": "jax_frames", "method": "methods", "adaptive": "adaptive"}),
+    "fit": Benchmark(bench_fit, {"points": "n", "tol": "tol"}),
+}
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tubejax.bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("name", choices=sorted(BENCHES))
-    p.add_argument("--pairs", type=int, default=200_000, help="intersect: (ray, sub-segment) pairs")
-    p.add_argument("--points", type=int, default=15_000, help="fit: polyline points (50 per streamline)")
-    p.add_argument("--tol", type=float, default=0.25, help="fit: absolute tolerance")
-    p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
-    p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
-    p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
-    p.add_argument("--jax-frames", type=int, default=2, help="render: frames per view for the JAX reference (0: skip)")
-    p.add_argument("--method", default="bisection,cubic", help="render: comma-separated methods, the first is the ratio's baseline (default: %(default)s)")
-    p.add_argument("--adaptive", type=float, default=None, metavar="FRACTION", help="render: also time each halving method with the adaptive count (pixel fraction)")
-    args = p.parse_args(argv)
-    methods = tuple(m.strip() for m in args.method.split(",") if m.strip())
-    if args.name == "render":
-        from .methods import glsl_method_defines
+    """`python -m tubejax.bench NAME [options]`: the same command line as `tubejax bench`."""
+    from .cli import main as cli_main
 
-        for m in methods:
-            glsl_method_defines(m)  # ValueError naming the GLSL methods
-    import jax
-
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
-    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.points, tol=args.tol) if args.name == "fit" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames, methods=methods, adaptive=args.adaptive)
-    return 0
+    return cli_main(["bench", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

@@ -37,12 +37,18 @@ Errors (all `ValueError` naming the file, `FileNotFoundError` for a missing file
 file, no points, a polyline with fewer than two points, NaN or inf values, negative radii,
 unknown extension, truncated or malformed content (with the row / line where known).
 
-Writes are atomic: a temporary file in the target folder, then `os.replace`.
+Writes are atomic (`atomic_write`): a temporary file in the target folder, then
+`os.replace`, with the permissions a plain `open` gives (0666 less the umask). Inside
+`atomic_group()` the renames wait until the whole group has been written, so a command that
+writes several files leaves all of them or none. `read_npz` is the one reader of `.npz`
+archives (clear messages for a text file renamed `.npz`, a lone `.npy`, object arrays);
+`save_image` writes PNG, JPEG, TIFF or BMP by extension (`IMAGE_FORMATS`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import os
 import tempfile
 import zipfile
@@ -57,20 +63,129 @@ NPZ_KEYS = ("position", "radius", "tangent", "radius_tangent", "segments", "colo
 REQUIRED_KEYS = NPZ_KEYS[:5]
 
 
+#: The pending renames of the innermost `atomic_group` (None outside one).
+_GROUP: contextvars.ContextVar[list | None] = contextvars.ContextVar("tubejax_atomic_group", default=None)
+
+
+def _umask() -> int:
+    """The process umask (read without changing it where /proc has it)."""
+    with contextlib.suppress(OSError, ValueError):
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _unlink(path) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+
+
 @contextlib.contextmanager
 def atomic_write(path, mode="wb"):
-    """Open a temporary file beside `path`; on success rename it over `path`."""
+    """Open a temporary file beside `path`; on success rename it over `path`.
+
+    The file gets 0666 less the umask (what `open` would give), not `mkstemp`'s 0600. On
+    any exception (Ctrl-C included) the temporary file is removed and `path` is untouched.
+    Inside `atomic_group()` the rename is deferred to the end of the group.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, mode) as fh:
             yield fh
-        os.replace(tmp, path)
+        group = _GROUP.get()
+        if group is None:
+            os.replace(tmp, path)
+        else:
+            group.append((tmp, path))
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+        _unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def atomic_group():
+    """Make every `atomic_write` in the block land together: each keeps its temporary file
+    until the block ends without an exception, then all are renamed into place; after an
+    exception none is (so `render --buffers` never leaves the image without its buffers).
+    A nested group joins the outer one."""
+    if _GROUP.get() is not None:
+        yield
+        return
+    group: list = []
+    token = _GROUP.set(group)
+    try:
+        yield
+    except BaseException:
+        for tmp, _ in group:
+            _unlink(tmp)
+        raise
+    finally:
+        _GROUP.reset(token)
+    try:
+        for k, (tmp, path) in enumerate(group):
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp, _ in group[k:]:
+            _unlink(tmp)
+        raise
+
+
+def read_npz(path) -> dict:
+    """Every array of an `.npz` archive, as numpy arrays.
+
+    `ValueError` naming the file when it is empty, not a zip archive (e.g. a text file
+    renamed `.npz`), a single `.npy` array, truncated, holds object arrays (pickles, which
+    are never loaded) or members that are not arrays; `FileNotFoundError` when missing.
+    """
+    path = Path(path)
+    _check_nonempty(path)
+    with open(path, "rb") as fh:
+        head = fh.read(6)
+    if head.startswith(b"\x93NUMPY"):
+        raise ValueError(f"{path}: a single .npy array, not an .npz archive of named arrays")
+    if not head.startswith(b"PK"):
+        raise ValueError(f"{path}: not an .npz archive (no zip signature; a text or other file renamed .npz?)")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise ValueError(f"{path}: holds object arrays (pickled Python objects), which are not read; store plain numeric arrays") from None
+        raise ValueError(f"{path}: not a readable .npz archive ({exc})") from None
+    except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        raise ValueError(f"{path}: truncated or damaged .npz archive ({type(exc).__name__}: {exc})") from None
+    bad = [k for k, v in arrays.items() if not isinstance(v, np.ndarray)]
+    if bad:
+        raise ValueError(f"{path}: member(s) {', '.join(bad)} are not .npy arrays")
+    return arrays
+
+
+#: Image writers by extension: Pillow format names (JPEG without alpha, quality 95).
+IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF", ".bmp": "BMP"}
+
+
+def save_image(path, color, format: str | None = None) -> Path:
+    """Write an `(H,W,3)` float image in [0,1] atomically; the format follows the extension
+    (`IMAGE_FORMATS`), or `format` (a Pillow format name) when given."""
+    from PIL import Image as PILImage
+
+    path = Path(path)
+    if format is None:
+        format = IMAGE_FORMATS.get(path.suffix.lower())
+        if format is None:
+            raise ValueError(f"cannot write {path}: unknown image extension {path.suffix!r}; known: {', '.join(IMAGE_FORMATS)}")
+    arr = (np.clip(np.asarray(color), 0, 1) * 255 + 0.5).astype(np.uint8)
+    options = {"quality": 95} if format == "JPEG" else {}
+    with atomic_write(path) as fh:
+        PILImage.fromarray(arr).save(fh, format=format, **options)
+    return path
 
 
 def save_npz(path, arrays: dict) -> None:
@@ -96,11 +211,7 @@ def save_tubes_npz(path, tubes: Tubes) -> None:
 
 def load_npz(path, dtype=None) -> Tubes:
     path = Path(path)
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {k: data[k] for k in data.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable .npz file ({exc})") from exc
+    arrays = read_npz(path)
     missing = [k for k in REQUIRED_KEYS if k not in arrays]
     if missing:
         raise ValueError(f"{path}: missing key(s) {', '.join(missing)}; expected {', '.join(REQUIRED_KEYS)}")

@@ -17,9 +17,10 @@ import numpy as np
 
 from ._constants import AMBIENT, BACKGROUND, DEFAULT_ALBEDO, DEFAULT_METHOD, DIFFUSE, FAR, SHININESS, SPECULAR, SPLIT_CONSTANT
 from ._model import Tubes
+from ._recentre import scene_offset, shift_camera, shift_tubes
 from ._trace import trace
 from .camera import Camera
-from .io import atomic_write
+from .io import save_image
 
 
 
@@ -50,6 +51,8 @@ def shade(albedo, normal, view_dir):
 
 def render_trace(tubes: Tubes, camera: Camera, *, iterations=None, split_constant=SPLIT_CONSTANT, method=DEFAULT_METHOD, progress=False) -> Image:
     """Render by tracing every pixel's ray against every segment (brute force, exact order)."""
+    offset = scene_offset(tubes)  # float64 re-centring before any float32 work
+    tubes, camera = shift_tubes(tubes, offset), shift_camera(camera, offset)
     o, d = camera.rays(np.dtype(tubes.position.dtype))
     res = trace(o, d, tubes, iterations=iterations, split_constant=split_constant, near=camera.near, method=method, progress=progress)
     h, w = camera.height, camera.width
@@ -64,14 +67,8 @@ def render_trace(tubes: Tubes, camera: Camera, *, iterations=None, split_constan
 
 
 def save_png(path, color) -> Path:
-    """Write an `(H,W,3)` float image in [0,1] as PNG, atomically."""
-    from PIL import Image as PILImage
-
-    path = Path(path)
-    arr = (np.clip(np.asarray(color), 0, 1) * 255 + 0.5).astype(np.uint8)
-    with atomic_write(path) as fh:
-        PILImage.fromarray(arr).save(fh, format="PNG")
-    return path
+    """Write an `(H,W,3)` float image in [0,1] as PNG (whatever the extension), atomically."""
+    return save_image(path, color, format="PNG")
 
 
 
@@ -226,6 +223,8 @@ def render_raster(
     from .methods import get_method
 
     validate(tubes)
+    offset = scene_offset(tubes)  # float64 re-centring before any float32 work
+    tubes, camera = shift_tubes(tubes, offset), shift_camera(camera, offset)
     kernel = get_method(method)
     iterations = kernel.default_iterations if iterations is None else iterations
     if iterations < 1:

@@ -1,24 +1,62 @@
-"""`tubejax bench NAME`: run a benchmark and print its figures (see `tubejax.bench`)."""
+"""`tubejax bench NAME`: run a benchmark and print its figures (see `tubejax.bench`).
+
+Every option belongs to the benchmarks listed in its help; giving one to another
+benchmark is an error. `python -m tubejax.bench NAME ...` is the same command line.
+"""
 
 from __future__ import annotations
+
+from ._args import COUNT, COUNT0, POSITIVE, UsageError, add_common, comma_list, progress_enabled
+
+#: The options of every benchmark, declared once: dest -> (flag, type, default, metavar, help).
+#: A benchmark names the ones it takes in `tubejax.bench.BENCHES`.
+OPTIONS = {
+    "pairs": ("--pairs", COUNT, 200_000, "N", "(ray, sub-segment) pairs"),
+    "points": ("--points", COUNT, 15_000, "N", "polyline points (50 per streamline)"),
+    "tol": ("--tol", POSITIVE, 0.25, "X", "absolute tolerance"),
+    "rays": ("--rays", COUNT, 100_000, "N", "rays (trace), pixels per frame (render)"),
+    "segments": ("--segments", COUNT, 10_000, "N", "segments of the furball"),
+    "frames": ("--frames", COUNT, 8, "N", "frames per orbit"),
+    "jax_frames": ("--jax-frames", COUNT0, 2, "N", "frames per view for the JAX reference (0: skip it)"),
+    "method": ("--method", "methods", "bisection,cubic", "LIST", "comma-separated methods, the first is the ratio's baseline"),
+    "adaptive": ("--adaptive", POSITIVE, None, "FRACTION", "also time each halving method with the adaptive count (pixel fraction)"),
+}
 
 
 def register(sub) -> None:
     from ..bench import BENCHES
+    from ..methods import METHODS
 
     p = sub.add_parser("bench", help="run a benchmark and print its figures", description=__doc__)
-    p.add_argument("name", choices=sorted(BENCHES), help="which benchmark")
-    p.add_argument("--pairs", type=int, default=200_000, help="intersect: (ray, sub-segment) pairs")
-    p.add_argument("--points", type=int, default=15_000, help="fit: polyline points (50 per streamline)")
-    p.add_argument("--tol", type=float, default=0.25, help="fit: absolute tolerance")
-    p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
-    p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
-    p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
-    p.add_argument("--method", default="bisection,cubic", help="render: comma-separated methods, the first is the ratio's baseline")
+    p.add_argument("name", choices=tuple(BENCHES), metavar="NAME", help=f"which benchmark: {', '.join(BENCHES)}")
+    for dest, (flag, kind, default, metavar, text) in OPTIONS.items():
+        users = [name for name, b in BENCHES.items() if dest in b.options]
+        kind = comma_list(METHODS) if kind == "methods" else kind
+        shown = "" if default is None else f"; default: {default}"
+        p.add_argument(flag, dest=dest, type=kind, default=None, metavar=metavar, help=f"{', '.join(users)}: {text}{shown}")
+    add_common(p, outputs=False, jax=False)  # no compilation cache: the figures include compiling
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ..bench import main
+    import jax
 
-    return main([args.name, "--pairs", str(args.pairs), "--points", str(args.points), "--tol", str(args.tol), "--rays", str(args.rays), "--segments", str(args.segments), "--frames", str(args.frames), "--method", args.method])
+    from ..bench import BENCHES
+    from ._progress import ticker
+
+    bench = BENCHES[args.name]
+    given = [dest for dest in OPTIONS if getattr(args, dest) is not None]
+    foreign = [OPTIONS[d][0] for d in given if d not in bench.options]
+    if foreign:
+        takes = ", ".join(OPTIONS[d][0] for d in bench.options) or "no options"
+        raise UsageError(f"argument {foreign[0]}: not an option of bench {args.name} (it takes {takes})")
+    kwargs = {}
+    for dest, keyword in bench.options.items():
+        value = getattr(args, dest)
+        kwargs[keyword] = OPTIONS[dest][2] if value is None else value
+    if "method" in bench.options and isinstance(kwargs[bench.options["method"]], str):
+        kwargs[bench.options["method"]] = tuple(kwargs[bench.options["method"]].split(","))
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
+    with ticker(f"bench {args.name}", progress_enabled(args)):
+        bench.fn(**kwargs)
+    return 0

@@ -1,10 +1,11 @@
-"""`tubejax view [file]`: interactive GLSL viewer (glfw window, the paper's pipeline).
+"""`tubejax view [TUBES]`: interactive GLSL viewer (glfw window, the paper's pipeline).
 
 Mouse: drag to orbit, wheel to zoom. Keys: B toggles the box wireframe, + / - change the
-bisection iteration count, arrow keys orbit, I / O zoom in / out, R resets the view, Esc or Q
-quits. Needs a display (X11 or Wayland) and an OpenGL 4.3 driver; without one it exits with
-a one-line message. `--keys` presses keys before the first frame (scripted views, tests):
-characters b + - r i o and < > ^ v for the arrows.
+root finder's iteration count (halvings of each root search for the default method,
+cubic; marching steps for sphere_tracing), arrow keys orbit, I / O zoom in / out, R resets
+the view, Esc or Q quits. Needs a display (X11 or Wayland) and an OpenGL 4.3 driver;
+without one it exits with a one-line message. `--keys` presses keys before the first frame
+(scripted views, tests): characters b + - r i o and < > ^ v for the arrows.
 """
 
 from __future__ import annotations
@@ -13,17 +14,22 @@ import argparse
 import os
 import time
 
+from ._args import COUNT, UsageError, add_common, add_input, add_output, number
+from ._method import add_method_options, method_and_iterations
+
 
 def register(sub) -> None:
-    p = sub.add_parser("view", help="interactive viewer window (orbit, zoom, boxes, iterations)", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("tubes", nargs="?", help="tube file (.npz or another known format); default: embedded scene")
-    p.add_argument("--size", type=int, nargs=2, default=(960, 720), metavar=("W", "H"), help="window size")
-    p.add_argument("--iterations", type=int, default=None, help="initial root-finder iterations (default: the method's, 8 for cubic, 10 for bisection)")
-    p.add_argument("--method", default=None, help="intersection method (default: cubic; every method has a GLSL twin)")
-    p.add_argument("--frames", type=int, default=None, help="close after this many frames (for tests and scripts)")
-    p.add_argument("--snapshot", default=None, metavar="PNG", help="write the last frame to this PNG on exit")
+    from ..io import IMAGE_FORMATS, LOADERS
+
+    p = sub.add_parser("view", help="interactive viewer window (orbit, zoom, boxes, iterations)", description=__doc__)
+    add_input(p, "tubes", nargs="?", metavar="TUBES", formats=LOADERS, what="tube file", help="tube file (default: the embedded default scene)")
+    p.add_argument("--size", type=number(1, 16384, integer=True), nargs=2, default=(960, 720), metavar=("W", "H"), help="window size in pixels (default: 960 720)")
+    add_method_options(p)
+    p.add_argument("--frames", type=COUNT, default=None, help="close after this many frames (for tests and scripts)")
+    add_output(p, "--snapshot", metavar="IMAGE", formats=IMAGE_FORMATS, what="image", help="write the last frame to this image on exit (needs --frames)")
     p.add_argument("--boxes", action="store_true", help="start with the box wireframe on")
     p.add_argument("--keys", default="", help="keys to press before the first frame: b + - r i o < > ^ v")
+    add_common(p, jax=False, progress=False)
     p.set_defaults(func=run)
 
 
@@ -105,24 +111,16 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .. import datasets, load
-    from .._constants import BACKGROUND, DEFAULT_METHOD
-    from ..methods import get_method, glsl_method_defines
-    from ..render import save_png
+    from .._constants import BACKGROUND
+    from ..io import save_image
 
-    method = DEFAULT_METHOD if args.method is None else args.method
-    glsl_method_defines(method)  # ValueError naming the GLSL methods
-
+    method, iterations = method_and_iterations(args, glsl=True)
     w, h = args.size
-    if w < 1 or h < 1:
-        raise ValueError(f"window size must be positive, got {w}x{h}")
-    iterations = get_method(method).default_iterations if args.iterations is None else args.iterations
-    if iterations < 1:
-        raise ValueError(f"--iterations must be >= 1, got {iterations}")
     if args.snapshot and args.frames is None:
-        raise ValueError("--snapshot needs --frames (the frame to save is the last one)")
+        raise UsageError("argument --snapshot: needs --frames (the frame to save is the last one)")
     bad = sorted(set(args.keys) - set(ACTIONS))
     if bad:
-        raise ValueError(f"--keys: unknown key(s) {''.join(bad)!r}; known: {' '.join(ACTIONS)}")
+        raise UsageError(f"argument --keys: unknown key(s) {''.join(bad)!r}; known: {' '.join(ACTIONS)}")
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
     glfw, window = _open_window(w, h, "tubejax view")
     try:
@@ -178,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
                 if args.snapshot and args.frames is not None and frames == args.frames - 1:
                     ctx.finish()
                     img = np.frombuffer(ctx.screen.read(viewport=(0, 0, fw, fh), components=3), np.uint8).reshape(fh, fw, 3)[::-1]
-                    save_png(args.snapshot, img / 255.0)
+                    save_image(args.snapshot, img / 255.0)
                 glfw.swap_buffers(window)
             glfw.poll_events()
             frames += 1

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._constants import DEFAULT_METHOD, FAR, ITERATIONS, SPLIT_CONSTANT
+from .._constants import DEFAULT_METHOD, ITERATIONS, SPLIT_CONSTANT
 from ..methods import get_method, glsl_method_defines
 from .._intersect import Hit
 from .._model import Tubes
+from .._recentre import scene_offset, shift_points, shift_tubes
 from .._trace import TraceResult, check_rays
 from ._buffers import pack_nodes, pack_segments, read_array
 from ._context import default_context
@@ -170,6 +171,8 @@ def trace_gl(
     """
     m, defines = _method_defines(method)
     iterations = m.default_iterations if iterations is None else iterations
+    offset = scene_offset(tubes)  # float64 re-centring before any float32 work
+    tubes, origins = shift_tubes(tubes, offset), shift_points(origins, offset)
     nodes = pack_nodes(tubes)
     segs = pack_segments(tubes)
     o, d = check_rays(origins, directions, np.float32)
@@ -178,7 +181,7 @@ def trace_gl(
     if nrays == 0 or segs.shape[0] == 0:
         z3 = np.zeros((nrays, 3), np.float32)
         return TraceResult(
-            hit=np.zeros(nrays, bool), distance=np.full(nrays, FAR, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=z3, color=z3
+            hit=np.zeros(nrays, bool), distance=np.full(nrays, np.inf, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=z3, color=z3
         )
     ctx = ctx or default_context()
     shader = program(ctx, "trace", defines, compute_shader="trace.comp")
@@ -203,7 +206,7 @@ def trace_gl(
             b.release()
     hit = out[:, 0, 0] > 0.5
     seg = np.where(hit, out[:, 0, 3], -1).astype(np.int32)
-    return TraceResult(hit=hit, distance=out[:, 0, 1], segment=seg, t=out[:, 0, 2], normal=out[:, 1, :3], color=out[:, 2, :3])
+    return TraceResult(hit=hit, distance=np.where(hit, out[:, 0, 1], np.inf).astype(np.float32), segment=seg, t=out[:, 0, 2], normal=out[:, 1, :3], color=out[:, 2, :3])
 
 
 def split_obb_gl(tubes: Tubes, *, split_constant: float = SPLIT_CONSTANT, ctx=None) -> dict:

@@ -13,6 +13,7 @@ import numpy as np
 
 from .._constants import BACKGROUND, DEFAULT_METHOD, SPLIT_CONSTANT
 from .._model import Tubes
+from .._recentre import scene_offset, shift_camera, shift_tubes
 from ..camera import Camera
 from ..render import Image
 from ._buffers import pack_nodes, pack_segments
@@ -69,7 +70,9 @@ class TubeRenderer:
         #: Root-finder iterations where a call gives none (the method's default).
         self.iterations = get_method(method).default_iterations
         self.ctx = ctx or default_context()
-        self.tubes = tubes
+        #: Float64 re-centring of the scene (cameras are moved by it in `draw`).
+        self.offset = scene_offset(tubes)
+        self.tubes = tubes = shift_tubes(tubes, self.offset)
         self.split_constant = float(split_constant)
         self.num_segments = tubes.num_segments
         self.has_color = tubes.color is not None
@@ -94,6 +97,7 @@ class TubeRenderer:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         iterations = _check_iterations(self.iterations if iterations is None else iterations)
         w, h = size or (camera.width, camera.height)
+        camera = shift_camera(camera, self.offset)
         ctx, mgl = self.ctx, self._mgl
         uni = camera_uniforms(camera, w, h)
         uni.update(u_iterations=iterations, u_split_constant=self.split_constant, u_has_color=self.has_color, **self._method_uniforms)

@@ -9,14 +9,13 @@ not needed.
 
 from __future__ import annotations
 
-import zipfile
 from pathlib import Path
 
 import equinox as eqx
 import numpy as np
 from jaxtyping import Array, Float
 
-from ..io import save_npz
+from ..io import read_npz, save_npz
 
 CASE_KEYS = ("control", "control_radius", "origin", "direction")
 
@@ -38,14 +37,25 @@ class Cases(eqx.Module):
 
 
 def check_cases(origin, direction, control, control_radius):
-    """Float64 numpy arrays of consistent shapes, finite, directions nonzero; else ValueError."""
-    o = np.asarray(origin, np.float64)
-    d = np.asarray(direction, np.float64)
-    c = np.asarray(control, np.float64)
-    r = np.asarray(control_radius, np.float64)
+    """Float64 numpy arrays of consistent shapes, finite, end radii >= 0, directions nonzero,
+    at least one case; else `ValueError` naming the key (and the case) at fault.
+
+    The end control radii are radii of the tube, so they must be >= 0 as node radii are;
+    the middle one is a Bezier control value, which the split of a valid Hermite tube with
+    a steep radius tangent can make negative (the `varying_radius` distribution does so on
+    purpose), and the counts see r only through r^2."""
+    arrays = {"origin": origin, "direction": direction, "control": control, "control_radius": control_radius}
+    try:
+        o, d, c, r = (np.asarray(a, np.float64) for a in arrays.values())
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"case arrays must be numeric ({exc})") from None
     if o.ndim == 1:
         o, d, c, r = o[None], d[None], c[None], r[None]
-    m = o.shape[0]
+    # The number of cases is the length most keys agree on, so the odd key out is named.
+    lengths = [a.shape[0] if a.ndim else None for a in (o, d, c, r)]
+    m = max(lengths, key=lambda n: (lengths.count(n), n == lengths[2]))
+    if m is None or m == 0:
+        raise ValueError("no cases (M = 0): a case file needs at least one (ray, sub-segment) pair")
     want = {"origin": (m, 3), "direction": (m, 3), "control": (m, 3, 3), "control_radius": (m, 3)}
     for name, a in zip(want, (o, d, c, r)):
         if a.shape != want[name]:
@@ -53,6 +63,10 @@ def check_cases(origin, direction, control, control_radius):
         bad = ~np.isfinite(a.reshape(m, -1)).all(axis=1)
         if bad.any():
             raise ValueError(f"{name} of case {int(np.flatnonzero(bad)[0])} is not finite")
+    neg = (r[:, [0, 2]] < 0).any(axis=1)  # the middle one may be < 0 (a split can give that)
+    if neg.any():
+        i = int(np.flatnonzero(neg)[0])
+        raise ValueError(f"control_radius of case {i} has a negative end radius: {r[i].tolist()} (the ends are radii of the tube, >= 0)")
     zero = np.linalg.norm(d, axis=1) == 0
     if zero.any():
         raise ValueError(f"direction of case {int(np.flatnonzero(zero)[0])} is zero")
@@ -62,17 +76,7 @@ def check_cases(origin, direction, control, control_radius):
 def load_cases(path) -> Cases:
     """Read a case file; clear errors for a missing, empty, unreadable or incomplete file."""
     path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"no such case file: {path}")
-    if path.stat().st_size == 0:
-        raise ValueError(f"{path}: empty file")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            if not hasattr(data, "files"):
-                raise ValueError("a single .npy array, not an .npz archive")
-            arrays = {k: data[k] for k in data.files if k in CASE_KEYS}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable .npz file ({exc})") from exc
+    arrays = {k: v for k, v in read_npz(path).items() if k in CASE_KEYS}
     missing = [k for k in CASE_KEYS if k not in arrays]
     if missing:
         raise ValueError(f"{path}: missing key(s) {', '.join(missing)}; a case file needs {', '.join(CASE_KEYS)}")

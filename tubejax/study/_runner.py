@@ -393,6 +393,11 @@ def _read_chunks(path: Path) -> dict:
     return out
 
 
+def chunks_on_file(config: StudyConfig, out) -> int:
+    """How many of `config`'s chunks folder `out` already holds (0 for a new folder)."""
+    return sum(1 for k in _read_chunks(Path(out) / CHUNKS_FILE) if k < config.n_chunks)
+
+
 def _writer() -> bool:
     return jax.process_index() == 0
 
@@ -617,4 +622,4 @@ def expected_wall_time(cases_per_s: float, config: StudyConfig) -> float:
     return config.n_chunks * config.chunk / max(cases_per_s, 1e-9)
 
 
-__all__ = ["StudyConfig", "run", "process_chunk", "build_report", "deterministic", "prepare", "check_chunk"]
+__all__ = ["StudyConfig", "run", "chunks_on_file", "process_chunk", "build_report", "deterministic", "prepare", "check_chunk"]
