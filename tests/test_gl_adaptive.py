@@ -158,7 +158,7 @@ def test_cli_render_adaptive(gl, tmp_path, capsys):
     want = gl.render_gl(tubes, cam, iterations=30, method=adaptive("cubic", pixel_angle=2 * np.tan(np.radians(cam.fov_y) / 2) / 36, fraction=0.25))
     with np.load(tmp_path / "a.npz") as f:
         np.testing.assert_array_equal(f["depth"], want.depth)
-    assert main(args + ["--adaptive", "0"]) == 1
-    assert "positive pixel fraction" in capsys.readouterr().err
-    assert main(args + ["--adaptive", "0.5", "--method", "sphere_tracing"]) == 1
+    assert main(args + ["--adaptive", "0"]) == 2
+    assert "argument --adaptive: must be a number > 0" in capsys.readouterr().err
+    assert main(args + ["--adaptive", "0.5", "--method", "sphere_tracing"]) == 2
     assert "does not halve" in capsys.readouterr().err

@@ -310,8 +310,8 @@ def test_cli_trace_glsl_methods(gl, tmp_path, capsys):
     for name in GLSL_METHODS:
         assert hits[name, "glsl"].mean() > 0.2 and np.mean(hits[name, "glsl"] != hits["cubic", "glsl"]) < 0.1, name
     base += ["--backend", "glsl"]
-    assert main(base + ["--out", str(tmp_path / "x.npz"), "--method", "nonsense"]) == 1
-    assert "unknown intersection method" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "x.npz"), "--method", "nonsense"]) == 2
+    assert "argument --method: invalid choice: 'nonsense'" in capsys.readouterr().err
     with pytest.raises(ValueError, match=r"\(P,4,3\)"):
         gl.intersect_pairs(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 3, 3)), np.ones((1, 3)), method="cubic")
 

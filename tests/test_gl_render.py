@@ -127,9 +127,9 @@ def test_render_command_options(gl, tmp_path, capsys):
     assert main(["render", str(f), "--out", str(tmp_path / "a.png"), "--size", "48", "32", "--view", "close", "--buffers", str(tmp_path / "b.npz")]) == 0
     with np.load(tmp_path / "b.npz") as z:
         assert z["depth"].shape == (32, 48) and z["segment"].max() < 16 and z["color"].shape == (32, 48, 3)
-    assert main(["render", str(tmp_path / "missing.npz")]) == 1
+    assert main(["render", str(tmp_path / "missing.npz")]) == 2
     assert "missing.npz" in capsys.readouterr().err
-    assert main(["render", "--size", "0", "10"]) == 1
+    assert main(["render", "--size", "0", "10"]) == 2
 
 
 def test_trace_command_glsl_equals_jax(gl, tmp_path):

@@ -216,7 +216,7 @@ def test_truncated_npz(tmp_path):
     io.save(path, datasets.helix(8))
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(ValueError, match="not a readable .npz"):
+    with pytest.raises(ValueError, match="truncated or damaged .npz"):
         io.load(path)
 
 

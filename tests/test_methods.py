@@ -121,7 +121,7 @@ def test_cli_trace_method(helix_rays, tmp_path):
     with np.load(tmp_path / "o.npz") as f:
         direct = tubejax.trace(o, d, tb, method="cubic", iterations=20)
         np.testing.assert_array_equal(f["distance"], direct.distance)
-    assert main(["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--out", str(tmp_path / "x.npz"), "--method", "nope"]) == 1
+    assert main(["trace", "--tubes", str(tmp_path / "t.npz"), "--rays", str(tmp_path / "rays.npz"), "--out", str(tmp_path / "x.npz"), "--method", "nope"]) == 2
 
 
 @pytest.fixture(scope="module")

@@ -93,7 +93,7 @@ def test_load_errors(tmp_path):
     with pytest.raises(ValueError, match="empty file"):
         load(tmp_path / "empty.npz")
     (tmp_path / "junk.npz").write_bytes(b"PK\x03\x04garbage")
-    with pytest.raises(ValueError, match="not a readable .npz"):
+    with pytest.raises(ValueError, match="truncated or damaged .npz"):
         load(tmp_path / "junk.npz")
     np.savez(tmp_path / "partial.npz", position=np.zeros((2, 3)))
     with pytest.raises(ValueError, match="missing key"):

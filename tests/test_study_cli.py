@@ -45,7 +45,7 @@ def test_detail_lists_every_function(case_file, tmp_path):
 
 def test_bad_case_files(tmp_path, capsys):
     out = str(tmp_path / "o.json")
-    assert main(["study", "roots", "--cases", str(tmp_path / "missing.npz"), "--json", out]) == 1
+    assert main(["study", "roots", "--cases", str(tmp_path / "missing.npz"), "--json", out]) == 2
     assert "no such case file" in capsys.readouterr().err
     empty = tmp_path / "empty.npz"
     empty.write_bytes(b"")
@@ -54,7 +54,7 @@ def test_bad_case_files(tmp_path, capsys):
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip file at all")
     assert main(["study", "roots", "--cases", str(junk), "--json", out]) == 1
-    assert "not a readable .npz" in capsys.readouterr().err
+    assert "not an .npz archive" in capsys.readouterr().err
     partial = tmp_path / "partial.npz"
     np.savez(partial, control=np.zeros((1, 3, 3)), origin=np.zeros((1, 3)))
     assert main(["study", "roots", "--cases", str(partial), "--json", out]) == 1
@@ -68,12 +68,12 @@ def test_bad_case_files(tmp_path, capsys):
     np.savez(shape, control=np.zeros((2, 3, 3)), control_radius=np.ones((2, 3)), origin=np.zeros((2, 3)), direction=np.ones((1, 3)))
     assert main(["study", "roots", "--cases", str(shape), "--json", out]) == 1
     assert "direction must have shape (2, 3)" in capsys.readouterr().err
-    assert main(["study", "roots", "--cases", str(nan)]) == 1
+    assert main(["study", "roots", "--cases", str(nan)]) == 2
     assert "needs --json" in capsys.readouterr().err
 
 
 def test_study_mode_needs_an_output_folder(capsys):
-    assert main(["study", "roots", "--count", "10"]) == 1
+    assert main(["study", "roots", "--count", "10"]) == 2
     assert "--out DIR" in capsys.readouterr().err
-    assert main(["study", "roots", "--count", "10", "--out", "x", "--distribution", "bogus"]) == 1
+    assert main(["study", "roots", "--count", "10", "--out", "x", "--distribution", "bogus"]) == 2
     assert "unknown distribution(s) bogus" in capsys.readouterr().err

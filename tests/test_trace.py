@@ -107,4 +107,4 @@ def test_cli_errors_are_one_line(tmp_path):
     assert p.returncode == 1
     assert "missing key(s) direction" in p.stderr and "Traceback" not in p.stderr
     p = run_cli("trace", "--tubes", str(tmp_path / "nope.npz"), "--rays", str(tmp_path / "R.npz"), "--out", str(tmp_path / "H.npz"))
-    assert p.returncode == 1 and "no such tube file" in p.stderr and "Traceback" not in p.stderr
+    assert p.returncode == 2 and "no such tube file" in p.stderr and "Traceback" not in p.stderr

@@ -1,5 +1,7 @@
 """The `tubejax` command line. Each sub-command lives in `tubejax/commands/<name>.py` and
-exposes `register(subparsers)`, which adds its parser and sets `func` (args -> exit code).
+exposes `register(subparsers)`, which adds its parser and sets `func` (args -> exit code)
+and, where the options need more than their `type=` checks, `check` (args -> None, raising
+`UsageError`), which runs before the paths are checked and before `func`.
 
 Conventions (`tubejax/commands/_args.py`): the input is positional, formats are listed in
 `--help` with every default, outputs take their format from the extension, every argument
@@ -52,6 +54,8 @@ def main(argv=None) -> int:
     shown = warnings.showwarning
     warnings.showwarning = lambda message, category, *a, **k: print(f"{prog}: warning: {message}", file=sys.stderr)
     try:
+        if getattr(args, "check", None):
+            args.check(args)  # the command's own argument checks, then the paths: before any work
         check_paths(args)
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

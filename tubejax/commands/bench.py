@@ -35,7 +35,17 @@ def register(sub) -> None:
         shown = "" if default is None else f"; default: {default}"
         p.add_argument(flag, dest=dest, type=kind, default=None, metavar=metavar, help=f"{', '.join(users)}: {text}{shown}")
     add_common(p, outputs=False, jax=False)  # no compilation cache: the figures include compiling
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+
+
+def check(args) -> None:
+    from ..bench import BENCHES
+
+    bench = BENCHES[args.name]
+    foreign = [OPTIONS[d][0] for d in OPTIONS if getattr(args, d) is not None and d not in bench.options]
+    if foreign:
+        takes = ", ".join(OPTIONS[d][0] for d in bench.options) or "no options"
+        raise UsageError(f"argument {foreign[0]}: not an option of bench {args.name} (it takes {takes})")
 
 
 def run(args) -> int:
@@ -45,11 +55,6 @@ def run(args) -> int:
     from ._progress import ticker
 
     bench = BENCHES[args.name]
-    given = [dest for dest in OPTIONS if getattr(args, dest) is not None]
-    foreign = [OPTIONS[d][0] for d in given if d not in bench.options]
-    if foreign:
-        takes = ", ".join(OPTIONS[d][0] for d in bench.options) or "no options"
-        raise UsageError(f"argument {foreign[0]}: not an option of bench {args.name} (it takes {takes})")
     kwargs = {}
     for dest, keyword in bench.options.items():
         value = getattr(args, dest)

@@ -39,7 +39,23 @@ def register(sub) -> None:
     p.add_argument("--adaptive", type=POSITIVE, default=None, metavar="FRACTION",
                    help="adaptive iteration count (tubejax.methods.adaptive): halvings per fragment so the parameter error stays below FRACTION of a pixel; --iterations is then the upper limit (default 30)")
     add_common(p)
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
+
+
+def check(args) -> None:
+    method, _ = method_and_iterations(args, glsl=args.backend == "glsl")
+    if args.adaptive is not None:
+        _adaptive(method, 1.0, args.adaptive)
+    check_image_size(*args.size, args.backend)
+
+
+def _adaptive(method, pixel_angle, fraction):
+    from ..methods import adaptive
+
+    try:
+        return adaptive(method, pixel_angle=pixel_angle, fraction=fraction)
+    except ValueError as exc:
+        raise UsageError(f"argument --adaptive: {exc}") from None
 
 
 def run(args) -> int:
@@ -53,16 +69,10 @@ def run(args) -> int:
 
     method, iterations = method_and_iterations(args, glsl=args.backend == "glsl", adaptive_limit=30 if args.adaptive is not None else None)
     w, h = args.size
-    check_image_size(w, h, args.backend)
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
     cam = orbit_camera(tubes, angle=args.angle, view=args.view, elevation=args.elevation, width=w, height=h, fov_y=args.fov)
     if args.adaptive is not None:
-        from ..methods import adaptive
-
-        try:
-            method = adaptive(method, pixel_angle=2 * np.tan(np.radians(cam.fov_y) / 2) / h, fraction=args.adaptive)
-        except ValueError as exc:
-            raise UsageError(f"argument --adaptive: {exc}") from None
+        method = _adaptive(method, 2 * np.tan(np.radians(cam.fov_y) / 2) / h, args.adaptive)
     if args.backend != "glsl":
         use_compilation_cache(args)
     t0 = time.perf_counter()

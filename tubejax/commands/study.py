@@ -41,7 +41,7 @@ def register(sub) -> None:
     r.add_argument("--max-chunks", type=COUNT, default=None, help="stop after this many new chunks (resume later)")
     r.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)  # older spelling of --progress off
     add_common(r)
-    r.set_defaults(func=run)
+    r.set_defaults(func=run, check=check)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -59,15 +59,24 @@ def _distributions(values):
     return tuple(dict.fromkeys(names))
 
 
-def run(args: argparse.Namespace) -> int:
+def check(args) -> None:
     if args.cases_option is not None:
         if args.cases is not None:
             raise UsageError("give the case file once (positional CASES; --cases is its old spelling)")
-        args.cases = args.cases_option
+        args.cases, args.cases_option = args.cases_option, None
+    if args.cases:
+        if not args.json:
+            raise UsageError("a case file needs --json OUT.json")
+        check_output_path(args.json, "--json", force=args.force, formats=(".json",), what="report")
+    elif not args.out:
+        raise UsageError("a study run needs --out DIR (or give a case file CASES.npz and --json OUT.json)")
+    else:
+        args.distributions = _distributions(args.distribution)
+
+
+def run(args: argparse.Namespace) -> int:
     if args.cases:
         return _count_cases(args)
-    if not args.out:
-        raise UsageError("a study run needs --out DIR (or give a case file CASES.npz and --json OUT.json)")
     import jax
 
     jax.config.update("jax_enable_x64", True)  # the study is float64 throughout
@@ -75,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     from ..study import StudyConfig, provenance, run_study
     from ..study._runner import chunks_on_file
 
-    config = StudyConfig(cases=int(-(-args.count // 1)), distributions=_distributions(args.distribution), seed=args.seed, chunk=args.chunk)
+    config = StudyConfig(cases=int(-(-args.count // 1)), distributions=args.distributions, seed=args.seed, chunk=args.chunk)
     out = Path(args.out)
     resuming = (out / "config.json").exists()
     path = args.json or str(out / "report.json")
@@ -99,9 +108,6 @@ def run(args: argparse.Namespace) -> int:
 def _count_cases(args) -> int:
     import jax
 
-    if not args.json:
-        raise UsageError("a case file needs --json OUT.json")
-    check_output_path(args.json, "--json", force=args.force, formats=(".json",), what="report")
     jax.config.update("jax_enable_x64", True)  # the study is float64 throughout
     from ..io import atomic_write
     from ..study import count_case_file

@@ -30,7 +30,7 @@ def register(sub) -> None:
     p.add_argument("--near", type=NON_NEGATIVE, default=0.0, help="ignore hits closer than this along the ray (>= 0)")
     p.add_argument("--backend", choices=("jax", "glsl"), default="jax", help="intersection backend: JAX, or the GLSL compute harness (float32)")
     add_common(p)
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
 
 
 def load_rays(path):
@@ -71,16 +71,20 @@ def _check_gl_buffers(tubes, nrays) -> None:
             raise UsageError(f"argument --backend: glsl: the {what} need {size / 2**20:.0f} MiB in one storage buffer; the GL driver allows {limit / 2**20:.0f} MiB (use --backend jax or fewer rays)")
 
 
+def check(args) -> None:
+    if args.tubes_option is not None:
+        if args.tubes is not None:
+            raise UsageError("give the tube file once (positional TUBES; --tubes is its old spelling)")
+        args.tubes, args.tubes_option = args.tubes_option, None
+    if args.tubes is None:
+        raise UsageError("the following argument is required: TUBES")
+    method_and_iterations(args, glsl=args.backend == "glsl")
+
+
 def run(args) -> int:
     from .. import load, trace
     from ..io import save_npz
 
-    if args.tubes_option is not None:
-        if args.tubes is not None:
-            raise UsageError("give the tube file once (positional TUBES; --tubes is its old spelling)")
-        args.tubes = args.tubes_option
-    if args.tubes is None:
-        raise UsageError("the following argument is required: TUBES")
     method, iterations = method_and_iterations(args, glsl=args.backend == "glsl")
     tubes = load(args.tubes)
     o, d = load_rays(args.rays)

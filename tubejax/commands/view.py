@@ -30,7 +30,7 @@ def register(sub) -> None:
     p.add_argument("--boxes", action="store_true", help="start with the box wireframe on")
     p.add_argument("--keys", default="", help="keys to press before the first frame: b + - r i o < > ^ v")
     add_common(p, jax=False, progress=False)
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check)
 
 
 #: Key actions by name (the --keys characters); the glfw key codes map onto them in `run`.
@@ -107,6 +107,15 @@ def _open_window(width, height, title):
     return glfw, window
 
 
+def check(args) -> None:
+    method_and_iterations(args, glsl=True)
+    if args.snapshot and args.frames is None:
+        raise UsageError("argument --snapshot: needs --frames (the frame to save is the last one)")
+    bad = sorted(set(args.keys) - set(ACTIONS))
+    if bad:
+        raise UsageError(f"argument --keys: unknown key(s) {''.join(bad)!r}; known: {' '.join(ACTIONS)}")
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -116,11 +125,6 @@ def run(args: argparse.Namespace) -> int:
 
     method, iterations = method_and_iterations(args, glsl=True)
     w, h = args.size
-    if args.snapshot and args.frames is None:
-        raise UsageError("argument --snapshot: needs --frames (the frame to save is the last one)")
-    bad = sorted(set(args.keys) - set(ACTIONS))
-    if bad:
-        raise UsageError(f"argument --keys: unknown key(s) {''.join(bad)!r}; known: {' '.join(ACTIONS)}")
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
     glfw, window = _open_window(w, h, "tubejax view")
     try:
