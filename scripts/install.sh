@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Install tubejax (editable) and, where missing, the system libraries it needs:
-# Mesa's EGL/OpenGL (headless GLSL rendering) and, with --test, Xvfb (viewer test).
-# Usage: bash scripts/install.sh [--test]
+# Install tubejax (editable) into its Python environment (scripts/_env.sh: the active venv
+# or conda env, else a project venv .venv in this checkout) and, where missing, the system
+# libraries it needs: Mesa's EGL/OpenGL (headless GLSL rendering) and, with --test, Xvfb
+# (viewer test). Afterwards `.venv/bin/tubejax` runs the command.
+# Usage: bash scripts/install.sh [--test]      (PYTHON=/path/to/python3 to choose the Python)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 need=()
@@ -16,6 +18,12 @@ if [ ${#need[@]} -gt 0 ]; then
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${need[@]}" >/dev/null
 fi
+source scripts/_env.sh
 extras=""
 [ "${1:-}" = "--test" ] && extras="[test,view]"
-python3 -m pip install -q --disable-pip-version-check -e ".${extras}"
+if ! "$PY" -m pip --version >/dev/null 2>&1; then
+  echo "error: $ENV_DIR has no pip (conda: conda install pip)" >&2
+  exit 1
+fi
+"$PY" -m pip install -q --disable-pip-version-check -e ".${extras}"
+echo "tubejax installed in $ENV_DIR: run .venv/bin/tubejax (or activate the environment and run tubejax)"

@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
-# Install everything the tests need (see install.sh) and run the default test suite.
-# Extra arguments go to pytest.
+# Install everything the tests need (see install.sh) and run the default test suite in the
+# same environment. Extra arguments go to pytest.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install.sh --test || exit 1
-python3 -m pytest "$@"
+source scripts/_env.sh
+"$PY" -m pytest "$@"
 rc=$?
 if [ $rc -eq 5 ]; then echo "no tests were collected"; exit 1; fi
 exit $rc
