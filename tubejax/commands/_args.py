@@ -106,7 +106,8 @@ COUNT = number(1, INT32_MAX, integer=True)
 COUNT0 = number(0, INT32_MAX, integer=True)
 SEED = number(0, 2**32 - 1, integer=True)
 ITERATIONS = number(1, 1000, integer=True)
-FOV = number(0, 180, open_lo=True, open_hi=True)
+#: Narrower than 0.01 degrees the far camera sits beyond float32 precision of the scene.
+FOV = number(0.01, 180, open_hi=True)
 ELEVATION = number(-90, 90)
 
 

@@ -33,7 +33,7 @@ def register(sub) -> None:
     p.add_argument("--view", choices=("far", "close"), default="far", help="orbit distance (the paper's far / close)")
     p.add_argument("--angle", type=FINITE, default=30.0, help="orbit angle in degrees")
     p.add_argument("--elevation", type=ELEVATION, default=20.0, help="orbit elevation in degrees")
-    p.add_argument("--fov", type=FOV, default=45.0, help="vertical field of view in degrees, in (0, 180)")
+    p.add_argument("--fov", type=FOV, default=45.0, help="vertical field of view in degrees, in [0.01, 180)")
     p.add_argument("--backend", choices=BACKENDS, default="glsl", help="renderer")
     add_method_options(p)
     p.add_argument("--adaptive", type=POSITIVE, default=None, metavar="FRACTION",
