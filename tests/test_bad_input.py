@@ -173,6 +173,22 @@ def test_size_beyond_the_gl_driver(gl, folder, capsys):
     _refused(f"render --size {side + 1} 16", 2, f"exceeds the GL driver's GL_MAX_TEXTURE_SIZE of {side}", folder, capsys)
 
 
+def test_immutable_output_and_folder(folder, capsys):
+    """As root, only the immutable attribute stops a write: both are refused up front."""
+    import subprocess
+
+    target, lock = folder / "imm.png", folder / "lock"
+    target.write_bytes(b"kept")
+    lock.mkdir()
+    if subprocess.run(["chattr", "+i", str(target), str(lock)], capture_output=True).returncode:
+        pytest.skip("chattr +i is not available here (needs root and a filesystem with attributes)")
+    try:
+        _refused("render --backend jax --out {f}/imm.png --force", 2, "imm.png cannot be replaced", folder, capsys)
+        _refused("trace {f}/T.npz --rays {f}/R.npz --out {f}/lock/h.npz", 2, "cannot write into folder {f}/lock", folder, capsys)
+    finally:
+        subprocess.run(["chattr", "-i", str(target), str(lock)], check=True)
+
+
 # ---------------------------------------------------------------- outputs: whole, permissions
 
 

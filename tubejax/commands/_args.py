@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import math
 import os
 import sys
@@ -221,27 +222,18 @@ def _check_output(path: Path, spec: PathArg, force: bool, inputs=()) -> None:
                 raise UsageError(f"argument {name}: {path} is also the input {ispec.name}; refusing to overwrite it (--force allows it)")
         if not (force or (spec.scratch and str(path) == str(spec.default))):
             raise UsageError(f"argument {name}: {path} exists; pass --force to replace it")
-        with contextlib.suppress(PermissionError):  # read-only: --force replaces it by rename
-            try:
-                os.close(os.open(path, os.O_WRONLY | os.O_APPEND))
-            except OSError as exc:
-                if exc.errno == 1:  # EPERM: immutable or append-only; a rename over it fails too
-                    raise UsageError(f"argument {name}: {path} cannot be replaced ({exc.strerror})") from None
+        try:  # opened, not written: a read-only file (EACCES) is replaced by the rename
+            os.close(os.open(path, os.O_WRONLY | os.O_APPEND))
+        except OSError as exc:
+            if exc.errno == errno.EPERM:  # immutable or append-only: the rename would fail too
+                raise UsageError(f"argument {name}: {path} cannot be replaced ({exc.strerror})") from None
     _writable_folder(path, name)
 
 
 def _check_folder(path: Path, spec: PathArg) -> None:
     if path.exists() and not path.is_dir():
         raise UsageError(f"argument {spec.name}: {path} exists and is not a folder")
-    if path.is_dir():
-        try:
-            fd, tmp = tempfile.mkstemp(prefix=".tubejax-probe.", dir=path)
-            os.close(fd)
-            os.unlink(tmp)
-        except OSError as exc:
-            raise UsageError(f"argument {spec.name}: cannot write into folder {path} ({exc.strerror})") from None
-    else:
-        _writable_folder(path / "x", spec.name)
+    _writable_folder(path / "probe", spec.name)  # in the folder itself, or where it will be made
 
 
 def check_paths(args) -> None:
