@@ -306,9 +306,10 @@ def use_compilation_cache(args) -> None:
 
 # ---------------------------------------------------------------- machine limits
 
-#: Host bytes per pixel a frame needs, by backend (buffers, read-back and shading arrays,
-#: measured from the arrays each path allocates, rounded up).
-BYTES_PER_PIXEL = {"glsl": 160, "jax": 512, "jax-trace": 640}
+#: Host bytes per pixel a frame needs, by backend: the peak resident memory per pixel
+#: measured above a small frame's (a helix covering half the image: GLSL 97 B at 2048^2,
+#: jax 669 B at 1024^2, jax-trace 216 B at 512^2), with a margin.
+BYTES_PER_PIXEL = {"glsl": 160, "jax": 768, "jax-trace": 384}
 
 
 def available_memory() -> int:

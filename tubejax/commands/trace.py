@@ -88,18 +88,18 @@ def run(args) -> int:
     method, iterations = method_and_iterations(args, glsl=args.backend == "glsl")
     tubes = load(args.tubes)
     o, d = load_rays(args.rays)
-    if args.backend == "glsl":
-        from ..gl import trace_gl
+    from ._progress import ticker
 
-        _check_gl_buffers(tubes, len(o))
-        from ._progress import ticker
+    with ticker(f"trace ({args.backend}, {len(o)} rays, {tubes.num_segments} segments)", progress_enabled(args)):
+        if args.backend == "glsl":
+            from ..gl import trace_gl
 
-        with ticker(f"trace (glsl, {len(o)} rays)", progress_enabled(args)):
+            _check_gl_buffers(tubes, len(o))
             res = trace_gl(o, d, tubes, iterations=iterations, near=args.near, method=method)
-    else:
-        use_compilation_cache(args)
-        res = trace(o, d, tubes, iterations=iterations, near=args.near, method=method, progress=progress_enabled(args))
+        else:
+            use_compilation_cache(args)  # and a bar over the ray chunks
+            res = trace(o, d, tubes, iterations=iterations, near=args.near, method=method, progress=progress_enabled(args))
     hit = np.asarray(res.hit)
-    save_npz(args.out, {"hit": hit, "distance": np.where(hit, np.asarray(res.distance), np.inf), "segment": np.asarray(res.segment), "t": np.asarray(res.t), "normal": np.asarray(res.normal)})
+    save_npz(args.out, {"hit": hit, "distance": np.asarray(res.distance), "segment": np.asarray(res.segment), "t": np.asarray(res.t), "normal": np.asarray(res.normal)})
     print(f"wrote {args.out}: {int(np.sum(hit))} of {len(o)} rays hit")
     return 0
