@@ -193,7 +193,7 @@ def test_trace_gl_matches_trace(gl):
     # Same surface; bound as for pairs, with the sub-segments' largest sphere speed.
     subs = split(tubes)
     speed = sphere_speed(np.asarray(subs.control, np.float64), np.asarray(subs.control_radius, np.float64)).max()
-    assert np.abs(g.distance - j.distance)[both].max() <= W * speed
+    assert np.abs(g.distance[both] - j.distance[both]).max() <= W * speed  # misses are inf
     same = both & (g.segment == j.segment)
     assert same.sum() >= 0.99 * both.sum()
     # The cubic's t is (half + t_local) / 2: within w / 2, or a tie at the joint t = 1/2

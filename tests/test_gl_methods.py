@@ -280,7 +280,7 @@ def test_trace_gl_method_matches_trace(gl, name):
         bound = (t_bound or w) * sp
     assert g.hit.mean() > 0.2
     assert np.mean(g.hit != j.hit) <= 0.005
-    assert np.all(np.abs(g.distance - np.asarray(j.distance))[both] <= bound)
+    assert np.all(np.abs(g.distance[both] - np.asarray(j.distance)[both]) <= bound)  # misses are inf
     assert np.mean(g.segment[both] == np.asarray(j.segment)[both]) >= 0.99
 
 

@@ -150,7 +150,7 @@ def test_trace_command_glsl_equals_jax(gl, tmp_path):
     assert set(a) == set(b)
     assert np.mean(a["hit"] != b["hit"]) <= 0.002
     both = a["hit"] & b["hit"]
-    assert np.abs(a["distance"] - b["distance"])[both].max() <= W * max_speed(tubes)
+    assert np.abs(a["distance"][both] - b["distance"][both]).max() <= W * max_speed(tubes)  # misses are inf
     assert np.mean(a["segment"][both] == b["segment"][both]) > 0.99
 
 
