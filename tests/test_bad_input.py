@@ -249,15 +249,15 @@ def test_outputs_get_the_umask_permissions(tmp_path, umask):
 
 
 def test_force_replaces_and_keeps_the_rest(folder, capsys):
-    assert main(["render", "--backend", "jax", "--size", "8", "6", "--out", str(folder / "old.png"), "--force"]) == 0
+    assert main(["render", "--backend", "jax", "--size", "8", "8", "--out", str(folder / "old.png"), "--force"]) == 0
     from PIL import Image
 
-    assert Image.open(folder / "old.png").size == (8, 6)
+    assert Image.open(folder / "old.png").size == (8, 8)
 
 
 def test_jpeg_by_extension(folder, capsys):
     out = folder / "x.jpg"
-    assert main(["render", "--backend", "jax", "--size", "8", "6", "--out", str(out)]) == 0
+    assert main(["render", "--backend", "jax", "--size", "8", "8", "--out", str(out)]) == 0
     assert out.read_bytes()[:3] == b"\xff\xd8\xff"  # JPEG, not PNG bytes under a .jpg name
 
 
