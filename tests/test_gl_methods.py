@@ -280,7 +280,7 @@ def test_trace_gl_method_matches_trace(gl, name):
         bound = (t_bound or w) * sp
     assert g.hit.mean() > 0.2
     assert np.mean(g.hit != j.hit) <= 0.005
-    assert np.all(np.abs(g.distance - np.asarray(j.distance))[both] <= bound)
+    assert np.all(np.abs(g.distance[both] - np.asarray(j.distance)[both]) <= bound)  # misses are inf
     assert np.mean(g.segment[both] == np.asarray(j.segment)[both]) >= 0.99
 
 
@@ -310,8 +310,8 @@ def test_cli_trace_glsl_methods(gl, tmp_path, capsys):
     for name in GLSL_METHODS:
         assert hits[name, "glsl"].mean() > 0.2 and np.mean(hits[name, "glsl"] != hits["cubic", "glsl"]) < 0.1, name
     base += ["--backend", "glsl"]
-    assert main(base + ["--out", str(tmp_path / "x.npz"), "--method", "nonsense"]) == 1
-    assert "unknown intersection method" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "x.npz"), "--method", "nonsense"]) == 2
+    assert "argument --method: invalid choice: 'nonsense'" in capsys.readouterr().err
     with pytest.raises(ValueError, match=r"\(P,4,3\)"):
         gl.intersect_pairs(np.zeros((1, 3)), np.ones((1, 3)), np.zeros((1, 3, 3)), np.ones((1, 3)), method="cubic")
 
