@@ -1,6 +1,10 @@
 // Fragment shader: cast the pixel's ray against the box's sub-segment (the same `intersect`
 // as tubejax/_intersect.py, or the METHOD's: see intersect.glsl), discard misses, write
 // depth, shaded colour and the hit data. METHOD_CUBIC: whole cubic pieces (cubic.glsl).
+#ifdef PIECES
+// Where the driver has it (Mesa), the depth this pixel holds so far (early rejection).
+#extension GL_ARM_shader_framebuffer_fetch_depth_stencil : enable
+#endif
 #include "cubic.glsl"
 #include "sphere_tracing.glsl"
 #include "adaptive.glsl"
@@ -10,6 +14,15 @@
 #define CONTROL_POINTS 3
 #endif
 
+#ifdef PIECES
+// Billboard proxies (proxy.vert): the piece's data from the buffers pieces.comp filled.
+flat in int v_piece;
+layout(std430, binding = 3) readonly buffer Shape { vec4 shape[]; };
+layout(std430, binding = 4) readonly buffer Colour { vec4 colour[]; };
+layout(std430, binding = 5) readonly buffer Boxes { vec4 boxes[]; };
+// The written depth is never nearer than the proxy's (the eye's distance to the box).
+layout(depth_greater) out float gl_FragDepth;
+#else
 flat in vec3 gs_control[CONTROL_POINTS];
 #if CONTROL_POINTS == 4
 flat in vec4 gs_radius;
@@ -19,6 +32,7 @@ flat in vec3 gs_radius;
 flat in vec3 gs_color[CONTROL_POINTS];
 flat in int gs_segment;
 flat in int gs_half;
+#endif
 
 // The camera as tubejax.camera.Camera.rays builds pixel rays (same formula, float32).
 uniform vec3 u_eye;
@@ -43,10 +57,51 @@ layout(location = 0) out vec4 out_color;
 // distance, curve parameter of the cubic segment, segment id + 1, 1
 layout(location = 1) out vec4 out_data;
 
+#ifdef PIECES
+uniform bool u_early_reject;
+
+// Entry distance of the ray into the piece's box (slab test, widened by PROXY_BOX_TOLERANCE
+// of its size so rounding cannot cut a hit on its surface); FAR if the ray misses it.
+float box_entry(vec3 axes[3], vec3 lower, vec3 upper, vec3 o, vec3 d) {
+    vec3 ol = vec3(dot(axes[0], o), dot(axes[1], o), dot(axes[2], o));
+    vec3 dl = vec3(dot(axes[0], d), dot(axes[1], d), dot(axes[2], d));
+    vec3 pad = vec3(PROXY_BOX_TOLERANCE * max(max(upper.x - lower.x, upper.y - lower.y), upper.z - lower.z));
+    vec3 inv = 1.0 / mix(dl, vec3(1.0 / FAR), equal(dl, vec3(0.0)));
+    vec3 t0 = (lower - pad - ol) * inv, t1 = (upper + pad - ol) * inv;
+    vec3 tn = min(t0, t1), tf = max(t0, t1);
+    float entry = max(max(tn.x, tn.y), tn.z), exit_ = min(min(tf.x, tf.y), tf.z);
+    return entry <= exit_ && exit_ > 0.0 ? max(entry, 0.0) : FAR;
+}
+#endif
+
 void main() {
     vec2 ndc = gl_FragCoord.xy / u_viewport * 2.0 - 1.0;
     vec3 d = u_forward + (ndc.x * u_tan_half * u_aspect) * u_right + (ndc.y * u_tan_half) * u_up;
     d = d / length(d);
+#ifdef PIECES
+    uint base = uint(v_piece) * uint(CONTROL_POINTS);
+    vec3 gs_control[CONTROL_POINTS], gs_color[CONTROL_POINTS];
+#if CONTROL_POINTS == 4
+    vec4 gs_radius;
+#else
+    vec3 gs_radius;
+#endif
+    vec4 lower = boxes[5u * uint(v_piece) + 3u], upper = boxes[5u * uint(v_piece) + 4u];
+    vec3 axes[3] = vec3[3](boxes[5u * uint(v_piece)].xyz, boxes[5u * uint(v_piece) + 1u].xyz, boxes[5u * uint(v_piece) + 2u].xyz);
+    float entry = box_entry(axes, lower.xyz, upper.xyz, u_eye, d);
+    if (entry >= u_far) discard;  // in the billboard, outside the box
+#ifdef GL_ARM_shader_framebuffer_fetch_depth_stencil
+    // Hidden behind what this pixel already holds: the depth test would fail (docs/rendering.md).
+    if (u_early_reject && entry / u_far >= gl_LastFragDepthARM) discard;
+#endif
+    for (int k = 0; k < CONTROL_POINTS; ++k) {
+        vec4 cr = shape[base + uint(k)];
+        gs_control[k] = cr.xyz;
+        gs_radius[k] = cr.w;
+        gs_color[k] = colour[base + uint(k)].xyz;
+    }
+    int gs_segment = floatBitsToInt(lower.w), gs_half = int(upper.w);
+#endif
 #ifdef ADAPTIVE
     // Per fragment: the count follows the box's projected size (u_iterations: the upper limit).
     int iterations = adaptive_iterations(u_eye, gs_control, gs_radius, u_pixel_angle, u_fraction, u_min_iterations, u_iterations, u_normal_tolerance);

@@ -108,6 +108,12 @@ SPECULAR: float = 0.35
 SHININESS: float = 40.0
 
 
+#: The fragment shader of the billboard proxies (glsl/tubes.frag, PIECES) casts a pixel's
+#: ray only where it enters the piece's box, widened by this fraction of the box's largest
+#: extent so that float32 rounding of the slab test cannot cut off a hit on the box's face.
+PROXY_BOX_TOLERANCE: float = 1e-4
+
+
 def glsl_defines() -> str:
     """The constants above as GLSL `#define` lines (floats with a decimal point)."""
     lines = [
@@ -132,6 +138,7 @@ def glsl_defines() -> str:
         f"#define FAR {FAR:.9e}",
         f"#define FRAME_HELPER_THRESHOLD {FRAME_HELPER_THRESHOLD:.9e}",
         f"#define OBB_LENGTH_FLOOR {OBB_LENGTH_FLOOR:.9e}",
+        f"#define PROXY_BOX_TOLERANCE {PROXY_BOX_TOLERANCE:.9e}",
         "#define BACKGROUND vec3({:.9e}, {:.9e}, {:.9e})".format(*BACKGROUND),
         f"#define DEFAULT_ALBEDO {DEFAULT_ALBEDO:.9e}",
         f"#define AMBIENT {AMBIENT:.9e}",

@@ -1,8 +1,18 @@
-"""Offscreen GLSL renderer (the paper's pipeline) and its frame timer.
+"""Offscreen GLSL renderer and its frame timer; two proxy pipelines, the same fragment ray cast.
 
-One indexed line-list draw call for the whole set: pass-through vertex shader, geometry
-shader that splits each segment and emits a box per quadratic (or, for the `cubic` method,
-one box per cubic segment), fragment shader that casts the ray (glsl/tubes.{vert,geom,frag}). Buffers are read back into a `tubejax.render.Image`.
+- `proxy="box"`, the paper's: one indexed line-list draw call for the whole set,
+  pass-through vertex shader, geometry shader that splits each segment and emits a box per
+  quadratic (or, for the `cubic` method, one box per cubic segment), fragment shader that
+  casts the ray (glsl/tubes.{vert,geom,frag}). Its cost grows with the whole set.
+- `proxy="billboard"` (default), whose cost follows what is visible: the pieces and their
+  boxes are computed once (glsl/pieces.comp) in Morton order; per frame, chunks of
+  consecutive pieces are culled on the host against the view frustum, sorted front to back
+  and drawn in rounds, each round's depth buffer culling the chunks it hides
+  (`tubejax.gl._culling`); a compute pass (glsl/proxy.comp) turns each piece of the kept
+  chunks into a 2-triangle billboard, and the fragment shader (tubes.frag with PIECES)
+  skips pixels outside the box or behind the depth already there before it casts the ray.
+
+Buffers are read back into a `tubejax.render.Image`; `docs/rendering.md` has the measurements.
 """
 
 from __future__ import annotations
@@ -15,13 +25,22 @@ from .._constants import BACKGROUND, DEFAULT_METHOD, SPLIT_CONSTANT
 from .._model import Tubes
 from ..camera import Camera
 from ..render import Image
-from ._buffers import pack_nodes, pack_segments
-from ._compute import _check_iterations, method_uniforms, program
+from . import _culling
+from ._buffers import pack_nodes, pack_segments, read_array
+from ._compute import LOCAL_SIZE, MAX_DISPATCH, _check_iterations, method_uniforms, program
 from ._context import default_context
 
 #: Segment ids travel as float32 in the data buffer: exact below 2^24.
 MAX_SEGMENTS = 1 << 24
 MODES = ("shade", "empty")
+PROXIES = ("billboard", "box")
+#: Pieces per culling chunk (a run of Morton-ordered pieces with one bounding box).
+CHUNK = 128
+#: Draw rounds of the billboard pipeline: the depth buffer after each of the first
+#: OCCLUSION_ROUNDS rounds culls the chunks it hides; round k draws this fraction of the
+#: chunks left (front to back), the last round the rest.
+OCCLUSION_ROUNDS = 2
+ROUND_FRACTION = 0.25
 
 
 def camera_uniforms(camera: Camera, width: int, height: int) -> dict:
@@ -55,15 +74,45 @@ class TubeRenderer:
     offscreen float framebuffer read back as an `Image`; `time_frames` times frames.
     """
 
-    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD):
+    def __init__(
+        self,
+        tubes: Tubes,
+        *,
+        ctx=None,
+        split_constant: float = SPLIT_CONSTANT,
+        method: str = DEFAULT_METHOD,
+        proxy: str = "billboard",
+        cull: bool = True,
+        order: bool = True,
+        occlusion: int = OCCLUSION_ROUNDS,
+        early_reject: bool = True,
+        chunk: int = CHUNK,
+    ):
+        """`proxy`: "billboard" (default) or "box" (the paper's pipeline; the options below
+        apply to billboards only). `cull`: drop chunks outside the view frustum. `order`:
+        draw chunks front to back. `occlusion`: rounds whose depth buffer culls hidden
+        chunks (0: none). `early_reject`: the fragment shader discards a pixel whose box
+        entry lies behind the depth already there, before the ray cast (drivers with
+        GL_ARM_shader_framebuffer_fetch_depth_stencil; elsewhere the billboards' conservative
+        depth lets the driver do it). `chunk`: pieces per culling chunk."""
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
+        if proxy not in PROXIES:
+            raise ValueError(f"proxy must be one of {PROXIES}, got {proxy!r}")
+        if int(occlusion) != occlusion or occlusion < 0:
+            raise ValueError(f"occlusion must be an integer >= 0 (draw rounds that cull), got {occlusion}")
+        if int(chunk) != chunk or chunk < 1:
+            raise ValueError(f"chunk must be an integer >= 1, got {chunk}")
+        self.proxy, self.cull, self.order, self.occlusion, self.early_reject, self.chunk = proxy, bool(cull), bool(order), int(occlusion), bool(early_reject), int(chunk)
+        #: What the last billboard frame drew: chunks in view, after occlusion culling, rounds, slots.
+        self.last_stats: dict = {}
         import moderngl
 
         from ..methods import get_method, glsl_method_defines
 
         defines = glsl_method_defines(method)  # ValueError before any GL work
         self.method = get_method(method).name
+        self._control_points = get_method(method).control_points
         #: An adaptive count's uniforms (`tubejax.methods.adaptive(...)`; u_iterations its upper limit).
         self._method_uniforms = method_uniforms(method)
         #: Root-finder iterations where a call gives none (the method's default).
@@ -87,9 +136,60 @@ class TubeRenderer:
         self.vaos = {k: ctx.vertex_array(p, layout, self.ibo, index_element_size=4, skip_errors=True) for k, p in self.programs.items()}
         self._mgl = moderngl
         self._fbo = None
+        self._pieces = None
+        if proxy == "billboard" and self.num_segments:
+            self._init_pieces(defines)
 
-    def draw(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade", boxes: bool = False, size=None, box_color=(0.1, 0.1, 0.1)):
-        """Issue the draw call into the framebuffer in use (viewport `size`, default the camera's)."""
+    def _init_pieces(self, defines):
+        """Pieces and boxes (glsl/pieces.comp) in Morton order, chunk bounds, frame buffers."""
+        ctx = self.ctx
+        k = self._control_points
+        per_segment = 1 if k == 4 else 2
+        p = np.asarray(self.tubes.position, np.float64)
+        seg = np.asarray(self.tubes.segments)
+        order = _culling.morton_order(0.5 * (p[seg[:, 0]] + p[seg[:, 1]])).astype(np.int32)
+        n = per_segment * self.num_segments
+        nchunks = -(-n // self.chunk)
+        slots = nchunks * self.chunk
+        bufs = {
+            "order": ctx.buffer(order.tobytes()),
+            "shape": ctx.buffer(reserve=n * k * 16),
+            "colour": ctx.buffer(reserve=n * k * 16),
+            "boxes": ctx.buffer(reserve=n * 5 * 16),
+            "chunks": ctx.buffer(reserve=nchunks * 4),
+            "quads": ctx.buffer(reserve=slots * 4 * 16),
+            "slot_piece": ctx.buffer(reserve=slots * 4),
+        }
+        quad = np.array([0, 1, 2, 2, 1, 3], np.uint32)
+        bufs["index"] = ctx.buffer((quad[None] + 4 * np.arange(slots, dtype=np.uint32)[:, None]).tobytes())
+        setup = program(ctx, "pieces", defines, compute_shader="pieces.comp")
+        self.vbo.bind_to_storage_buffer(0)
+        self.ibo.bind_to_storage_buffer(1)
+        for b, name in ((2, "order"), (3, "shape"), (4, "colour"), (5, "boxes")):
+            bufs[name].bind_to_storage_buffer(b)
+        setup["u_count"].value = n
+        if "u_split_constant" in setup:
+            setup["u_split_constant"].value = self.split_constant
+        setup["u_has_color"].value = self.has_color
+        for start in range(0, n, MAX_DISPATCH):
+            setup["u_offset"].value = start
+            setup.run(group_x=-(-min(MAX_DISPATCH, n - start) // LOCAL_SIZE))
+        ctx.memory_barrier()
+        box = read_array(bufs["boxes"], np.float32, (n, 5, 4)).astype(np.float64)
+        corners = _culling.box_corners(box[:, :3, :3], box[:, 3, :3], box[:, 4, :3])
+        self.chunk_lo, self.chunk_hi = _culling.chunk_bounds(corners.min(1), corners.max(1), self.chunk)
+        stages = dict(vertex_shader="proxy.vert")
+        pdef = {**defines, "PIECES": 1}
+        progs = {
+            "shade": program(ctx, "tubes-pieces", pdef, fragment_shader="tubes.frag", **stages),
+            "empty": program(ctx, "tubes-pieces-empty", pdef, fragment_shader="empty.frag", **stages),
+        }
+        vaos = {m: ctx.vertex_array(pr, [(bufs["quads"], "4f", "in_position")], bufs["index"], index_element_size=4) for m, pr in progs.items()}
+        self._pieces = {"n": n, "slots": slots, "bufs": bufs, "programs": progs, "vaos": vaos, "proxy": program(ctx, "proxy", defines, compute_shader="proxy.comp")}
+
+    def draw(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade", boxes: bool = False, size=None, box_color=(0.1, 0.1, 0.1), framebuffer=None):
+        """Draw into `framebuffer` (default: the context's screen; it must be the one in use),
+        viewport `size` (default the camera's). Billboards with occlusion rounds read its depth."""
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         iterations = _check_iterations(self.iterations if iterations is None else iterations)
@@ -103,14 +203,61 @@ class TubeRenderer:
         ctx.depth_func = "<"
         ctx.front_face = "ccw"
         ctx.cull_face = "back"  # the strip's triangles face inward: keep the box's far side
-        _set(self.programs[mode], uni)
-        self.vaos[mode].render(mgl.LINES)
+        if self._pieces is None:
+            _set(self.programs[mode], uni)
+            self.vaos[mode].render(mgl.LINES)
+        else:
+            self._draw_billboards(camera, uni, mode, (w, h), framebuffer)
         if boxes:
             ctx.disable(mgl.DEPTH_TEST | mgl.CULL_FACE)
             ctx.wireframe = True
             _set(self.programs["box"], {**uni, "u_box_color": tuple(box_color)})
             self.vaos["box"].render(mgl.LINES)
             ctx.wireframe = False
+
+    def _draw_billboards(self, camera, uni, mode, size, framebuffer):
+        """Cull chunks, sort them, and draw them in rounds (see the module docstring)."""
+        ctx, pc = self.ctx, self._pieces
+        w, h = size
+        vp = camera.projection_matrix() @ camera.view_matrix()
+        lo, hi = self.chunk_lo, self.chunk_hi
+        chunks = np.arange(lo.shape[0])
+        if self.cull:
+            chunks = chunks[_culling.frustum_visible(lo, hi, vp)]
+        dist = _culling.box_distance(camera.eye, lo[chunks], hi[chunks])
+        if self.order:
+            chunks, dist = chunks[np.argsort(dist, kind="stable")], np.sort(dist, kind="stable")
+        stats = {"chunks": int(lo.shape[0]), "in_view": int(chunks.size), "drawn": 0, "rounds": 0}
+        prog, proxy = pc["programs"][mode], pc["proxy"]
+        _set(prog, {**uni, "u_early_reject": self.early_reject})
+        _set(proxy, {"u_view_projection": uni["u_view_projection"], "u_eye": uni["u_eye"], "u_viewport": uni["u_viewport"], "u_far": uni["u_far"], "u_chunk": self.chunk, "u_num_pieces": pc["n"]})
+        for name, b in (("shape", 3), ("colour", 4), ("boxes", 5), ("chunks", 6), ("quads", 7), ("slot_piece", 8)):
+            pc["bufs"][name].bind_to_storage_buffer(b)
+        fbo = framebuffer or ctx.screen
+        # The empty fragment shader writes no depth: nothing to cull by.
+        rounds = self.occlusion if mode == "shade" else 0
+        drawn = 0
+        ctx.disable(self._mgl.CULL_FACE)  # billboards are single quads, wound either way
+        while chunks.size:
+            last = stats["rounds"] >= rounds
+            take = chunks.size if last else max(1, int(np.ceil(ROUND_FRACTION * chunks.size)))
+            batch, chunks = chunks[:take], chunks[take:]
+            pc["bufs"]["chunks"].write(batch.astype(np.int32).tobytes(), offset=4 * drawn)
+            first, stop = drawn * self.chunk, (drawn + take) * self.chunk
+            proxy["u_first_slot"].value, proxy["u_last_slot"].value = first, stop
+            for start in range(first, stop, MAX_DISPATCH):
+                proxy["u_first_slot"].value = start
+                proxy.run(group_x=-(-min(MAX_DISPATCH, stop - start) // LOCAL_SIZE))
+            ctx.memory_barrier()
+            pc["vaos"][mode].render(self._mgl.TRIANGLES, vertices=6 * (stop - first), first=6 * first)
+            drawn += take
+            stats["rounds"] += 1
+            if not last and chunks.size:
+                depth = np.frombuffer(fbo.read(viewport=(0, 0, w, h), components=1, attachment=-1, dtype="f4"), np.float32).reshape(h, w)
+                keep = ~_culling.occluded(_culling.DepthPyramid(depth), lo[chunks], hi[chunks], camera.eye, vp, camera.far, w, h)
+                chunks = chunks[keep]
+        stats["drawn"] = drawn
+        self.last_stats = stats
 
     def _framebuffer(self, w, h):
         if self._fbo is None or self._fbo.size != (w, h):
@@ -136,7 +283,7 @@ class TubeRenderer:
     def render(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade") -> Image:
         """Render offscreen; colour, depth (ray distance, inf on misses), t, segment id (-1)."""
         fbo = self._begin(camera)
-        self.draw(camera, iterations=iterations, mode=mode)
+        self.draw(camera, iterations=iterations, mode=mode, framebuffer=fbo)
         w, h = camera.width, camera.height
         col = np.frombuffer(fbo.color_attachments[0].read(), np.float32).reshape(h, w, 4)[::-1]
         data = np.frombuffer(fbo.color_attachments[1].read(), np.float32).reshape(h, w, 4)[::-1]
@@ -154,14 +301,20 @@ class TubeRenderer:
         times = []
         for k, cam in enumerate([cameras[0]] + cameras):
             t0 = time.perf_counter()
-            self._begin(cam)
-            self.draw(cam, iterations=iterations, mode=mode)
+            fbo = self._begin(cam)
+            self.draw(cam, iterations=iterations, mode=mode, framebuffer=fbo)
             self.ctx.finish()
             if k:
                 times.append(time.perf_counter() - t0)
         return np.asarray(times)
 
     def release(self):
+        if self._pieces is not None:
+            for v in self._pieces["vaos"].values():
+                v.release()
+            for b in self._pieces["bufs"].values():
+                b.release()
+            self._pieces = None
         for v in self.vaos.values():
             v.release()
         self.vbo.release()
@@ -175,14 +328,15 @@ class TubeRenderer:
 
 
 def render_gl(
-    tubes: Tubes, camera: Camera, *, iterations: int | None = None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, ctx=None
+    tubes: Tubes, camera: Camera, *, iterations: int | None = None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, ctx=None, **options
 ) -> Image:
     """Render `tubes` seen by `camera` with the GLSL pipeline (headless EGL) into an `Image`.
 
     `method`: one of `tubejax.methods.GLSL_METHODS` (or an `adaptive(...)` method of one:
     the count per fragment from the box's projected size, glsl/adaptive.glsl); `cubic` draws one box per segment and
-    intersects the whole cubic segment, the others two per segment (the split)."""
-    r = TubeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method)
+    intersects the whole cubic segment, the others two per segment (the split). `options`:
+    `TubeRenderer`'s proxy and culling options."""
+    r = TubeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method, **options)
     try:
         return r.render(camera, iterations=iterations)
     finally:
