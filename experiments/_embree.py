@@ -145,3 +145,74 @@ def intersect_pairs(origins, directions, seg, caps: bool = True):
     out["seconds"] = seconds
     out["call_overhead"] = float(np.median(overhead)) if overhead else 0.0
     return out
+
+
+# Whole frames: a small C driver (experiments/_embree_render.c) compiled against the wheel's
+# libembree4, one rtcIntersect1 per pixel ray in an OpenMP loop; Python only hands over the
+# buffers and the camera.
+
+
+def _driver():
+    """The compiled frame driver (built once into experiments/out/build/)."""
+    import subprocess
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    src = os.path.join(here, "_embree_render.c")
+    embree = library()._name
+    out_dir = os.path.join(here, "out", "build")
+    os.makedirs(out_dir, exist_ok=True)
+    so = os.path.join(out_dir, "tubejax_embree_render.so")
+    if not os.path.exists(so) or os.path.getmtime(so) < os.path.getmtime(src):
+        tmp = so + f".{os.getpid()}.tmp"
+        cmd = ["cc", "-O2", "-fopenmp", "-shared", "-fPIC", src, "-o", tmp, embree, f"-Wl,-rpath,{os.path.dirname(embree)}", "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode:
+            raise RuntimeError(f"compiling the Embree frame driver failed: {' '.join(cmd)}\n{res.stderr}")
+        os.replace(tmp, so)
+    drv = ctypes.CDLL(so)
+    fp = ctypes.POINTER(ctypes.c_float)
+    drv.tj_build.argtypes = [fp, fp, ctypes.c_int, fp, ctypes.c_int, ctypes.c_int]
+    drv.tj_frame.argtypes = [fp, ctypes.c_int, ctypes.c_int, ctypes.c_float, fp]
+    drv.tj_frame.restype = ctypes.c_double
+    return drv
+
+
+def _ptr(a):
+    return a.ctypes.data_as(ctypes.POINTER(ctypes.c_float))
+
+
+class FrameTracer:
+    """Embree scene of a `tubejax.Tubes` set: every segment a ROUND_HERMITE curve (its two
+    nodes), a SPHERE_POINT ball at every node that ends a tube (used by one segment), so an
+    open end is closed as the swept-sphere tube closes it. `build_seconds`: BVH build and
+    buffer set-up; `frame(camera)` -> (seconds, distance image (H, W), inf on misses)."""
+
+    def __init__(self, tubes, threads: int = 0):
+        self.drv = _driver()
+        p = np.asarray(tubes.position, np.float32)
+        r = np.asarray(tubes.radius, np.float32)
+        tg = np.asarray(tubes.tangent, np.float32)
+        dr = np.asarray(tubes.radius_tangent, np.float32)
+        seg = np.asarray(tubes.segments)
+        ends = seg.reshape(-1)
+        vert = np.concatenate([p[ends], r[ends, None]], axis=1).astype(np.float32)
+        tang = np.concatenate([tg[ends], dr[ends, None]], axis=1).astype(np.float32)
+        degree = np.bincount(ends, minlength=p.shape[0])
+        caps = np.flatnonzero(degree == 1)
+        sph = np.ascontiguousarray(np.concatenate([p[caps], r[caps, None]], axis=1), np.float32)
+        self.num_segments, self.num_caps = seg.shape[0], caps.size
+        t0 = time.perf_counter()
+        err = self.drv.tj_build(_ptr(vert), _ptr(tang), seg.shape[0], _ptr(sph), caps.size, int(threads))
+        self.build_seconds = time.perf_counter() - t0
+        if err:
+            raise RuntimeError(f"Embree scene build failed (code {err})")
+
+    def frame(self, camera):
+        right, up, fwd = camera.basis()
+        cam = np.concatenate([np.asarray(camera.eye, np.float64), right, up, fwd, [np.tan(np.radians(camera.fov_y) / 2)]]).astype(np.float32)
+        dist = np.empty((camera.height, camera.width), np.float32)
+        sec = self.drv.tj_frame(_ptr(cam), camera.width, camera.height, float(camera.near), _ptr(dist))
+        return sec, dist
+
+    def release(self):
+        self.drv.tj_release()

@@ -53,6 +53,14 @@ uniform int u_min_iterations;
 uniform float u_normal_tolerance;
 #endif
 
+#ifdef COUNT_FRAGMENTS
+// Profiling (experiments/render_profile.py): fragments, in the box, ray casts, hits.
+layout(std430, binding = 9) buffer Counters { uint counters[4]; };
+#define COUNT(k) atomicAdd(counters[k], 1u)
+#else
+#define COUNT(k)
+#endif
+
 layout(location = 0) out vec4 out_color;
 // distance, curve parameter of the cubic segment, segment id + 1, 1
 layout(location = 1) out vec4 out_data;
@@ -88,8 +96,10 @@ void main() {
 #endif
     vec4 lower = boxes[5u * uint(v_piece) + 3u], upper = boxes[5u * uint(v_piece) + 4u];
     vec3 axes[3] = vec3[3](boxes[5u * uint(v_piece)].xyz, boxes[5u * uint(v_piece) + 1u].xyz, boxes[5u * uint(v_piece) + 2u].xyz);
+    COUNT(0);
     float entry = box_entry(axes, lower.xyz, upper.xyz, u_eye, d);
     if (entry >= u_far) discard;  // in the billboard, outside the box
+    COUNT(1);
 #ifdef GL_ARM_shader_framebuffer_fetch_depth_stencil
     // Hidden behind what this pixel already holds: the depth test would fail (docs/rendering.md).
     if (u_early_reject && entry / u_far >= gl_LastFragDepthARM) discard;
@@ -101,6 +111,11 @@ void main() {
         gs_color[k] = colour[base + uint(k)].xyz;
     }
     int gs_segment = floatBitsToInt(lower.w), gs_half = int(upper.w);
+    COUNT(2);
+#else
+    COUNT(0);  // the box's fragments are all ray casts
+    COUNT(1);
+    COUNT(2);
 #endif
 #ifdef ADAPTIVE
     // Per fragment: the count follows the box's projected size (u_iterations: the upper limit).
@@ -110,6 +125,7 @@ void main() {
 #endif
     Hit hit = intersect(u_eye, d, gs_control, gs_radius, gs_color, iterations, u_near);
     if (!hit.hit || hit.distance >= u_far) discard;
+    COUNT(3);
     // Linear depth: the depth buffer is 24-bit fixed point, where distance / far keeps a
     // resolution of 6e-8 far, while projective depth (near/far = 1/4000) would lose ~1e-4
     // of the distance. Boxes are only a proxy, so nothing else depends on projective depth.

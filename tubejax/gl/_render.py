@@ -87,6 +87,7 @@ class TubeRenderer:
         occlusion: int = OCCLUSION_ROUNDS,
         early_reject: bool = True,
         chunk: int = CHUNK,
+        count_fragments: bool = False,
     ):
         """`proxy`: "billboard" (default) or "box" (the paper's pipeline; the options below
         apply to billboards only). `cull`: drop chunks outside the view frustum. `order`:
@@ -94,7 +95,9 @@ class TubeRenderer:
         chunks (0: none). `early_reject`: the fragment shader discards a pixel whose box
         entry lies behind the depth already there, before the ray cast (drivers with
         GL_ARM_shader_framebuffer_fetch_depth_stencil; elsewhere the billboards' conservative
-        depth lets the driver do it). `chunk`: pieces per culling chunk."""
+        depth lets the driver do it). `chunk`: pieces per culling chunk. `count_fragments`
+        (profiling): `last_stats["fragments"]` counts the frame's fragments, those inside the
+        box, ray casts and hits (atomic counters in the fragment shader)."""
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
         if proxy not in PROXIES:
@@ -111,6 +114,9 @@ class TubeRenderer:
         from ..methods import get_method, glsl_method_defines
 
         defines = glsl_method_defines(method)  # ValueError before any GL work
+        if count_fragments:
+            defines = {**defines, "COUNT_FRAGMENTS": 1}
+        self._counters = None
         self.method = get_method(method).name
         self._control_points = get_method(method).control_points
         #: An adaptive count's uniforms (`tubejax.methods.adaptive(...)`; u_iterations its upper limit).
@@ -137,6 +143,8 @@ class TubeRenderer:
         self._mgl = moderngl
         self._fbo = None
         self._pieces = None
+        if count_fragments:
+            self._counters = ctx.buffer(reserve=16)
         if proxy == "billboard" and self.num_segments:
             self._init_pieces(defines)
 
@@ -193,6 +201,7 @@ class TubeRenderer:
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         iterations = _check_iterations(self.iterations if iterations is None else iterations)
+        self.last_stats = {}
         w, h = size or (camera.width, camera.height)
         ctx, mgl = self.ctx, self._mgl
         uni = camera_uniforms(camera, w, h)
@@ -203,11 +212,17 @@ class TubeRenderer:
         ctx.depth_func = "<"
         ctx.front_face = "ccw"
         ctx.cull_face = "back"  # the strip's triangles face inward: keep the box's far side
+        if self._counters is not None:
+            self._counters.write(bytes(16))
+            self._counters.bind_to_storage_buffer(9)
         if self._pieces is None:
             _set(self.programs[mode], uni)
             self.vaos[mode].render(mgl.LINES)
         else:
             self._draw_billboards(camera, uni, mode, (w, h), framebuffer)
+        if self._counters is not None:
+            ctx.memory_barrier()
+            self.last_stats["fragments"] = read_array(self._counters, np.uint32, (4,)).tolist()
         if boxes:
             ctx.disable(mgl.DEPTH_TEST | mgl.CULL_FACE)
             ctx.wireframe = True
@@ -257,7 +272,7 @@ class TubeRenderer:
                 keep = ~_culling.occluded(_culling.DepthPyramid(depth), lo[chunks], hi[chunks], camera.eye, vp, camera.far, w, h)
                 chunks = chunks[keep]
         stats["drawn"] = drawn
-        self.last_stats = stats
+        self.last_stats.update(stats)
 
     def _framebuffer(self, w, h):
         if self._fbo is None or self._fbo.size != (w, h):
@@ -315,6 +330,9 @@ class TubeRenderer:
             for b in self._pieces["bufs"].values():
                 b.release()
             self._pieces = None
+        if self._counters is not None:
+            self._counters.release()
+            self._counters = None
         for v in self.vaos.values():
             v.release()
         self.vbo.release()
