@@ -20,6 +20,7 @@ intersection methods it is charted against.
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import numpy as np
 
@@ -84,9 +85,9 @@ def _hermite_d(seg, t, order):
     return pos, rad
 
 
-def swept_circle_mesh(seg, ring_vertices: int, intervals: int, caps: bool = True):
-    """Triangles of each segment's swept-circle tube: `(tri (n,T,3,3), normal (n,T,3,3),
-    t (n,T,3))` in float64, the swept part first, then the two hemisphere caps.
+def swept_rings(seg, ring_vertices: int, intervals: int):
+    """Rings of each segment's swept-circle tube at `intervals + 1` equally spaced t:
+    points and unit vertex normals `(n, S, V, 3)`, and `(ts, centre, radius, ring, tan)`.
 
     Vertex normals are exact for the swept circle S(t, a) = p + r e(a) with e in the
     rotation-minimising frame (de/dt = -(e.T') T): n ~ (|p'| - r e.T') e - r' T."""
@@ -108,6 +109,14 @@ def swept_circle_mesh(seg, ring_vertices: int, intervals: int, caps: bool = True
     a = speed[:, :, None] - radius[:, :, None, None] * np.sum(ring * dtan[:, :, None], -1, keepdims=True)
     nrm = a * ring - dr[:, :, None, None] * tan[:, :, None]
     nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
+    return pts, nrm, (ts, centre, radius, ring, tan)
+
+
+def swept_circle_mesh(seg, ring_vertices: int, intervals: int, caps: bool = True):
+    """Triangles of each segment's swept-circle tube: `(tri (n,T,3,3), normal (n,T,3,3),
+    t (n,T,3))` in float64, the swept part first, then the two hemisphere caps
+    (`swept_rings` gives the rings and their normals)."""
+    pts, nrm, (ts, centre, radius, ring, tan) = swept_rings(seg, ring_vertices, intervals)
     par = np.broadcast_to(ts[None, :, None], pts.shape[:3])
     parts = [_grid_triangles(pts, nrm, par)]
     if caps:
@@ -201,3 +210,109 @@ def intersect_pairs(origins, directions, mesh, dtype=np.float32, chunk: int = 51
     seconds = best
     hit, dist, t, normal = (np.concatenate([o[k] for o in outs]) for k in range(4))
     return hit, np.where(hit, dist.astype(np.float64), np.inf), t.astype(np.float64), normal.astype(np.float64), seconds
+
+
+def level_for_view(tubes, camera, quantile: float = 0.9) -> tuple[int, int]:
+    """A tessellation level `(vertices per ring, intervals)` for one view, as a dynamic
+    tessellator would choose it, held for the whole orbit: ring edges of about 2 px at the
+    `quantile` of the projected tube radius, about 8 px per interval along the segments, in
+    the paper's range (6..30 vertices, 1..6 intervals)."""
+    p = np.asarray(tubes.position, np.float64)
+    seg = np.asarray(tubes.segments)
+    right, up, fwd = camera.basis()
+    depth = (p - np.asarray(camera.eye)) @ fwd
+    front = depth > camera.near
+    if not front.any():
+        return 6, 1
+    px = camera.height / (2 * np.tan(np.radians(camera.fov_y) / 2))  # pixels per unit at depth 1
+    r_px = np.quantile(np.asarray(tubes.radius)[front] * px / depth[front], quantile)
+    length = np.linalg.norm(p[seg[:, 1]] - p[seg[:, 0]], axis=1)
+    d_seg = np.maximum(0.5 * (depth[seg[:, 0]] + depth[seg[:, 1]]), camera.near)
+    l_px = np.quantile((length * px / d_seg)[front[seg[:, 0]]], quantile) if front[seg[:, 0]].any() else 1.0
+    return int(np.clip(np.ceil(np.pi * r_px), 6, 30)), int(np.clip(np.ceil(l_px / 8), 1, 6))
+
+
+class GLTessellation:
+    """The tessellation baseline in an OpenGL context: a static indexed mesh of swept-circle
+    rings (`swept_rings`, no caps: tubes are open at their ends) with analytic vertex normals
+    and the colour spline per vertex, drawn with depth test and back-face culling and shaded
+    per pixel with the ray caster's Blinn-Phong. Built in chunks of segments; vertex 20
+    bytes (position float32, normal and colour as bytes)."""
+
+    def __init__(self, tubes, ring_vertices: int, intervals: int, ctx=None, chunk: int = 20_000):
+        from tubejax._constants import DEFAULT_ALBEDO
+        from tubejax.gl import compile_program, default_context
+        from tubejax.gl._shaders import shader_dirs
+        from tubejax.reference import Segments, hermite
+
+        self.ctx = ctx or default_context()
+        self.ring_vertices, self.intervals = int(ring_vertices), int(intervals)
+        m = tubes.num_segments
+        s, v = self.intervals + 1, self.ring_vertices
+        self.triangles = 2 * v * self.intervals * m
+        per_vertex = 20
+        self.vbo = self.ctx.buffer(reserve=m * s * v * per_vertex)
+        self.ibo = self.ctx.buffer(reserve=self.triangles * 12)
+        # Grid indices of one segment: quads (j, i) (j+1, i) (j+1, i+1) (j, i+1).
+        j, i = np.meshgrid(np.arange(self.intervals), np.arange(v), indexing="ij")
+        a, b, c, d = j * v + i, (j + 1) * v + i, (j + 1) * v + (i + 1) % v, j * v + (i + 1) % v
+        local = np.stack([a, b, c, a, c, d], -1).reshape(-1).astype(np.uint32)
+        seg_idx = np.asarray(tubes.segments)
+        col = None if tubes.color is None else (np.asarray(tubes.color, np.float64), np.asarray(tubes.color_tangent, np.float64))
+        for k0 in range(0, m, chunk):
+            k1 = min(m, k0 + chunk)
+            sg = Segments.from_tubes(tubes, np.arange(k0, k1))
+            pts, nrm, (ts, *_) = swept_rings(sg, v, self.intervals)
+            if col is None:
+                rgb = np.full(pts.shape[:2] + (3,), DEFAULT_ALBEDO)
+            else:
+                ci, cj = seg_idx[k0:k1, 0], seg_idx[k0:k1, 1]
+                rgb = hermite(col[0][ci], col[1][ci], col[0][cj], col[1][cj], np.broadcast_to(ts, (k1 - k0, s)))
+            vert = np.zeros((k1 - k0, s, v, per_vertex), np.uint8)
+            vert[..., :12] = pts.astype(np.float32).view(np.uint8).reshape(pts.shape[:3] + (12,))
+            vert[..., 12:15] = np.clip(np.rint((nrm * 0.5 + 0.5) * 255), 0, 255)
+            vert[..., 16:19] = np.clip(np.rint(np.clip(rgb, 0, 1) * 255), 0, 255)[:, :, None]
+            self.vbo.write(vert.tobytes(), offset=k0 * s * v * per_vertex)
+            idx = (local[None] + (s * v * np.arange(k0, k1, dtype=np.uint32))[:, None]).astype(np.uint32)
+            self.ibo.write(idx.tobytes(), offset=k0 * local.size * 4)
+        search = [Path(__file__).resolve().parent / "glsl", *shader_dirs()]
+        self.prog = compile_program(self.ctx, None, search=search, vertex_shader="tessellated.vert", fragment_shader="tessellated.frag")
+        self.vao = self.ctx.vertex_array(self.prog, [(self.vbo, "3f 4f1 4f1", "in_position", "in_normal", "in_color")], self.ibo, index_element_size=4)
+        self._fbo = None
+
+    def _target(self, w, h):
+        if self._fbo is None or self._fbo.size != (w, h):
+            if self._fbo is not None:
+                self._fbo.release()
+            self._fbo = self.ctx.simple_framebuffer((w, h), components=4, dtype="f4")
+        return self._fbo
+
+    def draw(self, camera):
+        import moderngl
+
+        from tubejax._constants import BACKGROUND
+
+        fbo = self._target(camera.width, camera.height)
+        fbo.use()
+        fbo.clear(*BACKGROUND, 0.0, depth=1.0)
+        ctx = self.ctx
+        ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        ctx.depth_func = "<"
+        ctx.front_face = "cw"  # the rings' triangles are wound clockwise seen from outside
+        ctx.cull_face = "back"
+        vp = camera.projection_matrix() @ camera.view_matrix()
+        self.prog["u_view_projection"].value = tuple(vp.T.astype(np.float32).ravel())
+        self.prog["u_eye"].value = tuple(np.asarray(camera.eye, np.float64))
+        self.vao.render(moderngl.TRIANGLES)
+        ctx.front_face = "ccw"
+        return fbo
+
+    def render(self, camera) -> np.ndarray:
+        """Colour image `(H, W, 3)`, row 0 at the top."""
+        fbo = self.draw(camera)
+        return np.frombuffer(fbo.read(components=3, dtype="f4"), np.float32).reshape(camera.height, camera.width, 3)[::-1]
+
+    def release(self):
+        for o in (self.vao, self.vbo, self.ibo, self.prog, self._fbo):
+            if o is not None:
+                o.release()
