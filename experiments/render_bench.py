@@ -1,0 +1,285 @@
+"""The paper's render benchmark (Sect. 4, Fig. 5) on this machine, plus the scaling study.
+
+Protocol: 1920x1080, 45 degree vertical field of view, an orbit of `frames` frames around the
+set's centre at the "far" distance (the bounding sphere fits the view) and the "close" one
+(1/3 of it), `tubejax.orbit_camera`. Datasets of the paper's sizes (`DATASETS`). Per dataset
+and view, interleaved frame by frame in one process and one GL context:
+
+- `glsl cubic`, `glsl bisection`: the ray caster (`tubejax.gl.TubeRenderer`, billboard
+  proxies with culling; the default method and the paper's split scheme);
+- `glsl cubic empty`: the same draw with an empty fragment shader (geometry cost);
+- `glsl cubic box`: the paper's own pipeline (geometry shader boxes, nothing culled), the
+  "before" of every optimisation; only up to `--box-max` segments (it takes seconds a frame);
+- `tessellation`: swept-circle rings drawn as a static indexed mesh (experiments/_tessellation.py;
+  level per view in the paper's range, its triangle count reported);
+- `embree`: Embree 4 ROUND_HERMITE curves on the same cameras through the C driver
+  (experiments/_embree_render.c, all cores by OpenMP); BVH build time apart.
+
+Frame time: wall clock around draw + glFinish (llvmpipe runs the GL on the CPU; the billboard
+renderer's host culling is part of its frame), and the GL time-elapsed query where the driver
+has one (`query_ms`). Per renderer: median, min, max and quartiles over the frames, rays/s
+(pixels / time), the hit mask's agreement with Embree's on the first frame.
+
+Scaling (`--scaling`): furballs of 1e3 .. 787,327 segments, 1080p far and close, the same
+renderers: time per frame against segment count (paper_figs/scaling.png).
+
+Run: `python experiments/render_bench.py --quick` (2 frames, a few minutes here);
+`--frames 1000` for the paper's orbit. `--from-json F` redraws the figures from a JSON.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import FIGS, metadata, parser, save_figure, write_json  # noqa: E402
+
+WIDTH, HEIGHT, FOV = 1920, 1080, 45.0
+VIEWS = ("far", "close")
+
+
+def hotroom_like(seed: int = 0):
+    """HotRoom-like: 722 random-walk tubes, 30,948 segments, radius 1.2x the step (segments
+    shorter than their radius, as the paper describes HotRoom: heavy overdraw)."""
+    from tubejax import Tubes, datasets
+
+    t = datasets.furball(722, 30_948, seed=seed)
+    k = 1.2 * 2.5 / 0.25
+    return Tubes(position=t.position, radius=t.radius * k, tangent=t.tangent, radius_tangent=t.radius_tangent * k, segments=t.segments, color=t.color, color_tangent=t.color_tangent)
+
+
+def _datasets():
+    from tubejax import datasets
+
+    return {
+        "Fibers-like": lambda: datasets.bundle(241, 3_530, seed=1),
+        "HotRoom-like": hotroom_like,
+        "Bundle": lambda: datasets.bundle(*datasets.BUNDLE_SIZE),
+        "Furball": lambda: datasets.furball(*datasets.FURBALL_SIZE),
+    }
+
+
+SCALING = (1_000, 10_000, 100_000, 787_327)
+
+
+def scaling_set(n: int):
+    from tubejax import datasets
+
+    return datasets.furball(*datasets.FURBALL_SIZE) if n == datasets.FURBALL_SIZE[1] else datasets.furball(max(1, n // 100), n, seed=0)
+
+
+def _stats(ms) -> dict:
+    ms = np.asarray(ms, np.float64)
+    q1, med, q3 = np.percentile(ms, [25, 50, 75])
+    return {"frame_ms": ms.tolist(), "median_ms": float(med), "min_ms": float(ms.min()), "max_ms": float(ms.max()), "q1_ms": float(q1), "q3_ms": float(q3)}
+
+
+class _GL:
+    """A GL renderer timed per frame: wall time after glFinish, and the time-elapsed query."""
+
+    def __init__(self, draw, ctx, hit_of=None):
+        self.draw, self.ctx, self.hit_of = draw, ctx, hit_of
+        try:
+            self.query = ctx.query(time=True)
+        except Exception:  # noqa: BLE001 - a driver without timer queries
+            self.query = None
+
+    def frame(self, cam):
+        t0 = time.perf_counter()
+        if self.query is not None:
+            with self.query:
+                self.draw(cam)
+        else:
+            self.draw(cam)
+        self.ctx.finish()
+        wall = time.perf_counter() - t0
+        return wall, (self.query.elapsed * 1e-9 if self.query is not None else None)
+
+
+def run_view(tubes, view: str, frames: int, *, box_max: int, methods=("cubic", "bisection"), width=WIDTH, height=HEIGHT, embree_threads=0, log=print) -> dict:
+    """Every renderer on one dataset and view, interleaved frame by frame."""
+    from _embree import FrameTracer
+    from _tessellation import GLTessellation, level_for_view
+
+    from tubejax import orbit_camera
+    from tubejax.gl import TubeRenderer, default_context
+
+    ctx = default_context()
+    cams = [orbit_camera(tubes, angle=360.0 * k / max(frames, 1), view=view, width=width, height=height, fov_y=FOV) for k in range(frames)]
+    out = {"view": view, "frames": frames, "renderers": {}}
+    rend, setup = {}, {}
+    for m in methods:
+        t0 = time.perf_counter()
+        r = TubeRenderer(tubes, ctx=ctx, method=m)
+        setup[f"glsl {m}"] = time.perf_counter() - t0
+        rend[f"glsl {m}"] = (_GL(lambda c, r=r: r.render(c), ctx), r)
+        if m == methods[0]:
+            rend[f"glsl {m} empty"] = (_GL(lambda c, r=r: r.render(c, mode="empty"), ctx), r)
+    if tubes.num_segments <= box_max:
+        rb = TubeRenderer(tubes, ctx=ctx, method=methods[0], proxy="box")
+        rend[f"glsl {methods[0]} box"] = (_GL(lambda c: rb.render(c), ctx), rb)
+    level = level_for_view(tubes, cams[0])
+    t0 = time.perf_counter()
+    tess = GLTessellation(tubes, *level, ctx=ctx)
+    setup["tessellation"] = time.perf_counter() - t0
+    rend["tessellation"] = (_GL(tess.draw, ctx), tess)
+    emb = FrameTracer(tubes, threads=embree_threads)
+    setup["embree"] = emb.build_seconds
+    times = {k: [] for k in [*rend, "embree"]}
+    queries = {k: [] for k in rend}
+    first = {}
+    for k, cam in enumerate([cams[0], *cams]):  # frame 0 twice: the first is a warm-up
+        for name, (timer, _) in rend.items():
+            wall, q = timer.frame(cam)
+            if k:
+                times[name].append(1e3 * wall)
+                queries[name].append(None if q is None else 1e3 * q)
+        sec, dist = emb.frame(cam)
+        if k:
+            times["embree"].append(1e3 * sec)
+        if k == 1:
+            first["embree"] = np.isfinite(dist)
+            for name, (_, r) in rend.items():
+                if name.startswith("glsl") and not name.endswith("empty"):
+                    first[name] = r.render(cam).hit
+    pixels = width * height
+    for name, ms in times.items():
+        row = _stats(ms)
+        row["rays_per_second"] = pixels / (row["median_ms"] * 1e-3)
+        if name in queries and all(q is not None for q in queries[name]):
+            row["query_median_ms"] = float(np.median(queries[name]))
+        if name in first and name != "embree":
+            row["hit_mask_agreement_with_embree"] = float(np.mean(first[name] == first["embree"]))
+        if name in setup:
+            row["setup_s"] = setup[name]
+        out["renderers"][name] = row
+    out["renderers"]["tessellation"].update(ring_vertices=level[0], intervals=level[1], triangles=tess.triangles)
+    out["renderers"]["embree"]["build_s"] = emb.build_seconds
+    out["hit_fraction"] = float(first["embree"].mean())
+    if f"glsl {methods[0]}" in rend:
+        out["renderers"][f"glsl {methods[0]}"]["last_stats"] = {k: v for k, v in rend[f"glsl {methods[0]}"][1].last_stats.items()}
+    base = out["renderers"][f"glsl {methods[0]}"]["median_ms"]
+    for name, row in out["renderers"].items():
+        row["ratio_to_glsl"] = row["median_ms"] / base
+    log(f"  {view}: " + ", ".join(f"{n} {r['median_ms']:.0f} ms" for n, r in out["renderers"].items()) + f" (tessellation {level[0]}x{level[1]}, {tess.triangles / 1e6:.2f}M triangles)")
+    for r in {id(r): r for _, r in rend.values()}.values():  # the empty-shader row shares its renderer
+        r.release()
+    emb.release()
+    return out
+
+
+def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box_max: int, out=None, log=print) -> dict:
+    from tubejax.gl import default_context
+
+    frames = frames or (2 if quick else 16)
+    ctx = default_context()
+    log(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {WIDTH}x{HEIGHT}, {frames} frames per orbit")
+    payload = metadata({"quick": quick, "frames": frames, "width": WIDTH, "height": HEIGHT, "fov": FOV, "box_max": box_max, "scaling": scaling}, seed)
+    payload["gl_renderer"] = ctx.info["GL_RENDERER"]
+    payload["datasets"] = {}
+    makers = _datasets()
+    for name in sets or makers:
+        tubes = makers[name]()
+        log(f"{name}: {tubes.num_segments} segments")
+        payload["datasets"][name] = {"segments": tubes.num_segments, "views": {v: run_view(tubes, v, frames, box_max=box_max, log=log) for v in VIEWS}}
+        write_json("render_bench_quick" if quick else "render_bench", payload, out)
+    if scaling:
+        payload["scaling"] = {}
+        for n in SCALING:
+            tubes = scaling_set(n)
+            log(f"scaling: furball {tubes.num_segments} segments")
+            payload["scaling"][str(tubes.num_segments)] = {v: run_view(tubes, v, frames, box_max=box_max, methods=("cubic",), log=log) for v in VIEWS}
+            write_json("render_bench_quick" if quick else "render_bench", payload, out)
+    path = write_json("render_bench_quick" if quick else "render_bench", payload, out)
+    log(f"wrote {path}")
+    figures(payload)
+    return payload
+
+
+COLOURS = {"glsl cubic": "C0", "glsl bisection": "C2", "glsl cubic box": "C7", "tessellation": "C1", "embree": "C3"}
+
+
+def figures(payload: dict) -> None:
+    """paper_figs/render_times.png (Fig. 5 style) and paper_figs/scaling.png from the JSON."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sets = payload["datasets"]
+    if sets:
+        fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), sharey=True)
+        names = [n for n in COLOURS]
+        for ax, view in zip(axes, VIEWS):
+            x = np.arange(len(sets))
+            wbar = 0.8 / len(names)
+            for j, rn in enumerate(names):
+                vals = [sets[d]["views"][view]["renderers"].get(rn, {}).get("median_ms", np.nan) for d in sets]
+                lo = [sets[d]["views"][view]["renderers"].get(rn, {}).get("min_ms", np.nan) for d in sets]
+                hi = [sets[d]["views"][view]["renderers"].get(rn, {}).get("max_ms", np.nan) for d in sets]
+                pos = x - 0.4 + wbar * (j + 0.5)
+                ax.bar(pos, vals, wbar, color=COLOURS[rn], label=rn, yerr=[np.subtract(vals, lo), np.subtract(hi, vals)], capsize=2)
+                if rn == "glsl cubic":
+                    empty = [sets[d]["views"][view]["renderers"].get("glsl cubic empty", {}).get("median_ms", np.nan) for d in sets]
+                    ax.bar(pos, empty, wbar, fill=False, hatch="///", edgecolor="k", lw=0, label="glsl cubic, empty fragment shader" if view == "far" else None)
+            for k, d in enumerate(sets):
+                tr = sets[d]["views"][view]["renderers"]["tessellation"]
+                ax.annotate(f"{tr['triangles'] / 1e6:.1f}M tri\n({tr['ring_vertices']}x{tr['intervals']})", (x[k], 1), xycoords=("data", "axes fraction"), xytext=(0, -4), textcoords="offset points", ha="center", va="top", fontsize=7)
+            ax.set_yscale("log")
+            ax.set_xticks(x, [f"{d}\n{sets[d]['segments']:,} seg" for d in sets], fontsize=8)
+            ax.set_title(f"{view} view, {payload['config']['width']}x{payload['config']['height']}")
+            ax.grid(axis="y", alpha=0.3)
+        axes[0].set_ylabel("ms per frame (median; bars: min..max)")
+        axes[0].legend(fontsize=7, loc="upper left")
+        fig.suptitle(f"Render time per frame ({payload.get('gl_renderer', '?')}; {payload['config']['frames']} frames per orbit)", fontsize=10)
+        fig.tight_layout()
+        save_figure(fig, FIGS / "render_times.png")
+    sc = payload.get("scaling")
+    if sc:
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
+        ns = sorted(sc, key=int)
+        for ax, view in zip(axes, VIEWS):
+            for rn in ("glsl cubic", "glsl cubic empty", "glsl cubic box", "tessellation", "embree"):
+                pts = [(int(n), sc[n][view]["renderers"][rn]["median_ms"]) for n in ns if rn in sc[n][view]["renderers"]]
+                if pts:
+                    a = np.array(pts)
+                    ax.loglog(a[:, 0], a[:, 1], "o-" if "empty" not in rn else "o--", color=COLOURS.get(rn, "C0"), label=rn)
+            ax.set_xlabel("segments (furball)")
+            ax.set_title(f"{view} view")
+            ax.grid(True, which="both", alpha=0.3)
+        axes[0].set_ylabel("ms per frame (median)")
+        axes[0].legend(fontsize=8)
+        fig.suptitle(f"Time per frame against segment count, {payload['config']['width']}x{payload['config']['height']} ({payload.get('gl_renderer', '?')})", fontsize=10)
+        fig.tight_layout()
+        save_figure(fig, FIGS / "scaling.png")
+
+
+def cli(argv=None) -> int:
+    ap = parser(__doc__)
+    ap.add_argument("--frames", type=int, default=None, help="frames per orbit (default 2 quick, 16 otherwise; the paper: 1000)")
+    ap.add_argument("--scaling", action="store_true", help="also the furball scaling study (1e3 .. 787,327 segments)")
+    ap.add_argument("--sets", default=None, help="comma-separated datasets (default all: " + ", ".join(_datasets()) + ")")
+    ap.add_argument("--box-max", type=int, default=110_000, help="time the paper's box pipeline up to this many segments")
+    ap.add_argument("--from-json", default=None, help="only redraw the figures from this JSON")
+    args = ap.parse_args(argv)
+    if args.from_json:
+        import json
+
+        figures(json.loads(Path(args.from_json).read_text()))
+        return 0
+    sets = None
+    if args.sets:
+        sets = [s.strip() for s in args.sets.split(",") if s.strip()]
+        unknown = [s for s in sets if s not in _datasets()]
+        if unknown:
+            ap.error(f"unknown dataset(s) {unknown}; choose from {list(_datasets())}")
+    main(quick=args.quick, seed=args.seed, frames=args.frames, scaling=args.scaling, sets=sets, box_max=args.box_max, out=args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())
