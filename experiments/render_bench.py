@@ -190,6 +190,9 @@ def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box
     if scaling:
         payload["scaling"] = {}
         for n in SCALING:
+            if n == 787_327 and "Furball" in payload["datasets"]:  # the same set: reuse its run
+                payload["scaling"][str(n)] = payload["datasets"]["Furball"]["views"]
+                continue
             tubes = scaling_set(n)
             log(f"scaling: furball {tubes.num_segments} segments")
             payload["scaling"][str(tubes.num_segments)] = {v: run_view(tubes, v, frames, box_max=box_max, methods=("cubic",), log=log) for v in VIEWS}

@@ -9,6 +9,10 @@
 
 layout(local_size_x = 64) in;
 
+#ifndef CONTROL_POINTS
+#define CONTROL_POINTS 3
+#endif
+layout(std430, binding = 3) readonly buffer Shape { vec4 shape[]; };
 layout(std430, binding = 5) readonly buffer Boxes { vec4 boxes[]; };
 layout(std430, binding = 6) readonly buffer Chunks { int chunk_list[]; };
 layout(std430, binding = 7) writeonly buffer Quads { vec4 quads[]; };
@@ -22,6 +26,27 @@ uniform uint u_first_slot;
 uniform uint u_last_slot;
 uniform uint u_chunk;
 uniform uint u_num_pieces;
+// Level of detail: the largest error allowed, in pixels (0: exact pieces everywhere), and
+// the pixel footprint per unit distance (2 tan(fov / 2) / height).
+uniform float u_lod;
+uniform float u_pixel_scale;
+
+// Round cones for the piece (lod.glsl), 0 for the exact intersection: the fewest chords K
+// whose polyline stays within u_lod pixels at the box's distance, if K <= LOD_MAX_CONES.
+int lod_cones(uint piece, float distance) {
+    if (u_lod <= 0.0) return 0;
+    float dev = 0.0;
+    for (int k = 0; k + 2 < CONTROL_POINTS; ++k) {
+        vec4 b0 = shape[piece * uint(CONTROL_POINTS) + uint(k)], b1 = shape[piece * uint(CONTROL_POINTS) + uint(k) + 1u], b2 = shape[piece * uint(CONTROL_POINTS) + uint(k) + 2u];
+        vec4 second = b0 - 2.0 * b1 + b2;
+        dev = max(dev, length(second.xyz) + abs(second.w));
+    }
+    dev *= float(CONTROL_POINTS - 1) * float(CONTROL_POINTS - 2) / 8.0;  // n (n - 1) / 8
+    float allowed = u_lod * u_pixel_scale * distance;
+    if (allowed <= 0.0) return 0;
+    int cones = max(1, int(ceil(sqrt(dev / allowed))));
+    return cones <= LOD_MAX_CONES ? cones : 0;
+}
 
 const vec4 CULLED = vec4(-2.0, -2.0, 0.0, 1.0);
 
@@ -39,8 +64,8 @@ void main() {
     uint slot = u_first_slot + gl_GlobalInvocationID.x;
     if (slot >= u_last_slot) return;
     uint piece = uint(chunk_list[slot / u_chunk]) * u_chunk + slot % u_chunk;
-    slot_piece[slot] = int(piece);
     if (piece >= u_num_pieces) {
+        slot_piece[slot] = int(piece);
         cull(slot);
         return;
     }
@@ -56,6 +81,7 @@ void main() {
         any_front = any_front || front[c];
     }
     if (!any_front) {
+        slot_piece[slot] = int(piece);
         cull(slot);
         return;
     }
@@ -99,11 +125,14 @@ void main() {
     vec2 q[4] = vec2[4](lo.x * du + lo.y * dv, hi.x * du + lo.y * dv, lo.x * du + hi.y * dv, hi.x * du + hi.y * dv);
     vec2 bmin = min(min(q[0], q[1]), min(q[2], q[3])), bmax = max(max(q[0], q[1]), max(q[2], q[3]));
     if (any(greaterThan(bmin, half_vp)) || any(lessThan(bmax, -half_vp))) {
+        slot_piece[slot] = int(piece);
         cull(slot);
         return;
     }
     // The eye's distance to the box: a lower bound of every hit distance on the piece.
     vec3 e = vec3(dot(axes[0], u_eye), dot(axes[1], u_eye), dot(axes[2], u_eye));
-    float depth = clamp(length(e - clamp(e, lower, upper)) / u_far, 0.0, 1.0);
+    float dist = length(e - clamp(e, lower, upper));
+    float depth = clamp(dist / u_far, 0.0, 1.0);
+    slot_piece[slot] = int(piece) | (lod_cones(piece, dist) << 28);
     for (uint v = 0u; v < 4u; ++v) quads[4u * slot + v] = vec4(q[v] / half_vp, 2.0 * depth - 1.0, 1.0);
 }

@@ -9,6 +9,9 @@
 #include "sphere_tracing.glsl"
 #include "adaptive.glsl"
 #include "shade.glsl"
+#ifdef PIECES
+#include "lod.glsl"
+#endif
 
 #ifndef CONTROL_POINTS
 #define CONTROL_POINTS 3
@@ -87,15 +90,17 @@ void main() {
     vec3 d = u_forward + (ndc.x * u_tan_half * u_aspect) * u_right + (ndc.y * u_tan_half) * u_up;
     d = d / length(d);
 #ifdef PIECES
-    uint base = uint(v_piece) * uint(CONTROL_POINTS);
+    // proxy.comp's code: the piece, and in bits 28..30 its round-cone count (0: exact).
+    int piece = v_piece & 0x0FFFFFFF, cones = (v_piece >> 28) & 7;
+    uint base = uint(piece) * uint(CONTROL_POINTS);
     vec3 gs_control[CONTROL_POINTS], gs_color[CONTROL_POINTS];
 #if CONTROL_POINTS == 4
     vec4 gs_radius;
 #else
     vec3 gs_radius;
 #endif
-    vec4 lower = boxes[5u * uint(v_piece) + 3u], upper = boxes[5u * uint(v_piece) + 4u];
-    vec3 axes[3] = vec3[3](boxes[5u * uint(v_piece)].xyz, boxes[5u * uint(v_piece) + 1u].xyz, boxes[5u * uint(v_piece) + 2u].xyz);
+    vec4 lower = boxes[5u * uint(piece) + 3u], upper = boxes[5u * uint(piece) + 4u];
+    vec3 axes[3] = vec3[3](boxes[5u * uint(piece)].xyz, boxes[5u * uint(piece) + 1u].xyz, boxes[5u * uint(piece) + 2u].xyz);
     COUNT(0);
     float entry = box_entry(axes, lower.xyz, upper.xyz, u_eye, d);
     if (entry >= u_far) discard;  // in the billboard, outside the box
@@ -123,7 +128,12 @@ void main() {
 #else
     int iterations = u_iterations;
 #endif
+#ifdef PIECES
+    Hit hit = cones > 0 ? lod_intersect(u_eye, d, gs_control, gs_radius, gs_color, cones, u_near)
+                        : intersect(u_eye, d, gs_control, gs_radius, gs_color, iterations, u_near);
+#else
     Hit hit = intersect(u_eye, d, gs_control, gs_radius, gs_color, iterations, u_near);
+#endif
     if (!hit.hit || hit.distance >= u_far) discard;
     COUNT(3);
     // Linear depth: the depth buffer is 24-bit fixed point, where distance / far keeps a

@@ -113,6 +113,11 @@ SHININESS: float = 40.0
 #: extent so that float32 rounding of the slab test cannot cut off a hit on the box's face.
 PROXY_BOX_TOLERANCE: float = 1e-4
 
+#: Level of detail of the billboard renderer (glsl/lod.glsl): a piece whose polyline of at
+#: most this many chords stays within the requested fraction of a pixel of the curve is drawn
+#: as that many round cones (closed form) instead of being intersected exactly.
+LOD_MAX_CONES: int = 4
+
 
 def glsl_defines() -> str:
     """The constants above as GLSL `#define` lines (floats with a decimal point)."""
@@ -139,6 +144,7 @@ def glsl_defines() -> str:
         f"#define FRAME_HELPER_THRESHOLD {FRAME_HELPER_THRESHOLD:.9e}",
         f"#define OBB_LENGTH_FLOOR {OBB_LENGTH_FLOOR:.9e}",
         f"#define PROXY_BOX_TOLERANCE {PROXY_BOX_TOLERANCE:.9e}",
+        f"#define LOD_MAX_CONES {LOD_MAX_CONES:d}",
         "#define BACKGROUND vec3({:.9e}, {:.9e}, {:.9e})".format(*BACKGROUND),
         f"#define DEFAULT_ALBEDO {DEFAULT_ALBEDO:.9e}",
         f"#define AMBIENT {AMBIENT:.9e}",

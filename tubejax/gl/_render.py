@@ -88,6 +88,7 @@ class TubeRenderer:
         early_reject: bool = True,
         chunk: int = CHUNK,
         count_fragments: bool = False,
+        lod: float = 0.0,
     ):
         """`proxy`: "billboard" (default) or "box" (the paper's pipeline; the options below
         apply to billboards only). `cull`: drop chunks outside the view frustum. `order`:
@@ -97,13 +98,18 @@ class TubeRenderer:
         GL_ARM_shader_framebuffer_fetch_depth_stencil; elsewhere the billboards' conservative
         depth lets the driver do it). `chunk`: pieces per culling chunk. `count_fragments`
         (profiling): `last_stats["fragments"]` counts the frame's fragments, those inside the
-        box, ray casts and hits (atomic counters in the fragment shader)."""
+        box, ray casts and hits (atomic counters in the fragment shader). `lod` (pixels, 0: off): a piece whose polyline
+        of at most LOD_MAX_CONES chords stays within `lod` pixels of it is intersected as that
+        many round cones (glsl/lod.glsl) instead of exactly: cheaper, no longer exact."""
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
         if proxy not in PROXIES:
             raise ValueError(f"proxy must be one of {PROXIES}, got {proxy!r}")
         if int(occlusion) != occlusion or occlusion < 0:
             raise ValueError(f"occlusion must be an integer >= 0 (draw rounds that cull), got {occlusion}")
+        if not (np.isfinite(lod) and lod >= 0):
+            raise ValueError(f"lod must be a pixel fraction >= 0, got {lod}")
+        self.lod = float(lod)
         if int(chunk) != chunk or chunk < 1:
             raise ValueError(f"chunk must be an integer >= 1, got {chunk}")
         self.proxy, self.cull, self.order, self.occlusion, self.early_reject, self.chunk = proxy, bool(cull), bool(order), int(occlusion), bool(early_reject), int(chunk)
@@ -245,7 +251,8 @@ class TubeRenderer:
         stats = {"chunks": int(lo.shape[0]), "in_view": int(chunks.size), "drawn": 0, "rounds": 0}
         prog, proxy = pc["programs"][mode], pc["proxy"]
         _set(prog, {**uni, "u_early_reject": self.early_reject})
-        _set(proxy, {"u_view_projection": uni["u_view_projection"], "u_eye": uni["u_eye"], "u_viewport": uni["u_viewport"], "u_far": uni["u_far"], "u_chunk": self.chunk, "u_num_pieces": pc["n"]})
+        _set(proxy, {"u_view_projection": uni["u_view_projection"], "u_eye": uni["u_eye"], "u_viewport": uni["u_viewport"], "u_far": uni["u_far"], "u_chunk": self.chunk, "u_num_pieces": pc["n"],
+                     "u_lod": self.lod, "u_pixel_scale": float(2 * np.tan(np.radians(camera.fov_y) / 2) / h)})
         for name, b in (("shape", 3), ("colour", 4), ("boxes", 5), ("chunks", 6), ("quads", 7), ("slot_piece", 8)):
             pc["bufs"][name].bind_to_storage_buffer(b)
         fbo = framebuffer or ctx.screen
