@@ -10,9 +10,8 @@ float lod_sphere(vec3 o, vec3 d, vec3 c, float r, float near) {
     float s0 = dot(c - o, d);  // foot of the centre: keeps the quadratic well conditioned
     vec3 q = o + s0 * d - c;
     float disc = r * r - dot(q, q);
-    if (disc < 0.0) return FAR;
-    float s = s0 - sqrt(disc);
-    return s > near ? s : FAR;
+    float s = s0 - sqrt(max(disc, 0.0));
+    return disc >= 0.0 && s > near ? s : FAR;
 }
 
 // Nearest entry beyond `near` into the round cone from sphere (a, ra) to (b, rb): distance
@@ -91,17 +90,18 @@ Hit lod_intersect(vec3 origin, vec3 direction, vec3 control[CONTROL_POINTS], LOD
     vec3 best_normal = vec3(0.0);
     vec4 p0 = lod_point(control, radius, 0.0);
     for (int k = 0; k < LOD_MAX_CONES; ++k) {
-        if (k >= cones) break;
-        vec4 p1 = lod_point(control, radius, float(k + 1) / float(cones));
-        float along;
-        vec3 n;
-        float s = lod_round_cone(origin, direction, p0.xyz, max(p0.w, 0.0), p1.xyz, max(p1.w, 0.0), near, along, n);
-        if (s < best) {
-            best = s;
-            best_t = (float(k) + along) / float(cones);
-            best_normal = n;
+        if (k < cones) {  // no `break`: llvmpipe drops lanes after an earlier discard (see docs/rendering.md)
+            vec4 p1 = lod_point(control, radius, float(k + 1) / float(cones));
+            float along;
+            vec3 n;
+            float s = lod_round_cone(origin, direction, p0.xyz, max(p0.w, 0.0), p1.xyz, max(p1.w, 0.0), near, along, n);
+            if (s < best) {
+                best = s;
+                best_t = (float(k) + along) / float(cones);
+                best_normal = n;
+            }
+            p0 = p1;
         }
-        p0 = p1;
     }
     bool hit = best < FAR;
     return Hit(hit, best, hit ? best_t : 0.0, best_normal, hit ? lod_color(color, best_t) : vec3(0.0));

@@ -103,12 +103,15 @@ void main() {
     vec3 axes[3] = vec3[3](boxes[5u * uint(piece)].xyz, boxes[5u * uint(piece) + 1u].xyz, boxes[5u * uint(piece) + 2u].xyz);
     COUNT(0);
     float entry = box_entry(axes, lower.xyz, upper.xyz, u_eye, d);
-    if (entry >= u_far) discard;  // in the billboard, outside the box
-    COUNT(1);
+    bool in_box = entry < u_far;  // in the billboard, but is it in the box?
+    if (in_box) COUNT(1);
+    bool cast_ray = in_box;
 #ifdef GL_ARM_shader_framebuffer_fetch_depth_stencil
     // Hidden behind what this pixel already holds: the depth test would fail (docs/rendering.md).
-    if (u_early_reject && entry / u_far >= gl_LastFragDepthARM) discard;
+    cast_ray = cast_ray && !(u_early_reject && entry / u_far >= gl_LastFragDepthARM);
 #endif
+    // One discard at the end, none before the ray cast: with an early one, llvmpipe (Mesa
+    // 22.3) returned misses from the round-cone loops of lod.glsl on lanes that stayed alive.
     for (int k = 0; k < CONTROL_POINTS; ++k) {
         vec4 cr = shape[base + uint(k)];
         gs_control[k] = cr.xyz;
@@ -116,7 +119,6 @@ void main() {
         gs_color[k] = colour[base + uint(k)].xyz;
     }
     int gs_segment = floatBitsToInt(lower.w), gs_half = int(upper.w);
-    COUNT(2);
 #else
     COUNT(0);  // the box's fragments are all ray casts
     COUNT(1);
@@ -129,8 +131,12 @@ void main() {
     int iterations = u_iterations;
 #endif
 #ifdef PIECES
-    Hit hit = cones > 0 ? lod_intersect(u_eye, d, gs_control, gs_radius, gs_color, cones, u_near)
-                        : intersect(u_eye, d, gs_control, gs_radius, gs_color, iterations, u_near);
+    Hit hit = Hit(false, FAR, 0.0, vec3(0.0), vec3(0.0));
+    if (cast_ray) {
+        COUNT(2);
+        if (cones > 0) hit = lod_intersect(u_eye, d, gs_control, gs_radius, gs_color, cones, u_near);
+        else hit = intersect(u_eye, d, gs_control, gs_radius, gs_color, iterations, u_near);
+    }
 #else
     Hit hit = intersect(u_eye, d, gs_control, gs_radius, gs_color, iterations, u_near);
 #endif
