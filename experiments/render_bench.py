@@ -29,6 +29,7 @@ Run: `python experiments/render_bench.py --quick` (2 frames, a few minutes here)
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -116,12 +117,12 @@ def run_view(tubes, view: str, frames: int, *, box_max: int, methods=("cubic", "
         t0 = time.perf_counter()
         r = TubeRenderer(tubes, ctx=ctx, method=m)
         setup[f"glsl {m}"] = time.perf_counter() - t0
-        rend[f"glsl {m}"] = (_GL(lambda c, r=r: r.render(c), ctx), r)
+        rend[f"glsl {m}"] = (_GL(lambda c, r=r: r.frame(c), ctx), r)
         if m == methods[0]:
-            rend[f"glsl {m} empty"] = (_GL(lambda c, r=r: r.render(c, mode="empty"), ctx), r)
+            rend[f"glsl {m} empty"] = (_GL(lambda c, r=r: r.frame(c, mode="empty"), ctx), r)
     if tubes.num_segments <= box_max:
         rb = TubeRenderer(tubes, ctx=ctx, method=methods[0], proxy="box")
-        rend[f"glsl {methods[0]} box"] = (_GL(lambda c: rb.render(c), ctx), rb)
+        rend[f"glsl {methods[0]} box"] = (_GL(lambda c: rb.frame(c), ctx), rb)
     level = level_for_view(tubes, cams[0])
     t0 = time.perf_counter()
     tess = GLTessellation(tubes, *level, ctx=ctx)
@@ -132,7 +133,10 @@ def run_view(tubes, view: str, frames: int, *, box_max: int, methods=("cubic", "
     times = {k: [] for k in [*rend, "embree"]}
     queries = {k: [] for k in rend}
     first = {}
-    for k, cam in enumerate([cams[0], *cams]):  # frame 0 twice: the first is a warm-up
+    # Warm-up: frame 0 at 1/16 of the size (llvmpipe builds its shader variants at the first
+    # draw; their key does not depend on the size), then the orbit.
+    small = dataclasses.replace(cams[0], width=max(8, width // 16), height=max(8, height // 16))
+    for k, cam in enumerate([small, *cams]):
         for name, (timer, _) in rend.items():
             wall, q = timer.frame(cam)
             if k:

@@ -159,3 +159,32 @@ def test_bad_options(gl):
         gl.TubeRenderer(tubes, occlusion=-1)
     with pytest.raises(ValueError, match="chunk"):
         gl.TubeRenderer(tubes, chunk=0)
+
+
+@pytest.mark.parametrize("view", ["far", "close"])
+def test_level_of_detail_error(gl, view):
+    """`lod=0.5`: pieces within half a pixel of their polyline are drawn as round cones.
+    The image is no longer the exact one; its error is bounded: the hit masks differ only
+    on silhouettes (< 3% of the pixels on this scene of 1-3 px wide tubes), and where both
+    images show the same segment the depth differs by at most a few pixel footprints (99th
+    percentile <= 2 footprints of the pixel's distance). Some pieces must be drawn as cones."""
+    tubes = scene("furball")
+    cam = orbit_camera(tubes, view=view, angle=35.0, width=160, height=120)
+    ref = reference("furball", view, "cubic")
+    r = gl.TubeRenderer(tubes, lod=0.5)
+    try:
+        img = r.render(cam)
+        codes = np.frombuffer(r._pieces["bufs"]["slot_piece"].read(), np.int32)
+    finally:
+        r.release()
+    cones = (codes >> 28) & 7
+    assert 0 < cones.max() <= 4 and (cones > 0).mean() > 0.1
+    footprint = 2 * np.tan(np.radians(cam.fov_y) / 2) / cam.height
+    flips = np.mean(img.hit != ref.hit)
+    same = img.hit & ref.hit & (img.segment == ref.segment)
+    err = np.abs(img.depth - ref.depth)[same] / (footprint * ref.depth[same])
+    print(f"\nlod 0.5 {view}: {(cones > 0).mean():.0%} of slots as cones, hit mask flips {flips:.3%}, depth error p99 {np.percentile(err, 99):.2f} px footprints, max {err.max():.2f}")
+    assert flips < 0.03
+    assert np.percentile(err, 99) <= 2.0
+    with pytest.raises(ValueError, match="lod"):
+        gl.TubeRenderer(tubes, lod=-1.0)

@@ -12,6 +12,7 @@ run in the same process.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import numpy as np
@@ -192,6 +193,28 @@ def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
     return rows
 
 
+def bench_render_paper(quick: bool = False, frames: int | None = None) -> int:
+    """`render --protocol paper`: the paper's benchmark, `experiments/render_bench.py` of the
+    source checkout (it needs the experiments' Embree driver and tessellation baseline)."""
+    import runpy
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "experiments" / "render_bench.py"
+    if not script.is_file():
+        print(f"error: --protocol paper runs experiments/render_bench.py of a source checkout; not found at {script}", file=sys.stderr)
+        return 1
+    argv = [str(script), *(["--quick"] if quick else []), *(["--frames", str(frames)] if frames else [])]
+    old, sys.argv = sys.argv, argv
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    finally:
+        sys.argv = old
+    return 0
+
+
 BENCHES = {"intersect": bench_intersect, "trace": bench_trace, "render": bench_render, "fit": bench_fit}
 
 
@@ -203,11 +226,15 @@ def main(argv=None) -> int:
     p.add_argument("--tol", type=float, default=0.25, help="fit: absolute tolerance")
     p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
     p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
-    p.add_argument("--frames", type=int, default=8, help="render: frames per orbit")
+    p.add_argument("--frames", type=int, default=None, help="render: frames per orbit (default 8; --protocol paper: 2 with --quick, else 16)")
     p.add_argument("--jax-frames", type=int, default=2, help="render: frames per view for the JAX reference (0: skip)")
     p.add_argument("--method", default="bisection,cubic", help="render: comma-separated methods, the first is the ratio's baseline (default: %(default)s)")
     p.add_argument("--adaptive", type=float, default=None, metavar="FRACTION", help="render: also time each halving method with the adaptive count (pixel fraction)")
+    p.add_argument("--protocol", choices=("furball", "paper"), default="furball", help="render: 'paper' runs the paper's benchmark (experiments/render_bench.py: 1080p orbits, paper-sized sets, tessellation and Embree)")
+    p.add_argument("--quick", action="store_true", help="render --protocol paper: 2 frames per orbit")
     args = p.parse_args(argv)
+    if args.name == "render" and args.protocol == "paper":
+        return bench_render_paper(quick=args.quick, frames=args.frames)
     methods = tuple(m.strip() for m in args.method.split(",") if m.strip())
     if args.name == "render":
         from .methods import glsl_method_defines
@@ -217,7 +244,7 @@ def main(argv=None) -> int:
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
-    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.points, tol=args.tol) if args.name == "fit" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames, methods=methods, adaptive=args.adaptive)
+    BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.points, tol=args.tol) if args.name == "fit" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames or 8, jax_frames=args.jax_frames, methods=methods, adaptive=args.adaptive)
     return 0
 
 

@@ -317,14 +317,19 @@ class TubeRenderer:
             segment=np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32),
         )
 
+    def frame(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade"):
+        """Draw one frame offscreen without reading it back (for timing); the framebuffer."""
+        fbo = self._begin(camera)
+        self.draw(camera, iterations=iterations, mode=mode, framebuffer=fbo)
+        return fbo
+
     def time_frames(self, cameras, *, iterations: int | None = None, mode: str = "shade") -> np.ndarray:
         """Seconds per frame (draw + glFinish) for each camera, offscreen; one warm-up frame first."""
         cameras = list(cameras)
         times = []
         for k, cam in enumerate([cameras[0]] + cameras):
             t0 = time.perf_counter()
-            fbo = self._begin(cam)
-            self.draw(cam, iterations=iterations, mode=mode, framebuffer=fbo)
+            self.frame(cam, iterations=iterations, mode=mode)
             self.ctx.finish()
             if k:
                 times.append(time.perf_counter() - t0)
