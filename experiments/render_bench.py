@@ -176,7 +176,7 @@ def run_view(tubes, view: str, frames: int, *, box_max: int, methods=("cubic", "
     return out
 
 
-def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box_max: int, out=None, log=print) -> dict:
+def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box_max: int, out=None, figs=None, log=print) -> dict:
     from tubejax.gl import default_context
 
     frames = frames or (2 if quick else 16)
@@ -203,15 +203,17 @@ def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box
             write_json("render_bench_quick" if quick else "render_bench", payload, out)
     path = write_json("render_bench_quick" if quick else "render_bench", payload, out)
     log(f"wrote {path}")
-    figures(payload)
+    figures(payload, figs)
     return payload
 
 
 COLOURS = {"glsl cubic": "C0", "glsl bisection": "C2", "glsl cubic box": "C7", "tessellation": "C1", "embree": "C3"}
 
 
-def figures(payload: dict) -> None:
-    """paper_figs/render_times.png (Fig. 5 style) and paper_figs/scaling.png from the JSON."""
+def figures(payload: dict, figs=None) -> None:
+    """render_times.png (Fig. 5 style) and scaling.png from the JSON, into `figs`
+    (default paper_figs/)."""
+    figs = Path(figs) if figs else FIGS
     import matplotlib
 
     matplotlib.use("Agg")
@@ -244,7 +246,7 @@ def figures(payload: dict) -> None:
         axes[0].legend(fontsize=7, loc="upper left")
         fig.suptitle(f"Render time per frame ({payload.get('gl_renderer', '?')}; {payload['config']['frames']} frames per orbit)", fontsize=10)
         fig.tight_layout()
-        save_figure(fig, FIGS / "render_times.png")
+        save_figure(fig, figs / "render_times.png")
     sc = payload.get("scaling")
     if sc:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharey=True)
@@ -262,7 +264,7 @@ def figures(payload: dict) -> None:
         axes[0].legend(fontsize=8)
         fig.suptitle(f"Time per frame against segment count, {payload['config']['width']}x{payload['config']['height']} ({payload.get('gl_renderer', '?')})", fontsize=10)
         fig.tight_layout()
-        save_figure(fig, FIGS / "scaling.png")
+        save_figure(fig, figs / "scaling.png")
 
 
 def cli(argv=None) -> int:
@@ -272,11 +274,12 @@ def cli(argv=None) -> int:
     ap.add_argument("--sets", default=None, help="comma-separated datasets (default all: " + ", ".join(_datasets()) + ")")
     ap.add_argument("--box-max", type=int, default=110_000, help="time the paper's box pipeline up to this many segments")
     ap.add_argument("--from-json", default=None, help="only redraw the figures from this JSON")
+    ap.add_argument("--figs", default=None, help="folder for the figures (default paper_figs/)")
     args = ap.parse_args(argv)
     if args.from_json:
         import json
 
-        figures(json.loads(Path(args.from_json).read_text()))
+        figures(json.loads(Path(args.from_json).read_text()), args.figs)
         return 0
     sets = None
     if args.sets:
@@ -284,7 +287,7 @@ def cli(argv=None) -> int:
         unknown = [s for s in sets if s not in _datasets()]
         if unknown:
             ap.error(f"unknown dataset(s) {unknown}; choose from {list(_datasets())}")
-    main(quick=args.quick, seed=args.seed, frames=args.frames, scaling=args.scaling, sets=sets, box_max=args.box_max, out=args.out)
+    main(quick=args.quick, seed=args.seed, frames=args.frames, scaling=args.scaling, sets=sets, box_max=args.box_max, out=args.out, figs=args.figs)
     return 0
 
 
