@@ -9,7 +9,7 @@ and view, interleaved frame by frame in one process and one GL context:
   proxies with culling; the default method and the paper's split scheme);
 - `glsl cubic empty`: the same draw with an empty fragment shader (geometry cost);
 - `glsl cubic box`: the paper's own pipeline (geometry shader boxes, nothing culled), the
-  "before" of every optimisation; only up to `--box-max` segments (it takes seconds a frame);
+  "before" of every optimisation; only up to `--box-max` segments (minutes a frame beyond);
 - `tessellation`: swept-circle rings drawn as a static indexed mesh (experiments/_tessellation.py;
   level per view in the paper's range, its triangle count reported);
 - `embree`: Embree 4 ROUND_HERMITE curves on the same cameras through the C driver
@@ -23,7 +23,8 @@ has one (`query_ms`). Per renderer: median, min, max and quartiles over the fram
 Scaling (`--scaling`): furballs of 1e3 .. 787,327 segments, 1080p far and close, the same
 renderers: time per frame against segment count (paper_figs/scaling.png).
 
-Run: `python experiments/render_bench.py --quick` (2 frames, a few minutes here);
+Run: `python experiments/render_bench.py --quick` (1 frame per orbit after a small warm-up
+frame; about half an hour on this shared 2-core CPU, minutes on a GPU);
 `--frames 1000` for the paper's orbit. `--from-json F` redraws the figures from a JSON.
 """
 
@@ -137,19 +138,19 @@ def run_view(tubes, view: str, frames: int, *, box_max: int, methods=("cubic", "
     # draw; their key does not depend on the size), then the orbit.
     small = dataclasses.replace(cams[0], width=max(8, width // 16), height=max(8, height // 16))
     for k, cam in enumerate([small, *cams]):
-        for name, (timer, _) in rend.items():
+        for name, (timer, r) in rend.items():
             wall, q = timer.frame(cam)
             if k:
                 times[name].append(1e3 * wall)
                 queries[name].append(None if q is None else 1e3 * q)
+            if k == 1 and name.startswith("glsl") and not name.endswith("empty"):
+                first[name] = r.read_image().hit
         sec, dist = emb.frame(cam)
         if k:
             times["embree"].append(1e3 * sec)
         if k == 1:
             first["embree"] = np.isfinite(dist)
-            for name, (_, r) in rend.items():
-                if name.startswith("glsl") and not name.endswith("empty"):
-                    first[name] = r.render(cam).hit
+    # (hit masks of the first orbit frame, read back after the timing loop's draw: below)
     pixels = width * height
     for name, ms in times.items():
         row = _stats(ms)
@@ -179,7 +180,7 @@ def run_view(tubes, view: str, frames: int, *, box_max: int, methods=("cubic", "
 def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box_max: int, out=None, figs=None, log=print) -> dict:
     from tubejax.gl import default_context
 
-    frames = frames or (2 if quick else 16)
+    frames = frames or (1 if quick else 16)
     ctx = default_context()
     log(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {WIDTH}x{HEIGHT}, {frames} frames per orbit")
     payload = metadata({"quick": quick, "frames": frames, "width": WIDTH, "height": HEIGHT, "fov": FOV, "box_max": box_max, "scaling": scaling}, seed)
@@ -272,7 +273,7 @@ def cli(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=None, help="frames per orbit (default 2 quick, 16 otherwise; the paper: 1000)")
     ap.add_argument("--scaling", action="store_true", help="also the furball scaling study (1e3 .. 787,327 segments)")
     ap.add_argument("--sets", default=None, help="comma-separated datasets (default all: " + ", ".join(_datasets()) + ")")
-    ap.add_argument("--box-max", type=int, default=110_000, help="time the paper's box pipeline up to this many segments")
+    ap.add_argument("--box-max", type=int, default=20_000, help="time the paper's box pipeline up to this many segments (it takes minutes a frame on llvmpipe beyond)")
     ap.add_argument("--from-json", default=None, help="only redraw the figures from this JSON")
     ap.add_argument("--figs", default=None, help="folder for the figures (default paper_figs/)")
     args = ap.parse_args(argv)

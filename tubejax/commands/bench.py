@@ -13,10 +13,10 @@ def register(sub) -> None:
     p.add_argument("--tol", type=float, default=0.25, help="fit: absolute tolerance")
     p.add_argument("--rays", type=int, default=100_000, help="trace: rays; render: pixels per frame")
     p.add_argument("--segments", type=int, default=10_000, help="trace, render: segments")
-    p.add_argument("--frames", type=int, default=None, help="render: frames per orbit (default 8; --protocol paper: 2 with --quick, else 16)")
+    p.add_argument("--frames", type=int, default=None, help="render: frames per orbit (default 8; --protocol paper: 1 with --quick, else 16)")
     p.add_argument("--method", default="bisection,cubic", help="render: comma-separated methods, the first is the ratio's baseline")
     p.add_argument("--protocol", choices=("furball", "paper"), default="furball", help="render: 'paper' runs the paper's benchmark (experiments/render_bench.py)")
-    p.add_argument("--quick", action="store_true", help="render --protocol paper: 2 frames per orbit")
+    p.add_argument("--quick", action="store_true", help="render --protocol paper: 1 frame per orbit")
     p.set_defaults(func=run)
 
 

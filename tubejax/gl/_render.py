@@ -304,9 +304,15 @@ class TubeRenderer:
 
     def render(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade") -> Image:
         """Render offscreen; colour, depth (ray distance, inf on misses), t, segment id (-1)."""
-        fbo = self._begin(camera)
-        self.draw(camera, iterations=iterations, mode=mode, framebuffer=fbo)
-        w, h = camera.width, camera.height
+        self.frame(camera, iterations=iterations, mode=mode)
+        return self.read_image()
+
+    def read_image(self) -> Image:
+        """The last offscreen frame (`render`, `frame`) read back as an `Image`."""
+        fbo = self._fbo
+        if fbo is None:
+            raise ValueError("no offscreen frame drawn yet (call render or frame first)")
+        w, h = fbo.size
         col = np.frombuffer(fbo.color_attachments[0].read(), np.float32).reshape(h, w, 4)[::-1]
         data = np.frombuffer(fbo.color_attachments[1].read(), np.float32).reshape(h, w, 4)[::-1]
         hit = data[..., 3] > 0.5
