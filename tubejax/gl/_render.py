@@ -89,6 +89,7 @@ class TubeRenderer:
         chunk: int = CHUNK,
         count_fragments: bool = False,
         lod: float = 0.0,
+        round_fraction: float = ROUND_FRACTION,
     ):
         """`proxy`: "billboard" (default) or "box" (the paper's pipeline; the options below
         apply to billboards only). `cull`: drop chunks outside the view frustum. `order`:
@@ -100,7 +101,8 @@ class TubeRenderer:
         (profiling): `last_stats["fragments"]` counts the frame's fragments, those inside the
         box, ray casts and hits (atomic counters in the fragment shader). `lod` (pixels, 0: off): a piece whose polyline
         of at most LOD_MAX_CONES chords stays within `lod` pixels of it is intersected as that
-        many round cones (glsl/lod.glsl) instead of exactly: cheaper, no longer exact."""
+        many round cones (glsl/lod.glsl) instead of exactly: cheaper, no longer exact.
+        `round_fraction`: the share of the chunks left that each occlusion round draws."""
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
         if proxy not in PROXIES:
@@ -110,6 +112,9 @@ class TubeRenderer:
         if not (np.isfinite(lod) and lod >= 0):
             raise ValueError(f"lod must be a pixel fraction >= 0, got {lod}")
         self.lod = float(lod)
+        if not 0 < round_fraction <= 1:
+            raise ValueError(f"round_fraction must lie in (0, 1], got {round_fraction}")
+        self.round_fraction = float(round_fraction)
         if int(chunk) != chunk or chunk < 1:
             raise ValueError(f"chunk must be an integer >= 1, got {chunk}")
         self.proxy, self.cull, self.order, self.occlusion, self.early_reject, self.chunk = proxy, bool(cull), bool(order), int(occlusion), bool(early_reject), int(chunk)
@@ -262,7 +267,7 @@ class TubeRenderer:
         ctx.disable(self._mgl.CULL_FACE)  # billboards are single quads, wound either way
         while chunks.size:
             last = stats["rounds"] >= rounds
-            take = chunks.size if last else max(1, int(np.ceil(ROUND_FRACTION * chunks.size)))
+            take = chunks.size if last else max(1, int(np.ceil(self.round_fraction * chunks.size)))
             batch, chunks = chunks[:take], chunks[take:]
             pc["bufs"]["chunks"].write(batch.astype(np.int32).tobytes(), offset=4 * drawn)
             first, stop = drawn * self.chunk, (drawn + take) * self.chunk
