@@ -65,6 +65,9 @@ def _datasets():
     }
 
 
+#: Selectable with --sets, not part of the paper's list (the issue's 100,000-segment case).
+EXTRA = {"furball-1e5": lambda: scaling_set(100_000)}
+
 SCALING = (1_000, 10_000, 100_000, 787_327)
 
 
@@ -177,20 +180,21 @@ def run_view(tubes, view: str, frames: int, *, box_max: int, methods=("cubic", "
     return out
 
 
-def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box_max: int, out=None, figs=None, log=print) -> dict:
+def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box_max: int, out=None, figs=None, size=(WIDTH, HEIGHT), log=print) -> dict:
     from tubejax.gl import default_context
 
     frames = frames or (1 if quick else 16)
     ctx = default_context()
-    log(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {WIDTH}x{HEIGHT}, {frames} frames per orbit")
-    payload = metadata({"quick": quick, "frames": frames, "width": WIDTH, "height": HEIGHT, "fov": FOV, "box_max": box_max, "scaling": scaling}, seed)
+    width, height = size
+    log(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {width}x{height}, {frames} frames per orbit")
+    payload = metadata({"quick": quick, "frames": frames, "width": width, "height": height, "fov": FOV, "box_max": box_max, "scaling": scaling}, seed)
     payload["gl_renderer"] = ctx.info["GL_RENDERER"]
     payload["datasets"] = {}
-    makers = _datasets()
-    for name in sets or makers:
+    makers = {**_datasets(), **EXTRA}
+    for name in sets or _datasets():
         tubes = makers[name]()
         log(f"{name}: {tubes.num_segments} segments")
-        payload["datasets"][name] = {"segments": tubes.num_segments, "views": {v: run_view(tubes, v, frames, box_max=box_max, log=log) for v in VIEWS}}
+        payload["datasets"][name] = {"segments": tubes.num_segments, "views": {v: run_view(tubes, v, frames, box_max=box_max, width=width, height=height, log=log) for v in VIEWS}}
         write_json("render_bench_quick" if quick else "render_bench", payload, out)
     if scaling:
         payload["scaling"] = {}
@@ -200,7 +204,7 @@ def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box
                 continue
             tubes = scaling_set(n)
             log(f"scaling: furball {tubes.num_segments} segments")
-            payload["scaling"][str(tubes.num_segments)] = {v: run_view(tubes, v, frames, box_max=box_max, methods=("cubic",), log=log) for v in VIEWS}
+            payload["scaling"][str(tubes.num_segments)] = {v: run_view(tubes, v, frames, box_max=box_max, methods=("cubic",), width=width, height=height, log=log) for v in VIEWS}
             write_json("render_bench_quick" if quick else "render_bench", payload, out)
     path = write_json("render_bench_quick" if quick else "render_bench", payload, out)
     log(f"wrote {path}")
@@ -244,9 +248,10 @@ def figures(payload: dict, figs=None) -> None:
             ax.set_title(f"{view} view, {payload['config']['width']}x{payload['config']['height']}")
             ax.grid(axis="y", alpha=0.3)
         axes[0].set_ylabel("ms per frame (median; bars: min..max)")
-        axes[0].legend(fontsize=7, loc="upper left")
-        fig.suptitle(f"Render time per frame ({payload.get('gl_renderer', '?')}; {payload['config']['frames']} frames per orbit)", fontsize=10)
-        fig.tight_layout()
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
+        fig.suptitle(f"Render time per frame ({payload.get('gl_renderer', '?')}; {payload['config']['frames']} frame(s) per orbit; labels: tessellation triangles and level)", fontsize=10)
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
         save_figure(fig, figs / "render_times.png")
     sc = payload.get("scaling")
     if sc:
@@ -276,6 +281,7 @@ def cli(argv=None) -> int:
     ap.add_argument("--box-max", type=int, default=20_000, help="time the paper's box pipeline up to this many segments (it takes minutes a frame on llvmpipe beyond)")
     ap.add_argument("--from-json", default=None, help="only redraw the figures from this JSON")
     ap.add_argument("--figs", default=None, help="folder for the figures (default paper_figs/)")
+    ap.add_argument("--size", type=int, nargs=2, default=(WIDTH, HEIGHT), metavar=("W", "H"), help="frame size (default the paper's 1920 1080)")
     args = ap.parse_args(argv)
     if args.from_json:
         import json
@@ -285,10 +291,10 @@ def cli(argv=None) -> int:
     sets = None
     if args.sets:
         sets = [s.strip() for s in args.sets.split(",") if s.strip()]
-        unknown = [s for s in sets if s not in _datasets()]
+        unknown = [s for s in sets if s not in {**_datasets(), **EXTRA}]
         if unknown:
-            ap.error(f"unknown dataset(s) {unknown}; choose from {list(_datasets())}")
-    main(quick=args.quick, seed=args.seed, frames=args.frames, scaling=args.scaling, sets=sets, box_max=args.box_max, out=args.out, figs=args.figs)
+            ap.error(f"unknown dataset(s) {unknown}; choose from {list(_datasets()) + list(EXTRA)}")
+    main(quick=args.quick, seed=args.seed, frames=args.frames, scaling=args.scaling, sets=sets, box_max=args.box_max, out=args.out, figs=args.figs, size=tuple(args.size))
     return 0
 
 

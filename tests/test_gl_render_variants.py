@@ -28,7 +28,7 @@ VARIANTS = {
     "ordered": dict(cull=False, order=True, occlusion=0, early_reject=False),
     "culled": dict(cull=True, order=True, occlusion=0, early_reject=True),
     "default": dict(),
-    "occlusion-4-chunk-16": dict(occlusion=4, chunk=16),
+    "occlusion-4-chunk-16": dict(occlusion=4, chunk=16, occlusion_min_chunks=0),
 }
 
 
@@ -115,7 +115,7 @@ def test_cuts_cut(gl):
     cam = Camera(eye=(12.0, 0.0, 0.0), target=(0.0, 0.0, 0.0), width=120, height=120, fov_y=30.0)
     side = Camera(eye=(12.0, 9.0, 0.0), target=(0.0, 9.0, 0.0), width=120, height=120, fov_y=30.0)  # the wall's edge
     counts = {}
-    for k, opts in {"plain": VARIANTS["plain"], "default": dict(chunk=4)}.items():
+    for k, opts in {"plain": VARIANTS["plain"], "default": dict(chunk=4, occlusion_min_chunks=0)}.items():
         r = gl.TubeRenderer(tubes, count_fragments=True, **opts)
         try:
             img = r.render(cam)

@@ -41,6 +41,9 @@ CHUNK = 128
 #: chunks left (front to back), the last round the rest.
 OCCLUSION_ROUNDS = 2
 ROUND_FRACTION = 0.25
+#: An occlusion round (a depth read-back and its pyramid, tens of ms at 1080p here) only
+#: where at least this many chunks are left to cull.
+OCCLUSION_MIN_CHUNKS = 256
 
 
 def camera_uniforms(camera: Camera, width: int, height: int) -> dict:
@@ -90,6 +93,7 @@ class TubeRenderer:
         count_fragments: bool = False,
         lod: float = 0.0,
         round_fraction: float = ROUND_FRACTION,
+        occlusion_min_chunks: int = OCCLUSION_MIN_CHUNKS,
     ):
         """`proxy`: "billboard" (default) or "box" (the paper's pipeline; the options below
         apply to billboards only). `cull`: drop chunks outside the view frustum. `order`:
@@ -102,7 +106,8 @@ class TubeRenderer:
         box, ray casts and hits (atomic counters in the fragment shader). `lod` (pixels, 0: off): a piece whose polyline
         of at most LOD_MAX_CONES chords stays within `lod` pixels of it is intersected as that
         many round cones (glsl/lod.glsl) instead of exactly: cheaper, no longer exact.
-        `round_fraction`: the share of the chunks left that each occlusion round draws."""
+        `round_fraction`: the share of the chunks left that each occlusion round draws;
+        `occlusion_min_chunks`: no occlusion round for fewer chunks left than this."""
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
         if proxy not in PROXIES:
@@ -115,6 +120,7 @@ class TubeRenderer:
         if not 0 < round_fraction <= 1:
             raise ValueError(f"round_fraction must lie in (0, 1], got {round_fraction}")
         self.round_fraction = float(round_fraction)
+        self.occlusion_min_chunks = int(occlusion_min_chunks)
         if int(chunk) != chunk or chunk < 1:
             raise ValueError(f"chunk must be an integer >= 1, got {chunk}")
         self.proxy, self.cull, self.order, self.occlusion, self.early_reject, self.chunk = proxy, bool(cull), bool(order), int(occlusion), bool(early_reject), int(chunk)
@@ -266,7 +272,7 @@ class TubeRenderer:
         drawn = 0
         ctx.disable(self._mgl.CULL_FACE)  # billboards are single quads, wound either way
         while chunks.size:
-            last = stats["rounds"] >= rounds
+            last = stats["rounds"] >= rounds or chunks.size < self.occlusion_min_chunks
             take = chunks.size if last else max(1, int(np.ceil(self.round_fraction * chunks.size)))
             batch, chunks = chunks[:take], chunks[take:]
             pc["bufs"]["chunks"].write(batch.astype(np.int32).tobytes(), offset=4 * drawn)
