@@ -131,9 +131,41 @@ def main(*, quick: bool, seed: int, frames: int, box_frames: int, out=None, log=
     return payload
 
 
+def occlusion_threshold(frames: int = 3, log=print) -> dict:
+    """Furball 1e4 at 1920x1080: the box pipeline, billboards with occlusion rounds whatever
+    the chunk count, and the default (no round below OCCLUSION_MIN_CHUNKS), interleaved."""
+    from tubejax import datasets, orbit_camera
+    from tubejax.gl import TubeRenderer, default_context
+
+    tubes = datasets.furball(100, 10_000, seed=0)
+    rend = {"box": TubeRenderer(tubes, proxy="box"), "billboard, rounds always": TubeRenderer(tubes, occlusion_min_chunks=0), "billboard, default": TubeRenderer(tubes)}
+    out = {}
+    for view in ("far", "close"):
+        cams = [orbit_camera(tubes, view=view, angle=360.0 * k / frames, width=1920, height=1080) for k in range(frames)]
+        small = dataclasses.replace(cams[0], width=120, height=68)
+        ms = {k: [] for k in rend}
+        for r in rend.values():
+            r.frame(small)
+        for cam in cams:
+            for k, r in rend.items():
+                t0 = time.perf_counter()
+                r.frame(cam)
+                default_context().finish()
+                ms[k].append(1e3 * (time.perf_counter() - t0))
+        base = float(np.median(ms["box"]))
+        out[view] = {k: {"frame_ms": v, "median_ms": float(np.median(v)), "speedup_vs_box": base / float(np.median(v))} for k, v in ms.items()}
+        for k, v in out[view].items():
+            log(f"{view} {k}: {v['median_ms']:.0f} ms, x box {v['speedup_vs_box']:.2f}")
+    return out
+
+
 if __name__ == "__main__":
     ap = parser(__doc__)
     ap.add_argument("--frames", type=int, default=3)
     ap.add_argument("--box-frames", type=int, default=3, help="frames for the (slow) box pipeline")
+    ap.add_argument("--occlusion-threshold", action="store_true", help="only the check of OCCLUSION_MIN_CHUNKS (furball 1e4, 1080p)")
     a = ap.parse_args()
-    main(quick=a.quick, seed=a.seed, frames=a.frames, box_frames=a.box_frames, out=a.out)
+    if a.occlusion_threshold:
+        write_json("render_profile_threshold", {**metadata({"frames": a.frames}, a.seed), "views": occlusion_threshold(a.frames)}, a.out)
+    else:
+        main(quick=a.quick, seed=a.seed, frames=a.frames, box_frames=a.box_frames, out=a.out)

@@ -182,7 +182,7 @@ def test_level_of_detail_error(gl, view):
     footprint = 2 * np.tan(np.radians(cam.fov_y) / 2) / cam.height
     flips = np.mean(img.hit != ref.hit)
     same = img.hit & ref.hit & (img.segment == ref.segment)
-    err = np.abs(img.depth - ref.depth)[same] / (footprint * ref.depth[same])
+    err = np.abs(img.depth[same] - ref.depth[same]) / (footprint * ref.depth[same])
     print(f"\nlod 0.5 {view}: {(cones > 0).mean():.0%} of slots as cones, hit mask flips {flips:.3%}, depth error p99 {np.percentile(err, 99):.2f} px footprints, max {err.max():.2f}")
     assert flips < 0.03
     assert np.percentile(err, 99) <= 2.0
