@@ -6,7 +6,8 @@
   `#include`, the `tubejax._constants` `#define`s, and errors naming file and line.
 - `intersect_pairs`, `trace_gl`, `split_obb_gl`: the GLSL kernel on arbitrary batches;
   `adaptive_iterations_gl`: the GLSL adaptive count (glsl/adaptive.glsl).
-- `TubeRenderer`, `render_gl`: the paper's rasterizer pipeline, read back into an `Image`.
+- `TubeRenderer`, `render_gl`: the rasterizer pipelines (the paper's boxes, or culled
+  billboards: the default), read back into an `Image`; `_culling`: the host-side culling.
 """
 
 from ._compute import adaptive_iterations_gl as adaptive_iterations_gl, intersect_pairs as intersect_pairs, split_obb_gl as split_obb_gl, trace_gl as trace_gl

@@ -101,13 +101,14 @@ class TubeRenderer:
         chunks (0: none). `early_reject`: the fragment shader discards a pixel whose box
         entry lies behind the depth already there, before the ray cast (drivers with
         GL_ARM_shader_framebuffer_fetch_depth_stencil; elsewhere the billboards' conservative
-        depth lets the driver do it). `chunk`: pieces per culling chunk. `count_fragments`
+        depth lets the driver do it). `chunk`: pieces per culling chunk. `round_fraction`: the
+        share of the chunks left that each occlusion round draws; `occlusion_min_chunks`: no
+        occlusion round for fewer chunks left than this (a depth read-back costs more than it
+        culls there). `lod` (pixels, 0: off): a piece whose polyline of at most LOD_MAX_CONES
+        chords stays within `lod` pixels of it is intersected as that many round cones
+        (glsl/lod.glsl) instead of exactly: cheaper, no longer exact. `count_fragments`
         (profiling): `last_stats["fragments"]` counts the frame's fragments, those inside the
-        box, ray casts and hits (atomic counters in the fragment shader). `lod` (pixels, 0: off): a piece whose polyline
-        of at most LOD_MAX_CONES chords stays within `lod` pixels of it is intersected as that
-        many round cones (glsl/lod.glsl) instead of exactly: cheaper, no longer exact.
-        `round_fraction`: the share of the chunks left that each occlusion round draws;
-        `occlusion_min_chunks`: no occlusion round for fewer chunks left than this."""
+        box, ray casts and hits (atomic counters in the fragment shader)."""
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
         if proxy not in PROXIES:
@@ -115,7 +116,7 @@ class TubeRenderer:
         if int(occlusion) != occlusion or occlusion < 0:
             raise ValueError(f"occlusion must be an integer >= 0 (draw rounds that cull), got {occlusion}")
         if not (np.isfinite(lod) and lod >= 0):
-            raise ValueError(f"lod must be a pixel fraction >= 0, got {lod}")
+            raise ValueError(f"lod must be a number of pixels >= 0, got {lod}")
         self.lod = float(lod)
         if not 0 < round_fraction <= 1:
             raise ValueError(f"round_fraction must lie in (0, 1], got {round_fraction}")
