@@ -95,7 +95,7 @@ def bench_trace(n: int = 100_000, segments: int = 10_000, **_) -> dict:
     return row
 
 
-def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_frames: int = 2, methods=("bisection",), adaptive=None, **_) -> list[dict]:
+def bench_render(n: int = 100_000, segments: int = 10_000, frames: int | None = None, jax_frames: int = 2, methods=("bisection",), adaptive=None, protocol="furball", quick=False, **_) -> list[dict]:
     """Frame times of the GLSL renderer and the JAX reference renderer, in one run.
 
     Furball of `segments` segments, square frames of about `n` pixels, orbits of `frames`
@@ -107,8 +107,12 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_
     time per frame over GLSL's with the full fragment shader of the first method, same views.
     `adaptive` (a pixel fraction): each halving method is also timed as
     `tubejax.methods.adaptive(method, pixel angle, adaptive)` with 30 as the upper limit
-    (named `<method>+adaptive(<f>px)`).
+    (named `<method>+adaptive(<f>px)`). `protocol="paper"` runs the paper's benchmark instead
+    (`bench_render_paper`; `quick`: 1 frame per orbit).
     """
+    if protocol == "paper":
+        return bench_render_paper(quick=bool(quick), frames=frames)
+    frames = 8 if frames is None else frames
     import moderngl
 
     from . import datasets, orbit_camera
@@ -195,6 +199,28 @@ def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
     return rows
 
 
+def bench_render_paper(quick: bool = False, frames: int | None = None) -> int:
+    """`render --protocol paper`: the paper's benchmark, `experiments/render_bench.py` of the
+    source checkout (it needs the experiments' Embree driver and tessellation baseline)."""
+    import runpy
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "experiments" / "render_bench.py"
+    if not script.is_file():
+        print(f"error: --protocol paper runs experiments/render_bench.py of a source checkout; not found at {script}", file=sys.stderr)
+        return 1
+    argv = [str(script), *(["--quick"] if quick else []), *(["--frames", str(frames)] if frames else [])]
+    old, sys.argv = sys.argv, argv
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    except SystemExit as exc:
+        return int(exc.code or 0)
+    finally:
+        sys.argv = old
+    return 0
+
+
 @dataclass(frozen=True)
 class Benchmark:
     """A benchmark of `tubejax bench NAME`: the function and the command-line options it
@@ -209,7 +235,7 @@ class Benchmark:
 BENCHES = {
     "intersect": Benchmark(bench_intersect, {"pairs": "n"}),
     "trace": Benchmark(bench_trace, {"rays": "n", "segments": "segments"}),
-    "render": Benchmark(bench_render, {"rays": "n", "segments": "segments", "frames": "frames", "jax_frames": "jax_frames", "method": "methods", "adaptive": "adaptive"}),
+    "render": Benchmark(bench_render, {"rays": "n", "segments": "segments", "frames": "frames", "jax_frames": "jax_frames", "method": "methods", "adaptive": "adaptive", "protocol": "protocol", "quick": "quick"}),
     "fit": Benchmark(bench_fit, {"points": "n", "tol": "tol"}),
 }
 

@@ -16,10 +16,12 @@ OPTIONS = {
     "tol": ("--tol", POSITIVE, 0.25, "X", "absolute tolerance"),
     "rays": ("--rays", COUNT, 100_000, "N", "rays (trace), pixels per frame (render)"),
     "segments": ("--segments", COUNT, 10_000, "N", "segments of the furball"),
-    "frames": ("--frames", COUNT, 8, "N", "frames per orbit"),
+    "frames": ("--frames", COUNT, None, "N", "frames per orbit (default 8; --protocol paper: 1 with --quick, else 16)"),
     "jax_frames": ("--jax-frames", COUNT0, 2, "N", "frames per view for the JAX reference (0: skip it)"),
     "method": ("--method", "methods", "bisection,cubic", "LIST", "comma-separated methods, the first is the ratio's baseline"),
     "adaptive": ("--adaptive", POSITIVE, None, "FRACTION", "also time each halving method with the adaptive count (pixel fraction)"),
+    "protocol": ("--protocol", ("furball", "paper"), "furball", "NAME", "'paper': the paper's benchmark (experiments/render_bench.py: 1080p orbits, paper-sized sets, tessellation and Embree)"),
+    "quick": ("--quick", "flag", None, None, "with --protocol paper: 1 frame per orbit"),
 }
 
 
@@ -33,7 +35,12 @@ def register(sub) -> None:
         users = [name for name, b in BENCHES.items() if dest in b.options]
         kind = comma_list(METHODS) if kind == "methods" else kind
         shown = "" if default is None else f"; default: {default}"
-        p.add_argument(flag, dest=dest, type=kind, default=None, metavar=metavar, help=f"{', '.join(users)}: {text}{shown}")
+        if kind == "flag":
+            p.add_argument(flag, dest=dest, action="store_true", default=None, help=f"{', '.join(users)}: {text}")
+        elif isinstance(kind, tuple):
+            p.add_argument(flag, dest=dest, choices=kind, default=None, help=f"{', '.join(users)}: {text}{shown}")
+        else:
+            p.add_argument(flag, dest=dest, type=kind, default=None, metavar=metavar, help=f"{', '.join(users)}: {text}{shown}")
     add_common(p, outputs=False, jax=False)  # no compilation cache: the figures include compiling
     p.set_defaults(func=run, check=check)
 
