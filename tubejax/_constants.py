@@ -108,6 +108,19 @@ SPECULAR: float = 0.35
 SHININESS: float = 40.0
 
 
+# Bounding volume hierarchy (tubejax._bvh, tubejax._trace, glsl/bvh.glsl).
+#: Children per BVH node: 4 boxes are tested per node visit (one gather in JAX, one loop in
+#: GLSL), which halves the depth of a binary tree.
+BVH_WIDTH: int = 4
+#: Bins per axis of the binned surface-area heuristic (Wald 2007 uses 8 to 32).
+BVH_BINS: int = 16
+#: Nodes of at most this many pieces are split at Morton bits instead of by SAH: below it the
+#: SAH's binning costs more (per level, bins x nodes) than its better splits save.
+BVH_SAH_MIN: int = 32
+#: Child code of an empty slot (pieces are -1 - piece, inner nodes >= 0).
+BVH_EMPTY: int = -(2**31)
+
+
 def glsl_defines() -> str:
     """The constants above as GLSL `#define` lines (floats with a decimal point)."""
     lines = [
@@ -126,6 +139,8 @@ def glsl_defines() -> str:
         f"#define ADAPTIVE_DEPTH_FLOOR {ADAPTIVE_DEPTH_FLOOR:.9e}",
         f"#define G_FLOOR {G_FLOOR:.9e}",
         f"#define CLOSED_SAMPLES {CLOSED_SAMPLES:d}",
+        f"#define BVH_WIDTH {BVH_WIDTH:d}",
+        f"#define BVH_EMPTY ({BVH_EMPTY + 1:d} - 1)",  # -2^31 itself is no GLSL literal
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",
         f"#define OBB_DEGENERATE {OBB_DEGENERATE:.9e}",

@@ -1,8 +1,9 @@
-"""Nearest hit of many rays over a whole tube set (brute force, chunked)."""
+"""Nearest hit of many rays over a whole tube set: through a BVH (default) or brute force."""
 
 from __future__ import annotations
 
 import functools
+import time
 
 import equinox as eqx
 import jax
@@ -10,10 +11,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._constants import DEFAULT_METHOD, FAR, SPLIT_CONSTANT
+from ._bvh import BVH, build_bvh, morton_codes, piece_bounds
+from ._constants import BVH_EMPTY, BVH_WIDTH, DEFAULT_METHOD, FAR, SPLIT_CONSTANT
 from ._intersect import intersect
 from ._model import Tubes, validate
 from ._split import SubSegments, split
+from ._traverse import collect_candidates, empty_records, holds_start, nearest_candidates, record_hits
 
 
 class TraceResult(eqx.Module):
@@ -50,14 +53,7 @@ def check_rays(origins, directions, dtype):
 
 def morton_order(points, bits: int = 10) -> np.ndarray:
     """Permutation sorting `points (S,3)` along a Z-order (Morton) curve of their bounding box."""
-    p = np.asarray(points, np.float64)
-    lo, hi = p.min(0), p.max(0)
-    q = ((p - lo) / np.maximum(hi - lo, 1e-30) * ((1 << bits) - 1)).astype(np.uint64)
-    code = np.zeros(len(p), np.uint64)
-    for b in range(bits):
-        for k in range(3):
-            code |= ((q[:, k] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + k)
-    return np.argsort(code, kind="stable")
+    return np.argsort(morton_codes(points, bits), kind="stable")
 
 
 def _pad(x, n, axis=0):
@@ -96,50 +92,32 @@ def _may_hit(origins, directions, centre, rad, near):
     return (perp2 <= reach * reach + eps * (cc[None, :] + oo[:, None])) & (proj + reach > near)
 
 
-def _update(rec, ray_i, key, sub_i, h, nrays):
-    """Keep, per ray, the candidate of smallest `key` (FAR = none) with its payload."""
-    cur = rec[0].at[ray_i].min(key)
-    win = (key < FAR) & (key == cur[ray_i]) & (key < rec[0][ray_i])
-    tgt = jnp.where(win, ray_i, nrays)  # out of bounds: dropped (ties: scatter order)
-    return (
-        cur,
-        rec[1].at[tgt].set(sub_i, mode="drop"),
-        rec[2].at[tgt].set(h.t, mode="drop"),
-        rec[3].at[tgt].set(h.normal, mode="drop"),
-        rec[4].at[tgt].set(h.color, mode="drop"),
-    )
-
-
 @functools.partial(jax.jit, static_argnames=("seg_chunk", "capacity", "method"))
-def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations, seg_chunk, capacity, method=intersect):
-    """Nearest entry and farthest exit per ray (of a chunk) over all sub-segments.
+def _trace_chunk(origins, directions, near, subs: SubSegments, bounds, nsub, iterations, seg_chunk, capacity, method=intersect):
+    """Brute force: nearest entry and farthest exit per ray (of a chunk) over all pieces.
 
-    Sub-segments are scanned in chunks; in each, the (ray, sub-segment) pairs that pass the
+    Pieces are scanned in chunks; in each, the (ray, piece) pairs that pass the
     bounding-sphere test are compacted into batches of `capacity` and only those run the
     kernel, so the cost follows the candidates, not rays x segments, in bounded memory.
-    A hit is an exit (the ray started inside that sub-segment) when its outward normal
-    points along the ray.
+    `bounds`: per piece its box (lower, upper) and original id (`_traverse.holds_start`,
+    the tie-break).
     """
-    dtype = origins.dtype
     r = origins.shape[0]
     s = subs.control.shape[0]
     nchunks = s // seg_chunk
     centre, rad = bounding_spheres(subs)
-    chunked = jax.tree_util.tree_map(lambda a: a.reshape((nchunks, seg_chunk) + a.shape[1:]), (subs, centre, rad))
+    chunked = jax.tree_util.tree_map(lambda a: a.reshape((nchunks, seg_chunk) + a.shape[1:]), (subs, centre, rad, bounds))
     idx = jnp.arange(s, dtype=jnp.int32).reshape(nchunks, seg_chunk)
     kernel = jax.vmap(lambda o, d, c, rr, col, n: method(o, d, c, rr, col, iterations=iterations, near=n))
+    start = origins + near[:, None] * directions
 
-    def run_batch(state, ray_i, sub_i, valid, sub, first):
-        entry, exit_ = state
+    def run_batch(state, ray_i, sub_i, valid, sub, c, rr, bnd):
         h = kernel(origins[ray_i], directions[ray_i], sub.control[sub_i], sub.control_radius[sub_i], sub.control_color[sub_i], near[ray_i])
-        ok = valid & h.hit
-        is_exit = jnp.sum(h.normal * directions[ray_i], -1) > 0
-        gid = sub_i.astype(jnp.int32) + first
-        entry = _update(entry, ray_i, jnp.where(ok & ~is_exit, h.distance, FAR), gid, h, r)
-        exit_ = _update(exit_, ray_i, jnp.where(ok & is_exit, -h.distance, FAR), gid, h, r)
-        return entry, exit_
+        lo, hi, pid = bnd
+        holds = holds_start(start[ray_i], lo[sub_i], hi[sub_i], c[sub_i], rr[sub_i])
+        return record_hits(state, ray_i, pid[sub_i], valid, holds, h, directions, r)
 
-    def process(state, sub, c, rr, ids):
+    def process(state, sub, c, rr, bnd, ids):
         mask = _may_hit(origins, directions, c, rr, near[:, None]) & (ids[None, :] < nsub)
         flat = mask.ravel()
         count = jnp.sum(flat)
@@ -150,33 +128,40 @@ def _trace_chunk(origins, directions, near, subs: SubSegments, nsub, iterations,
             sel = flat & (rank >= b * capacity) & (rank < (b + 1) * capacity)
             (pos,) = jnp.nonzero(sel, size=capacity, fill_value=0)
             valid = jnp.arange(capacity) < jnp.minimum(count - b * capacity, capacity)
-            return b + 1, run_batch(acc, pos // seg_chunk, pos % seg_chunk, valid, sub, ids[0])
+            return b + 1, run_batch(acc, pos // seg_chunk, pos % seg_chunk, valid, sub, c, rr, bnd)
 
         _, state = jax.lax.while_loop(lambda st: st[0] * capacity < count, body, (jnp.int32(0), state))
         return state
 
     def step(state, chunk):
-        (sub, c, rr), ids = chunk
+        (sub, c, rr, bnd), ids = chunk
         # One sphere around the whole chunk first: chunks are spatially sorted, so most are
         # skipped without the per-pair test.
         cc = jnp.mean(c, axis=0)
         cr = jnp.max(jnp.linalg.norm(c - cc, axis=-1) + rr)
         touch = jnp.any(_may_hit(origins, directions, cc[None], cr[None], near[:, None]))
-        state = jax.lax.cond(touch, process, lambda st, *_: st, state, sub, c, rr, ids)
+        state = jax.lax.cond(touch, process, lambda st, *_: st, state, sub, c, rr, bnd, ids)
         return state, None
 
-    def empty():
-        return (jnp.full(r, FAR, dtype), jnp.full(r, -1, jnp.int32), jnp.zeros(r, dtype), jnp.zeros((r, 3), dtype), jnp.zeros((r, 3), dtype))
-
-    (entry, exit_), _ = jax.lax.scan(step, (empty(), empty()), (chunked, idx))
+    dtype = origins.dtype
+    (entry, exit_), _ = jax.lax.scan(step, (empty_records(r, dtype), empty_records(r, dtype)), (chunked, idx))
     return entry, exit_
 
 
-def _nearest(o, d, near, subs, nsub, iterations, seg_chunk, capacity, ray_chunk, progress=False, method=intersect):
-    """Host loop over ray chunks: numpy (entry, exit) records, exit distances positive."""
+def _host_records(n, dtype):
+    return [[np.empty(n, dtype), np.empty(n, np.int32), np.empty(n, dtype), np.empty((n, 3), dtype), np.empty((n, 3), dtype)] for _ in range(2)]
+
+
+def _store(recs, res, s0, s1):
+    for rec, out in zip(recs, res):
+        for buf, val in zip(rec, out):
+            buf[s0:s1] = np.asarray(val)[: s1 - s0]
+
+
+def _nearest(o, d, near, subs, bounds, nsub, iterations, seg_chunk, capacity, ray_chunk, progress=False, method=intersect):
+    """Brute force, host loop over ray chunks: numpy (entry, exit) records, exit keys = -distance."""
     n = o.shape[0]
-    dtype = o.dtype
-    recs = [[np.empty(n, dtype), np.empty(n, np.int32), np.empty(n, dtype), np.empty((n, 3), dtype), np.empty((n, 3), dtype)] for _ in range(2)]
+    recs = _host_records(n, o.dtype)
     starts = range(0, n, ray_chunk)
     if progress:
         from tqdm import tqdm
@@ -186,12 +171,91 @@ def _nearest(o, d, near, subs, nsub, iterations, seg_chunk, capacity, ray_chunk,
         s1 = min(s0 + ray_chunk, n)
         size = ray_chunk if n > ray_chunk else n
         oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
-        res = _trace_chunk(oc, dc, nc, subs, nsub, jnp.int32(iterations), seg_chunk, capacity, method)
-        for rec, out in zip(recs, res):
-            for buf, val in zip(rec, out):
-                buf[s0:s1] = np.asarray(val)[: s1 - s0]
-    recs[1][0] = np.where(recs[1][0] < FAR, -recs[1][0], FAR)
+        _store(recs, _trace_chunk(oc, dc, nc, subs, bounds, nsub, jnp.int32(iterations), seg_chunk, capacity, method), s0, s1)
     return recs
+
+
+@functools.partial(jax.jit, static_argnames=("method", "block", "stack_capacity", "capacity", "batch", "max_per_ray"))
+def _bvh_chunk(origins, directions, near, nvalid, bvh: BVH, pieces: SubSegments, bounds, iterations, *, method, block, stack_capacity, capacity, batch, max_per_ray):
+    """BVH: nearest entry and farthest exit per ray of a chunk (`_traverse`), and whether a
+    buffer overflowed (then the records are incomplete and the host splits the chunk)."""
+    lo, hi, centre, rad = bounds
+    cand, ncand, overflow = collect_candidates(
+        origins, directions, near, nvalid, bvh.lower, bvh.upper, bvh.child, lo, hi, centre, rad, block=block, stack_capacity=stack_capacity, capacity=capacity
+    )
+    kernel = jax.vmap(lambda o, d, c, rr, col, n: method(o, d, c, rr, col, iterations=iterations, near=n))
+    records = nearest_candidates(origins, directions, near, cand, ncand, pieces, kernel, batch=batch, max_per_ray=max_per_ray)
+    return records, ncand, overflow
+
+
+#: Wavefront sizes of the BVH traversal, per ray of a chunk: candidate pairs buffered
+#: (a chunk that finds more is split in two and rerun) and stack block.
+CANDIDATES_PER_RAY = 24
+TRAVERSAL_BLOCK = 2048
+KERNEL_BATCH = 4096
+MAX_PER_RAY = 8
+
+
+def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progress=False, method=intersect, stats=None):
+    """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved)."""
+    n = o.shape[0]
+    recs = _host_records(n, o.dtype)
+    size = int(min(ray_chunk, max(n, 1)))
+    size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
+    block = min(TRAVERSAL_BLOCK, size)
+    opts = dict(
+        method=method, block=block, stack_capacity=size + (bvh.depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size, batch=min(KERNEL_BATCH, size), max_per_ray=MAX_PER_RAY
+    )
+    todo = [(s0, min(s0 + size, n)) for s0 in range(0, n, size)]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n, desc="trace", unit="ray")
+    while todo:
+        s0, s1 = todo.pop()
+        oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
+        res, ncand, overflow = _bvh_chunk(oc, dc, nc, jnp.int32(s1 - s0), bvh, pieces, bounds, jnp.int32(iterations), **opts)
+        if bool(overflow):
+            if s1 - s0 == 1:
+                raise RuntimeError(f"a single ray meets more than {opts['capacity']} piece boxes; trace it with a larger ray_chunk")
+            mid = (s0 + s1) // 2
+            todo += [(mid, s1), (s0, mid)]
+            continue
+        if stats is not None:
+            stats["candidates"] = stats.get("candidates", 0) + int(ncand)
+        _store(recs, res, s0, s1)
+        if bar is not None:
+            bar.update(s1 - s0)
+    if bar is not None:
+        bar.close()
+    return recs
+
+
+def tube_pieces(tubes: Tubes, method=DEFAULT_METHOD, split_constant: float = SPLIT_CONSTANT) -> SubSegments:
+    """The pieces `method` intersects: whole cubic segments (4 Bezier control points) for
+    `cubic`, the two quadratic sub-segments of the split otherwise; piece `k` of a segment
+    with `P` pieces per segment has id `P * segment + half`, its index in this order."""
+    from .methods import get_method
+    from .methods.cubic import segment_pieces
+
+    return split(tubes, split_constant) if get_method(method).control_points == 3 else segment_pieces(tubes)
+
+
+def tube_bvh(tubes: Tubes, method=DEFAULT_METHOD, split_constant: float = SPLIT_CONSTANT, *, builder: str = "sah", width: int = BVH_WIDTH) -> BVH:
+    """The BVH `trace` uses for `tubes` under `method` (over `tube_pieces`, tight boxes
+    `_bvh.piece_bounds`); build it once and pass it as `trace(..., accel=bvh)` to trace the
+    same set many times."""
+    validate(tubes)
+    pieces = tube_pieces(tubes, method, split_constant)
+    lo, hi = piece_bounds(np.asarray(pieces.control), np.asarray(pieces.control_radius))
+    return build_bvh(lo, hi, builder=builder, width=width, dtype=np.dtype(tubes.position.dtype))
+
+
+def _pad_pow2(tree, n):
+    """Pad the leading axis of every array of `tree` to the next power of two (>= `n`)."""
+    size = 1 << max(n - 1, 1).bit_length()
+    return jax.tree_util.tree_map(lambda a: _pad(jnp.asarray(a), size), tree)
 
 
 def trace(
@@ -203,26 +267,32 @@ def trace(
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
     method=DEFAULT_METHOD,
-    ray_chunk: int = 1024,
+    accel="bvh",
+    ray_chunk: int | None = None,
     seg_chunk: int = 256,
     capacity: int = 8192,
     progress: bool = False,
+    stats: dict | None = None,
 ) -> TraceResult:
     """Nearest hit beyond `near` over all segments of `tubes`, per ray.
 
-    Brute force over the sub-segments, in chunks of `ray_chunk x seg_chunk` pairs culled by
-    bounding spheres and run in batches of `capacity` candidates, so memory stays bounded
-    (about ray_chunk * seg_chunk bytes plus capacity kernel evaluations) for any number of
-    rays and segments. A ray that starts inside the tubes reports where it leaves the union
-    of the sub-segments holding its start (followed exit by exit). Inputs are validated on the host
+    `accel="bvh"` (default): through a BVH over the pieces (`tube_bvh`, built here; pass a
+    prebuilt `BVH` as `accel` to reuse one), traversed as a wavefront in chunks of
+    `ray_chunk` rays (default 8192), nearest first with early exit, the kernel only on the
+    pieces whose box and bounding sphere the ray meets (`tubejax._traverse`).
+    `accel="none"`: brute force over the pieces, in chunks of `ray_chunk x seg_chunk` pairs
+    (default 1024 rays) culled by bounding spheres and run in batches of `capacity`. Both
+    give the same answers and keep memory bounded by the chunk sizes.
+
+    A ray that starts inside the tubes reports where it leaves the union of the pieces
+    holding its start (followed exit by exit). Inputs are validated on the host
     (`ValueError` naming the bad ray, node or segment). Returns numpy-backed arrays.
     `method` names the kernel (`tubejax.methods.METHODS`, or a `Method`); `cubic` runs on
     whole segments, the others on the two quadratic sub-segments of each. `iterations`
-    defaults to the method's (`Method.default_iterations`: CUBIC_ITERATIONS for `cubic`,
-    ITERATIONS for the others).
+    defaults to the method's (`Method.default_iterations`). `stats` (a dict) gets the
+    number of kernel candidates and, where it is built here, the BVH's build seconds.
     """
     from .methods import get_method
-    from .methods.cubic import segment_pieces
 
     kernel = get_method(method)
     iterations = kernel.default_iterations if iterations is None else iterations
@@ -231,17 +301,12 @@ def trace(
     o, d = check_rays(origins, directions, dtype)
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
-    subs = split(tubes, split_constant) if kernel.control_points == 3 else segment_pieces(tubes)
-    nsub = subs.control.shape[0]
-    # Spatial (Morton) order, so that each chunk of sub-segments is compact and its
-    # bounding sphere culls whole chunks; results map back through `segment`/`half`.
-    order = morton_order(np.asarray(jnp.mean(subs.control, axis=1)))
-    subs = jax.tree_util.tree_map(lambda a: a[order], subs)
-    seg_chunk = int(min(seg_chunk, nsub))
-    padded = -(-nsub // seg_chunk) * seg_chunk
-    subs = jax.tree_util.tree_map(lambda a: _pad(a, padded), subs)
-    seg_of_sub = np.asarray(subs.segment)
-    half_of_sub = np.asarray(subs.half)
+    if not (isinstance(accel, BVH) or accel in ("bvh", "none")):
+        raise ValueError(f"accel must be 'bvh', 'none' or a BVH (tube_bvh), got {accel!r}")
+    pieces = tube_pieces(tubes, kernel, split_constant)
+    npieces = pieces.control.shape[0]
+    per_segment = 2 if kernel.control_points == 3 else 1
+    lo, hi = (jnp.asarray(b, dtype) for b in piece_bounds(np.asarray(pieces.control), np.asarray(pieces.control_radius)))
 
     # Rays in a chunk should pass through the same region: sort them by the point where
     # each comes closest to the set's centre (camera rays then form image tiles).
@@ -252,9 +317,34 @@ def trace(
     inv[ray_order] = np.arange(len(ray_order))
     o, d = o[ray_order], d[ray_order]
     near_arr = np.full(o.shape[0], near, dtype)
-    run = functools.partial(_nearest, subs=subs, nsub=nsub, iterations=iterations, seg_chunk=seg_chunk, capacity=capacity, ray_chunk=ray_chunk, method=kernel.intersect)
+    if isinstance(accel, BVH) or accel == "bvh":
+        if isinstance(accel, BVH):
+            bvh = accel
+        else:
+            t0 = time.perf_counter()
+            bvh = build_bvh(np.asarray(lo), np.asarray(hi), dtype=dtype)
+            if stats is not None:
+                stats["build_seconds"] = time.perf_counter() - t0
+        kids = np.asarray(bvh.child)
+        if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
+            raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
+        c, rad = bounding_spheres(pieces)
+        padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces)
+        bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0]))
+        run = functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], iterations=iterations, ray_chunk=ray_chunk or 8192, method=kernel.intersect, stats=stats)
+    else:
+        # Spatial (Morton) order, so that each chunk of pieces is compact and its
+        # bounding sphere culls whole chunks.
+        order = morton_order(np.asarray(jnp.mean(pieces.control, axis=1)))
+        ids = jnp.arange(npieces, dtype=jnp.int32)
+        subs, bounds = jax.tree_util.tree_map(lambda a: a[order], (pieces, (lo, hi, ids)))
+        seg_chunk = int(min(seg_chunk, npieces))
+        padded = -(-npieces // seg_chunk) * seg_chunk
+        subs, bounds = jax.tree_util.tree_map(lambda a: _pad(a, padded), (subs, bounds))
+        run = functools.partial(_nearest, subs=subs, bounds=bounds, nsub=npieces, iterations=iterations, seg_chunk=seg_chunk, capacity=capacity, ray_chunk=ray_chunk or 1024, method=kernel.intersect)
     entry, exit_ = run(o, d, near_arr, progress=progress)
-    # Rays that start inside: follow the union of the sub-segments that hold the start,
+    exit_[0] = np.where(exit_[0] < FAR, -exit_[0], FAR)
+    # Rays that start inside: follow the union of the pieces that hold the start,
     # exit by exit, until the point reached is inside none of them.
     inside = np.flatnonzero(exit_[0] < FAR)
     result = [np.where((exit_[0] < FAR)[(...,) + (None,) * (a.ndim - 1)], b, a) for a, b in zip(entry, exit_)]
@@ -264,13 +354,13 @@ def trace(
         cur = result[0][inside]
         step = np.maximum(np.abs(cur), 1.0) * (64 * np.finfo(dtype).eps)
         _, more = run(o[inside], d[inside], cur + step)
+        more[0] = np.where(more[0] < FAR, -more[0], FAR)
         go = (more[0] < FAR) & (more[0] > cur)
         for buf, val in zip(result, more):
             buf[inside[go]] = val[go]
         inside = inside[go]
-    dist, sub, tloc, normal, color = (a[inv] for a in result)
+    dist, piece, tloc, normal, color = (a[inv] for a in result)
     hit = dist < FAR
-    seg = np.where(hit, seg_of_sub[np.maximum(sub, 0)], -1).astype(np.int32)
-    pieces = 2 if kernel.control_points == 3 else 1
-    t = np.where(hit, (half_of_sub[np.maximum(sub, 0)] + tloc) / pieces, 0.0).astype(dtype)
+    seg = np.where(hit, piece // per_segment, -1).astype(np.int32)
+    t = np.where(hit, (piece % per_segment + tloc) / per_segment, 0.0).astype(dtype)
     return TraceResult(hit=hit, distance=dist, segment=seg, t=t, normal=normal, color=color)

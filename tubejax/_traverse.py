@@ -1,0 +1,229 @@
+"""Nearest hit of a chunk of rays through a BVH in JAX: a wavefront in two phases.
+
+A per-ray `while_loop` with a stack under `vmap` runs in lockstep (every lane pays for the
+longest ray, and the kernel would run masked on all lanes), so the chunk works on flat
+buffers of (ray, node) and (ray, piece) pairs instead:
+
+1. `collect_candidates`: a shared stack of (ray, node) pairs, processed `block` pairs at a
+   time: each pair's `width` child boxes are tested at once (one gather), hit inner
+   children are pushed, hit pieces that also pass their bounding sphere are appended to a
+   candidate buffer with their entry distance. Memory is fixed by the capacities; an
+   overflow is reported, never silently truncated (the host then splits the chunk).
+2. `nearest_candidates`: the candidates sorted by (ray, entry distance); in rounds, every
+   ray still open runs the kernel on its next `m` candidates (`m` grows as rays finish, so
+   each round fills one kernel batch), and a ray closes at the first candidate farther
+   than its best hit: nearest-first with early exit, the kernel only on compacted pairs.
+
+Per ray it keeps the nearest entry and the farthest exit (`update_records`); a hit counts
+as an exit when its normal points along the ray and the piece's box and sphere hold the
+ray's start (`holds_start`), the rule `tubejax.trace` uses with and without the BVH.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from ._constants import BVH_EMPTY, FAR
+
+#: Records per ray: key (distance, or -distance for exits), piece id, t, normal, colour.
+Records = tuple
+
+
+def empty_records(r: int, dtype) -> Records:
+    """Records of `r` rays with nothing found yet."""
+    return (jnp.full(r, FAR, dtype), jnp.full(r, -1, jnp.int32), jnp.zeros(r, dtype), jnp.zeros((r, 3), dtype), jnp.zeros((r, 3), dtype))
+
+
+def update_records(rec: Records, ray_i, key, piece_i, h, nrays: int) -> Records:
+    """Keep, per ray, the candidate of smallest `key` (FAR = none) with its payload; among
+    equal keys the lowest piece id, so the answer does not depend on the order of batches."""
+    best = rec[0].at[ray_i].min(key)
+    tied = (key < FAR) & (key == best[ray_i])
+    big = jnp.iinfo(jnp.int32).max
+    old = jnp.where((rec[0] == best) & (rec[1] >= 0), rec[1], big)
+    ids = old.at[jnp.where(tied, ray_i, nrays)].min(piece_i, mode="drop")
+    win = tied & (piece_i == ids[ray_i])
+    tgt = jnp.where(win, ray_i, nrays)  # out of bounds: dropped
+    return (
+        best,
+        jnp.where(ids < big, ids, rec[1]),
+        rec[2].at[tgt].set(h.t, mode="drop"),
+        rec[3].at[tgt].set(h.normal, mode="drop"),
+        rec[4].at[tgt].set(h.color, mode="drop"),
+    )
+
+
+def record_hits(state, ray_i, piece_i, valid, holds, h, directions, nrays):
+    """Fold one kernel batch into the (entry, exit) records."""
+    entry, exit_ = state
+    ok = valid & h.hit
+    is_exit = holds & (jnp.sum(h.normal * directions[ray_i], -1) > 0)
+    entry = update_records(entry, ray_i, jnp.where(ok & ~is_exit, h.distance, FAR), piece_i, h, nrays)
+    exit_ = update_records(exit_, ray_i, jnp.where(ok & is_exit, -h.distance, FAR), piece_i, h, nrays)
+    return entry, exit_
+
+
+def safe_inverse(d: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """1 / d with zeros replaced by a tiny number of the same sign (finite slab products)."""
+    tiny = jnp.asarray(1e-20, d.dtype)
+    return 1.0 / jnp.where(jnp.abs(d) < tiny, jnp.where(d < 0, -tiny, tiny), d)
+
+
+def ray_box(origin, inv_direction, lower, upper):
+    """Entry and exit ray parameters of the slabs of boxes (broadcast over leading axes)."""
+    t0 = (lower - origin) * inv_direction
+    t1 = (upper - origin) * inv_direction
+    return jnp.max(jnp.minimum(t0, t1), -1), jnp.min(jnp.maximum(t0, t1), -1)
+
+
+def sphere_entry(origin, direction, centre, radius):
+    """Whether the ray's line meets the (slightly enlarged) sphere, its entry and exit
+    parameters; the margin covers float32 cancellation, as in the brute force."""
+    w = centre - origin
+    proj = jnp.sum(w * direction, -1)
+    perp2 = jnp.sum(w * w, -1) - proj * proj
+    reach = radius * (1.0 + 1e-3)
+    eps = 64 * jnp.finfo(origin.dtype).eps * jnp.sum(w * w, -1)
+    inside = reach * reach + eps - perp2
+    half = jnp.sqrt(jnp.maximum(inside, 0.0))
+    return inside >= 0, proj - half, proj + half
+
+
+def holds_start(start, lower, upper, centre, radius):
+    """Whether the point `start` (the ray at `near`) lies in a piece's box and sphere: only
+    such a piece can report an exit (the ray starts inside it)."""
+    in_box = jnp.all((start >= lower) & (start <= upper), -1)
+    reach = radius * (1.0 + 1e-3)
+    w = start - centre
+    return in_box & (jnp.sum(w * w, -1) <= reach * reach * (1.0 + 1e-5))
+
+
+def collect_candidates(
+    origins: Float[Array, "R 3"],
+    directions: Float[Array, "R 3"],
+    near: Float[Array, " R"],
+    nvalid,
+    lower: Float[Array, "N W 3"],
+    upper: Float[Array, "N W 3"],
+    child: Int[Array, "N W"],
+    piece_lower: Float[Array, "S 3"],
+    piece_upper: Float[Array, "S 3"],
+    centre: Float[Array, "S 3"],
+    radius: Float[Array, " S"],
+    *,
+    block: int,
+    stack_capacity: int,
+    capacity: int,
+):
+    """Phase 1: every (ray, piece) pair whose piece box and sphere the ray meets beyond
+    `near`, for the first `nvalid` rays. Returns (ray, piece, entry distance, holds start)
+    buffers of `capacity`, the count, and whether a buffer overflowed."""
+    r = origins.shape[0]
+    w = child.shape[1]
+    dtype = origins.dtype
+    inv = safe_inverse(directions)
+    start_point = origins + near[:, None] * directions
+    ids = jnp.arange(r, dtype=jnp.int32)
+    stack_ray = jnp.zeros(stack_capacity, jnp.int32).at[:r].set(ids)
+    stack_node = jnp.zeros(stack_capacity, jnp.int32)
+    cand = (jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, dtype), jnp.zeros(capacity, bool))
+    lane = jnp.arange(block, dtype=jnp.int32)
+
+    def body(state):
+        top, sr, sn, (cr, cp, ct, ch_), nc, overflow = state
+        start = jnp.maximum(top - block, 0)
+        rays = jax.lax.dynamic_slice(sr, (start,), (block,))
+        nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
+        valid = start + lane < top
+        o, iv, nr = origins[rays][:, None], inv[rays][:, None], near[rays][:, None]
+        t_in, t_out = ray_box(o, iv, lower[nodes], upper[nodes])
+        kid = child[nodes]
+        t_in = jnp.maximum(t_in, nr)
+        met = valid[:, None] & (t_in <= t_out)
+        inner = met & (kid >= 0)
+        piece = jnp.where(met & (kid < 0) & (kid != BVH_EMPTY), -1 - kid, -1)
+        p = jnp.maximum(piece, 0)
+        d = directions[rays][:, None]
+        on_sphere, s_in, s_out = sphere_entry(o, d, centre[p], radius[p])
+        leaf = (piece >= 0) & on_sphere & (s_out >= nr)
+        t_leaf = jnp.maximum(t_in, s_in)
+        holds = holds_start(start_point[rays][:, None], piece_lower[p], piece_upper[p], centre[p], radius[p])
+        # Push the hit inner children over the popped block.
+        fi = inner.ravel()
+        n_in = jnp.sum(fi, dtype=jnp.int32)
+        dst = jnp.where(fi, start + jnp.cumsum(fi, dtype=jnp.int32) - 1, stack_capacity)
+        rr = jnp.broadcast_to(rays[:, None], (block, w)).ravel()
+        sr = sr.at[dst].set(rr, mode="drop")
+        sn = sn.at[dst].set(kid.ravel(), mode="drop")
+        # Append the candidate pieces.
+        fl = leaf.ravel()
+        n_leaf = jnp.sum(fl, dtype=jnp.int32)
+        dc = jnp.where(fl, nc + jnp.cumsum(fl, dtype=jnp.int32) - 1, capacity)
+        cr = cr.at[dc].set(rr, mode="drop")
+        cp = cp.at[dc].set(piece.ravel(), mode="drop")
+        ct = ct.at[dc].set(t_leaf.ravel(), mode="drop")
+        ch_ = ch_.at[dc].set(holds.ravel(), mode="drop")
+        top = start + n_in
+        nc = nc + n_leaf
+        overflow = overflow | (top > stack_capacity) | (nc > capacity)
+        return top, sr, sn, (cr, cp, ct, ch_), nc, overflow
+
+    state = (jnp.asarray(nvalid, jnp.int32), stack_ray, stack_node, cand, jnp.int32(0), jnp.asarray(False))
+    _, _, _, cand, nc, overflow = jax.lax.while_loop(lambda s: (s[0] > 0) & ~s[5], body, state)
+    return cand, jnp.minimum(nc, capacity), overflow
+
+
+def nearest_candidates(origins, directions, near, cand, ncand, pieces, kernel, *, batch: int, max_per_ray: int):
+    """Phase 2: per ray the nearest entry and farthest exit over its candidates, nearest
+    first: candidates in order of entry distance, a ray closes at the first one farther
+    than its best entry (those holding its start are always run: they may be exits).
+    `kernel(o, d, control, radius, colour, near)` is the vmapped intersection."""
+    r = origins.shape[0]
+    dtype = origins.dtype
+    cray, cpiece, ct, chold = cand
+    k = cray.shape[0]
+    valid = jnp.arange(k) < ncand
+    key_ray = jnp.where(valid, cray, r)
+    key_ray, ct, cpiece, chold = jax.lax.sort((key_ray, ct, cpiece, chold.astype(jnp.int32)), num_keys=2)
+    chold = chold > 0
+    first = jnp.searchsorted(key_ray, jnp.arange(r), side="left").astype(jnp.int32)
+    end = jnp.searchsorted(key_ray, jnp.arange(r), side="right").astype(jnp.int32)
+    lane = jnp.arange(batch, dtype=jnp.int32)
+
+    def open_rays(ptr, best):
+        q = jnp.minimum(ptr, k - 1)
+        return (ptr < end) & (chold[q] | (ct[q] <= best))
+
+    def round_(state):
+        ptr, records = state
+        best = records[0][0]
+        alive = open_rays(ptr, best)
+        n_alive = jnp.sum(alive, dtype=jnp.int32)
+        m = jnp.clip(batch // jnp.maximum(n_alive, 1), 1, max_per_ray)
+        (alive_list,) = jnp.nonzero(alive, size=r, fill_value=0)
+
+        def one_batch(carry):
+            j0, recs = carry
+            b = j0 + lane
+            which = b // m
+            ray = alive_list[jnp.minimum(which, r - 1)]
+            q = ptr[ray] + b % m
+            qc = jnp.minimum(q, k - 1)
+            ok = (which < n_alive) & (q < end[ray]) & (chold[qc] | (ct[qc] <= best[ray]))
+            piece = cpiece[qc]
+            h = kernel(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece], pieces.control_color[piece], near[ray])
+            return j0 + batch, record_hits(recs, ray, piece, ok, chold[qc], h, directions, r)
+
+        _, records = jax.lax.while_loop(lambda c: c[0] < n_alive * m, one_batch, (jnp.int32(0), records))
+        ptr = jnp.where(alive, jnp.minimum(ptr + m, end), ptr)
+        return ptr, records
+
+    def more(state):
+        ptr, records = state
+        return jnp.any(open_rays(ptr, records[0][0]))
+
+    records = (empty_records(r, dtype), empty_records(r, dtype))
+    _, records = jax.lax.while_loop(more, round_, (first, records))
+    return records
