@@ -16,7 +16,7 @@ from ._constants import BVH_EMPTY, BVH_WIDTH, DEFAULT_METHOD, FAR, SPLIT_CONSTAN
 from ._intersect import intersect
 from ._model import Tubes, validate
 from ._split import SubSegments, split
-from ._traverse import collect_candidates, empty_records, holds_start, nearest_candidates, record_hits
+from ._traverse import collect_candidates, empty_records, holds_start, nearest_candidates, record_hits, sort_candidates
 
 
 class TraceResult(eqx.Module):
@@ -175,38 +175,36 @@ def _nearest(o, d, near, subs, bounds, nsub, iterations, seg_chunk, capacity, ra
     return recs
 
 
-@functools.partial(jax.jit, static_argnames=("method", "block", "stack_capacity", "capacity", "batch", "max_per_ray"))
-def _bvh_chunk(origins, directions, near, nvalid, bvh: BVH, pieces: SubSegments, bounds, iterations, *, method, block, stack_capacity, capacity, batch, max_per_ray):
-    """BVH: nearest entry and farthest exit per ray of a chunk (`_traverse`), and whether a
-    buffer overflowed (then the records are incomplete and the host splits the chunk)."""
-    lo, hi, centre, rad = bounds
-    cand, ncand, overflow = collect_candidates(
-        origins, directions, near, nvalid, bvh.lower, bvh.upper, bvh.child, lo, hi, centre, rad, block=block, stack_capacity=stack_capacity, capacity=capacity
-    )
+@functools.partial(jax.jit, static_argnames=("block", "stack_capacity", "capacity"))
+def _collect_chunk(origins, directions, near, nvalid, bvh: BVH, bounds, *, block, stack_capacity, capacity):
+    """BVH phase 1 for a chunk of rays (`_traverse.collect_candidates`)."""
+    return collect_candidates(origins, directions, near, nvalid, bvh.lower, bvh.upper, bvh.child, *bounds, block=block, stack_capacity=stack_capacity, capacity=capacity)
+
+
+@functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray"))
+def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegments, iterations, records, *, method, batch, max_per_ray):
+    """BVH phase 2 for a chunk of rays (`_traverse.nearest_candidates`)."""
     kernel = jax.vmap(lambda o, d, c, rr, col, n: method(o, d, c, rr, col, iterations=iterations, near=n))
-    records = nearest_candidates(origins, directions, near, cand, ncand, pieces, kernel, batch=batch, max_per_ray=max_per_ray)
-    return records, ncand, overflow
+    return nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, batch=batch, max_per_ray=max_per_ray)
 
 
-#: Wavefront sizes of the BVH traversal, per ray of a chunk: candidate pairs buffered
-#: (a chunk that finds more is split in two and rerun) and stack block.
+#: Wavefront sizes of the BVH traversal: candidate pairs buffered per ray of a chunk (a
+#: chunk that finds more is split in two and rerun), pairs popped per step, kernel batch.
 CANDIDATES_PER_RAY = 24
 TRAVERSAL_BLOCK = 2048
-KERNEL_BATCH = 4096
-MAX_PER_RAY = 8
-
-
+KERNEL_BATCH = 1024
 def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progress=False, method=intersect, stats=None):
-    """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved)."""
+    """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved);
+    `stats` gets the candidates and the seconds spent traversing, sorting, in the kernel."""
     n = o.shape[0]
     recs = _host_records(n, o.dtype)
     size = int(min(ray_chunk, max(n, 1)))
     size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
     block = min(TRAVERSAL_BLOCK, size)
-    opts = dict(
-        method=method, block=block, stack_capacity=size + (bvh.depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size, batch=min(KERNEL_BATCH, size), max_per_ray=MAX_PER_RAY
-    )
-    todo = [(s0, min(s0 + size, n)) for s0 in range(0, n, size)]
+    opts = dict(block=block, stack_capacity=size + (bvh.depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
+    batch = min(KERNEL_BATCH, size)
+    empty = tuple(empty_records(size, o.dtype) for _ in range(2))
+    todo = [(s0, min(s0 + size, n)) for s0 in range(0, n, size)][::-1]
     bar = None
     if progress:
         from tqdm import tqdm
@@ -215,16 +213,24 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progres
     while todo:
         s0, s1 = todo.pop()
         oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
-        res, ncand, overflow = _bvh_chunk(oc, dc, nc, jnp.int32(s1 - s0), bvh, pieces, bounds, jnp.int32(iterations), **opts)
-        if bool(overflow):
+        t0 = time.perf_counter()
+        cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.int32(s1 - s0), bvh, bounds, **opts)
+        overflow = bool(overflow)
+        t1 = time.perf_counter()
+        if overflow:
             if s1 - s0 == 1:
                 raise RuntimeError(f"a single ray meets more than {opts['capacity']} piece boxes; trace it with a larger ray_chunk")
             mid = (s0 + s1) // 2
             todo += [(mid, s1), (s0, mid)]
             continue
-        if stats is not None:
-            stats["candidates"] = stats.get("candidates", 0) + int(ncand)
+        ncand = int(ncand)
+        cand, first, end = sort_candidates(cand, ncand, size)
+        t2 = time.perf_counter()
+        res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch)
         _store(recs, res, s0, s1)
+        if stats is not None:
+            for k, v in (("candidates", ncand), ("traverse_s", t1 - t0), ("sort_s", t2 - t1), ("kernel_s", time.perf_counter() - t2)):
+                stats[k] = stats.get(k, 0) + v
         if bar is not None:
             bar.update(s1 - s0)
     if bar is not None:
@@ -278,7 +284,7 @@ def trace(
 
     `accel="bvh"` (default): through a BVH over the pieces (`tube_bvh`, built here; pass a
     prebuilt `BVH` as `accel` to reuse one), traversed as a wavefront in chunks of
-    `ray_chunk` rays (default 8192), nearest first with early exit, the kernel only on the
+    `ray_chunk` rays (default 16384), nearest first with early exit, the kernel only on the
     pieces whose box and bounding sphere the ray meets (`tubejax._traverse`).
     `accel="none"`: brute force over the pieces, in chunks of `ray_chunk x seg_chunk` pairs
     (default 1024 rays) culled by bounding spheres and run in batches of `capacity`. Both
@@ -331,7 +337,7 @@ def trace(
         c, rad = bounding_spheres(pieces)
         padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces)
         bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0]))
-        run = functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], iterations=iterations, ray_chunk=ray_chunk or 8192, method=kernel.intersect, stats=stats)
+        run = functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], iterations=iterations, ray_chunk=ray_chunk or 16384, method=kernel.intersect, stats=stats)
     else:
         # Spatial (Morton) order, so that each chunk of pieces is compact and its
         # bounding sphere culls whole chunks.

@@ -119,7 +119,11 @@ def collect_candidates(
 ):
     """Phase 1: every (ray, piece) pair whose piece box and sphere the ray meets beyond
     `near`, for the first `nvalid` rays. Returns (ray, piece, entry distance, holds start)
-    buffers of `capacity`, the count, and whether a buffer overflowed."""
+    buffers of `capacity`, the count, and whether a buffer overflowed.
+
+    (Pruning by distance here, in windows widened for the rays not yet resolved, was
+    measured and dropped: on the furball the rays that cost most are those that hit
+    nothing, and they need every box along their line anyway.)"""
     r = origins.shape[0]
     w = child.shape[1]
     dtype = origins.dtype
@@ -137,19 +141,18 @@ def collect_candidates(
         rays = jax.lax.dynamic_slice(sr, (start,), (block,))
         nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
         valid = start + lane < top
-        o, iv, nr = origins[rays][:, None], inv[rays][:, None], near[rays][:, None]
-        t_in, t_out = ray_box(o, iv, lower[nodes], upper[nodes])
-        kid = child[nodes]
+        o, d, nr = origins[rays][:, None], directions[rays][:, None], near[rays][:, None]
+        t_in, t_out = ray_box(o, inv[rays][:, None], lower[nodes], upper[nodes])
         t_in = jnp.maximum(t_in, nr)
+        kid = child[nodes]
         met = valid[:, None] & (t_in <= t_out)
         inner = met & (kid >= 0)
         piece = jnp.where(met & (kid < 0) & (kid != BVH_EMPTY), -1 - kid, -1)
         p = jnp.maximum(piece, 0)
-        d = directions[rays][:, None]
         on_sphere, s_in, s_out = sphere_entry(o, d, centre[p], radius[p])
-        leaf = (piece >= 0) & on_sphere & (s_out >= nr)
         t_leaf = jnp.maximum(t_in, s_in)
         holds = holds_start(start_point[rays][:, None], piece_lower[p], piece_upper[p], centre[p], radius[p])
+        leaf = (piece >= 0) & on_sphere & (s_out >= nr)
         # Push the hit inner children over the popped block.
         fi = inner.ravel()
         n_in = jnp.sum(fi, dtype=jnp.int32)
@@ -175,21 +178,34 @@ def collect_candidates(
     return cand, jnp.minimum(nc, capacity), overflow
 
 
-def nearest_candidates(origins, directions, near, cand, ncand, pieces, kernel, *, batch: int, max_per_ray: int):
-    """Phase 2: per ray the nearest entry and farthest exit over its candidates, nearest
-    first: candidates in order of entry distance, a ray closes at the first one farther
-    than its best entry (those holding its start are always run: they may be exits).
-    `kernel(o, d, control, radius, colour, near)` is the vmapped intersection."""
+def sort_candidates(cand, ncand: int, nrays: int):
+    """Host step between the phases: the first `ncand` candidates sorted by (ray, entry
+    distance) in numpy (XLA's CPU sort of a whole fixed-capacity buffer costs more than
+    the traversal), padded back to the capacity, and each ray's range [first, end)."""
+    import numpy as np
+
+    cray, cpiece, ct, chold = (np.asarray(a) for a in cand)
+    keep = np.lexsort((ct[:ncand], cray[:ncand]))
+    out = []
+    for a in (cray, cpiece, ct, chold):
+        b = np.zeros_like(a)
+        b[: len(keep)] = a[keep]
+        out.append(b)
+    first = np.searchsorted(out[0][: len(keep)], np.arange(nrays), side="left").astype(np.int32)
+    end = np.searchsorted(out[0][: len(keep)], np.arange(nrays), side="right").astype(np.int32)
+    return tuple(out), first, end
+
+
+def nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, *, batch: int, max_per_ray: int):
+    """Phase 2: per ray the nearest entry and farthest exit over its candidates (sorted by
+    ray and entry distance, `sort_candidates`; ray `i`'s are [first[i], end[i])), nearest
+    first: a ray closes at the first candidate farther than its best entry (those holding
+    its start are always run: they may be exits). `kernel(o, d, control, radius, colour,
+    near)` is the vmapped intersection; `records`: the (entry, exit) records so far
+    (`empty_records`, or those of the ray's earlier windows)."""
     r = origins.shape[0]
-    dtype = origins.dtype
-    cray, cpiece, ct, chold = cand
-    k = cray.shape[0]
-    valid = jnp.arange(k) < ncand
-    key_ray = jnp.where(valid, cray, r)
-    key_ray, ct, cpiece, chold = jax.lax.sort((key_ray, ct, cpiece, chold.astype(jnp.int32)), num_keys=2)
-    chold = chold > 0
-    first = jnp.searchsorted(key_ray, jnp.arange(r), side="left").astype(jnp.int32)
-    end = jnp.searchsorted(key_ray, jnp.arange(r), side="right").astype(jnp.int32)
+    _, cpiece, ct, chold = cand
+    k = cpiece.shape[0]
     lane = jnp.arange(batch, dtype=jnp.int32)
 
     def open_rays(ptr, best):
@@ -224,6 +240,5 @@ def nearest_candidates(origins, directions, near, cand, ncand, pieces, kernel, *
         ptr, records = state
         return jnp.any(open_rays(ptr, records[0][0]))
 
-    records = (empty_records(r, dtype), empty_records(r, dtype))
     _, records = jax.lax.while_loop(more, round_, (first, records))
     return records
