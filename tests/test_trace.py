@@ -29,10 +29,10 @@ def scene():
     return tubes, o, d, trace(o, d, tubes, method="bisection")  # all_pairs is the split's
 
 
-@pytest.mark.parametrize("chunks", [None, dict(ray_chunk=300, seg_chunk=64, capacity=256)])
+@pytest.mark.parametrize("chunks", [None, dict(ray_chunk=300, seg_chunk=64, capacity=256, accel="none")])
 def test_matches_all_pairs_minimum(scene, chunks):
-    tubes, o, d, res = scene
-    if chunks is not None:  # small chunks: several candidate batches per chunk
+    tubes, o, d, res = scene  # through the BVH (the default)
+    if chunks is not None:  # brute force, small chunks: several candidate batches per chunk
         res = trace(o, d, tubes, method="bisection", **chunks)
     best, seg, t = all_pairs(o, d, tubes)
     assert 0.15 < res.hit.mean() < 0.8

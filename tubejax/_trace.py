@@ -193,12 +193,15 @@ def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegme
 CANDIDATES_PER_RAY = 24
 TRAVERSAL_BLOCK = 2048
 KERNEL_BATCH = 1024
+#: Fewer rays are padded to this chunk (unless `ray_chunk` is smaller), so small calls
+#: share one compilation; padding rays cost nothing (they are never pushed).
+MIN_CHUNK = 1024
 def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progress=False, method=intersect, stats=None):
     """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved);
     `stats` gets the candidates and the seconds spent traversing, sorting, in the kernel."""
     n = o.shape[0]
     recs = _host_records(n, o.dtype)
-    size = int(min(ray_chunk, max(n, 1)))
+    size = int(min(ray_chunk, max(n, MIN_CHUNK)))
     size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
     block = min(TRAVERSAL_BLOCK, size)
     opts = dict(block=block, stack_capacity=size + (bvh.depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
@@ -258,9 +261,10 @@ def tube_bvh(tubes: Tubes, method=DEFAULT_METHOD, split_constant: float = SPLIT_
     return build_bvh(lo, hi, builder=builder, width=width, dtype=np.dtype(tubes.position.dtype))
 
 
-def _pad_pow2(tree, n):
-    """Pad the leading axis of every array of `tree` to the next power of two (>= `n`)."""
-    size = 1 << max(n - 1, 1).bit_length()
+def _pad_pow2(tree, n, least):
+    """Pad the leading axis of every array of `tree` to the next power of two >= `n`, at
+    least `least` (small sets then share one compilation)."""
+    size = max(least, 1 << max(n - 1, 1).bit_length())
     return jax.tree_util.tree_map(lambda a: _pad(jnp.asarray(a), size), tree)
 
 
@@ -335,8 +339,8 @@ def trace(
         if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
             raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
         c, rad = bounding_spheres(pieces)
-        padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces)
-        bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0]))
+        padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, 1024)
+        bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], 256))
         run = functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], iterations=iterations, ray_chunk=ray_chunk or 16384, method=kernel.intersect, stats=stats)
     else:
         # Spatial (Morton) order, so that each chunk of pieces is compact and its

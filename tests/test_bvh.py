@@ -1,0 +1,194 @@
+"""The BVH: its build (every piece once, boxes that hold what they claim, tight piece boxes)
+and `trace` through it against the brute force (`accel="none"`) on random scenes, rays
+from inside tubes, grazing rays, near > 0, rays that hit nothing, buffer overflow."""
+
+import numpy as np
+import pytest
+
+from tubejax import Tubes, datasets, orbit_camera, trace
+from tubejax._bvh import BUILDERS, BVH_EMPTY, build_bvh, piece_bounds
+from tubejax._trace import tube_bvh, tube_pieces
+
+
+def _subtree_pieces(bvh, node, out):
+    """Pieces below `node`, and check every inner child box holds its node's child boxes."""
+    kids = np.asarray(bvh.child[node])
+    for j, k in enumerate(kids):
+        if k == BVH_EMPTY:
+            continue
+        if k >= 0:
+            lo, hi = np.asarray(bvh.lower[node, j]), np.asarray(bvh.upper[node, j])
+            used = np.asarray(bvh.child[k]) != BVH_EMPTY
+            assert np.all(np.asarray(bvh.lower[k])[used] >= lo) and np.all(np.asarray(bvh.upper[k])[used] <= hi)
+            _subtree_pieces(bvh, int(k), out)
+        else:
+            out.append((node, j, -1 - int(k)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def furball():
+    return datasets.furball(n_tubes=6, n_segments=300, seed=3)
+
+
+@pytest.mark.parametrize("builder", BUILDERS)
+@pytest.mark.parametrize("width", [2, 4, 8])
+def test_every_piece_once_in_a_box_that_holds_it(furball, builder, width):
+    pieces = tube_pieces(furball, "cubic")
+    lo, hi = piece_bounds(np.asarray(pieces.control), np.asarray(pieces.control_radius))
+    bvh = build_bvh(lo, hi, builder=builder, width=width)
+    found = _subtree_pieces(bvh, 0, [])
+    ids = sorted(p for _, _, p in found)
+    assert ids == list(range(len(lo)))
+    for node, j, p in found:
+        assert np.all(np.asarray(bvh.lower[node, j]) <= lo[p]) and np.all(np.asarray(bvh.upper[node, j]) >= hi[p])
+    assert bvh.width == width and bvh.depth >= np.log(len(lo)) / np.log(width)
+    # Every node but the root is some node's child, once.
+    inner = np.asarray(bvh.child)[np.asarray(bvh.child) >= 0]
+    assert sorted(inner) == list(range(1, bvh.child.shape[0]))
+
+
+def test_single_piece_and_bad_input():
+    bvh = build_bvh(np.zeros((1, 3)), np.ones((1, 3)))
+    assert bvh.child.shape == (1, 4) and int(bvh.child[0, 0]) == -1 and np.all(np.asarray(bvh.child[0, 1:]) == BVH_EMPTY)
+    with pytest.raises(ValueError, match="builder"):
+        build_bvh(np.zeros((2, 3)), np.ones((2, 3)), builder="octree")
+    with pytest.raises(ValueError, match="at least one piece"):
+        build_bvh(np.zeros((0, 3)), np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="shape"):
+        build_bvh(np.zeros((2, 2)), np.ones((2, 2)))
+    with pytest.raises(ValueError, match="finite"):
+        build_bvh(np.array([[0.0, 0, np.nan]]), np.ones((1, 3)))
+
+
+@pytest.mark.parametrize("method", ["cubic", "bisection"])
+def test_piece_bounds_are_tight_and_conservative(furball, method):
+    """Against dense float64 sampling of the swept sphere's extent x_k(t) +/- r(t)."""
+    pieces = tube_pieces(furball, method)
+    c = np.asarray(pieces.control, np.float64)
+    r = np.asarray(pieces.control_radius, np.float64)
+    lo, hi = piece_bounds(c, r)
+    t = np.linspace(0, 1, 4001)
+    k = c.shape[1] - 1
+    from math import comb
+
+    basis = np.stack([comb(k, i) * t**i * (1 - t) ** (k - i) for i in range(k + 1)], -1)
+    x = np.einsum("tk,skd->std", basis, c)
+    rr = np.abs(basis @ r.T).T[..., None]
+    smin, smax = (x - rr).min(1), (x + rr).max(1)
+    assert np.all(lo <= smin) and np.all(hi >= smax)
+    scale = np.abs(c).max() + 1.0
+    np.testing.assert_allclose(lo, smin, atol=1e-5 * scale)  # tight: the exact extrema
+    np.testing.assert_allclose(hi, smax, atol=1e-5 * scale)
+
+
+def _rays(tubes, seed=0):
+    """Camera rays, rays from inside tubes, grazing rays, rays away from the set."""
+    rng = np.random.default_rng(seed)
+    cam = orbit_camera(tubes, angle=30, view="close", width=16, height=16)
+    o, d = cam.rays(np.float64)
+    pieces = tube_pieces(tubes, "cubic")
+    c = np.asarray(pieces.control, np.float64)
+    r = np.asarray(pieces.control_radius, np.float64)
+    k = rng.integers(0, len(c), 100)
+    t = rng.uniform(0, 1, 100)[:, None]
+    s = 1 - t
+    x = s**3 * c[k, 0] + 3 * s * s * t * c[k, 1] + 3 * s * t * t * c[k, 2] + t**3 * c[k, 3]
+    dx = 3 * (s * s * (c[k, 1] - c[k, 0]) + 2 * s * t * (c[k, 2] - c[k, 1]) + t * t * (c[k, 3] - c[k, 2]))
+    rad = (s**3 * r[k, 0] + 3 * s * s * t * r[k, 1] + 3 * s * t * t * r[k, 2] + t**3 * r[k, 3])[:, 0]
+    inside_d = rng.normal(size=(100, 3))
+    # Grazing: from far away along a direction u perpendicular to the tangent, passing the
+    # curve point at r(t) (1 +/- 1e-3) in a direction n perpendicular to both.
+    u = np.cross(dx, rng.normal(size=(100, 3)))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    nrm = np.cross(u, dx)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    graze = x + nrm * (rad * (1 + rng.choice([-1e-3, 1e-3], 100)))[:, None]
+    away_o = np.asarray(cam.eye)[None].repeat(20, 0)
+    away_d = away_o - np.asarray(tubes.position, np.float64).mean(0)
+    o = np.concatenate([o, x + 0.3 * rad[:, None] * rng.normal(size=(100, 3)) / 3, graze - 20 * u, away_o])
+    d = np.concatenate([d, inside_d, u, away_d])
+    return o.astype(np.float32), (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+
+
+def _assert_same(a, b, tubes):
+    assert np.array_equal(a.hit, b.hit)
+    np.testing.assert_allclose(a.distance[a.hit], b.distance[a.hit], rtol=1e-5, atol=1e-6)
+    diff = a.segment != b.segment
+    # Different segments only where two pieces tie (joints: the shared node's sphere).
+    assert diff.mean() < 0.01
+    seg = np.asarray(tubes.segments)
+    shared = [len(set(seg[i]) & set(seg[j])) > 0 for i, j in zip(a.segment[diff], b.segment[diff])]
+    assert all(shared), "segments differ away from a joint"
+    same = ~diff & a.hit
+    # float32 rounding differs between batch shapes, so a bisection step may go the other
+    # way: t within a final bracket, and the normal within what that moves it (|dn/dt| is
+    # up to the sphere's speed over its radius, ~30 here).
+    np.testing.assert_allclose(a.t[same], b.t[same], atol=2.0**-9)
+    np.testing.assert_allclose(a.normal[same], b.normal[same], atol=2e-2)
+
+
+def test_bvh_trace_equals_brute_force(furball):
+    """The default method; the split methods through the BVH are checked against all
+    pairs in tests/test_trace.py."""
+    method = "cubic"
+    o, d = _rays(furball)
+    near = np.float32(0.05)
+    brute = trace(o, d, furball, method=method, accel="none", near=near)
+    stats = {}
+    fast = trace(o, d, furball, method=method, near=near, stats=stats)
+    _assert_same(brute, fast, furball)
+    assert 0.3 < fast.hit.mean() < 0.95  # camera rays: a mix; inside rays: all hit
+    assert fast.hit[256:356].all()  # rays from inside a tube leave it
+    assert not fast.hit[-20:].any()  # rays away from the set
+    assert stats["candidates"] > 0 and stats["build_seconds"] > 0
+    # A prebuilt BVH (either builder) gives the same answers.
+    for builder in BUILDERS:
+        again = trace(o, d, furball, method=method, near=near, accel=tube_bvh(furball, method, builder=builder))
+        _assert_same(brute, again, furball)
+
+
+def test_overflowing_candidates_split_the_chunk():
+    """Rays along a grid of straight tubes meet every segment box of their row: more
+    candidates than a chunk's buffer holds, so the chunk is split and rerun."""
+    import tubejax._trace as T
+
+    n, k = 8, 30  # 8 x 8 tubes of 30 segments along x
+    yz = np.stack(np.meshgrid(np.arange(n), np.arange(n)), -1).reshape(-1, 2) * 0.45  # boxes overlap
+    tubes = []
+    for y, z in yz:
+        p = np.stack([np.arange(k + 1.0), np.full(k + 1, y), np.full(k + 1, z)], 1)
+        tubes.append(p)
+    poly = Tubes.from_polylines(tubes, radius=0.25, dtype=np.float32)
+    rng = np.random.default_rng(1)
+    m = 1024
+    o = np.stack([np.full(m, -1.0), rng.uniform(0, 3.2, m), rng.uniform(0, 3.2, m)], 1).astype(np.float32)
+    d = np.tile(np.array([[1.0, 0.002, 0.001]], np.float32), (m, 1))
+    stats = {}
+    res = trace(o, d, poly, stats=stats)
+    assert stats["candidates"] > T.CANDIDATES_PER_RAY * T.MIN_CHUNK  # more than one buffer
+    brute = trace(o, d, poly, accel="none")
+    _assert_same(brute, res, poly)
+
+
+def test_accel_errors(furball):
+    o = np.zeros((1, 3), np.float32)
+    d = np.array([[1.0, 0, 0]], np.float32)
+    with pytest.raises(ValueError, match="accel"):
+        trace(o, d, furball, accel="octree")
+    other = tube_bvh(datasets.helix(n_segments=4))
+    with pytest.raises(ValueError, match="does not belong"):
+        trace(o, d, furball, accel=other)
+
+
+def test_near_skips_what_lies_before_it():
+    p = np.stack([np.arange(5.0), np.zeros(5), np.zeros(5)], 1)
+    tubes = Tubes.from_arrays(p, 0.25, np.tile([1.0, 0, 0], (5, 1)), dtype=np.float32)
+    o = np.array([[1.0, 0.0, -3.0], [2.0, 0.0, -3.0]], np.float32)
+    d = np.array([[0.0, 0.0, 1.0]] * 2, np.float32)
+    for near in (0.0, 2.8):
+        res = trace(o, d, tubes, near=near)
+        want = 3.0 - 0.25 if near == 0 else 3.0 + 0.25  # past the entry: the exit (inside)
+        np.testing.assert_allclose(res.distance, want, rtol=1e-5)
+    res = trace(o, d, tubes, near=3.5)
+    assert not res.hit.any()
