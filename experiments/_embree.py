@@ -145,3 +145,60 @@ def intersect_pairs(origins, directions, seg, caps: bool = True):
     out["seconds"] = seconds
     out["call_overhead"] = float(np.median(overhead)) if overhead else 0.0
     return out
+
+
+def _driver():
+    """ctypes handle of experiments/embree_trace.c, compiled once per source version
+    (`cc -O2 -fopenmp`, linked against the wheel's libembree4 with an rpath)."""
+    import hashlib
+    import subprocess
+    import tempfile
+
+    import embreex
+
+    src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "embree_trace.c")
+    libdir = os.path.abspath(os.path.join(os.path.dirname(embreex.__file__), "..", "embreex.libs"))
+    lib = glob.glob(os.path.join(libdir, "libembree4*"))
+    if not lib:
+        raise RuntimeError("embreex is installed but ships no libembree4")
+    with open(src, "rb") as f:
+        tag = hashlib.sha1(f.read() + lib[0].encode()).hexdigest()[:12]
+    out = os.path.join(tempfile.gettempdir(), f"tubejax_embree_trace_{tag}.so")
+    if not os.path.exists(out):
+        tmp = out + f".{os.getpid()}.tmp"
+        cmd = ["cc", "-O2", "-fopenmp", "-shared", "-fPIC", src, "-o", tmp, lib[0], f"-Wl,-rpath,{libdir}", "-lm"]
+        subprocess.run(cmd, check=True, capture_output=True)
+        os.replace(tmp, out)  # atomic: a concurrent build never sees half a library
+    drv = ctypes.CDLL(out)
+    f, i, d = ctypes.POINTER(ctypes.c_float), ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)
+    drv.trace.argtypes = [f, f, ctypes.c_int, f, f, ctypes.c_int, ctypes.c_float, ctypes.c_int, f, i, f, d]
+    drv.trace.restype = ctypes.c_int
+    return drv
+
+
+def trace_scene(tubes, origins, directions, *, near: float = 0.0, threads: int = 2) -> dict:
+    """Nearest hit per ray against all segments of `tubes` as Embree ROUND_HERMITE curves
+    (float32), through the C driver: `distance` (inf on a miss), `segment` (-1), `u`,
+    `build_seconds`, `seconds` (the OpenMP ray loop, `threads` threads)."""
+    p = np.asarray(tubes.position, np.float32)
+    r = np.asarray(tubes.radius, np.float32)
+    t = np.asarray(tubes.tangent, np.float32)
+    dr = np.asarray(tubes.radius_tangent, np.float32)
+    seg = np.asarray(tubes.segments).reshape(-1)  # node i, node j per segment
+    vtx = np.ascontiguousarray(np.concatenate([p[seg], r[seg, None]], 1))
+    tan = np.ascontiguousarray(np.concatenate([t[seg], dr[seg, None]], 1))
+    o = np.ascontiguousarray(origins, np.float32)
+    d = np.ascontiguousarray(directions, np.float32)
+    n = len(o)
+    dist = np.empty(n, np.float32)
+    sid = np.empty(n, np.int32)
+    u = np.empty(n, np.float32)
+    sec = np.zeros(2)
+    ptr = lambda a, ct: a.ctypes.data_as(ctypes.POINTER(ct))  # noqa: E731
+    rc = _driver().trace(
+        ptr(vtx, ctypes.c_float), ptr(tan, ctypes.c_float), len(vtx) // 2, ptr(o, ctypes.c_float), ptr(d, ctypes.c_float), n, float(near), int(threads),
+        ptr(dist, ctypes.c_float), ptr(sid, ctypes.c_int), ptr(u, ctypes.c_float), ptr(sec, ctypes.c_double),
+    )
+    if rc:
+        raise RuntimeError(f"Embree driver failed (code {rc})")
+    return {"distance": dist, "segment": sid, "u": u, "build_seconds": float(sec[0]), "seconds": float(sec[1])}

@@ -251,14 +251,14 @@ def tube_pieces(tubes: Tubes, method=DEFAULT_METHOD, split_constant: float = SPL
     return split(tubes, split_constant) if get_method(method).control_points == 3 else segment_pieces(tubes)
 
 
-def tube_bvh(tubes: Tubes, method=DEFAULT_METHOD, split_constant: float = SPLIT_CONSTANT, *, builder: str = "sah", width: int = BVH_WIDTH) -> BVH:
+def tube_bvh(tubes: Tubes, method=DEFAULT_METHOD, split_constant: float = SPLIT_CONSTANT, *, builder: str = "sah", width: int = BVH_WIDTH, dtype=None) -> BVH:
     """The BVH `trace` uses for `tubes` under `method` (over `tube_pieces`, tight boxes
     `_bvh.piece_bounds`); build it once and pass it as `trace(..., accel=bvh)` to trace the
-    same set many times."""
+    same set many times. Boxes in `dtype` (default the tubes')."""
     validate(tubes)
     pieces = tube_pieces(tubes, method, split_constant)
     lo, hi = piece_bounds(np.asarray(pieces.control), np.asarray(pieces.control_radius))
-    return build_bvh(lo, hi, builder=builder, width=width, dtype=np.dtype(tubes.position.dtype))
+    return build_bvh(lo, hi, builder=builder, width=width, dtype=np.dtype(dtype or tubes.position.dtype))
 
 
 def _pad_pow2(tree, n, least):

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._constants import DEFAULT_METHOD, FAR, ITERATIONS, SPLIT_CONSTANT
+from .._bvh import BVH
+from .._constants import BVH_WIDTH, DEFAULT_METHOD, FAR, ITERATIONS, SPLIT_CONSTANT
 from ..methods import get_method, glsl_method_defines
 from .._intersect import Hit
 from .._model import Tubes
@@ -149,6 +150,37 @@ def _run_pairs(origins, directions, control, control_radius, control_color, *, i
         dst.release()
 
 
+def pack_bvh(bvh: BVH) -> np.ndarray:
+    """BVH buffer for glsl/bvh.glsl (`BvhSlot`, std430): per node and child slot 8 words,
+    lower (3 float32), child code (int32), upper (3 float32), 0; as bytes-ready int32."""
+    lo = np.asarray(bvh.lower, np.float32)
+    hi = np.asarray(bvh.upper, np.float32)
+    n, w = lo.shape[:2]
+    out = np.zeros((n, w, 8), np.int32)
+    out[:, :, 0:3] = lo.view(np.int32)
+    out[:, :, 3] = np.asarray(bvh.child, np.int32)
+    out[:, :, 4:7] = hi.view(np.int32)
+    return out.reshape(-1, 8)
+
+
+def bvh_defines(bvh: BVH) -> dict:
+    """`#define`s a shader including bvh.glsl needs for `bvh`: its traversal stack size."""
+    if bvh.width != BVH_WIDTH:
+        raise ValueError(f"the GLSL traversal takes BVHs of width {BVH_WIDTH}, got {bvh.width}")
+    return {"BVH_STACK": bvh.depth * (bvh.width - 1) + 1}
+
+
+def gl_bvh(tubes: Tubes, method, split_constant, accel):
+    """The float32 BVH a GLSL path traverses: `accel` itself, or built (`accel="bvh"`)."""
+    from .._trace import tube_bvh
+
+    if isinstance(accel, BVH):
+        return accel
+    if accel != "bvh":
+        raise ValueError(f"accel must be 'bvh', 'none' or a BVH (tubejax.tube_bvh), got {accel!r}")
+    return tube_bvh(tubes, method, split_constant, dtype=np.float32)
+
+
 def trace_gl(
     origins,
     directions,
@@ -158,6 +190,7 @@ def trace_gl(
     split_constant: float = SPLIT_CONSTANT,
     near: float = 0.0,
     method: str = DEFAULT_METHOD,
+    accel="bvh",
     ctx=None,
     ray_chunk: int = 1 << 16,
 ) -> TraceResult:
@@ -167,6 +200,10 @@ def trace_gl(
     t of the cubic segment, normal, colour (ones without a colour spline). `method` names
     the kernel (`tubejax.methods.GLSL_METHODS`, or an `adaptive(...)` method of one); `cubic`
     intersects whole segments, the others the two quadratic sub-segments of the split (`split_constant`).
+    `accel`: "bvh" (default: built here, `tubejax.tube_bvh`, traversed per ray in
+    glsl/bvh.glsl), a prebuilt float32 `BVH` for the same tubes, method and split, or "none"
+    (every piece for every ray). Unlike `trace`, a ray that starts inside a tube gets the
+    nearest hit (its exit), without following the union.
     """
     m, defines = _method_defines(method)
     iterations = m.default_iterations if iterations is None else iterations
@@ -174,6 +211,8 @@ def trace_gl(
     segs = pack_segments(tubes)
     o, d = check_rays(origins, directions, np.float32)
     iterations = _check_iterations(iterations)
+    if not (isinstance(accel, BVH) or accel in ("bvh", "none")):
+        raise ValueError(f"accel must be 'bvh', 'none' or a BVH (tubejax.tube_bvh), got {accel!r}")
     nrays = o.shape[0]
     if nrays == 0 or segs.shape[0] == 0:
         z3 = np.zeros((nrays, 3), np.float32)
@@ -181,20 +220,21 @@ def trace_gl(
             hit=np.zeros(nrays, bool), distance=np.full(nrays, FAR, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=z3, color=z3
         )
     ctx = ctx or default_context()
+    bvh = None if accel == "none" else gl_bvh(tubes, m, split_constant, accel)
+    if bvh is not None:
+        defines = {**defines, **bvh_defines(bvh)}
     shader = program(ctx, "trace", defines, compute_shader="trace.comp")
     rays = np.zeros((nrays, 2, 4), np.float32)
     rays[:, 0, :3], rays[:, 1, :3] = o, d
     bufs = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes()), ctx.buffer(rays.tobytes()), ctx.buffer(reserve=nrays * 12 * 4)]
+    if bvh is not None:
+        bufs.append(ctx.buffer(pack_bvh(bvh).tobytes()))
     try:
         for k, b in enumerate(bufs):
             b.bind_to_storage_buffer(k)
-        shader["u_count"].value = nrays
-        shader["u_num_segments"].value = segs.shape[0]
-        shader["u_iterations"].value = iterations
-        shader["u_near"].value = float(near)
+        _set_uniforms(shader, {"u_count": nrays, "u_num_segments": segs.shape[0], "u_iterations": iterations, "u_near": float(near), "u_has_color": tubes.color is not None})
         if "CUBIC" not in defines["METHOD"]:  # the cubic kernel does not split (no such uniform)
             shader["u_split_constant"].value = float(split_constant)
-        shader["u_has_color"].value = tubes.color is not None
         _set_uniforms(shader, method_uniforms(m))
         _dispatch(shader, nrays, min(ray_chunk, MAX_DISPATCH))
         out = read_array(bufs[3], np.float32, (nrays, 3, 4))

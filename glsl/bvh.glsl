@@ -1,0 +1,124 @@
+// Tube set in storage buffers and its BVH (tubejax._bvh): the nearest hit of one ray over
+// all pieces, nearest first with a short stack. Pieces are what METHOD intersects: whole
+// cubic segments (METHOD_CUBIC, piece = segment) or the split's quadratic halves (piece =
+// 2 segment + half), built on the fly from the nodes. Needs BVH_STACK (#define, from the
+// BVH's depth) and the kernel includes; the includer declares u_iterations, u_near (unused
+// here), u_split_constant, u_has_color and PIECE_ITERATIONS.
+#include "split.glsl"
+#include "cubic.glsl"
+#include "sphere_tracing.glsl"
+#include "adaptive.glsl"
+
+struct GpuNode {
+    vec4 position_radius;
+    vec4 tangent_radius;
+    vec4 color;
+    vec4 color_tangent;
+};
+layout(std430, binding = 0) readonly buffer Nodes { GpuNode nodes[]; };
+layout(std430, binding = 1) readonly buffer Segments { ivec2 segments[]; };
+// Per node, `BVH_WIDTH` child slots: box and child code (tubejax._bvh.BVH). The code is an
+// int member, not float bits: a float load may flush or canonicalise those bits.
+struct BvhSlot {
+    vec3 lower;
+    int child;
+    vec3 upper;
+    int pad;
+};
+layout(std430, binding = 4) readonly buffer BvhNodes { BvhSlot bvh_slots[]; };
+
+Node node(int k) {
+    GpuNode n = nodes[k];
+    return Node(n.position_radius.xyz, n.position_radius.w, n.tangent_radius.xyz, n.tangent_radius.w, n.color.xyz, n.color_tangent.xyz);
+}
+
+// Twins of tubejax._traverse.safe_inverse and ray_box.
+vec3 safe_inverse(vec3 d) {
+    const float tiny = 1e-20;
+    return 1.0 / mix(d, mix(vec3(tiny), vec3(-tiny), lessThan(d, vec3(0.0))), lessThan(abs(d), vec3(tiny)));
+}
+
+vec2 ray_box(vec3 origin, vec3 inv_direction, vec3 lower, vec3 upper) {
+    vec3 t0 = (lower - origin) * inv_direction, t1 = (upper - origin) * inv_direction;
+    vec3 lo = min(t0, t1), hi = max(t0, t1);
+    return vec2(max(max(lo.x, lo.y), lo.z), min(min(hi.x, hi.y), hi.z));
+}
+
+// The kernel on piece `p`; `t_segment`: the hit's parameter on the whole segment.
+Hit piece_intersect(int p, vec3 origin, vec3 direction, float near, out float t_segment) {
+#if METHOD == METHOD_CUBIC
+    ivec2 ij = segments[p];
+    Node ni = node(ij.x), nj = node(ij.y);
+    vec3 control[4] = vec3[4](ni.position, ni.position + ni.tangent / 3.0, nj.position - nj.tangent / 3.0, nj.position);
+    vec4 radius = vec4(ni.radius, ni.radius + ni.radius_tangent / 3.0, nj.radius - nj.radius_tangent / 3.0, nj.radius);
+    vec3 color[4] = vec3[4](vec3(1.0), vec3(1.0), vec3(1.0), vec3(1.0));
+    if (u_has_color) color = vec3[4](ni.color, ni.color + ni.color_tangent / 3.0, nj.color - nj.color_tangent / 3.0, nj.color);
+    Hit h = intersect(origin, direction, control, radius, color, PIECE_ITERATIONS(control, radius), near);
+    t_segment = h.t;
+#else
+    ivec2 ij = segments[p >> 1];
+    SubSegment subs[2];
+    split(node(ij.x), node(ij.y), u_split_constant, u_has_color, subs);
+    SubSegment s = subs[p & 1];
+    Hit h = intersect(origin, direction, s.control, s.control_radius, s.control_color, PIECE_ITERATIONS(s.control, s.control_radius), near);
+    t_segment = 0.5 * (float(s.half_index) + h.t);
+#endif
+    return h;
+}
+
+// Nearest hit beyond `near` over the set; on equal distances the lower piece wins (as in
+// tubejax.trace). Children are tested a node at a time; pieces run the kernel at once,
+// inner children are pushed farthest first; a popped node entered beyond the best hit is
+// skipped (early exit).
+Hit bvh_nearest(vec3 origin, vec3 direction, float near, out int best_piece, out float best_t) {
+    vec3 inv = safe_inverse(direction);
+    int stack[BVH_STACK];
+    float stack_t[BVH_STACK];
+    int top = 1;
+    stack[0] = 0;
+    stack_t[0] = near;
+    Hit best = Hit(false, FAR, 0.0, vec3(0.0), vec3(0.0));
+    best_piece = -1;
+    best_t = 0.0;
+    while (top > 0) {
+        --top;
+        if (stack_t[top] > best.distance) continue;
+        int base = BVH_WIDTH * stack[top];
+        int kids[BVH_WIDTH];
+        float kid_t[BVH_WIDTH];
+        int n = 0;
+        for (int j = 0; j < BVH_WIDTH; ++j) {
+            BvhSlot slot = bvh_slots[base + j];
+            int k = slot.child;
+            if (k == BVH_EMPTY) continue;
+            vec2 t = ray_box(origin, inv, slot.lower, slot.upper);
+            float t_in = max(t.x, near);
+            if (t_in > t.y || t_in > best.distance) continue;
+            if (k < 0) {
+                float ts;
+                Hit h = piece_intersect(-1 - k, origin, direction, near, ts);
+                if (h.hit && (h.distance < best.distance || (h.distance == best.distance && -1 - k < best_piece))) {
+                    best = h;
+                    best_piece = -1 - k;
+                    best_t = ts;
+                }
+            } else {
+                // insertion: kids sorted by decreasing entry distance
+                int m = n++;
+                while (m > 0 && kid_t[m - 1] < t_in) {
+                    kids[m] = kids[m - 1];
+                    kid_t[m] = kid_t[m - 1];
+                    --m;
+                }
+                kids[m] = k;
+                kid_t[m] = t_in;
+            }
+        }
+        for (int j = 0; j < n; ++j) {
+            stack[top] = kids[j];
+            stack_t[top] = kid_t[j];
+            ++top;
+        }
+    }
+    return best;
+}

@@ -1,0 +1,52 @@
+// Whole-frame ray caster: one invocation per pixel casts the same ray as tubes.frag (the
+// camera as tubejax.camera.Camera.rays builds it), finds the nearest hit through the BVH
+// (bvh.glsl) and writes what the raster path writes: shaded colour (shade.glsl) and
+// (distance, t of the segment, segment id + 1, 1); alpha 0 where nothing is hit.
+layout(local_size_x = 8, local_size_y = 8) in;
+
+uniform vec3 u_eye;
+uniform vec3 u_right;
+uniform vec3 u_up;
+uniform vec3 u_forward;
+uniform float u_tan_half;
+uniform float u_aspect;
+uniform vec2 u_viewport;
+uniform float u_near;
+uniform float u_far;
+uniform int u_iterations;
+uniform float u_split_constant;
+uniform bool u_has_color;
+#ifdef ADAPTIVE
+uniform float u_pixel_angle;
+uniform float u_fraction;
+uniform int u_min_iterations;
+uniform float u_normal_tolerance;
+#define PIECE_ITERATIONS(control, radius) adaptive_iterations(u_eye, control, radius, u_pixel_angle, u_fraction, u_min_iterations, u_iterations, u_normal_tolerance)
+#else
+#define PIECE_ITERATIONS(control, radius) u_iterations
+#endif
+#include "bvh.glsl"
+#include "shade.glsl"
+
+layout(rgba32f, binding = 0) uniform writeonly image2D u_color;
+layout(rgba32f, binding = 1) uniform writeonly image2D u_data;
+
+void main() {
+    ivec2 px = ivec2(gl_GlobalInvocationID.xy);
+    if (px.x >= int(u_viewport.x) || px.y >= int(u_viewport.y)) return;
+    vec2 ndc = (vec2(px) + 0.5) / u_viewport * 2.0 - 1.0;  // gl_FragCoord of that pixel
+    vec3 d = u_forward + (ndc.x * u_tan_half * u_aspect) * u_right + (ndc.y * u_tan_half) * u_up;
+    d = d / length(d);
+    int piece;
+    float t_segment;
+    Hit hit = bvh_nearest(u_eye, d, u_near, piece, t_segment);
+    if (!hit.hit || hit.distance >= u_far) {
+        imageStore(u_color, px, vec4(BACKGROUND, 0.0));
+        imageStore(u_data, px, vec4(BACKGROUND, 0.0));
+        return;
+    }
+    vec3 albedo = u_has_color ? hit.color : vec3(DEFAULT_ALBEDO);
+    imageStore(u_color, px, vec4(shade(albedo, hit.normal, d), 1.0));
+    int segment = METHOD == METHOD_CUBIC ? piece : piece >> 1;
+    imageStore(u_data, px, vec4(hit.distance, t_segment, float(segment + 1), 1.0));
+}
