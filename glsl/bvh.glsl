@@ -26,6 +26,8 @@ struct BvhSlot {
     int pad;
 };
 layout(std430, binding = 4) readonly buffer BvhNodes { BvhSlot bvh_slots[]; };
+// Per piece: bounding sphere (centre, radius), tubejax._trace.bounding_spheres.
+layout(std430, binding = 5) readonly buffer PieceSpheres { vec4 piece_spheres[]; };
 
 Node node(int k) {
     GpuNode n = nodes[k];
@@ -42,6 +44,18 @@ vec2 ray_box(vec3 origin, vec3 inv_direction, vec3 lower, vec3 upper) {
     vec3 t0 = (lower - origin) * inv_direction, t1 = (upper - origin) * inv_direction;
     vec3 lo = min(t0, t1), hi = max(t0, t1);
     return vec2(max(max(lo.x, lo.y), lo.z), min(min(hi.x, hi.y), hi.z));
+}
+
+// Twin of tubejax._traverse.sphere_entry: (entry, exit) of the line through the slightly
+// enlarged sphere, entry > exit where it misses.
+vec2 sphere_entry(vec3 origin, vec3 direction, vec3 centre, float radius) {
+    vec3 w = centre - origin;
+    float proj = dot(w, direction);
+    float reach = radius * (1.0 + 1e-3);
+    float inside = reach * reach + 64.0 * 1.1920929e-07 * dot(w, w) - (dot(w, w) - proj * proj);
+    if (inside < 0.0) return vec2(1.0, -1.0);
+    float half_chord = sqrt(inside);
+    return vec2(proj - half_chord, proj + half_chord);
 }
 
 // The kernel on piece `p`; `t_segment`: the hit's parameter on the whole segment.
@@ -66,10 +80,23 @@ Hit piece_intersect(int p, vec3 origin, vec3 direction, float near, out float t_
     return h;
 }
 
+// Insert (k, t) into a list kept in decreasing t (the last entry is the nearest).
+void insert_far_first(inout int ids[BVH_WIDTH], inout float ts[BVH_WIDTH], inout int n, int k, float t) {
+    int m = n++;
+    while (m > 0 && ts[m - 1] < t) {
+        ids[m] = ids[m - 1];
+        ts[m] = ts[m - 1];
+        --m;
+    }
+    ids[m] = k;
+    ts[m] = t;
+}
+
 // Nearest hit beyond `near` over the set; on equal distances the lower piece wins (as in
-// tubejax.trace). Children are tested a node at a time; pieces run the kernel at once,
-// inner children are pushed farthest first; a popped node entered beyond the best hit is
-// skipped (early exit).
+// tubejax.trace). Nodes come off a short stack nearest first and are skipped once entered
+// beyond the best hit (early exit). The kernel runs at the top of the outer loop, never
+// inside the traversal's branches: llvmpipe runs a SIMD group's branches masked, so a
+// kernel there costs every node visit of every lane, not only the pieces met.
 Hit bvh_nearest(vec3 origin, vec3 direction, float near, out int best_piece, out float best_t) {
     vec3 inv = safe_inverse(direction);
     int stack[BVH_STACK];
@@ -77,47 +104,58 @@ Hit bvh_nearest(vec3 origin, vec3 direction, float near, out int best_piece, out
     int top = 1;
     stack[0] = 0;
     stack_t[0] = near;
+    int pending[BVH_WIDTH];  // pieces of the last node visited, nearest last
+    float pending_t[BVH_WIDTH];
+    int npending = 0;
     Hit best = Hit(false, FAR, 0.0, vec3(0.0), vec3(0.0));
     best_piece = -1;
     best_t = 0.0;
-    while (top > 0) {
-        --top;
-        if (stack_t[top] > best.distance) continue;
-        int base = BVH_WIDTH * stack[top];
-        int kids[BVH_WIDTH];
-        float kid_t[BVH_WIDTH];
-        int n = 0;
-        for (int j = 0; j < BVH_WIDTH; ++j) {
-            BvhSlot slot = bvh_slots[base + j];
-            int k = slot.child;
-            if (k == BVH_EMPTY) continue;
-            vec2 t = ray_box(origin, inv, slot.lower, slot.upper);
-            float t_in = max(t.x, near);
-            if (t_in > t.y || t_in > best.distance) continue;
-            if (k < 0) {
-                float ts;
-                Hit h = piece_intersect(-1 - k, origin, direction, near, ts);
-                if (h.hit && (h.distance < best.distance || (h.distance == best.distance && -1 - k < best_piece))) {
-                    best = h;
-                    best_piece = -1 - k;
-                    best_t = ts;
+    while (true) {
+        int p = -1;
+        while (top > 0 || npending > 0) {  // the next piece worth the kernel
+            if (npending > 0) {
+                --npending;
+                if (pending_t[npending] <= best.distance) {
+                    p = pending[npending];
+                    break;
                 }
-            } else {
-                // insertion: kids sorted by decreasing entry distance
-                int m = n++;
-                while (m > 0 && kid_t[m - 1] < t_in) {
-                    kids[m] = kids[m - 1];
-                    kid_t[m] = kid_t[m - 1];
-                    --m;
+                continue;
+            }
+            --top;
+            if (stack_t[top] > best.distance) continue;
+            int base = BVH_WIDTH * stack[top];
+            int kids[BVH_WIDTH];
+            float kid_t[BVH_WIDTH];
+            int n = 0;
+            for (int j = 0; j < BVH_WIDTH; ++j) {
+                BvhSlot slot = bvh_slots[base + j];
+                int k = slot.child;
+                if (k == BVH_EMPTY) continue;
+                vec2 t = ray_box(origin, inv, slot.lower, slot.upper);
+                float t_in = max(t.x, near);
+                if (t_in > t.y || t_in > best.distance) continue;
+                if (k < 0) {
+                    vec4 sph = piece_spheres[-1 - k];
+                    vec2 ts = sphere_entry(origin, direction, sph.xyz, sph.w);
+                    float enter = max(t_in, ts.x);
+                    if (ts.x <= ts.y && ts.y >= near && enter <= best.distance) insert_far_first(pending, pending_t, npending, -1 - k, enter);
+                } else {
+                    insert_far_first(kids, kid_t, n, k, t_in);
                 }
-                kids[m] = k;
-                kid_t[m] = t_in;
+            }
+            for (int j = 0; j < n; ++j) {
+                stack[top] = kids[j];
+                stack_t[top] = kid_t[j];
+                ++top;
             }
         }
-        for (int j = 0; j < n; ++j) {
-            stack[top] = kids[j];
-            stack_t[top] = kid_t[j];
-            ++top;
+        if (p < 0) break;
+        float ts;
+        Hit h = piece_intersect(p, origin, direction, near, ts);
+        if (h.hit && (h.distance < best.distance || (h.distance == best.distance && p < best_piece))) {
+            best = h;
+            best_piece = p;
+            best_t = ts;
         }
     }
     return best;

@@ -1,5 +1,9 @@
 """Benchmarks that print figures (never assert times): `python -m tubejax.bench intersect`.
 
+`scale`: `tubejax.trace` through its BVH, the compute-shader BVH frame and Embree on the same
+furball scenes and cameras (1e3 to 1e5 segments at 512x512, and the 787,327-segment furball
+at 1920x1080), rays/s and ratios to Embree, BVH build time and memory.
+
 `fit`: fitting a tractography-sized polyline set (300 streamlines, 15,000 points) under a
 tolerance: time, node counts and errors of the fitter (cold and warm) and each baseline.
 
@@ -161,6 +165,101 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int = 8, jax_
     return rows
 
 
+def _embree():
+    """experiments/_embree.py of this checkout (Embree through the embreex wheel), or None."""
+    import importlib
+    import sys
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "experiments"
+    if not (folder / "_embree.py").exists():
+        return None
+    sys.path.insert(0, str(folder))
+    try:
+        mod = importlib.import_module("_embree")
+        mod._driver()  # compiles the C driver; fails without embreex or a C compiler
+        return mod
+    except Exception as exc:  # noqa: BLE001 - reported, the rest of the benchmark runs
+        print(f"Embree: not available ({type(exc).__name__}: {exc}); pip install embreex (the 'bench' extra)")
+        return None
+    finally:
+        sys.path.remove(str(folder))
+
+
+def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments: int = 787_327, frame_size=(1920, 1080), repeat: int = 3, jax_trace: bool = True, builders: bool = True, **_) -> list[dict]:
+    """`tubejax.trace` (JAX, BVH), the compute-shader BVH frame (GLSL, `ComputeRenderer`) and
+    Embree (ROUND_HERMITE curves, C driver on 2 threads, experiments/_embree.py) on the same
+    scenes and rays, in one process: furball of each size in `sizes`, `side` x `side` orbit
+    cameras far and close; then one `frame_size` frame of a `frame_segments` furball, far
+    (0 skips it). Embree and the GLSL frame: best of `repeat`; JAX: one warm run. Prints
+    rays/s, ratios to Embree, hit-mask agreement with Embree, BVH build seconds and memory
+    (SAH and Morton builders; with `builders`, the GLSL frame through each)."""
+    import os
+
+    from . import datasets, orbit_camera, trace
+    from ._trace import tube_bvh
+    from .gl import ComputeRenderer, default_context
+
+    emb = _embree()
+    ctx = default_context()
+    print(f"GL: {ctx.info['GL_RENDERER']}; load average {os.getloadavg()[0]:.1f}; Embree: {'yes' if emb else 'no'}")
+    rows = []
+    hdr = f"{'segments':>9s} {'view':5s} {'path':14s} {'rays/s':>10s} {'ratio':>7s} {'hit=emb':>8s} {'build s':>8s} {'MiB':>6s}"
+    print(hdr)
+
+    def show(r):
+        ratio = f"{r['ratio_to_embree']:7.3g}" if r.get("ratio_to_embree") is not None else f"{'':7s}"
+        agree = f"{r['hit_agreement_embree']:8.5f}" if r.get("hit_agreement_embree") is not None else f"{'':8s}"
+        build = f"{r['build_s']:8.3f}" if r.get("build_s") is not None else f"{'':8s}"
+        mib = f"{r['bvh_mib']:6.1f}" if r.get("bvh_mib") is not None else f"{'':6s}"
+        print(f"{r['segments']:9d} {r['view']:5s} {r['path']:14s} {r['rays_per_s']:10.4g} {ratio} {agree} {build} {mib}", flush=True)
+        rows.append(r)
+
+    jobs = [(n, (side, side), ("far", "close")) for n in sizes]
+    if frame_segments:
+        jobs.append((frame_segments, tuple(frame_size), ("far",)))
+    for n, (w, h), views in jobs:
+        tubes = datasets.furball(*((10_000, frame_segments) if n == frame_segments else (max(1, n // 100), n)), seed=0)
+        bvhs = {}
+        for b in ("sah", "morton") if builders else ("sah",):
+            t0 = time.perf_counter()
+            bvhs[b] = tube_bvh(tubes, builder=b)
+            bvhs[b, "s"] = time.perf_counter() - t0
+        for view in views:
+            cam = orbit_camera(tubes, view=view, width=w, height=h)
+            o, d = cam.rays()
+            base = dict(segments=tubes.num_segments, view=view, width=w, height=h, rays=len(o))
+            ref = None
+            if emb is not None:
+                loops = [emb.trace_scene(tubes, o, d, near=cam.near) for _ in range(repeat + 1)][1:]  # first: warm-up
+                ref = np.isfinite(loops[0]["distance"])
+                e_rate = len(o) / min(x["seconds"] for x in loops)
+                show({**base, "path": "embree", "rays_per_s": e_rate, "build_s": min(x["build_seconds"] for x in loops), "ratio_to_embree": 1.0})
+            for b in [k for k in bvhs if isinstance(k, str)]:
+                r = ComputeRenderer(tubes, ctx=ctx, accel=tube_bvh(tubes, builder=b, dtype=np.float32))
+                try:
+                    ms = r.time_frames([cam] * repeat)
+                    img = r.render(cam)
+                finally:
+                    r.release()
+                row = {**base, "path": f"glsl-frame-{b}", "rays_per_s": len(o) / ms.min(), "frame_ms": 1e3 * ms.min(), "build_s": bvhs[b, "s"], "bvh_mib": bvhs[b].nbytes / 2**20}
+                if ref is not None:
+                    row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(img.hit.ravel() == ref)))
+                show(row)
+            if jax_trace and n != frame_segments:
+                trace(o[:16384], d[:16384], tubes, near=cam.near, accel=bvhs["sah"])  # compile (the same chunk shapes)
+                st = {}
+                t0 = time.perf_counter()
+                res = trace(o, d, tubes, near=cam.near, accel=bvhs["sah"], stats=st)
+                sec = time.perf_counter() - t0
+                row = {**base, "path": "jax-trace-sah", "rays_per_s": len(o) / sec, "seconds": sec, "build_s": bvhs["sah", "s"], "bvh_mib": bvhs["sah"].nbytes / 2**20, **{k: v for k, v in st.items()}}
+                if ref is not None:
+                    row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(res.hit == ref)))
+                show(row)
+                print(f"{'':15s} jax stages: traverse {st['traverse_s']:.2f} s, sort {st['sort_s']:.2f} s, kernel {st['kernel_s']:.2f} s; {st['candidates'] / len(o):.2f} candidates per ray")
+    return rows
+
+
 def _fit_row(r, seconds) -> dict:
     return {**r.row(), "seconds": seconds}
 
@@ -192,7 +291,7 @@ def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
     return rows
 
 
-BENCHES = {"intersect": bench_intersect, "trace": bench_trace, "render": bench_render, "fit": bench_fit}
+BENCHES = {"intersect": bench_intersect, "trace": bench_trace, "render": bench_render, "fit": bench_fit, "scale": bench_scale}
 
 
 def main(argv=None) -> int:
@@ -207,6 +306,9 @@ def main(argv=None) -> int:
     p.add_argument("--jax-frames", type=int, default=2, help="render: frames per view for the JAX reference (0: skip)")
     p.add_argument("--method", default="bisection,cubic", help="render: comma-separated methods, the first is the ratio's baseline (default: %(default)s)")
     p.add_argument("--adaptive", type=float, default=None, metavar="FRACTION", help="render: also time each halving method with the adaptive count (pixel fraction)")
+    p.add_argument("--sizes", default="1000,10000,100000", help="scale: furball sizes (segments), comma-separated")
+    p.add_argument("--frame-segments", type=int, default=787_327, help="scale: segments of the 1920x1080 frame (0: skip it)")
+    p.add_argument("--no-jax", action="store_true", help="scale: skip the JAX trace")
     args = p.parse_args(argv)
     methods = tuple(m.strip() for m in args.method.split(",") if m.strip())
     if args.name == "render":
@@ -217,6 +319,9 @@ def main(argv=None) -> int:
     import jax
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
+    if args.name == "scale":
+        bench_scale(sizes=tuple(int(x) for x in args.sizes.split(",") if x.strip()), frame_segments=args.frame_segments, jax_trace=not args.no_jax)
+        return 0
     BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.points, tol=args.tol) if args.name == "fit" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames, methods=methods, adaptive=args.adaptive)
     return 0
 

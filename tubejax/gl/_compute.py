@@ -163,6 +163,14 @@ def pack_bvh(bvh: BVH) -> np.ndarray:
     return out.reshape(-1, 8)
 
 
+def pack_spheres(tubes: Tubes, method, split_constant) -> np.ndarray:
+    """Per piece its bounding sphere (centre, radius) `(S, 4)` float32, for glsl/bvh.glsl."""
+    from .._trace import bounding_spheres, tube_pieces
+
+    c, r = bounding_spheres(tube_pieces(tubes, method, split_constant))
+    return np.concatenate([np.asarray(c, np.float32), np.asarray(r, np.float32)[:, None]], 1)
+
+
 def bvh_defines(bvh: BVH) -> dict:
     """`#define`s a shader including bvh.glsl needs for `bvh`: its traversal stack size."""
     if bvh.width != BVH_WIDTH:
@@ -228,7 +236,7 @@ def trace_gl(
     rays[:, 0, :3], rays[:, 1, :3] = o, d
     bufs = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes()), ctx.buffer(rays.tobytes()), ctx.buffer(reserve=nrays * 12 * 4)]
     if bvh is not None:
-        bufs.append(ctx.buffer(pack_bvh(bvh).tobytes()))
+        bufs += [ctx.buffer(pack_bvh(bvh).tobytes()), ctx.buffer(pack_spheres(tubes, m, split_constant).tobytes())]
     try:
         for k, b in enumerate(bufs):
             b.bind_to_storage_buffer(k)

@@ -19,7 +19,7 @@ from .._model import Tubes
 from ..camera import Camera
 from ..render import Image
 from ._buffers import pack_nodes, pack_segments
-from ._compute import _check_iterations, _set_uniforms, bvh_defines, gl_bvh, method_uniforms, pack_bvh, program
+from ._compute import _check_iterations, _set_uniforms, bvh_defines, gl_bvh, method_uniforms, pack_bvh, pack_spheres, program
 from ._context import default_context
 from ._render import MAX_SEGMENTS, camera_uniforms
 
@@ -53,7 +53,8 @@ class ComputeRenderer:
         self.build_seconds = 0.0 if isinstance(accel, BVH) else time.perf_counter() - t0
         self.shader = program(self.ctx, "render-compute", {**defines, **bvh_defines(self.bvh)}, compute_shader="render.comp")
         ctx = self.ctx
-        self.buffers = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes()), None, None, ctx.buffer(pack_bvh(self.bvh).tobytes())]
+        spheres = pack_spheres(tubes, m, split_constant)
+        self.buffers = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes()), None, None, ctx.buffer(pack_bvh(self.bvh).tobytes()), ctx.buffer(spheres.tobytes())]
         self._images = None
 
     def _targets(self, w, h):
