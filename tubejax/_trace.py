@@ -176,9 +176,9 @@ def _nearest(o, d, near, subs, bounds, nsub, iterations, seg_chunk, capacity, ra
 
 
 @functools.partial(jax.jit, static_argnames=("block", "stack_capacity", "capacity"))
-def _collect_chunk(origins, directions, near, nvalid, bvh: BVH, bounds, *, block, stack_capacity, capacity):
+def _collect_chunk(origins, directions, near, roots, nroots, bvh: BVH, *, block, stack_capacity, capacity):
     """BVH phase 1 for a chunk of rays (`_traverse.collect_candidates`)."""
-    return collect_candidates(origins, directions, near, nvalid, bvh.lower, bvh.upper, bvh.child, *bounds, block=block, stack_capacity=stack_capacity, capacity=capacity)
+    return collect_candidates(origins, directions, near, roots, nroots, bvh.lower, bvh.upper, bvh.child, block=block, stack_capacity=stack_capacity, capacity=capacity)
 
 
 @functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray"))
@@ -196,17 +196,34 @@ KERNEL_BATCH = 1024
 #: Fewer rays are padded to this chunk (unless `ray_chunk` is smaller), so small calls
 #: share one compilation; padding rays cost nothing (they are never pushed).
 MIN_CHUNK = 1024
+def _root_box(bvh):
+    """The set's box (the union of the root's child boxes), float64."""
+    used = np.asarray(bvh.child[0]) != BVH_EMPTY
+    return np.asarray(bvh.lower[0])[used].min(0).astype(np.float64), np.asarray(bvh.upper[0])[used].max(0).astype(np.float64)
+
+
 def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progress=False, method=intersect, stats=None):
-    """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved);
-    `stats` gets the candidates and the seconds spent traversing, sorting, in the kernel."""
+    """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved); only
+    rays whose line meets the set's box are traversed. `stats` gets the candidates and the
+    seconds spent traversing, in the host step and in the kernel."""
     n = o.shape[0]
     recs = _host_records(n, o.dtype)
+    for rec in recs:
+        rec[0][:], rec[1][:] = FAR, -1
+        for a in rec[2:]:
+            a[:] = 0
     size = int(min(ray_chunk, max(n, MIN_CHUNK)))
     size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
     block = min(TRAVERSAL_BLOCK, size)
     opts = dict(block=block, stack_capacity=size + (bvh.depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
     batch = min(KERNEL_BATCH, size)
     empty = tuple(empty_records(size, o.dtype) for _ in range(2))
+    lo, hi, centre, rad = (np.asarray(b) for b in bounds)
+    box_lo, box_hi = _root_box(bvh)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        inv = 1.0 / np.where(d == 0, 1e-30, d.astype(np.float64))
+        t0_, t1_ = (box_lo - o) * inv, (box_hi - o) * inv
+    meets = np.maximum(np.minimum(t0_, t1_).max(1), near) <= np.maximum(t0_, t1_).min(1) * (1 + 1e-6) + 1e-6
     todo = [(s0, min(s0 + size, n)) for s0 in range(0, n, size)][::-1]
     bar = None
     if progress:
@@ -215,9 +232,12 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progres
         bar = tqdm(total=n, desc="trace", unit="ray")
     while todo:
         s0, s1 = todo.pop()
+        roots = np.flatnonzero(meets[s0:s1]).astype(np.int32)
+        if roots.size == 0:
+            continue
         oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
         t0 = time.perf_counter()
-        cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.int32(s1 - s0), bvh, bounds, **opts)
+        cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), bvh, **opts)
         overflow = bool(overflow)
         t1 = time.perf_counter()
         if overflow:
@@ -227,7 +247,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progres
             todo += [(mid, s1), (s0, mid)]
             continue
         ncand = int(ncand)
-        cand, first, end = sort_candidates(cand, ncand, size)
+        cand, first, end = sort_candidates(cand, ncand, size, o[s0:s1], d[s0:s1], near[s0:s1], (centre, rad), (lo, hi))
         t2 = time.perf_counter()
         res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch)
         _store(recs, res, s0, s1)

@@ -6,9 +6,10 @@ buffers of (ray, node) and (ray, piece) pairs instead:
 
 1. `collect_candidates`: a shared stack of (ray, node) pairs, processed `block` pairs at a
    time: each pair's `width` child boxes are tested at once (one gather), hit inner
-   children are pushed, hit pieces that also pass their bounding sphere are appended to a
-   candidate buffer with their entry distance. Memory is fixed by the capacities; an
-   overflow is reported, never silently truncated (the host then splits the chunk).
+   children are pushed, hit pieces are appended to a candidate buffer with their entry
+   distance. Memory is fixed by the capacities; an overflow is reported, never silently
+   truncated (the host then splits the chunk). On the host (`sort_candidates`, numpy, on
+   the candidates alone) those whose bounding sphere the ray misses are dropped.
 2. `nearest_candidates`: the candidates sorted by (ray, entry distance); in rounds, every
    ray still open runs the kernel on its next `m` candidates (`m` grows as rays finish, so
    each round fills one kernel batch), and a ray closes at the first candidate farther
@@ -78,118 +79,119 @@ def ray_box(origin, inv_direction, lower, upper):
     return jnp.max(jnp.minimum(t0, t1), -1), jnp.min(jnp.maximum(t0, t1), -1)
 
 
-def sphere_entry(origin, direction, centre, radius):
+def sphere_entry(origin, direction, centre, radius, xp=jnp):
     """Whether the ray's line meets the (slightly enlarged) sphere, its entry and exit
-    parameters; the margin covers float32 cancellation, as in the brute force."""
+    parameters; the margin covers float32 cancellation, as in the brute force. `xp`: the
+    array module (numpy on the host, `jax.numpy` in a kernel)."""
     w = centre - origin
-    proj = jnp.sum(w * direction, -1)
-    perp2 = jnp.sum(w * w, -1) - proj * proj
+    proj = xp.sum(w * direction, -1)
+    ww = xp.sum(w * w, -1)
     reach = radius * (1.0 + 1e-3)
-    eps = 64 * jnp.finfo(origin.dtype).eps * jnp.sum(w * w, -1)
-    inside = reach * reach + eps - perp2
-    half = jnp.sqrt(jnp.maximum(inside, 0.0))
+    inside = reach * reach + 64 * xp.finfo(origin.dtype).eps * ww - (ww - proj * proj)
+    half = xp.sqrt(xp.maximum(inside, 0.0))
     return inside >= 0, proj - half, proj + half
 
 
-def holds_start(start, lower, upper, centre, radius):
+def holds_start(start, lower, upper, centre, radius, xp=jnp):
     """Whether the point `start` (the ray at `near`) lies in a piece's box and sphere: only
     such a piece can report an exit (the ray starts inside it)."""
-    in_box = jnp.all((start >= lower) & (start <= upper), -1)
+    in_box = xp.all((start >= lower) & (start <= upper), -1)
     reach = radius * (1.0 + 1e-3)
     w = start - centre
-    return in_box & (jnp.sum(w * w, -1) <= reach * reach * (1.0 + 1e-5))
+    return in_box & (xp.sum(w * w, -1) <= reach * reach * (1.0 + 1e-5))
 
 
 def collect_candidates(
     origins: Float[Array, "R 3"],
     directions: Float[Array, "R 3"],
     near: Float[Array, " R"],
-    nvalid,
+    roots: Int[Array, " R"],
+    nroots,
     lower: Float[Array, "N W 3"],
     upper: Float[Array, "N W 3"],
     child: Int[Array, "N W"],
-    piece_lower: Float[Array, "S 3"],
-    piece_upper: Float[Array, "S 3"],
-    centre: Float[Array, "S 3"],
-    radius: Float[Array, " S"],
     *,
     block: int,
     stack_capacity: int,
     capacity: int,
 ):
-    """Phase 1: every (ray, piece) pair whose piece box and sphere the ray meets beyond
-    `near`, for the first `nvalid` rays. Returns (ray, piece, entry distance, holds start)
-    buffers of `capacity`, the count, and whether a buffer overflowed.
+    """Phase 1: every (ray, piece) pair whose piece box the ray meets beyond `near`, for the
+    rays `roots[:nroots]` (those whose line meets the set's box). Returns (ray, piece, entry
+    distance) buffers of `capacity`, the count, and whether a buffer overflowed. The
+    body is kept to box tests, gathers and two compactions: it runs once per `block` pairs,
+    and the per-piece tests (bounding sphere, start inside) run afterwards on the
+    candidates alone (`sort_candidates`).
 
     (Pruning by distance here, in windows widened for the rays not yet resolved, was
     measured and dropped: on the furball the rays that cost most are those that hit
     nothing, and they need every box along their line anyway.)"""
-    r = origins.shape[0]
     w = child.shape[1]
     dtype = origins.dtype
     inv = safe_inverse(directions)
-    start_point = origins + near[:, None] * directions
-    ids = jnp.arange(r, dtype=jnp.int32)
-    stack_ray = jnp.zeros(stack_capacity, jnp.int32).at[:r].set(ids)
+    stack_ray = jnp.zeros(stack_capacity, jnp.int32).at[: roots.shape[0]].set(roots)
     stack_node = jnp.zeros(stack_capacity, jnp.int32)
-    cand = (jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, dtype), jnp.zeros(capacity, bool))
+    cand = (jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, dtype))
     lane = jnp.arange(block, dtype=jnp.int32)
 
     def body(state):
-        top, sr, sn, (cr, cp, ct, ch_), nc, overflow = state
+        top, sr, sn, (cr, cp, ct), nc, overflow = state
         start = jnp.maximum(top - block, 0)
         rays = jax.lax.dynamic_slice(sr, (start,), (block,))
         nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
         valid = start + lane < top
-        o, d, nr = origins[rays][:, None], directions[rays][:, None], near[rays][:, None]
-        t_in, t_out = ray_box(o, inv[rays][:, None], lower[nodes], upper[nodes])
-        t_in = jnp.maximum(t_in, nr)
+        t_in, t_out = ray_box(origins[rays][:, None], inv[rays][:, None], lower[nodes], upper[nodes])
+        t_in = jnp.maximum(t_in, near[rays][:, None])
         kid = child[nodes]
         met = valid[:, None] & (t_in <= t_out)
         inner = met & (kid >= 0)
-        piece = jnp.where(met & (kid < 0) & (kid != BVH_EMPTY), -1 - kid, -1)
-        p = jnp.maximum(piece, 0)
-        on_sphere, s_in, s_out = sphere_entry(o, d, centre[p], radius[p])
-        t_leaf = jnp.maximum(t_in, s_in)
-        holds = holds_start(start_point[rays][:, None], piece_lower[p], piece_upper[p], centre[p], radius[p])
-        leaf = (piece >= 0) & on_sphere & (s_out >= nr)
+        leaf = met & (kid < 0) & (kid != BVH_EMPTY)
+        rr = jnp.broadcast_to(rays[:, None], (block, w)).ravel()
         # Push the hit inner children over the popped block.
         fi = inner.ravel()
-        n_in = jnp.sum(fi, dtype=jnp.int32)
         dst = jnp.where(fi, start + jnp.cumsum(fi, dtype=jnp.int32) - 1, stack_capacity)
-        rr = jnp.broadcast_to(rays[:, None], (block, w)).ravel()
         sr = sr.at[dst].set(rr, mode="drop")
         sn = sn.at[dst].set(kid.ravel(), mode="drop")
         # Append the candidate pieces.
         fl = leaf.ravel()
-        n_leaf = jnp.sum(fl, dtype=jnp.int32)
         dc = jnp.where(fl, nc + jnp.cumsum(fl, dtype=jnp.int32) - 1, capacity)
         cr = cr.at[dc].set(rr, mode="drop")
-        cp = cp.at[dc].set(piece.ravel(), mode="drop")
-        ct = ct.at[dc].set(t_leaf.ravel(), mode="drop")
-        ch_ = ch_.at[dc].set(holds.ravel(), mode="drop")
-        top = start + n_in
-        nc = nc + n_leaf
+        cp = cp.at[dc].set(-1 - kid.ravel(), mode="drop")
+        ct = ct.at[dc].set(t_in.ravel(), mode="drop")
+        top = start + jnp.sum(fi, dtype=jnp.int32)
+        nc = nc + jnp.sum(fl, dtype=jnp.int32)
         overflow = overflow | (top > stack_capacity) | (nc > capacity)
-        return top, sr, sn, (cr, cp, ct, ch_), nc, overflow
+        return top, sr, sn, (cr, cp, ct), nc, overflow
 
-    state = (jnp.asarray(nvalid, jnp.int32), stack_ray, stack_node, cand, jnp.int32(0), jnp.asarray(False))
+    state = (jnp.asarray(nroots, jnp.int32), stack_ray, stack_node, cand, jnp.int32(0), jnp.asarray(False))
     _, _, _, cand, nc, overflow = jax.lax.while_loop(lambda s: (s[0] > 0) & ~s[5], body, state)
     return cand, jnp.minimum(nc, capacity), overflow
 
 
-def sort_candidates(cand, ncand: int, nrays: int):
-    """Host step between the phases: the first `ncand` candidates sorted by (ray, entry
-    distance) in numpy (XLA's CPU sort of a whole fixed-capacity buffer costs more than
-    the traversal), padded back to the capacity, and each ray's range [first, end)."""
+def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, spheres, boxes):
+    """Host step between the phases, on the `ncand` candidates alone (numpy): drop those
+    whose bounding sphere the ray misses (`sphere_entry`'s test), enter each at the later
+    of box and sphere, flag those whose box and sphere hold the ray's start
+    (`holds_start`'s test), sort by (ray, entry distance), pad back to the capacity, and
+    give each ray's range [first, end). (XLA's CPU sort of a whole fixed-capacity buffer
+    costs more than the traversal.)"""
     import numpy as np
 
-    cray, cpiece, ct, chold = (np.asarray(a) for a in cand)
-    keep = np.lexsort((ct[:ncand], cray[:ncand]))
+    cray, cpiece, ct = (np.asarray(a)[:ncand] for a in cand)
+    centre, radius = spheres
+    lo, hi = boxes
+    o, d, nr = origins[cray], directions[cray], near[cray]
+    met, s_in, s_out = sphere_entry(o, d, centre[cpiece], radius[cpiece], xp=np)
+    keep = np.flatnonzero(met & (s_out >= nr))
+    t = np.maximum(ct[keep], s_in[keep]).astype(ct.dtype)
+    start = o[keep] + nr[keep, None] * d[keep]
+    p = cpiece[keep]
+    holds = holds_start(start, lo[p], hi[p], centre[p], radius[p], xp=np)
+    order = np.lexsort((t, cray[keep]))
+    k = len(cand[0])
     out = []
-    for a in (cray, cpiece, ct, chold):
-        b = np.zeros_like(a)
-        b[: len(keep)] = a[keep]
+    for a in (cray[keep][order], p[order], t[order], holds[order]):
+        b = np.zeros(k, a.dtype)
+        b[: len(a)] = a
         out.append(b)
     first = np.searchsorted(out[0][: len(keep)], np.arange(nrays), side="left").astype(np.int32)
     end = np.searchsorted(out[0][: len(keep)], np.arange(nrays), side="right").astype(np.int32)

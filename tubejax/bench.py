@@ -197,7 +197,8 @@ def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments:
     import os
 
     from . import datasets, orbit_camera, trace
-    from ._trace import tube_bvh
+    from ._bvh import build_bvh, piece_bounds
+    from ._trace import tube_pieces
     from .gl import ComputeRenderer, default_context
 
     emb = _embree()
@@ -220,10 +221,12 @@ def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments:
         jobs.append((frame_segments, tuple(frame_size), ("far",)))
     for n, (w, h), views in jobs:
         tubes = datasets.furball(*((10_000, frame_segments) if n == frame_segments else (max(1, n // 100), n)), seed=0)
+        pieces = tube_pieces(tubes)
+        ctrl, crad = np.asarray(pieces.control), np.asarray(pieces.control_radius)
         bvhs = {}
         for b in ("sah", "morton") if builders else ("sah",):
-            t0 = time.perf_counter()
-            bvhs[b] = tube_bvh(tubes, builder=b)
+            t0 = time.perf_counter()  # the host build: piece boxes + tree
+            bvhs[b] = build_bvh(*piece_bounds(ctrl, crad), builder=b)
             bvhs[b, "s"] = time.perf_counter() - t0
         for view in views:
             cam = orbit_camera(tubes, view=view, width=w, height=h)
@@ -236,7 +239,7 @@ def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments:
                 e_rate = len(o) / min(x["seconds"] for x in loops)
                 show({**base, "path": "embree", "rays_per_s": e_rate, "build_s": min(x["build_seconds"] for x in loops), "ratio_to_embree": 1.0})
             for b in [k for k in bvhs if isinstance(k, str)]:
-                r = ComputeRenderer(tubes, ctx=ctx, accel=tube_bvh(tubes, builder=b, dtype=np.float32))
+                r = ComputeRenderer(tubes, ctx=ctx, accel=bvhs[b])
                 try:
                     ms = r.time_frames([cam] * repeat)
                     img = r.render(cam)
