@@ -6,7 +6,9 @@
 2. `build_bvh`: a binary tree built top-down, one level at a time for all nodes at once
    (vectorised numpy, no per-node Python), split either by binned SAH (`builder="sah"`:
    16 bins on each axis of the centroid box, surface-area cost) or at the highest differing
-   bit of the pieces' Morton codes (`builder="morton"`, an LBVH); then collapsed into a
+   bit of the pieces' Morton codes (`builder="morton"`, an LBVH; SAH nodes of at most
+   `BVH_SAH_MIN` pieces are split so too, and SAH bins at most `BVH_SAH_SAMPLES` pieces of
+   a node); then collapsed into a
    `width`-wide tree (each wide node takes its binary node's children and keeps opening the
    one of largest surface area until it has `width`).
 3. `BVH`: per wide node the boxes of its `width` children and what each child is (an inner
@@ -21,7 +23,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._constants import BVH_BINS, BVH_EMPTY, BVH_SAH_MIN, BVH_WIDTH
+from ._constants import BVH_BINS, BVH_EMPTY, BVH_SAH_MIN, BVH_SAH_SAMPLES, BVH_WIDTH
 
 BUILDERS = ("sah", "morton")
 
@@ -131,7 +133,7 @@ def _positions(start, count):
     return seg, np.repeat(start - offset, count) + np.arange(int(count.sum()))
 
 
-def _sah_split(plo, phi, seg, count, bins):
+def _sah_split(plo, phi, seg, count, bins, samples=BVH_SAH_SAMPLES):
     """Binned SAH for nodes of `count` pieces with boxes `plo`, `phi` (node by node, `seg`
     the node of each): per piece whether it goes right, and per node whether a binned split
     separates its centroids at all."""
@@ -146,20 +148,25 @@ def _sah_split(plo, phi, seg, count, bins):
     best_cost = np.full(k, np.inf)
     best_axis = np.zeros(k, np.int64)
     best_bin = np.zeros(k, np.int64)
+    # Bin statistics from at most `samples` pieces per node (every stride-th in the node's
+    # order, which starts as Morton order: spatially even); the split is then applied to all.
+    stride = np.maximum(count // samples, 1)
+    pick = np.flatnonzero((np.arange(len(seg)) - offset[seg]) % stride[seg] == 0)
+    sseg, sb, slo, shi = seg[pick], b[pick], plo[pick], phi[pick]
     for axis in range(3):
-        key = seg * bins + b[:, axis]
+        key = sseg * bins + sb[:, axis]
         cnt = np.bincount(key, minlength=k * bins).reshape(k, bins)
         blo = np.full((k * bins, 3), np.inf)
         bhi = np.full((k * bins, 3), -np.inf)
         for j in range(3):
-            np.minimum.at(blo[:, j], key, plo[:, j])
-            np.maximum.at(bhi[:, j], key, phi[:, j])
+            np.minimum.at(blo[:, j], key, slo[:, j])
+            np.maximum.at(bhi[:, j], key, shi[:, j])
         blo, bhi = blo.reshape(k, bins, 3), bhi.reshape(k, bins, 3)
         # Left: bins 0..i, right: bins i+1..bins-1, for i = 0..bins-2.
         llo, lhi = np.minimum.accumulate(blo, 1)[:, :-1], np.maximum.accumulate(bhi, 1)[:, :-1]
         rlo, rhi = np.minimum.accumulate(blo[:, ::-1], 1)[:, ::-1][:, 1:], np.maximum.accumulate(bhi[:, ::-1], 1)[:, ::-1][:, 1:]
         nl = np.cumsum(cnt, 1)[:, :-1]
-        nr = count[:, None] - nl
+        nr = cnt.sum(1)[:, None] - nl
         cost = np.where((nl > 0) & (nr > 0), nl * _area(llo, lhi) + nr * _area(rlo, rhi), np.inf)
         i = np.argmin(cost, 1)
         cst = cost[np.arange(k), i]

@@ -117,6 +117,10 @@ BVH_BINS: int = 16
 #: Nodes of at most this many pieces are split at Morton bits instead of by SAH: below it the
 #: SAH's binning costs more (per level, bins x nodes) than its better splits save.
 BVH_SAH_MIN: int = 32
+#: Pieces per node whose bins the SAH counts (evenly spaced in the node's order): the
+#: split planes chosen from a sample are about as good, and the build of the 787,327-segment
+#: furball takes a fraction of the time.
+BVH_SAH_SAMPLES: int = 1024
 #: Child code of an empty slot (pieces are -1 - piece, inner nodes >= 0).
 BVH_EMPTY: int = -(2**31)
 
