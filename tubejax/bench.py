@@ -250,7 +250,8 @@ def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments:
                     row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(img.hit.ravel() == ref)))
                 show(row)
             if jax_trace and n != frame_segments:
-                trace(o[:16384], d[:16384], tubes, near=cam.near, accel=bvhs["sah"])  # compile (the same chunk shapes)
+                step = max(1, len(o) // 16384)  # compile on rays spread over the image (the same chunk shapes)
+                trace(o[::step][:16384], d[::step][:16384], tubes, near=cam.near, accel=bvhs["sah"])
                 st = {}
                 t0 = time.perf_counter()
                 res = trace(o, d, tubes, near=cam.near, accel=bvhs["sah"], stats=st)
