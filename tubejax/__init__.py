@@ -5,7 +5,9 @@ Public API:
 - `Tubes`, `validate`: the tube model (node buffer + segment index buffer).
 - `split`, `SubSegments`: Hermite segments -> two quadratic Bezier sub-segments.
 - `intersect`, `Hit`: one ray against one quadratic sub-segment (vmappable kernel).
-- `trace`, `TraceResult`: nearest hit of many rays over a whole tube set.
+- `trace`, `TraceResult`: nearest hit of many rays over a whole tube set (through a BVH).
+- `tube_bvh`, `BVH`, `build_bvh`: the bounding volume hierarchy `trace` and the GLSL
+  compute paths traverse (build once, pass as `accel=`).
 - `obb`, `OBB`: oriented bounding box of a sub-segment.
 - `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`).
 - `datasets`: procedural helix, furball, bundle.
@@ -17,7 +19,8 @@ from ._intersect import Hit as Hit, intersect as intersect
 from ._model import Tubes as Tubes, catmull_rom_tangents as catmull_rom_tangents, validate as validate
 from ._obb import OBB as OBB, obb as obb
 from ._split import SubSegments as SubSegments, split as split
-from ._trace import TraceResult as TraceResult, trace as trace
+from ._bvh import BVH as BVH, build_bvh as build_bvh
+from ._trace import TraceResult as TraceResult, trace as trace, tube_bvh as tube_bvh
 from .camera import Camera as Camera, orbit_camera as orbit_camera
 from .io import load as load, save as save
 

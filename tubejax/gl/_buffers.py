@@ -31,3 +31,20 @@ def pack_segments(tubes: Tubes) -> np.ndarray:
 def read_array(buffer, dtype, shape) -> np.ndarray:
     """A buffer's contents as a numpy array of the given shape (a copy)."""
     return np.frombuffer(buffer.read(), dtype=dtype).reshape(shape).copy()
+
+
+def read_image(color_texture, data_texture, width: int, height: int):
+    """A `tubejax.render.Image` from the two float targets both GL renderers write: colour,
+    and (distance, t, segment id + 1, 1) with alpha 0 where nothing was hit; rows flipped
+    once (GL's row 0 is the bottom)."""
+    from ..render import Image
+
+    col = np.frombuffer(color_texture.read(), np.float32).reshape(height, width, 4)[::-1]
+    data = np.frombuffer(data_texture.read(), np.float32).reshape(height, width, 4)[::-1]
+    hit = data[..., 3] > 0.5
+    return Image(
+        color=np.ascontiguousarray(col[..., :3]),
+        depth=np.where(hit, data[..., 0], np.inf).astype(np.float32),
+        t=np.where(hit, data[..., 1], 0.0).astype(np.float32),
+        segment=np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32),
+    )

@@ -18,7 +18,7 @@ from .._constants import DEFAULT_METHOD, SPLIT_CONSTANT
 from .._model import Tubes
 from ..camera import Camera
 from ..render import Image
-from ._buffers import pack_nodes, pack_segments
+from ._buffers import pack_nodes, pack_segments, read_image
 from ._compute import _check_iterations, _set_uniforms, bvh_defines, gl_bvh, method_uniforms, pack_bvh, pack_spheres, program
 from ._context import default_context
 from ._render import MAX_SEGMENTS, camera_uniforms
@@ -87,16 +87,7 @@ class ComputeRenderer:
     def render(self, camera: Camera, *, iterations: int | None = None) -> Image:
         """Colour, depth (ray distance, inf on misses), t, segment id (-1) of one frame."""
         self.draw(camera, iterations=iterations)
-        w, h = camera.width, camera.height
-        col = np.frombuffer(self._images[0].read(), np.float32).reshape(h, w, 4)[::-1]
-        data = np.frombuffer(self._images[1].read(), np.float32).reshape(h, w, 4)[::-1]
-        hit = data[..., 3] > 0.5
-        return Image(
-            color=np.ascontiguousarray(col[..., :3]),
-            depth=np.where(hit, data[..., 0], np.inf).astype(np.float32),
-            t=np.where(hit, data[..., 1], 0.0).astype(np.float32),
-            segment=np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32),
-        )
+        return read_image(*self._images, camera.width, camera.height)
 
     def time_frames(self, cameras, *, iterations: int | None = None) -> np.ndarray:
         """Seconds per frame (dispatch + glFinish) for each camera; one warm-up frame first."""

@@ -15,7 +15,7 @@ from .._constants import BACKGROUND, DEFAULT_METHOD, SPLIT_CONSTANT
 from .._model import Tubes
 from ..camera import Camera
 from ..render import Image
-from ._buffers import pack_nodes, pack_segments
+from ._buffers import pack_nodes, pack_segments, read_image
 from ._compute import _check_iterations, method_uniforms, program
 from ._context import default_context
 
@@ -137,16 +137,7 @@ class TubeRenderer:
         """Render offscreen; colour, depth (ray distance, inf on misses), t, segment id (-1)."""
         fbo = self._begin(camera)
         self.draw(camera, iterations=iterations, mode=mode)
-        w, h = camera.width, camera.height
-        col = np.frombuffer(fbo.color_attachments[0].read(), np.float32).reshape(h, w, 4)[::-1]
-        data = np.frombuffer(fbo.color_attachments[1].read(), np.float32).reshape(h, w, 4)[::-1]
-        hit = data[..., 3] > 0.5
-        return Image(
-            color=np.ascontiguousarray(col[..., :3]),
-            depth=np.where(hit, data[..., 0], np.inf).astype(np.float32),
-            t=np.where(hit, data[..., 1], 0.0).astype(np.float32),
-            segment=np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32),
-        )
+        return read_image(*fbo.color_attachments, camera.width, camera.height)
 
     def time_frames(self, cameras, *, iterations: int | None = None, mode: str = "shade") -> np.ndarray:
         """Seconds per frame (draw + glFinish) for each camera, offscreen; one warm-up frame first."""
