@@ -186,14 +186,16 @@ def _embree():
         sys.path.remove(str(folder))
 
 
-def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments: int = 787_327, frame_size=(1920, 1080), repeat: int = 3, jax_trace: bool = True, builders: bool = True, **_) -> list[dict]:
+def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments: int = 787_327, frame_size=(1920, 1080), repeat: int = 3, jax_trace: bool = True, builders: bool = True, brute: bool = False, **_) -> list[dict]:
     """`tubejax.trace` (JAX, BVH), the compute-shader BVH frame (GLSL, `ComputeRenderer`) and
     Embree (ROUND_HERMITE curves, C driver on 2 threads, experiments/_embree.py) on the same
     scenes and rays, in one process: furball of each size in `sizes`, `side` x `side` orbit
     cameras far and close; then one `frame_size` frame of a `frame_segments` furball, far
     (0 skips it). Embree and the GLSL frame: best of `repeat`; JAX: one warm run. Prints
     rays/s, ratios to Embree, hit-mask agreement with Embree, BVH build seconds and memory
-    (SAH and Morton builders; with `builders`, the GLSL frame through each)."""
+    (SAH and Morton builders; with `builders`, the GLSL frame through each). `brute`: also
+    the brute force (`trace(accel="none")`) against the BVH on 16,384 rays spread over the
+    image (the same compiled chunk shapes), with their ratio."""
     import os
 
     from . import datasets, orbit_camera, trace
@@ -261,6 +263,17 @@ def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments:
                     row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(res.hit == ref)))
                 show(row)
                 print(f"{'':15s} jax stages: traverse {st['traverse_s']:.2f} s, sort {st['sort_s']:.2f} s, kernel {st['kernel_s']:.2f} s; {st['candidates'] / len(o):.2f} candidates per ray")
+                if brute:
+                    so, sd = o[::step][:16384], d[::step][:16384]
+                    trace(so[:1024], sd[:1024], tubes, near=cam.near, accel="none")  # compile
+                    t0 = time.perf_counter()
+                    slow = trace(so, sd, tubes, near=cam.near, accel="none")
+                    t1 = time.perf_counter()
+                    fast = trace(so, sd, tubes, near=cam.near, accel=bvhs["sah"])
+                    t2 = time.perf_counter()
+                    row = {**base, "rays": len(so), "path": "jax-brute", "rays_per_s": len(so) / (t1 - t0), "bvh_speedup": (t1 - t0) / (t2 - t1), "hit_agreement_bvh": float(np.mean(slow.hit == fast.hit))}
+                    show(row)
+                    print(f"{'':15s} brute force on {len(so)} of the rays: BVH {row['bvh_speedup']:.1f}x faster, hit masks equal on {row['hit_agreement_bvh']:.5f}")
     return rows
 
 
@@ -313,6 +326,7 @@ def main(argv=None) -> int:
     p.add_argument("--sizes", default="1000,10000,100000", help="scale: furball sizes (segments), comma-separated")
     p.add_argument("--frame-segments", type=int, default=787_327, help="scale: segments of the 1920x1080 frame (0: skip it)")
     p.add_argument("--no-jax", action="store_true", help="scale: skip the JAX trace")
+    p.add_argument("--brute", action="store_true", help="scale: also the JAX brute force on 16,384 rays per view")
     args = p.parse_args(argv)
     methods = tuple(m.strip() for m in args.method.split(",") if m.strip())
     if args.name == "render":
@@ -324,7 +338,7 @@ def main(argv=None) -> int:
 
     print(f"jax {jax.__version__} on {jax.devices()[0].platform} ({jax.device_count()} device(s))")
     if args.name == "scale":
-        bench_scale(sizes=tuple(int(x) for x in args.sizes.split(",") if x.strip()), frame_segments=args.frame_segments, jax_trace=not args.no_jax)
+        bench_scale(sizes=tuple(int(x) for x in args.sizes.split(",") if x.strip()), frame_segments=args.frame_segments, jax_trace=not args.no_jax, brute=args.brute)
         return 0
     BENCHES[args.name](n=args.pairs) if args.name == "intersect" else BENCHES[args.name](n=args.points, tol=args.tol) if args.name == "fit" else BENCHES[args.name](n=args.rays, segments=args.segments, frames=args.frames, jax_frames=args.jax_frames, methods=methods, adaptive=args.adaptive)
     return 0
