@@ -9,6 +9,8 @@
 #include "sphere_tracing.glsl"
 #include "adaptive.glsl"
 
+#define FLT_EPSILON (1.0 / 8388608.0)  // 2^-23, float32's machine epsilon
+
 struct GpuNode {
     vec4 position_radius;
     vec4 tangent_radius;
@@ -36,8 +38,7 @@ Node node(int k) {
 
 // Twins of tubejax._traverse.safe_inverse and ray_box.
 vec3 safe_inverse(vec3 d) {
-    const float tiny = 1e-20;
-    return 1.0 / mix(d, mix(vec3(tiny), vec3(-tiny), lessThan(d, vec3(0.0))), lessThan(abs(d), vec3(tiny)));
+    return 1.0 / mix(d, mix(vec3(SLAB_FLOOR), vec3(-SLAB_FLOOR), lessThan(d, vec3(0.0))), lessThan(abs(d), vec3(SLAB_FLOOR)));
 }
 
 vec2 ray_box(vec3 origin, vec3 inv_direction, vec3 lower, vec3 upper) {
@@ -51,8 +52,8 @@ vec2 ray_box(vec3 origin, vec3 inv_direction, vec3 lower, vec3 upper) {
 vec2 sphere_entry(vec3 origin, vec3 direction, vec3 centre, float radius) {
     vec3 w = centre - origin;
     float proj = dot(w, direction);
-    float reach = radius * (1.0 + 1e-3);
-    float inside = reach * reach + 64.0 * 1.1920929e-07 * dot(w, w) - (dot(w, w) - proj * proj);
+    float reach = radius * (1.0 + SPHERE_MARGIN);
+    float inside = reach * reach + 64.0 * FLT_EPSILON * dot(w, w) - (dot(w, w) - proj * proj);
     if (inside < 0.0) return vec2(1.0, -1.0);
     float half_chord = sqrt(inside);
     return vec2(proj - half_chord, proj + half_chord);

@@ -121,6 +121,13 @@ BVH_SAH_MIN: int = 32
 #: split planes chosen from a sample are about as good, and the build of the 787,327-segment
 #: furball takes a fraction of the time.
 BVH_SAH_SAMPLES: int = 1024
+#: Bounding spheres of pieces are enlarged by this fraction of their radius in every test
+#: (brute-force culling, BVH candidates, "the ray starts inside"), plus 64 float32 ulps of
+#: the squared distance: the margin covers float32 cancellation in |w|^2 - (w.d)^2.
+SPHERE_MARGIN: float = 1e-3
+#: Direction components smaller than this are replaced by it (with their sign) before the
+#: slab test divides by them: the products stay finite (no inf * 0).
+SLAB_FLOOR: float = 1e-20
 #: Child code of an empty slot (pieces are -1 - piece, inner nodes >= 0).
 BVH_EMPTY: int = -(2**31)
 
@@ -144,6 +151,8 @@ def glsl_defines() -> str:
         f"#define G_FLOOR {G_FLOOR:.9e}",
         f"#define CLOSED_SAMPLES {CLOSED_SAMPLES:d}",
         f"#define BVH_WIDTH {BVH_WIDTH:d}",
+        f"#define SPHERE_MARGIN {SPHERE_MARGIN:.9e}",
+        f"#define SLAB_FLOOR {SLAB_FLOOR:.9e}",
         f"#define BVH_EMPTY ({BVH_EMPTY + 1:d} - 1)",  # -2^31 itself is no GLSL literal
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",

@@ -12,7 +12,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._bvh import BVH, build_bvh, morton_codes, piece_bounds
-from ._constants import BVH_EMPTY, BVH_WIDTH, DEFAULT_METHOD, FAR, SPLIT_CONSTANT
+from ._constants import BVH_EMPTY, BVH_WIDTH, DEFAULT_METHOD, FAR, SPHERE_MARGIN, SPLIT_CONSTANT
 from ._intersect import intersect
 from ._model import Tubes, validate
 from ._split import SubSegments, split
@@ -88,7 +88,7 @@ def _may_hit(origins, directions, centre, rad, near):
     proj = directions @ centre.T - od[:, None]
     perp2 = ww - proj * proj
     eps = 64 * jnp.finfo(origins.dtype).eps
-    reach = rad * (1.0 + 1e-3)
+    reach = rad * (1.0 + SPHERE_MARGIN)
     return (perp2 <= reach * reach + eps * (cc[None, :] + oo[:, None])) & (proj + reach > near)
 
 

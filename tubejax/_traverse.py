@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ._constants import BVH_EMPTY, FAR
+from ._constants import BVH_EMPTY, FAR, SLAB_FLOOR, SPHERE_MARGIN
 
 #: Records per ray: key (distance, or -distance for exits), piece id, t, normal, colour.
 Records = tuple
@@ -68,7 +68,7 @@ def record_hits(state, ray_i, piece_i, valid, holds, h, directions, nrays):
 
 def safe_inverse(d: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
     """1 / d with zeros replaced by a tiny number of the same sign (finite slab products)."""
-    tiny = jnp.asarray(1e-20, d.dtype)
+    tiny = jnp.asarray(SLAB_FLOOR, d.dtype)
     return 1.0 / jnp.where(jnp.abs(d) < tiny, jnp.where(d < 0, -tiny, tiny), d)
 
 
@@ -86,7 +86,7 @@ def sphere_entry(origin, direction, centre, radius, xp=jnp):
     w = centre - origin
     proj = xp.sum(w * direction, -1)
     ww = xp.sum(w * w, -1)
-    reach = radius * (1.0 + 1e-3)
+    reach = radius * (1.0 + SPHERE_MARGIN)
     inside = reach * reach + 64 * xp.finfo(origin.dtype).eps * ww - (ww - proj * proj)
     half = xp.sqrt(xp.maximum(inside, 0.0))
     return inside >= 0, proj - half, proj + half
@@ -96,7 +96,7 @@ def holds_start(start, lower, upper, centre, radius, xp=jnp):
     """Whether the point `start` (the ray at `near`) lies in a piece's box and sphere: only
     such a piece can report an exit (the ray starts inside it)."""
     in_box = xp.all((start >= lower) & (start <= upper), -1)
-    reach = radius * (1.0 + 1e-3)
+    reach = radius * (1.0 + SPHERE_MARGIN)
     w = start - centre
     return in_box & (xp.sum(w * w, -1) <= reach * reach * (1.0 + 1e-5))
 
