@@ -288,6 +288,38 @@ def _pad_pow2(tree, n, least):
     return jax.tree_util.tree_map(lambda a: _pad(jnp.asarray(a), size), tree)
 
 
+def _bvh_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, stats, **_):
+    """`run(o, d, near, progress)` -> (entry, exit) records through the BVH (`accel`, or built)."""
+    npieces = pieces.control.shape[0]
+    if isinstance(accel, BVH):
+        bvh = accel
+    else:
+        t0 = time.perf_counter()
+        bvh = build_bvh(np.asarray(lo), np.asarray(hi), dtype=dtype)
+        if stats is not None:
+            stats["build_seconds"] = time.perf_counter() - t0
+    kids = np.asarray(bvh.child)
+    if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
+        raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
+    c, rad = bounding_spheres(pieces)
+    padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, 1024)
+    bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], 256))
+    return functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], iterations=iterations, ray_chunk=ray_chunk or 16384, method=kernel.intersect, stats=stats)
+
+
+def _brute_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, seg_chunk, capacity, **_):
+    """`run(o, d, near, progress)` -> (entry, exit) records by brute force over the pieces,
+    in Morton order so that each chunk of pieces is compact and its sphere culls it whole."""
+    npieces = pieces.control.shape[0]
+    order = morton_order(np.asarray(jnp.mean(pieces.control, axis=1)))
+    ids = jnp.arange(npieces, dtype=jnp.int32)
+    subs, bounds = jax.tree_util.tree_map(lambda a: a[order], (pieces, (lo, hi, ids)))
+    seg_chunk = int(min(seg_chunk, npieces))
+    padded = -(-npieces // seg_chunk) * seg_chunk
+    subs, bounds = jax.tree_util.tree_map(lambda a: _pad(a, padded), (subs, bounds))
+    return functools.partial(_nearest, subs=subs, bounds=bounds, nsub=npieces, iterations=iterations, seg_chunk=seg_chunk, capacity=capacity, ray_chunk=ray_chunk or 1024, method=kernel.intersect)
+
+
 def trace(
     origins,
     directions,
@@ -319,8 +351,9 @@ def trace(
     (`ValueError` naming the bad ray, node or segment). Returns numpy-backed arrays.
     `method` names the kernel (`tubejax.methods.METHODS`, or a `Method`); `cubic` runs on
     whole segments, the others on the two quadratic sub-segments of each. `iterations`
-    defaults to the method's (`Method.default_iterations`). `stats` (a dict) gets the
-    number of kernel candidates and, where it is built here, the BVH's build seconds.
+    defaults to the method's (`Method.default_iterations`). `stats` (a dict, BVH only) gets
+    the number of candidates, the seconds in each stage (`traverse_s`, `sort_s`, `kernel_s`)
+    and, where the BVH is built here, `build_seconds`.
     """
     from .methods import get_method
 
@@ -334,7 +367,6 @@ def trace(
     if not (isinstance(accel, BVH) or accel in ("bvh", "none")):
         raise ValueError(f"accel must be 'bvh', 'none' or a BVH (tube_bvh), got {accel!r}")
     pieces = tube_pieces(tubes, kernel, split_constant)
-    npieces = pieces.control.shape[0]
     per_segment = 2 if kernel.control_points == 3 else 1
     lo, hi = (jnp.asarray(b, dtype) for b in piece_bounds(np.asarray(pieces.control), np.asarray(pieces.control_radius)))
 
@@ -347,31 +379,8 @@ def trace(
     inv[ray_order] = np.arange(len(ray_order))
     o, d = o[ray_order], d[ray_order]
     near_arr = np.full(o.shape[0], near, dtype)
-    if isinstance(accel, BVH) or accel == "bvh":
-        if isinstance(accel, BVH):
-            bvh = accel
-        else:
-            t0 = time.perf_counter()
-            bvh = build_bvh(np.asarray(lo), np.asarray(hi), dtype=dtype)
-            if stats is not None:
-                stats["build_seconds"] = time.perf_counter() - t0
-        kids = np.asarray(bvh.child)
-        if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
-            raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
-        c, rad = bounding_spheres(pieces)
-        padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, 1024)
-        bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], 256))
-        run = functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], iterations=iterations, ray_chunk=ray_chunk or 16384, method=kernel.intersect, stats=stats)
-    else:
-        # Spatial (Morton) order, so that each chunk of pieces is compact and its
-        # bounding sphere culls whole chunks.
-        order = morton_order(np.asarray(jnp.mean(pieces.control, axis=1)))
-        ids = jnp.arange(npieces, dtype=jnp.int32)
-        subs, bounds = jax.tree_util.tree_map(lambda a: a[order], (pieces, (lo, hi, ids)))
-        seg_chunk = int(min(seg_chunk, npieces))
-        padded = -(-npieces // seg_chunk) * seg_chunk
-        subs, bounds = jax.tree_util.tree_map(lambda a: _pad(a, padded), (subs, bounds))
-        run = functools.partial(_nearest, subs=subs, bounds=bounds, nsub=npieces, iterations=iterations, seg_chunk=seg_chunk, capacity=capacity, ray_chunk=ray_chunk or 1024, method=kernel.intersect)
+    runner = _bvh_runner if isinstance(accel, BVH) or accel == "bvh" else _brute_runner
+    run = runner(pieces, lo, hi, accel, kernel, iterations, dtype, ray_chunk=ray_chunk, seg_chunk=seg_chunk, capacity=capacity, stats=stats)
     entry, exit_ = run(o, d, near_arr, progress=progress)
     exit_[0] = np.where(exit_[0] < FAR, -exit_[0], FAR)
     # Rays that start inside: follow the union of the pieces that hold the start,
