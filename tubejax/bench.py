@@ -86,7 +86,8 @@ def bench_trace(n: int = 100_000, segments: int = 10_000, **_) -> dict:
     o, d = cam.rays()
     o, d = o[:n], d[:n]
     t0 = time.perf_counter()
-    res = trace(o[:4096], d[:4096], tubes)  # compile once (same chunk shapes)
+    step = max(1, n // 16384)  # compile once: a full chunk of rays spread over the image
+    res = trace(o[::step][:16384], d[::step][:16384], tubes)
     t1 = time.perf_counter()
     res = trace(o, d, tubes, progress=True)
     t2 = time.perf_counter()
