@@ -147,29 +147,39 @@ def intersect_pairs(origins, directions, seg, caps: bool = True):
     return out
 
 
-# Whole frames: a small C driver (experiments/_embree_render.c) compiled against the wheel's
-# libembree4, one rtcIntersect1 per pixel ray in an OpenMP loop; Python only hands over the
-# buffers and the camera.
+# The C drivers (experiments/_embree_render.c: whole frames from a camera;
+# experiments/embree_trace.c: a list of rays) are compiled against the wheel's libembree4
+# once per source version; one rtcIntersect1 per ray in an OpenMP loop, Python only hands
+# over the buffers.
 
 
-def _driver():
-    """The compiled frame driver (built once into experiments/out/build/)."""
+def _compile(source: str):
+    """ctypes handle of the C driver `source` (a file next to this one), built by
+    `cc -O2 -fopenmp` into experiments/out/build/, linked to libembree4 with an rpath."""
+    import hashlib
     import subprocess
 
     here = os.path.dirname(os.path.abspath(__file__))
-    src = os.path.join(here, "_embree_render.c")
+    src = os.path.join(here, source)
     embree = library()._name
+    with open(src, "rb") as f:
+        tag = hashlib.sha1(f.read() + embree.encode()).hexdigest()[:12]
     out_dir = os.path.join(here, "out", "build")
     os.makedirs(out_dir, exist_ok=True)
-    so = os.path.join(out_dir, "tubejax_embree_render.so")
-    if not os.path.exists(so) or os.path.getmtime(so) < os.path.getmtime(src):
+    so = os.path.join(out_dir, f"{os.path.splitext(source)[0].strip('_')}_{tag}.so")
+    if not os.path.exists(so):
         tmp = so + f".{os.getpid()}.tmp"
         cmd = ["cc", "-O2", "-fopenmp", "-shared", "-fPIC", src, "-o", tmp, embree, f"-Wl,-rpath,{os.path.dirname(embree)}", "-lm"]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode:
-            raise RuntimeError(f"compiling the Embree frame driver failed: {' '.join(cmd)}\n{res.stderr}")
-        os.replace(tmp, so)
-    drv = ctypes.CDLL(so)
+            raise RuntimeError(f"compiling the Embree driver failed: {' '.join(cmd)}\n{res.stderr}")
+        os.replace(tmp, so)  # atomic: a concurrent build never sees half a library
+    return ctypes.CDLL(so)
+
+
+def _driver():
+    """The whole-frame driver (experiments/_embree_render.c)."""
+    drv = _compile("_embree_render.c")
     fp = ctypes.POINTER(ctypes.c_float)
     drv.tj_build.argtypes = [fp, fp, ctypes.c_int, fp, ctypes.c_int, ctypes.c_int]
     drv.tj_frame.argtypes = [fp, ctypes.c_int, ctypes.c_int, ctypes.c_float, fp]
@@ -216,3 +226,40 @@ class FrameTracer:
 
     def release(self):
         self.drv.tj_release()
+
+
+def _trace_driver():
+    """The ray-list driver (experiments/embree_trace.c)."""
+    drv = _compile("embree_trace.c")
+    f, i, d = ctypes.POINTER(ctypes.c_float), ctypes.POINTER(ctypes.c_int), ctypes.POINTER(ctypes.c_double)
+    drv.trace.argtypes = [f, f, ctypes.c_int, f, f, ctypes.c_int, ctypes.c_float, ctypes.c_int, f, i, f, d]
+    drv.trace.restype = ctypes.c_int
+    return drv
+
+
+def trace_scene(tubes, origins, directions, *, near: float = 0.0, threads: int = 2) -> dict:
+    """Nearest hit per ray against all segments of `tubes` as Embree ROUND_HERMITE curves
+    (float32), through the C driver: `distance` (inf on a miss), `segment` (-1), `u`,
+    `build_seconds`, `seconds` (the OpenMP ray loop, `threads` threads)."""
+    p = np.asarray(tubes.position, np.float32)
+    r = np.asarray(tubes.radius, np.float32)
+    t = np.asarray(tubes.tangent, np.float32)
+    dr = np.asarray(tubes.radius_tangent, np.float32)
+    seg = np.asarray(tubes.segments).reshape(-1)  # node i, node j per segment
+    vtx = np.ascontiguousarray(np.concatenate([p[seg], r[seg, None]], 1))
+    tan = np.ascontiguousarray(np.concatenate([t[seg], dr[seg, None]], 1))
+    o = np.ascontiguousarray(origins, np.float32)
+    d = np.ascontiguousarray(directions, np.float32)
+    n = len(o)
+    dist = np.empty(n, np.float32)
+    sid = np.empty(n, np.int32)
+    u = np.empty(n, np.float32)
+    sec = np.zeros(2)
+    ptr = lambda a, ct: a.ctypes.data_as(ctypes.POINTER(ct))  # noqa: E731
+    rc = _trace_driver().trace(
+        ptr(vtx, ctypes.c_float), ptr(tan, ctypes.c_float), len(vtx) // 2, ptr(o, ctypes.c_float), ptr(d, ctypes.c_float), n, float(near), int(threads),
+        ptr(dist, ctypes.c_float), ptr(sid, ctypes.c_int), ptr(u, ctypes.c_float), ptr(sec, ctypes.c_double),
+    )
+    if rc:
+        raise RuntimeError(f"Embree driver failed (code {rc})")
+    return {"distance": dist, "segment": sid, "u": u, "build_seconds": float(sec[0]), "seconds": float(sec[1])}

@@ -118,6 +118,29 @@ PROXY_BOX_TOLERANCE: float = 1e-4
 #: as that many round cones (closed form) instead of being intersected exactly.
 LOD_MAX_CONES: int = 4
 
+# Bounding volume hierarchy (tubejax._bvh, tubejax._trace, glsl/bvh.glsl).
+#: Children per BVH node: 4 boxes are tested per node visit (one gather in JAX, one loop in
+#: GLSL), which halves the depth of a binary tree.
+BVH_WIDTH: int = 4
+#: Bins per axis of the binned surface-area heuristic (Wald 2007 uses 8 to 32).
+BVH_BINS: int = 16
+#: Nodes of at most this many pieces are split at Morton bits instead of by SAH: below it the
+#: SAH's binning costs more (per level, bins x nodes) than its better splits save.
+BVH_SAH_MIN: int = 32
+#: Pieces per node whose bins the SAH counts (evenly spaced in the node's order): the
+#: split planes chosen from a sample are about as good, and the build of the 787,327-segment
+#: furball takes a fraction of the time.
+BVH_SAH_SAMPLES: int = 1024
+#: Bounding spheres of pieces are enlarged by this fraction of their radius in every test
+#: (brute-force culling, BVH candidates, "the ray starts inside"), plus 64 float32 ulps of
+#: the squared distance: the margin covers float32 cancellation in |w|^2 - (w.d)^2.
+SPHERE_MARGIN: float = 1e-3
+#: Direction components smaller than this are replaced by it (with their sign) before the
+#: slab test divides by them: the products stay finite (no inf * 0).
+SLAB_FLOOR: float = 1e-20
+#: Child code of an empty slot (pieces are -1 - piece, inner nodes >= 0).
+BVH_EMPTY: int = -(2**31)
+
 
 def glsl_defines() -> str:
     """The constants above as GLSL `#define` lines (floats with a decimal point)."""
@@ -137,6 +160,10 @@ def glsl_defines() -> str:
         f"#define ADAPTIVE_DEPTH_FLOOR {ADAPTIVE_DEPTH_FLOOR:.9e}",
         f"#define G_FLOOR {G_FLOOR:.9e}",
         f"#define CLOSED_SAMPLES {CLOSED_SAMPLES:d}",
+        f"#define BVH_WIDTH {BVH_WIDTH:d}",
+        f"#define SPHERE_MARGIN {SPHERE_MARGIN:.9e}",
+        f"#define SLAB_FLOOR {SLAB_FLOOR:.9e}",
+        f"#define BVH_EMPTY ({BVH_EMPTY + 1:d} - 1)",  # -2^31 itself is no GLSL literal
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",
         f"#define OBB_DEGENERATE {OBB_DEGENERATE:.9e}",

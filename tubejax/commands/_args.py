@@ -127,6 +127,20 @@ def comma_list(choices):
     return parse
 
 
+def count_list(text: str):
+    """An argparse `type=` function: a comma-separated list of counts >= 1."""
+    try:
+        values = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        values = ()
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"must be comma-separated whole numbers >= 1, got {text!r}")
+    return values
+
+
+count_list.__name__ = "list"
+
+
 # ---------------------------------------------------------------- paths
 
 

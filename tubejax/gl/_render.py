@@ -27,7 +27,7 @@ from .._recentre import scene_offset, shift_camera, shift_tubes
 from ..camera import Camera
 from ..render import Image
 from . import _culling
-from ._buffers import pack_nodes, pack_segments, read_array
+from ._buffers import pack_nodes, pack_segments, read_array, read_image
 from ._compute import LOCAL_SIZE, MAX_DISPATCH, _check_iterations, method_uniforms, program
 from ._context import default_context
 
@@ -328,16 +328,7 @@ class TubeRenderer:
         fbo = self._fbo
         if fbo is None:
             raise ValueError("no offscreen frame drawn yet (call render or frame first)")
-        w, h = fbo.size
-        col = np.frombuffer(fbo.color_attachments[0].read(), np.float32).reshape(h, w, 4)[::-1]
-        data = np.frombuffer(fbo.color_attachments[1].read(), np.float32).reshape(h, w, 4)[::-1]
-        hit = data[..., 3] > 0.5
-        return Image(
-            color=np.ascontiguousarray(col[..., :3]),
-            depth=np.where(hit, data[..., 0], np.inf).astype(np.float32),
-            t=np.where(hit, data[..., 1], 0.0).astype(np.float32),
-            segment=np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32),
-        )
+        return read_image(*fbo.color_attachments[:2], *fbo.size)
 
     def frame(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade"):
         """Draw one frame offscreen without reading it back (for timing); the framebuffer."""
