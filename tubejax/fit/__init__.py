@@ -1,8 +1,9 @@
 """Fitting Hermite tubes to polylines, with few nodes for an error bound.
 
-- `fit(polylines, tol, relative=False)`: split-and-refit plus pruning under a per-point
-  tolerance (`_reduce`), on the least-squares chain fit (`_lsq`: optimistix Gauss-Newton
-  on tangent-distance residuals, vmapped over tubes of equal padded node count).
+- `fit(polylines, tol, relative=False)`: node selection (split, then merge) under a
+  per-point tolerance (`_reduce`, `_select`), on least-squares chain fits vectorised over
+  many tubes (`_linear`: Gauss-Newton on tangent-distance residuals, block-tridiagonal
+  normal equations in numpy).
 - `Reduction`: the result (tubes, node and segment counts, per-point errors, `summary()`).
 - `measure(tubes, polylines, tol)`: per-point errors of any tube set (`_measure` definitions:
   distance of each input point to the centre curve; radius difference at that point).
@@ -15,7 +16,6 @@ from ._baselines import catmull_rom_all as catmull_rom_all, catmull_rom_rdp as c
 from ._baselines import catmull_rom_stride as catmull_rom_stride, measure as measure, rdp as rdp
 from ._baselines import spline_fit as spline_fit
 from ._batch import enable_compilation_cache as enable_compilation_cache
-from ._chain import Chain as Chain
-from ._lsq import FitConfig as FitConfig, fit_chain as fit_chain
-from ._reduce import fit as fit, tolerances as tolerances
+from ._reduce import fit as fit, fit_chunk as fit_chunk, tolerances as tolerances
 from ._result import Reduction as Reduction
+from ._select import FitConfig as FitConfig

@@ -1,4 +1,4 @@
-"""Host-side batching: group ragged tubes into padded, bucketed batches for the kernels.
+"""Host-side batching: group ragged tubes into padded, bucketed batches for the measuring kernel.
 
 Shapes are rounded up to powers of two (nodes, points, segments) and batches to a fixed
 size, so a whole data set compiles a handful of kernels, not one per tube. Padding points
@@ -13,8 +13,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._chain import Chain
-from ._lsq import FitConfig, fit_chains
 from ._measure import Segments, measure_tubes
 
 #: Tubes per kernel call (the last call of a group is padded): one batch shape per kernel.
@@ -50,35 +48,6 @@ def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:
 def _chunks(idx, size):
     for i in range(0, len(idx), size):
         yield idx[i : i + size]
-
-
-def fit_many(problems: list[dict], config: FitConfig, dtype) -> list[tuple[dict, np.ndarray]]:
-    """Fit many chains. Each problem: `chain` (dict of position, tangent, radius,
-    radius_tangent with n rows), `points (K,3)`, `radii (K,)`, `weight (K,)`.
-    Returns, per problem, the fitted chain (n rows) and the points' parameters `u (K,)`."""
-    groups = defaultdict(list)
-    kb = points_bucket(problems)
-    for i, pr in enumerate(problems):
-        groups[(bucket(len(pr["chain"]["position"]), MIN_NODES), kb)].append(i)
-    out = [None] * len(problems)
-    for (nb, kb), idx in sorted(groups.items()):
-        size = BATCH
-        for part in _chunks(idx, size):
-            sel = part + [part[-1]] * (size - len(part))
-            stack = lambda f: np.stack([f(problems[i]) for i in sel])  # noqa: E731
-            chain = Chain(*(jnp.asarray(stack(lambda p, key=key: _pad_rows(p["chain"][key], nb)), dtype) for key in ("position", "tangent", "radius", "radius_tangent")))
-            pts = jnp.asarray(stack(lambda p: _pad_rows(p["points"], kb)), dtype)
-            rad = jnp.asarray(stack(lambda p: _pad_rows(p["radii"], kb)), dtype)
-            w = jnp.asarray(stack(lambda p: np.r_[p["weight"], np.zeros(kb - len(p["weight"]))]), dtype)
-            n_active = jnp.asarray([len(problems[i]["chain"]["position"]) for i in sel], jnp.int32)
-            fitted, u = fit_chains(chain, pts, rad, w, n_active, config)
-            fitted = jax.tree.map(np.asarray, fitted)
-            u = np.asarray(u)
-            for b, i in enumerate(part):
-                n, k = len(problems[i]["chain"]["position"]), len(problems[i]["points"])
-                ch = dict(position=fitted.position[b, :n], tangent=fitted.tangent[b, :n], radius=fitted.radius[b, :n], radius_tangent=fitted.radius_tangent[b, :n])
-                out[i] = ({key: v.astype(np.float64) for key, v in ch.items()}, u[b, :k].astype(np.float64))
-    return out
 
 
 def measure_many(problems: list[dict], dtype, samples: int = 32) -> list[dict]:
