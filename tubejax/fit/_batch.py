@@ -15,29 +15,21 @@ import numpy as np
 
 from ._measure import Segments, measure_tubes
 
-#: Tubes per kernel call (the last call of a group is padded): one batch shape per kernel.
-BATCH = 16
-#: Smallest node / point / segment buckets. Nodes and segments grow in powers of two (the
-#: dense solve is cubic in the node count); all polylines of a call share one point bucket
-#: in powers of four (cost is linear in the points; every bucket is one more compilation).
-MIN_NODES, MIN_POINTS, MIN_SEGMENTS = 4, 32, 4
-POINT_STEP = 2
-#: Elements (points x curve samples) one measuring call may hold.
-MEASURE_BUDGET = 1 << 24
+#: Smallest point / segment buckets; both grow in powers of two, per tube (every bucket is
+#: one more compilation; the persistent cache keeps them).
+MIN_POINTS, MIN_SEGMENTS = 32, 4
+#: Elements (points x curve samples) one measuring call may hold; tubes per call are a power
+#: of two up to `MAX_BATCH`.
+MEASURE_BUDGET = 1 << 22
+MAX_BATCH = 256
 
 
-def bucket(n: int, minimum: int, step: int = 1) -> int:
-    """Smallest `minimum * 2^(step j)` >= n (powers of two for `step=1`, of four for `step=2`)."""
+def bucket(n: int, minimum: int) -> int:
+    """Smallest `minimum * 2^j` >= n."""
     b = int(minimum)
     while b < n:
-        b <<= step
+        b <<= 1
     return b
-
-
-def points_bucket(problems) -> int:
-    """One point bucket for a whole call (the largest polyline's): fewer compilations for a
-    little padding, since the cost is linear in the points."""
-    return bucket(max(len(p["points"]) for p in problems), MIN_POINTS, POINT_STEP)
 
 
 def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:
@@ -45,26 +37,22 @@ def _pad_rows(a: np.ndarray, n: int) -> np.ndarray:
     return np.concatenate([a, np.repeat(a[-1:], n - len(a), axis=0)]) if len(a) < n else a
 
 
-def _chunks(idx, size):
-    for i in range(0, len(idx), size):
-        yield idx[i : i + size]
-
-
 def measure_many(problems: list[dict], dtype, samples: int = 32) -> list[dict]:
     """Measure many tubes (see `_measure`). Each problem: `segments` (dict of arrays in the
     `Segments` layout with S rows), `points (K,3)`, `radii (K,)`. Returns per problem a dict
-    with `distance`, `radius_error`, `segment`, `t` (each `(K,)`)."""
-    chunk = 32
+    with `distance`, `radius_error`, `segment`, `t` (each `(K,)`).
+
+    Tubes are grouped by (segment bucket, point bucket) and measured in batches of a power
+    of two tubes (the last batch of a group padded to the next power of two)."""
     groups = defaultdict(list)
-    kb = points_bucket(problems)
     for i, pr in enumerate(problems):
-        groups[(bucket(len(pr["segments"]["position"]), MIN_SEGMENTS), kb)].append(i)
+        groups[(bucket(len(pr["segments"]["position"]), MIN_SEGMENTS), bucket(len(pr["points"]), MIN_POINTS))].append(i)
     out = [None] * len(problems)
     for (sb, kb), idx in sorted(groups.items()):
-        per_tube = chunk * sb * (samples + 1)
-        size = max(1, min(BATCH, 1 << max(0, (MEASURE_BUDGET // per_tube).bit_length() - 1)))
-        for part in _chunks(idx, size):
-            sel = part + [part[-1]] * (size - len(part))
+        size = max(1, min(MAX_BATCH, 1 << max(0, (MEASURE_BUDGET // (kb * sb * (samples + 1))).bit_length() - 1)))
+        for lo in range(0, len(idx), size):
+            part = idx[lo : lo + size]
+            sel = part + [part[-1]] * (min(size, bucket(len(part), 1)) - len(part))
             stack = lambda f: np.stack([f(problems[i]) for i in sel])  # noqa: E731
             seg = Segments(*(jnp.asarray(stack(lambda p, key=key: _pad_rows(p["segments"][key], sb)), dtype) for key in ("position", "tangent", "radius", "radius_tangent")))
             n_seg = jnp.asarray([len(problems[i]["segments"]["position"]) for i in sel], jnp.int32)

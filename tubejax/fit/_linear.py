@@ -115,20 +115,62 @@ def _indicator(rows: np.ndarray, n_rows: int):
     return csr_matrix((np.ones(len(rows)), (rows, np.arange(len(rows)))), shape=(n_rows, len(rows)))
 
 
-def _blocks(lay: Layout, h: np.ndarray, metric: np.ndarray, data: np.ndarray, n_nodes: int):
-    """Normal-equation blocks of sum_k (x_k - H(t_k))^T M_k (x_k - H(t_k)) for unknowns ordered
-    per node as (value, tangent) x `dim` coordinates: A (G,b,b), B (G,b,b) (node g to g+1),
-    R (G,b,1), b = 2 dim. `metric (P, dim, dim)` is M_k (weights included)."""
-    dim = metric.shape[1]
-    b = 2 * dim
-    contr = (h[:, :, None, None, None] * h[:, None, None, :, None]) * metric[:, None, :, None, :]
-    contr = contr.reshape(len(h), 4 * dim, 4 * dim)
-    rhs = (h[:, :, None] * np.einsum("pij,pj->pi", metric, data)[:, None, :]).reshape(len(h), 4 * dim)
-    sl, sr = _indicator(lay.span, n_nodes), _indicator(lay.span + 1, n_nodes)
-    flat = lambda m: m.reshape(len(h), -1)  # noqa: E731
-    A = (sl @ flat(contr[:, :b, :b]) + sr @ flat(contr[:, b:, b:])).reshape(n_nodes, b, b)
-    B = (sl @ flat(contr[:, :b, b:])).reshape(n_nodes, b, b)
-    R = (sl @ rhs[:, :b] + sr @ rhs[:, b:]).reshape(n_nodes, b, 1)
+_IU = np.triu_indices(6)
+_LOW = np.tril_indices(6, -1)
+_PAIRS_L, _PAIRS_R = ((0, 0), (0, 1), (1, 1)), ((2, 2), (2, 3), (3, 3))
+_PAIRS_X = ((0, 2), (0, 3), (1, 2), (1, 3))
+
+
+def _sym6(upper: np.ndarray) -> np.ndarray:
+    """(G, 21) upper-triangle entries -> symmetric (G, 6, 6)."""
+    m = np.zeros((len(upper), 6, 6))
+    m[:, _IU[0], _IU[1]] = upper
+    m[:, _LOW[0], _LOW[1]] = m[:, _LOW[1], _LOW[0]]
+    return m
+
+
+def _blocks(lay: Layout, h: np.ndarray, w2: np.ndarray, q: np.ndarray | None, data: np.ndarray, n_nodes: int):
+    """Normal-equation blocks of sum_k (x_k - H(t_k))^T M_k (x_k - H(t_k)), M_k = w_k^2 I - q_k q_k^T,
+    for 3-d data with unknowns ordered per node as (value xyz, tangent xyz): A (G,6,6),
+    B (G,6,6) (node g to g+1), R (G,6,1). `q (P,3)` or None (point distance).
+
+    The sums over each span's points are sparse products with span indicators, one per side,
+    on the upper triangles only (the blocks are symmetric)."""
+    P = len(h)
+    hs = np.stack([h[:, i] * h[:, j] for i, j in _PAIRS_L + _PAIRS_R + _PAIRS_X], axis=1) * w2[:, None]  # (P, 10)
+    v = w2[:, None] * data
+    if q is not None:
+        g = (h[:, :, None] * q[:, None, :]).reshape(P, 12)  # slot-major: (L value, L tangent, R value, R tangent) x xyz
+        gl, gr = g[:, :6], g[:, 6:]
+        cols_l = [gl[:, _IU[0]] * gl[:, _IU[1]], (gl[:, :, None] * gr[:, None, :]).reshape(P, 36)]
+        cols_r = [gr[:, _IU[0]] * gr[:, _IU[1]]]
+        v = v - q * np.einsum("pi,pi->p", q, data)[:, None]
+    else:
+        cols_l, cols_r = [np.zeros((P, 21)), np.zeros((P, 36))], [np.zeros((P, 21))]
+    rhs = (h[:, :, None] * v[:, None, :]).reshape(P, 12)
+    sl = _indicator(lay.span, n_nodes) @ np.concatenate(cols_l + [hs[:, [0, 1, 2, 6, 7, 8, 9]], rhs[:, :6]], axis=1)
+    sr = _indicator(lay.span + 1, n_nodes) @ np.concatenate(cols_r + [hs[:, [3, 4, 5]], rhs[:, 6:]], axis=1)
+    eye = np.eye(3)
+    scalar = lambda c: np.kron(c.reshape(-1, 2, 2), eye[None])  # (G, 2, 2) per-slot scalars -> (G, 6, 6)  # noqa: E731
+    ll = sl[:, 57:60]
+    rr = sr[:, 21:24]
+    A = -_sym6(sl[:, :21]) - _sym6(sr[:, :21])
+    A += scalar(np.stack([ll[:, 0], ll[:, 1], ll[:, 1], ll[:, 2]], axis=1)) + scalar(np.stack([rr[:, 0], rr[:, 1], rr[:, 1], rr[:, 2]], axis=1))
+    x = sl[:, 60:64]  # cross pairs (0,2), (0,3), (1,2), (1,3)
+    B = -sl[:, 21:57].reshape(n_nodes, 6, 6) + scalar(x)
+    R = (sl[:, 64:70] + sr[:, 24:30])[:, :, None]
+    return A, B, R
+
+
+def _blocks_scalar(lay: Layout, h: np.ndarray, w2: np.ndarray, data: np.ndarray, n_nodes: int):
+    """`_blocks` for 1-d data (radius): A, B (G,2,2), R (G,2,1)."""
+    hs = np.stack([h[:, i] * h[:, j] for i, j in _PAIRS_L + _PAIRS_R + _PAIRS_X], axis=1) * w2[:, None]
+    rhs = h * (w2 * data[:, 0])[:, None]
+    sl = _indicator(lay.span, n_nodes) @ np.concatenate([hs[:, [0, 1, 2, 6, 7, 8, 9]], rhs[:, :2]], axis=1)
+    sr = _indicator(lay.span + 1, n_nodes) @ np.concatenate([hs[:, [3, 4, 5]], rhs[:, 2:]], axis=1)
+    A = np.stack([sl[:, 0] + sr[:, 0], sl[:, 1] + sr[:, 1], sl[:, 1] + sr[:, 1], sl[:, 2] + sr[:, 2]], axis=1).reshape(n_nodes, 2, 2)
+    B = sl[:, 3:7].reshape(n_nodes, 2, 2)
+    R = (sl[:, 7:9] + sr[:, 3:5])[:, :, None]
     return A, B, R
 
 
@@ -162,14 +204,18 @@ def solve_block_tridiagonal(A, B, R, node_start, node_count) -> np.ndarray:
 
 
 def evaluate(values, tangents, span, t, derivatives: bool = False):
-    """Curve (and, if asked, its first two derivatives) at each point's span and parameter."""
-    l, r = span, span + 1
-    h = basis(t)
-    terms = lambda b: b[:, 0:1] * values[l] + b[:, 1:2] * tangents[l] + b[:, 2:3] * values[r] + b[:, 3:4] * tangents[r]  # noqa: E731
+    """Curve (and, if asked, its first two derivatives) at each point's span and parameter
+    (power-basis coefficients per span, gathered once per point)."""
+    p0, d0 = values[:-1], tangents[:-1]
+    p1, d1 = values[1:], tangents[1:]
+    c2 = 3 * (p1 - p0) - 2 * d0 - d1
+    c3 = 2 * (p0 - p1) + d0 + d1
+    a0, a1, a2, a3 = p0[span], d0[span], c2[span], c3[span]
+    tt = t[:, None]
+    c = a0 + tt * (a1 + tt * (a2 + tt * a3))
     if not derivatives:
-        return terms(h)
-    d1, d2 = basis_derivatives(t)
-    return terms(h), terms(d1), terms(d2)
+        return c
+    return c, a1 + tt * (2 * a2 + 3 * tt * a3), 2 * a2 + 6 * tt * a3
 
 
 def project(values, tangents, lay: Layout, x, t, steps: int) -> np.ndarray:
@@ -197,62 +243,66 @@ def _roughness_blocks(n_nodes: int, lay: Layout, lam: np.ndarray, dim: int):
     return A, w * rough[None, :b, b:]
 
 
-def _metric(dc: np.ndarray, t: np.ndarray, w2: np.ndarray, beta: float) -> np.ndarray:
-    """w^2 N^T N with N = I - (1 - beta) T T^T at inner points (tangent-distance residual), the
-    full residual at span ends (a point projected onto an end lies beyond it)."""
+def _tangent_q(dc: np.ndarray, t: np.ndarray, w2: np.ndarray, beta: float) -> np.ndarray:
+    """`q` with w^2 N^T N = w^2 I - q q^T, N = I - (1 - beta) T T^T at inner points (the
+    tangent-distance residual); q = 0 at span ends (a point projected onto an end lies
+    beyond it and keeps the full residual)."""
     tang = dc / np.maximum(np.linalg.norm(dc, axis=1, keepdims=True), 1e-300)
     c = np.where((t > 0) & (t < 1), 1.0 - beta * beta, 0.0)
-    m = np.eye(3)[None] - c[:, None, None] * tang[:, :, None] * tang[:, None, :]
-    return w2[:, None, None] * m
+    return tang * np.sqrt(w2 * c)[:, None]
 
 
-def _solve(lay, h, metric, data, prior, mu, rough):
-    n_nodes = len(lay.node_point)
-    dim = data.shape[1]
-    A, B, R = _blocks(lay, h, metric, data, n_nodes)
-    idx = np.arange(2 * dim)
+def _solve(lay, blocks, prior, mu, rough):
+    A, B, R = blocks
+    b = A.shape[1]
+    idx = np.arange(b)
     A[:, idx, idx] += mu[:, None]
     R[:, :, 0] += mu[:, None] * prior
     if rough is not None:
         A += rough[0]
         B += rough[1]
     sol = solve_block_tridiagonal(A, B, R, lay.node_start, lay.node_count)[:, :, 0]
-    return sol[:, :dim], sol[:, dim:]
+    return sol[:, : b // 2], sol[:, b // 2 :]
 
 
-def fit_chains(x, weight, lay: Layout, *, iterations: int = 3, project_steps: int = 2, ridge: float = 1e-3, beta=0.03, smooth: np.ndarray | None = None):
+def fit_chains(x, weight, lay: Layout, *, iterations: int = 3, project_steps: int = 2, ridge: float = 1e-3, beta=0.03, smooth: np.ndarray | None = None, warm=None):
     """Fit every tube's chain for the node set of `lay`; returns (values (G,C), tangents
     (G,C), t (P,)) with `t` the points' projected parameters on the final chain.
 
-    Positions: tangent-distance Gauss-Newton steps (`iterations`), each at the parameters
-    projected onto the previous chain; radius (column 3): one linear fit at the final
-    parameters. `smooth (G,)`: roughness weight per span (by its left node), or None.
+    Positions: the first step minimises point distances at chord-length parameters, the
+    following ones tangent distances (`beta`: tangential weight, a number or one per step,
+    the last repeating) at the parameters projected onto the previous chain; radius
+    (column 3): one linear fit at the final parameters. `smooth (G,)`: roughness weight per
+    span (by its left node), or None. `warm`: (values, tangents, t) of an earlier fit of
+    the same node set to continue from (every step then minimises tangent distances).
     """
     n_nodes = len(lay.node_point)
     w2 = weight * weight
-    values = x[lay.node_point].copy()
-    tangents = chord_tangents(x, lay)
+    if warm is None:
+        values, tangents, t = x[lay.node_point].copy(), chord_tangents(x, lay), lay.t0
+    else:
+        values, tangents, t = (np.array(a, np.float64) for a in warm)
     # Ridge relative to the mean data weight of the tube.
     mean_w2 = np.bincount(lay.tube, weights=w2) / np.maximum(np.bincount(lay.tube), 1)
     mu = (ridge**2) * mean_w2[lay.tube[lay.node_point]]
     rough3 = _roughness_blocks(n_nodes, lay, smooth, 3) if smooth is not None else None
     rough1 = _roughness_blocks(n_nodes, lay, smooth, 1) if smooth is not None else None
-    t = lay.t0
-    eye = np.broadcast_to(w2[:, None, None] * np.eye(3)[None], (len(x), 3, 3))
-    metric = eye  # the first step: point distance at chord-length parameters
+    betas = beta if isinstance(beta, tuple) else (beta,)
+    q = None  # the first step: point distance at chord-length parameters
+    if warm is not None:
+        _, dc, _ = evaluate(values[:, :3], tangents[:, :3], lay.span, t, derivatives=True)
+        q = _tangent_q(dc, t, w2, betas[-1])
+        betas = betas[-1:]
     for it in range(iterations):
-        h = basis(t)
         prior = np.concatenate([values[:, :3], tangents[:, :3]], axis=1)
-        pos, tan = _solve(lay, h, metric, x[:, :3], prior, mu, rough3)
+        pos, tan = _solve(lay, _blocks(lay, basis(t), w2, q, x[:, :3], n_nodes), prior, mu, rough3)
         values[:, :3], tangents[:, :3] = pos, tan
         t = project(values, tangents, lay, x, t, project_steps)
         if it + 1 < iterations:
             _, dc, _ = evaluate(pos, tan, lay.span, t, derivatives=True)
-            metric = _metric(dc, t, w2, beta[min(it, len(beta) - 1)] if isinstance(beta, tuple) else beta)
-    h = basis(t)
-    one = w2[:, None, None] * np.ones((1, 1, 1))
+            q = _tangent_q(dc, t, w2, betas[min(it, len(betas) - 1)])
     prior = np.stack([values[:, 3], tangents[:, 3]], axis=1)
-    r, dr = _solve(lay, h, one, x[:, 3:4], prior, mu, rough1)
+    r, dr = _solve(lay, _blocks_scalar(lay, basis(t), w2, x[:, 3:4], n_nodes), prior, mu, rough1)
     values[:, 3], tangents[:, 3] = r[:, 0], dr[:, 0]
     return values, tangents, t
 

@@ -75,13 +75,19 @@ def measure_tube(
         lo, hi = jnp.maximum(u0 - h, 0.0), jnp.minimum(u0 + h, n_seg.astype(u0.dtype))
         f = lambda u: jnp.sum((at(u)[0] - p) ** 2)  # noqa: E731
 
-        def golden(_, ab):
-            a, b = ab
-            c, d = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-            left = f(c) < f(d)
-            return jnp.where(left, a, c), jnp.where(left, d, b)
+        def golden(_, state):  # one new evaluation per step: the kept interior point is reused
+            a, b, c, d, fc, fd = state
+            left = fc < fd
+            a, b = jnp.where(left, a, c), jnp.where(left, d, b)
+            c_new, d_new = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
+            u_new = jnp.where(left, c_new, d_new)
+            f_new = f(u_new)
+            c, d = jnp.where(left, c_new, d), jnp.where(left, c, d_new)
+            fc, fd = jnp.where(left, f_new, fd), jnp.where(left, fc, f_new)
+            return a, b, c, d, fc, fd
 
-        a, b = jax.lax.fori_loop(0, golden_steps, golden, (lo, hi))
+        c0, d0 = hi - INV_PHI * (hi - lo), lo + INV_PHI * (hi - lo)
+        a, b, *_ = jax.lax.fori_loop(0, golden_steps, golden, (lo, hi, c0, d0, f(c0), f(d0)))
         ug = 0.5 * (a + b)
         dg = jnp.sqrt(f(ug))
         _, sg, tg = at(ug)

@@ -41,7 +41,13 @@ class FitConfig:
     margin: float = 0.98  # accept a span when its errors are below this many tolerances
     merge_below: float = 0.7  # merge candidates: both spans below this many tolerances
     merge_rounds: int = 3
-    max_rounds: int = 24  # splitting rounds before a tube is given up
+    max_rounds: int = 24  # fitting rounds before a tube is given up
+    continue_below: float = 2.0  # a fit this close (worst ratio) and still improving is continued, not split
+    max_continue: int = 3
+
+
+#: A continued fit must at least halve the worst error each time.
+CONTINUE_GAIN = 0.5
 
 
 class Batch:
@@ -100,12 +106,17 @@ def span_max(lay: _linear.Layout, ratio: np.ndarray) -> np.ndarray:
 class _Fit:
     """One `_linear.fit_chains` fit of some tubes (`tubes`, batch ids in order) for a node set."""
 
-    def __init__(self, batch: Batch, tubes: np.ndarray, node: np.ndarray, config: FitConfig):
+    def __init__(self, batch: Batch, tubes: np.ndarray, node: np.ndarray, config: FitConfig, warm=None):
+        """`warm`: None (start from chord lengths), or a `State` / (value, tangent, t) per
+        batch point to continue from (node values where `node`)."""
         sub, self.rows = batch.subset(tubes)
         self.tubes = tubes
         self.lay = lay = _linear.Layout(sub.x, sub.start, node[self.rows])
+        if isinstance(warm, State):
+            warm = (warm.value, warm.tangent, warm.t)
+        start = None if warm is None else (warm[0][self.rows[lay.node_point]], warm[1][self.rows[lay.node_point]], warm[2][self.rows])
         self.value, self.tangent, self.t = _linear.fit_chains(
-            sub.x, sub.weight, lay, iterations=config.iterations, project_steps=config.project_steps, ridge=config.ridge, beta=config.beta
+            sub.x, sub.weight, lay, iterations=config.iterations, project_steps=config.project_steps, ridge=config.ridge, beta=config.beta, warm=start
         )
         dist, rerr = _linear.errors(self.value, self.tangent, lay, sub.x, self.t)
         self.ratio = _ratio(np.maximum(dist, rerr), sub.tau)
@@ -138,24 +149,44 @@ class _Fit:
 def top_down(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig) -> tuple[np.ndarray, int]:
     """Split spans above tolerance until every span of `tubes` is within (see the module
     docstring). Returns (failed flags, one per tube of `tubes`; rounds)."""
-    failed = np.zeros(len(batch.start) - 1, bool)
-    active = np.asarray(tubes)
+    n_tubes = len(batch.start) - 1
+    failed = np.zeros(n_tubes, bool)
+    last = np.full(n_tubes, np.inf)  # worst ratio of the previous fit of the same node set
+    continued = np.zeros(n_tubes, int)
+    fresh, warm = np.asarray(tubes), np.zeros(0, int)
     rounds = 0
-    while len(active) and rounds < config.max_rounds:
+    while (len(fresh) or len(warm)) and rounds < config.max_rounds:
         rounds += 1
-        fit = _Fit(batch, active, state.node, config)
-        fit.store(state)
-        bad = fit.bad_spans()
-        a, b = fit.rows[fit.lay.node_point[bad]], fit.rows[fit.lay.node_point[bad + 1]]
-        split = b - a >= 2
-        state.node[(a + b)[split] // 2] = True
-        again = np.zeros(len(active), bool)
-        again[fit.lay.tube[fit.lay.node_point[bad]]] = True
-        stuck = np.zeros(len(active), bool)
-        stuck[fit.lay.tube[fit.lay.node_point[bad[~split]]]] = True
-        failed[active[stuck]] = True
-        active = active[again & ~stuck]
-    failed[active] = True  # out of rounds
+        done_fresh, done_warm = [], []
+        for group, start in ((fresh, None), (warm, state)):
+            if len(group):
+                fit = _Fit(batch, group, state.node, config, warm=start)
+                fit.store(state)
+                (done_fresh if start is None else done_warm).append(fit)
+        fresh_next, warm_next = [], []
+        for fit in done_fresh + done_warm:
+            active = fit.tubes
+            bad = fit.bad_spans()
+            worst = np.zeros(len(active))
+            np.maximum.at(worst, fit.lay.tube[fit.lay.node_point[bad]], fit.span[bad])
+            has_bad = worst > 0
+            # Still converging (close, and the worst error at least halved since the previous
+            # fit of this node set): continue the fit before adding nodes.
+            go_on = has_bad & (worst < config.continue_below) & (worst < CONTINUE_GAIN * last[active]) & (continued[active] < config.max_continue)
+            last[active] = np.where(go_on, worst, np.inf)
+            continued[active] = np.where(go_on, continued[active] + 1, 0)
+            split_span = bad[~go_on[fit.lay.tube[fit.lay.node_point[bad]]]]
+            a, b = fit.rows[fit.lay.node_point[split_span]], fit.rows[fit.lay.node_point[split_span + 1]]
+            ok = b - a >= 2
+            state.node[(a + b)[ok] // 2] = True
+            stuck = np.zeros(len(active), bool)
+            stuck[fit.lay.tube[fit.lay.node_point[split_span[~ok]]]] = True
+            failed[active[stuck]] = True
+            warm_next.append(active[go_on & ~stuck])
+            fresh_next.append(active[has_bad & ~go_on & ~stuck])
+        fresh, warm = np.concatenate(fresh_next), np.concatenate(warm_next)
+    failed[fresh] = True  # out of rounds
+    failed[warm] = True
     return failed[tubes], rounds
 
 
@@ -191,7 +222,7 @@ def merge(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig) -> t
         touched = np.unique(owner)
         trial = state.node.copy()
         trial[pick] = False
-        fit = _Fit(batch, touched, trial, config)
+        fit = _Fit(batch, touched, trial, config, warm=_merged_start(state, lay, rows, _alternate(cand)))
         # Undo the removals whose merged span fails; refit the tubes that had one.
         merged_span = fit.lay.span[np.searchsorted(fit.rows, pick)]
         undo = fit.span[merged_span] > config.margin
@@ -201,10 +232,37 @@ def merge(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig) -> t
         fit.store(state, ok)
         accepted = touched[ok]
         if len(redo):
-            fit2 = _Fit(batch, redo, trial, config)
+            fit2 = _Fit(batch, redo, trial, config, warm=_merged_start(state, lay, rows, _alternate(cand) & ~trial[rows[lay.node_point]]))
             ok2 = fit2.tube_ok()
             fit2.store(state, ok2)
             accepted = np.r_[accepted, redo[ok2]]
         removed += int(np.sum(np.isin(owner, accepted) & ~state.node[pick]))
         active = accepted
     return rounds, removed
+
+
+def _merged_start(state: State, lay: _linear.Layout, rows: np.ndarray, removed: np.ndarray):
+    """Warm start for a chain without the nodes flagged in `removed` (over `lay`'s nodes; never
+    two neighbours, never a tube's end): the kept nodes' values, their tangents scaled to the
+    merged spans (x2 across both spans of a removed node, exact where the finer chain had
+    subdivided a span at its middle; x1.5 for a node that keeps one unmerged span, whose
+    tangent it shares), and the points' parameters mapped onto the merged spans."""
+    value, tangent, t = state.value.copy(), state.tangent.copy(), state.t.copy()
+    g = np.flatnonzero(removed)
+    merged_sides = np.zeros(len(removed), int)
+    np.add.at(merged_sides, g - 1, 1)
+    np.add.at(merged_sides, g + 1, 1)
+    end = lay.is_last_node.copy()
+    end[lay.node_start] = True
+    scale = np.where(end, np.where(merged_sides > 0, 2.0, 1.0), 1.0 + 0.5 * merged_sides)
+    nodes = rows[lay.node_point]
+    tangent[nodes] *= scale[:, None]
+    # Points of the span left of a removed node take the first half of the merged span.
+    left = np.isin(lay.span, g - 1)
+    right = np.isin(lay.span, g)
+    pt = t[rows]
+    pt = np.where(left, 0.5 * pt, np.where(right, 0.5 + 0.5 * pt, pt))
+    # A removed node's own point sits at the middle of the merged span.
+    pt[lay.node_point[g]] = 0.5
+    t[rows] = pt
+    return value, tangent, t
