@@ -9,6 +9,9 @@
   distance of each input point to the centre curve; radius difference at that point).
 - Baselines under the same tolerance: `catmull_rom_all`, `catmull_rom_stride`,
   `catmull_rom_rdp` (with `rdp`), `spline_fit` (`scipy.interpolate.splprep`).
+- `noise_sigma(polylines)`: robust noise per polyline; `smooth(polylines)`: penalised
+  (Whittaker) smoothing within the noise; `fit` warns (`NoiseWarning`) when the tolerance
+  is below a few times the noise, and smooths first with `smooth=True`.
 - `enable_compilation_cache()`: JAX's persistent cache, for command-line entry points.
 """
 
@@ -16,6 +19,7 @@ from ._baselines import catmull_rom_all as catmull_rom_all, catmull_rom_rdp as c
 from ._baselines import catmull_rom_stride as catmull_rom_stride, measure as measure, rdp as rdp
 from ._baselines import spline_fit as spline_fit
 from ._batch import enable_compilation_cache as enable_compilation_cache
-from ._reduce import fit as fit, fit_chunk as fit_chunk, tolerances as tolerances
+from ._noise import noise_sigma as noise_sigma, smooth as smooth
+from ._reduce import NoiseWarning as NoiseWarning, fit as fit, fit_chunk as fit_chunk, tolerances as tolerances
 from ._result import Reduction as Reduction
 from ._select import FitConfig as FitConfig

@@ -37,6 +37,8 @@ from .._model import Tubes, catmull_rom_tangents
 from .._polylines import Polylines
 from ._batch import measure_many
 from ._measure import chain_segments
+from ._noise import NOISE_FACTOR, noise_sigma
+from ._noise import smooth as smooth_polylines
 from ._result import Reduction
 from ._select import Batch, FitConfig, State, merge, top_down
 
@@ -62,6 +64,26 @@ def frame(points: np.ndarray) -> tuple[np.ndarray, float]:
     lo, hi = points.min(0), points.max(0)
     scale = 0.5 * float(np.max(hi - lo))
     return 0.5 * (lo + hi), (scale if scale > 0 else 1.0)
+
+
+class NoiseWarning(UserWarning):
+    """The tolerance is below a few times the estimated noise of the input."""
+
+
+def check_noise(taus, sigma: np.ndarray, smoothed: bool, stacklevel: int = 3) -> np.ndarray:
+    """Polylines whose median tolerance is below `NOISE_FACTOR` times their noise estimate;
+    warns (`NoiseWarning`) when there are any and the input is not smoothed."""
+    med = np.array([float(np.median(t)) for t in taus])
+    noisy = med < NOISE_FACTOR * sigma
+    if noisy.any() and not smoothed:
+        warnings.warn(
+            f"tolerance below {NOISE_FACTOR:g}x the estimated noise in {int(noisy.sum())} of {len(med)} polylines "
+            f"(noise sigma median {float(np.median(sigma[noisy])):.3g}, tolerance median {float(np.median(med[noisy])):.3g}): "
+            "the fit follows the noise, with many nodes; smooth first (--smooth) or raise the tolerance",
+            NoiseWarning,
+            stacklevel=stacklevel,
+        )
+    return noisy
 
 
 def _batch(polylines: Polylines, radii, taus) -> Batch:
@@ -169,17 +191,45 @@ def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConf
     chains = _chains(batch, state, fallback)
     seconds = time.perf_counter() - t_start
     meas = measure_chains(polylines, radii, chains, dtype)
-    # Repair: a tube above tolerance as stored falls back to Catmull-Rom through every point.
-    bad = _above(meas, taus) & ~fallback
-    if bad.any():
-        fallback |= bad
+    # Repair: a tube above tolerance as measured (the fitter's own errors are taken in each
+    # point's span only) gets its offending spans split and is refitted; after
+    # `REPAIR_ROUNDS` it falls back to Catmull-Rom through every point.
+    repaired = np.zeros(len(polylines), bool)
+    for attempt in range(REPAIR_ROUNDS + 1):
+        bad = _above(meas, taus) & ~fallback
+        if not bad.any():
+            break
+        repaired |= bad
+        if attempt < REPAIR_ROUNDS:
+            _split_measured(batch, state, meas, taus, np.flatnonzero(bad))
+            again, _ = top_down(batch, state, np.flatnonzero(bad), config)
+            fallback[np.flatnonzero(bad)[again]] = True
+        else:
+            fallback |= bad
         chains = _chains(batch, state, fallback)
         fixed = measure_chains(polylines.subset(np.flatnonzero(bad)), [radii[k] for k in np.flatnonzero(bad)], _subset_chains(chains, bad), dtype)
         for k, m in zip(np.flatnonzero(bad), fixed):
             meas[k] = m
     result = _assemble(polylines, radii, chains, meas, taus, dtype, "fit", seconds)
-    result.info.update(rounds=rounds, prune_rounds=merge_rounds, prune_removed=removed, fallback_tubes=int(fallback.sum()), repaired_tubes=int(bad.sum()))
+    result.info.update(rounds=rounds, prune_rounds=merge_rounds, prune_removed=removed, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
     return result
+
+
+#: Split-and-refit rounds for tubes the final measurement finds above tolerance.
+REPAIR_ROUNDS = 2
+
+
+def _split_measured(batch: Batch, state: State, meas: list[dict], taus, tubes: np.ndarray) -> None:
+    """Add the middle point of every span holding a measured point above tolerance."""
+    for k in tubes:
+        rows = np.arange(batch.start[k], batch.start[k + 1])
+        above = (meas[k]["distance"] > taus[k]) | (meas[k]["radius_error"] > taus[k])
+        nodes = rows[state.node[rows]]
+        span = np.searchsorted(nodes, rows[above], side="right") - 1
+        span = np.unique(np.minimum(span, len(nodes) - 2))
+        a, b = nodes[span], nodes[span + 1]
+        ok = b - a >= 2
+        state.node[(a + b)[ok] // 2] = True
 
 
 def _subset_chains(chains: dict, which: np.ndarray) -> dict:
@@ -242,6 +292,7 @@ def fit(
     config: FitConfig = FitConfig(),
     progress: bool = False,
     dtype=np.float32,
+    smooth: bool = False,
 ) -> Reduction:
     """Fit Hermite tubes with few nodes to `polylines`, every point within `tol`.
 
@@ -249,11 +300,23 @@ def fit(
     point's radius. Returns a `Reduction` (tubes in `dtype`, counts, per-point errors
     measured on the returned tubes); check `within_tolerance` / `summary()`.
     `max_rounds` overrides `config.max_rounds` (splitting rounds before a tube falls back).
+
+    Noise: each polyline's noise is estimated (`noise_sigma`); where the tolerance is below
+    `NOISE_FACTOR` times it, a `NoiseWarning` says so (the fit then follows the noise, with
+    many nodes). `smooth=True` first smooths the polylines (`_noise.smooth`, a penalised
+    least-squares fit within the noise); the tolerance then holds for the smoothed points,
+    which the `Reduction` measures against (`info["raw_max_distance"]`: the largest
+    distance of an input point as given).
     """
     from dataclasses import replace
 
     t_start = time.perf_counter()
     taus = tolerances(polylines, tol, relative)
+    sigma = noise_sigma(polylines)
+    noisy = check_noise(taus, sigma, smooth)
+    raw = polylines
+    if smooth:
+        polylines, _ = smooth_polylines(polylines, sigma)
     if max_rounds is not None:
         config = replace(config, max_rounds=int(max_rounds))
     bar = None
@@ -271,7 +334,11 @@ def fit(
     if bar is not None:
         bar.close()
     result = concatenate(parts, method="fit", seconds=time.perf_counter() - t_start)
-    result.info.update(tolerance=float(tol), relative=bool(relative))
+    result.info.update(tolerance=float(tol), relative=bool(relative), noise_sigma_median=float(np.median(sigma)), noisy_tubes=int(noisy.sum()), smoothed=bool(smooth))
+    if smooth:
+        from ._baselines import measure
+
+        result.info["raw_max_distance"] = measure(result.tubes, raw).max_distance
     if not result.within_tolerance:
         warnings.warn(result.summary(), RuntimeWarning, stacklevel=2)
     return result
