@@ -13,6 +13,11 @@
 - `tractography`: about 300 streamlines / 15,000 points in five fibre bundles (arcs,
   a C-shaped and a hooked bundle, straight projections), step about 1 mm, with tracking
   noise, value = an FA-like scalar. No radius (tractography has none).
+- `tractogram_chunks`: whole-brain-sized synthetic tractograms (1e3 to 1e6 streamlines and
+  more), generated chunk by chunk, vectorised: short streamlines (15 to 35 mm by default,
+  1 mm steps) along the same five bundles, with the same cross-section offsets, wobble and
+  tracking noise. Chunk `i` depends only on `(seed, i)`, so any chunk can be regenerated
+  alone and a file of any size is written in bounded memory.
 
 Every generator is deterministic for a given `seed` and returns `tubejax.Polylines`.
 """
@@ -170,3 +175,91 @@ def tractography(n_streamlines: int = TRACTOGRAPHY_SIZE[0], n_points: int = TRAC
         pts.append(p)
         vals.append(0.35 + 0.25 * np.sin(np.pi * s) * (1 - rho / 8) + rng.normal(0, 0.01, len(s)))
     return Polylines(tuple(pts), None, tuple(vals))
+
+
+def _frames(axis, s: np.ndarray, eps: float = 1e-4):
+    """Unit tangent and two normals of a bundle axis at parameters `s` (finite differences)."""
+    d = axis(np.minimum(s + eps, 1.0)) - axis(np.maximum(s - eps, 0.0))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    ref = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
+    e1 = np.cross(d, ref)
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    return d, e1, np.cross(d, e1)
+
+
+def _axis_lengths(samples: int = 2001) -> np.ndarray:
+    s = np.linspace(0.0, 1.0, samples)
+    return np.array([float(np.linalg.norm(np.diff(a(s), axis=0), axis=1).sum()) for a in _bundle_axes()])
+
+
+def tractogram_chunk(index: int, size: int, *, seed: int = 0, length=(15.0, 35.0), step: float = 1.0, noise: float = 0.05) -> Polylines:
+    """Chunk `index` (of `size` streamlines) of the synthetic tractogram (module docstring).
+
+    Streamline k of the chunk follows bundle `k % 5` over a random stretch of
+    `uniform(*length)` mm, sampled every `step` mm; value = an FA-like scalar."""
+    rng = np.random.default_rng([seed, index])
+    axes = _bundle_axes()
+    lengths = _axis_lengths()
+    bundle = np.arange(size) % len(axes)
+    span = rng.uniform(length[0], length[1], size)
+    counts = np.maximum(2, np.round(span / step).astype(int) + 1)
+    ds = np.minimum(span / lengths[bundle], 1.0)
+    s0 = rng.uniform(0.0, 1.0, size) * (1.0 - ds)
+    rho, phi = 4.0 * np.sqrt(rng.uniform(size=size)), rng.uniform(0, 2 * np.pi, size)
+    amp, freq, ph = rng.uniform(0.3, 1.0, size), rng.uniform(3, 8, size), rng.uniform(0, 2 * np.pi, size)
+    owner = np.repeat(np.arange(size), counts)
+    local = np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
+    s = s0[owner] + ds[owner] * local / (counts[owner] - 1)
+    pts = np.empty((len(s), 3))
+    d_all = np.empty_like(pts)
+    e1_all = np.empty_like(pts)
+    e2_all = np.empty_like(pts)
+    for b, axis in enumerate(axes):
+        m = bundle[owner] == b
+        pts[m] = axis(s[m])
+        d_all[m], e1_all[m], e2_all[m] = _frames(axis, s[m])
+    o = owner
+    ang = phi[o] + 0.8 * s
+    fan = 1.0 + 0.4 * np.sin(np.pi * s)
+    wob = amp[o] * np.sin(freq[o] * np.pi * s + ph[o])
+    pts += (rho[o] * fan * np.cos(ang) + wob)[:, None] * e1_all + (rho[o] * fan * np.sin(ang))[:, None] * e2_all
+    pts += rng.normal(0.0, noise, pts.shape)
+    val = 0.35 + 0.25 * np.sin(np.pi * s) * (1 - rho[o] / 8) + rng.normal(0, 0.01, len(s))
+    cut = np.cumsum(counts)[:-1]
+    return Polylines(tuple(np.split(pts, cut)), None, tuple(np.split(val, cut)))
+
+
+def tractogram_chunks(n_streamlines: int, *, chunk: int = 10_000, seed: int = 0, **kw):
+    """`tractogram_chunk(i, ...)` for i = 0, 1, ... covering `n_streamlines` streamlines."""
+    for i, first in enumerate(range(0, n_streamlines, chunk)):
+        yield tractogram_chunk(i, min(chunk, n_streamlines - first), seed=seed, **kw)
+
+
+def write_tractogram(path, n_streamlines: int, *, chunk: int = 10_000, seed: int = 0, **kw) -> int:
+    """Write `tractogram_chunks(n_streamlines, ...)` to a `.trk` or `.tck` file (float32,
+    identity affine), streaming chunk by chunk (bounded memory), atomically. Returns the
+    number of points written."""
+    from pathlib import Path
+
+    import nibabel as nib
+    from nibabel.streamlines import LazyTractogram
+
+    from .io import atomic_write
+
+    path = Path(path)
+    ext = path.suffix.lower()
+    if ext not in (".trk", ".tck"):
+        raise ValueError(f"cannot write {path}: streamline formats are .trk and .tck")
+    written = [0]
+
+    def streamlines():
+        for pl in tractogram_chunks(n_streamlines, chunk=chunk, seed=seed, **kw):
+            for p in pl.points:
+                written[0] += len(p)
+                yield p.astype(np.float32)
+
+    tract = LazyTractogram(streamlines, affine_to_rasmm=np.eye(4))
+    fmt = nib.streamlines.TrkFile if ext == ".trk" else nib.streamlines.TckFile
+    with atomic_write(path) as fh:
+        fmt(tract).save(fh)
+    return written[0]

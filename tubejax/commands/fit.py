@@ -2,9 +2,15 @@
 
 INPUT is any polyline file (`.csv`, `.trk`, `.tck`; `.npz` / `.bezdat` tube files give
 their node chains). Every input point ends within `--tol` of the fitted centre curve and
-radius (absolute, or a fraction of the point's radius with `--relative`). Prints one summary
-line with node counts and errors; exits with status 3 if some points could not be brought
-within tolerance (the summary then says how many). `tubejax render OUT.npz` renders it.
+radius (absolute, or a fraction of the point's radius with `--relative`). `.trk` / `.tck`
+files are read lazily, `--chunk` streamlines at a time; each fitted chunk is written to a
+work folder (`OUT.parts`, or `--work`) with a manifest, so an interrupted run resumes where
+it stopped when started again with the same arguments. Prints one summary line with node
+counts, errors and peak memory; exits with status 3 if some points could not be brought
+within tolerance (the summary then says how many). A tolerance below about three times
+the input's estimated noise gets a warning; `--smooth` smooths the polylines first
+(penalised least squares within the noise) and the tolerance then holds for the smoothed
+points. `tubejax render OUT.npz` renders the result.
 """
 
 from __future__ import annotations
@@ -12,56 +18,75 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import warnings
+
+#: The command's options, declared once: (flags, keyword arguments of `add_argument`).
+OPTIONS = (
+    (("input",), dict(help="polyline file (.csv, .trk, .tck, .npz, .bezdat)")),
+    (("--tol",), dict(type=float, required=True, help="error bound per point (units of the data, or fraction of the radius with --relative)")),
+    (("--relative",), dict(action="store_true", help="tolerance relative to each point's radius")),
+    (("--out",), dict(required=True, help="output tube file (.npz or .bezdat)")),
+    (("--report",), dict(default=None, help="also write counts and errors as JSON here")),
+    (("--smooth",), dict(action="store_true", help="smooth the polylines within their estimated noise before fitting (the tolerance then holds for the smoothed points)")),
+    (("--no-prune",), dict(action="store_true", help="skip the node-merging pass (faster, more nodes)")),
+    (("--chunk",), dict(type=int, default=10_000, help="streamlines per chunk (memory and resume granularity; default %(default)s)")),
+    (("--work",), dict(default=None, help="work folder for the chunk files and manifest (default: OUT.parts)")),
+    (("--keep-work",), dict(action="store_true", help="keep the work folder after the output is written")),
+    (("--progress",), dict(choices=("auto", "on", "off"), default="auto", help="progress bar in points (auto: on when the output is a terminal)")),
+    (("--no-cache",), dict(action="store_true", help="do not use the persistent JAX compilation cache")),
+)
 
 
 def register(sub) -> None:
     p = sub.add_parser("fit", help="fit Hermite tubes with few nodes to polylines under an error bound", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("input", help="polyline file (.csv, .trk, .tck, .npz, .bezdat)")
-    p.add_argument("--tol", type=float, required=True, help="error bound per point (units of the data, or fraction of the radius with --relative)")
-    p.add_argument("--relative", action="store_true", help="tolerance relative to each point's radius")
-    p.add_argument("--out", required=True, help="output tube file (.npz or .bezdat)")
-    p.add_argument("--report", default=None, help="also write counts and errors as JSON here")
-    p.add_argument("--no-prune", action="store_true", help="skip the node-removal pass (faster, more nodes)")
-    p.add_argument("--progress", choices=("auto", "on", "off"), default="auto", help="progress bar (auto: inputs over 2,000 points)")
-    p.add_argument("--no-cache", action="store_true", help="do not use the persistent JAX compilation cache")
+    for flags, kw in OPTIONS:
+        p.add_argument(*flags, **kw)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..fit import enable_compilation_cache, fit
-    from ..io import SAVERS, atomic_write, load_polylines, save
+    import sys
 
-    from pathlib import Path
+    from ..fit import enable_compilation_cache
+    from ..fit._reduce import NoiseWarning
+    from ..fit._stream import fit_file
+    from ..io import atomic_write
 
-    if Path(args.out).suffix.lower() not in SAVERS:
-        raise ValueError(f"cannot write {args.out}: tube formats are {', '.join(sorted(SAVERS))}")
     if not args.no_cache:
         enable_compilation_cache()
+    progress = args.progress == "on" or (args.progress == "auto" and sys.stderr.isatty())
     t0 = time.perf_counter()
-    polylines = load_polylines(args.input)
-    progress = args.progress == "on" or (args.progress == "auto" and polylines.num_points > 2000)
-    result = fit(polylines, args.tol, relative=args.relative, prune=not args.no_prune, progress=progress)
-    save(args.out, result.tubes)
-    print(f"{args.input} -> {args.out}: {result.summary()} (total {time.perf_counter() - t0:.2f} s incl. loading and compilation)")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", NoiseWarning)
+        totals = fit_file(args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk, progress=progress, keep_work=args.keep_work)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    wall = time.perf_counter() - t0
+    print(f"{args.input} -> {args.out}: {totals.summary()} (total {wall:.2f} s incl. reading, writing and compilation; {totals.input_points / max(wall, 1e-9):.3g} points/s; peak memory {totals.info['peak_rss_mib']:.0f} MiB)")
     if args.report:
         rep = dict(
             input=str(args.input),
             output=str(args.out),
             tolerance=args.tol,
             relative=args.relative,
-            tubes=len(polylines),
-            input_points=result.input_points,
-            output_nodes=result.num_nodes,
-            output_segments=result.num_segments,
-            max_distance=result.max_distance,
-            rms_distance=result.rms_distance,
-            max_radius_error=result.max_radius_error,
-            rms_radius_error=result.rms_radius_error,
-            points_above_tolerance=result.points_above,
-            tubes_above_tolerance=result.tubes_above,
-            seconds=result.seconds,
-            info=result.info,
+            smoothed=args.smooth,
+            tubes=totals.tubes,
+            input_points=totals.input_points,
+            output_nodes=totals.nodes,
+            output_segments=totals.segments,
+            max_distance=totals.max_distance,
+            rms_distance=totals.rms_distance,
+            max_radius_error=totals.max_radius_error,
+            points_above_tolerance=totals.points_above,
+            tubes_above_tolerance=totals.tubes_above,
+            noisy_tubes=totals.noisy_tubes,
+            fallback_tubes=totals.fallback_tubes,
+            seconds_fitting=totals.seconds,
+            seconds_total=wall,
+            points_per_second=totals.input_points / max(wall, 1e-9),
+            peak_rss_mib=totals.info["peak_rss_mib"],
+            chunks=totals.chunks,
         )
         with atomic_write(args.report, "w") as fh:
             json.dump(rep, fh, indent=2)
-    return 0 if result.within_tolerance else 3
+    return 0 if totals.within_tolerance else 3

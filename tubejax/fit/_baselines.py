@@ -22,13 +22,12 @@ from __future__ import annotations
 
 import time
 
-import jax.numpy as jnp
 import numpy as np
 
 from .._model import Tubes, catmull_rom_tangents
 from .._polylines import Polylines
-from ._batch import measure_many
-from ._reduce import frame, tolerances
+from ._measure import measure_many
+from ._reduce import tolerances
 from ._result import Reduction
 
 RDP_FACTORS = (8.0, 5.6, 4.0, 2.8, 2.0, 1.4, 1.0, 0.7, 0.5, 0.35, 0.25, 0.125, 0.0)
@@ -71,20 +70,9 @@ def _cr_segments(points, radii) -> dict:
 
 
 def _measure_segments(segs: list[dict], polylines: Polylines, radii: tuple) -> list[dict]:
-    """Measure world-space segment sets, each in its polyline's frame; errors in world units."""
-    probs, scales = [], []
-    for seg, p, r in zip(segs, polylines.points, radii):
-        c, s = frame(p)
-        probs.append(
-            dict(
-                segments=dict(position=(seg["position"] - c) / s, tangent=seg["tangent"] / s, radius=seg["radius"] / s, radius_tangent=seg["radius_tangent"] / s),
-                points=(p - c) / s,
-                radii=r / s,
-            )
-        )
-        scales.append(s)
-    out = measure_many(probs, jnp.zeros(()).dtype)
-    return [dict(distance=m["distance"] * s, radius_error=m["radius_error"] * s) for m, s in zip(out, scales)]
+    """Measure world-space segment sets against their polylines (`_measure`)."""
+    out = measure_many([dict(segments=seg, points=p, radii=r) for seg, p, r in zip(segs, polylines.points, radii)])
+    return [dict(distance=m["distance"], radius_error=m["radius_error"]) for m in out]
 
 
 def _ok(m, tau) -> bool:

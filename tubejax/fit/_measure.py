@@ -12,105 +12,112 @@ Definitions (used by the fitter's acceptance test, the reports and the baselines
 - **radius error** `e_k = |r_k - R_s(t)|` at that nearest curve point (the projected
   parameter).
 
-A point is within tolerance `tau_k` when `d_k <= tau_k` and `e_k <= tau_k`. The kernel
+A point is within tolerance `tau_k` when `d_k <= tau_k` and `e_k <= tau_k`. The measure
 works on segments (two Hermite ends each), so it serves chains with shared nodes and
 baselines with per-segment tangents (B-splines) alike.
+
+Vectorised numpy in float64 over all points of many tubes at once (tubes grouped by their
+segment count, in blocks of bounded memory): no compilation, whatever the mix of sizes.
 """
 
 from __future__ import annotations
 
 import math
 
-import equinox as eqx
-import jax
-import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, Int
-
-from .._split import hermite_eval
 
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
-
-
-class Segments(eqx.Module):
-    """Hermite segments of one tube, padded to `S`: position / tangent at both ends
-    `(S, 2, 3)`, radius / radius tangent `(S, 2)`."""
-
-    position: Float[Array, "S 2 3"]
-    tangent: Float[Array, "S 2 3"]
-    radius: Float[Array, "S 2"]
-    radius_tangent: Float[Array, "S 2"]
-
-
-def _curve(seg: Segments, s, t):
-    return hermite_eval(seg.position[s, 0], seg.tangent[s, 0], seg.position[s, 1], seg.tangent[s, 1], t)
-
-
-def _radius(seg: Segments, s, t):
-    return hermite_eval(seg.radius[s, 0], seg.radius_tangent[s, 0], seg.radius[s, 1], seg.radius_tangent[s, 1], t)
-
-
-def measure_tube(
-    seg: Segments, n_seg: Int[Array, ""], points: Float[Array, "K 3"], radii: Float[Array, " K"], samples: int, golden_steps: int, chunk: int
-) -> tuple[Float[Array, " K"], Float[Array, " K"], Int[Array, " K"], Float[Array, " K"]]:
-    """Distance, radius error, segment and local parameter of the nearest curve point, per point."""
-    n_pad = seg.position.shape[0]
-    ts = jnp.linspace(0.0, 1.0, samples + 1, dtype=points.dtype)
-    grid = jax.vmap(lambda s: jax.vmap(lambda t: _curve(seg, s, t))(ts))(jnp.arange(n_pad))  # (S, samples+1, 3)
-    active = jnp.arange(n_pad) < n_seg
-    h = 1.0 / samples
-
-    def at(u):  # curve point at global parameter u in [0, n_seg] (segments in chain order)
-        s = jnp.clip(jnp.floor(u), 0, n_seg - 1).astype(jnp.int32)
-        return _curve(seg, s, u - s), s, u - s
-
-    def nearest(p):
-        d2 = jnp.sum((grid - p) ** 2, axis=-1)
-        d2 = jnp.where(active[:, None], d2, jnp.inf)
-        flat = jnp.argmin(d2)
-        s0, j = flat // (samples + 1), flat % (samples + 1)
-        u0 = s0 + ts[j]
-        best = jnp.sqrt(d2[s0, j])
-        # Golden section over the sample intervals on both sides, across a node if need be.
-        lo, hi = jnp.maximum(u0 - h, 0.0), jnp.minimum(u0 + h, n_seg.astype(u0.dtype))
-        f = lambda u: jnp.sum((at(u)[0] - p) ** 2)  # noqa: E731
-
-        def golden(_, state):  # one new evaluation per step: the kept interior point is reused
-            a, b, c, d, fc, fd = state
-            left = fc < fd
-            a, b = jnp.where(left, a, c), jnp.where(left, d, b)
-            c_new, d_new = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-            u_new = jnp.where(left, c_new, d_new)
-            f_new = f(u_new)
-            c, d = jnp.where(left, c_new, d), jnp.where(left, c, d_new)
-            fc, fd = jnp.where(left, f_new, fd), jnp.where(left, fc, f_new)
-            return a, b, c, d, fc, fd
-
-        c0, d0 = hi - INV_PHI * (hi - lo), lo + INV_PHI * (hi - lo)
-        a, b, *_ = jax.lax.fori_loop(0, golden_steps, golden, (lo, hi, c0, d0, f(c0), f(d0)))
-        ug = 0.5 * (a + b)
-        dg = jnp.sqrt(f(ug))
-        _, sg, tg = at(ug)
-        better = dg < best
-        return jnp.where(better, dg, best), jnp.where(better, sg, s0), jnp.where(better, tg, ts[j])
-
-    k = points.shape[0]
-    pad = (-k) % chunk
-    pts = jnp.concatenate([points, jnp.broadcast_to(points[-1:], (pad, 3))]).reshape(-1, chunk, 3)
-    d, s, t = jax.lax.map(jax.vmap(nearest), pts)
-    d, s, t = d.reshape(-1)[:k], s.reshape(-1)[:k], t.reshape(-1)[:k]
-    rerr = jnp.abs(radii - jax.vmap(lambda s, t: _radius(seg, s, t))(s, t))
-    return d, rerr, s.astype(jnp.int32), t
-
-
-@eqx.filter_jit
-def measure_tubes(seg: Segments, n_seg, points, radii, samples: int = 32, golden_steps: int = 30, chunk: int = 32):
-    """`measure_tube` over a batch."""
-    return jax.vmap(lambda a, b, c, d: measure_tube(a, b, c, d, samples, golden_steps, chunk))(seg, n_seg, points, radii)
+#: Elements (points x curve samples) one block of the nearest-sample search may hold.
+BLOCK = 1 << 21
+KEYS = ("position", "tangent", "radius", "radius_tangent")
 
 
 def chain_segments(position, tangent, radius, radius_tangent) -> dict:
-    """Numpy segment arrays of one chain (shared nodes) in the layout of `Segments`."""
+    """Numpy segment arrays of one chain (shared nodes): each of `position (S,2,3)`,
+    `tangent (S,2,3)`, `radius (S,2)`, `radius_tangent (S,2)` holds both ends of a segment."""
     i = np.arange(len(position) - 1)
     pair = lambda a: np.stack([a[i], a[i + 1]], axis=1)  # noqa: E731
     return dict(position=pair(position), tangent=pair(tangent), radius=pair(radius), radius_tangent=pair(radius_tangent))
+
+
+def _power(v0, d0, v1, d1):
+    """Power-basis coefficients (c0, c1, c2, c3) of Hermite segments."""
+    return np.stack([v0, d0, 3 * (v1 - v0) - 2 * d0 - d1, 2 * (v0 - v1) + d0 + d1], axis=1)
+
+
+def _horner(c, t):
+    """c (n, 4, D) at t (n,) -> (n, D)."""
+    tt = t[:, None]
+    return c[:, 0] + tt * (c[:, 1] + tt * (c[:, 2] + tt * c[:, 3]))
+
+
+def measure_many(problems: list[dict], samples: int = 32, golden_steps: int = 30) -> list[dict]:
+    """Measure many tubes. Each problem: `segments` (dict of arrays in the `chain_segments`
+    layout, S rows, segments in chain order), `points (K,3)`, `radii (K,)`. Returns per
+    problem a dict with `distance`, `radius_error`, `segment`, `t` (each `(K,)`)."""
+    n_seg = np.array([len(p["segments"]["position"]) for p in problems])
+    n_pts = np.array([len(p["points"]) for p in problems])
+    seg = {k: np.concatenate([np.asarray(p["segments"][k], np.float64) for p in problems]) for k in KEYS}
+    cpos = _power(seg["position"][:, 0], seg["tangent"][:, 0], seg["position"][:, 1], seg["tangent"][:, 1])  # (S, 4, 3)
+    crad = _power(seg["radius"][:, 0], seg["radius_tangent"][:, 0], seg["radius"][:, 1], seg["radius_tangent"][:, 1])  # (S, 4)
+    seg_start = np.r_[0, np.cumsum(n_seg)[:-1]]
+    pts = np.concatenate([np.asarray(p["points"], np.float64) for p in problems])
+    rad = np.concatenate([np.asarray(p["radii"], np.float64) for p in problems])
+    tube = np.repeat(np.arange(len(problems)), n_pts)
+    ts = np.linspace(0.0, 1.0, samples + 1)
+    tpow = np.stack([np.ones_like(ts), ts, ts * ts, ts**3], axis=1)  # (m, 4)
+    grid = np.einsum("mj,sjd->smd", tpow, cpos)  # (S, m, 3)
+    m = samples + 1
+    u0 = np.zeros(len(pts))
+    best = np.full(len(pts), np.inf)
+    # Nearest sample over all segments of the point's tube, tubes grouped by segment count.
+    width = 1 << np.ceil(np.log2(np.maximum(n_seg, 1))).astype(int)
+    for w in np.unique(width):
+        tubes = np.flatnonzero(width == w)
+        # Padded sample table of these tubes: (len(tubes), w * m, 3), padding far away.
+        local = np.arange(w)
+        sidx = seg_start[tubes][:, None] + np.minimum(local[None, :], n_seg[tubes][:, None] - 1)
+        table = grid[sidx].reshape(len(tubes), w * m, 3)
+        valid = np.repeat(local[None, :] < n_seg[tubes][:, None], m, axis=1)
+        rows = np.flatnonzero(np.isin(tube, tubes))
+        which = np.searchsorted(tubes, tube[rows])
+        block = max(1, BLOCK // (w * m))
+        for lo in range(0, len(rows), block):
+            r, q = rows[lo : lo + block], which[lo : lo + block]
+            d2 = ((table[q] - pts[r][:, None, :]) ** 2).sum(-1)
+            d2 = np.where(valid[q], d2, np.inf)
+            j = np.argmin(d2, axis=1)
+            best[r] = np.sqrt(d2[np.arange(len(r)), j])
+            u0[r] = j // m + ts[j % m]
+    # Golden section over the sample intervals on both sides of the nearest sample.
+    top = n_seg[tube].astype(np.float64)
+    h = 1.0 / samples
+
+    def at(u):
+        s = np.clip(np.floor(u), 0, top - 1).astype(np.int64)
+        return s, u - s
+
+    def f(u):
+        s, t = at(u)
+        return ((_horner(cpos[seg_start[tube] + s], t) - pts) ** 2).sum(-1)
+
+    a, b = np.maximum(u0 - h, 0.0), np.minimum(u0 + h, top)
+    c, d = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
+    fc, fd = f(c), f(d)
+    for _ in range(golden_steps):  # one new evaluation per step: the kept interior point is reused
+        left = fc < fd
+        a, b = np.where(left, a, c), np.where(left, d, b)
+        c_new, d_new = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
+        u_new = np.where(left, c_new, d_new)
+        f_new = f(u_new)
+        c, d = np.where(left, c_new, d), np.where(left, c, d_new)
+        fc, fd = np.where(left, f_new, fd), np.where(left, fc, f_new)
+    ug = 0.5 * (a + b)
+    dg = np.sqrt(f(ug))
+    better = dg < best
+    u = np.where(better, ug, u0)
+    dist = np.where(better, dg, best)
+    s, t = at(u)
+    rerr = np.abs(rad - _horner(crad[seg_start[tube] + s][:, :, None], t)[:, 0])
+    cut = np.cumsum(n_pts)[:-1]
+    return [dict(distance=d_, radius_error=e_, segment=s_, t=t_) for d_, e_, s_, t_ in zip(np.split(dist, cut), np.split(rerr, cut), np.split(s, cut), np.split(t, cut))]

@@ -12,8 +12,9 @@
    normal equations).
 3. **Never above tolerance silently**: a tube that does not reach the tolerance within
    `max_rounds` falls back to Catmull-Rom through every point (exact at the points). The
-   result is measured on the tubes as stored (`dtype`) by `tubejax.fit.measure`'s kernel in
-   each tube's own frame; any tube then above tolerance also falls back, and whatever is
+   result is measured on the tubes as stored (`dtype`) by `tubejax.fit.measure`'s kernel
+   (`_measure`); a tube then above tolerance gets the offending spans split and is refitted
+   (`REPAIR_ROUNDS`), then falls back; whatever is
    still above (a tolerance below the storage precision) is counted in `points_above` and
    flagged in `summary()` and by a warning.
 
@@ -30,13 +31,11 @@ import time
 import warnings
 from typing import Iterable, Iterator
 
-import jax.numpy as jnp
 import numpy as np
 
 from .._model import Tubes, catmull_rom_tangents
 from .._polylines import Polylines
-from ._batch import measure_many
-from ._measure import chain_segments
+from ._measure import chain_segments, measure_many
 from ._noise import NOISE_FACTOR, noise_sigma
 from ._noise import smooth as smooth_polylines
 from ._result import Reduction
@@ -59,30 +58,32 @@ def tolerances(polylines: Polylines, tol: float, relative: bool = False) -> tupl
     return tuple(np.full(len(p), float(tol)) for p in polylines.points)
 
 
-def frame(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Centre and scale of a tube's own frame (half the largest bounding-box extent)."""
-    lo, hi = points.min(0), points.max(0)
-    scale = 0.5 * float(np.max(hi - lo))
-    return 0.5 * (lo + hi), (scale if scale > 0 else 1.0)
-
-
 class NoiseWarning(UserWarning):
     """The tolerance is below a few times the estimated noise of the input."""
 
 
-def check_noise(taus, sigma: np.ndarray, smoothed: bool, stacklevel: int = 3) -> np.ndarray:
-    """Polylines whose median tolerance is below `NOISE_FACTOR` times their noise estimate;
-    warns (`NoiseWarning`) when there are any and the input is not smoothed."""
+#: Warn when at least this fraction of the polylines is noisy (a short streamline's noise
+#: estimate scatters: a few of thousands above the bar are no reason to warn).
+NOISY_FRACTION = 0.01
+
+
+def noise_message(noisy: np.ndarray, taus, sigma: np.ndarray) -> str:
     med = np.array([float(np.median(t)) for t in taus])
-    noisy = med < NOISE_FACTOR * sigma
-    if noisy.any() and not smoothed:
-        warnings.warn(
-            f"tolerance below {NOISE_FACTOR:g}x the estimated noise in {int(noisy.sum())} of {len(med)} polylines "
-            f"(noise sigma median {float(np.median(sigma[noisy])):.3g}, tolerance median {float(np.median(med[noisy])):.3g}): "
-            "the fit follows the noise, with many nodes; smooth first (--smooth) or raise the tolerance",
-            NoiseWarning,
-            stacklevel=stacklevel,
-        )
+    return (
+        f"tolerance below {NOISE_FACTOR:g}x the estimated noise in {int(noisy.sum())} of {len(med)} polylines "
+        f"(noise sigma median {float(np.median(sigma[noisy])):.3g}, tolerance median {float(np.median(med[noisy])):.3g}): "
+        "the fit follows the noise, with many nodes; smooth first (--smooth) or raise the tolerance"
+    )
+
+
+def check_noise(taus, sigma: np.ndarray, smoothed: bool, warn: bool = True, stacklevel: int = 3) -> np.ndarray:
+    """Polylines whose median tolerance is below `NOISE_FACTOR` times their noise estimate;
+    warns (`NoiseWarning`) when they are at least `NOISY_FRACTION` of all, the input is not
+    smoothed and `warn`."""
+    med = np.array([float(np.median(t)) for t in taus])
+    noisy = (med > 0) & (med < NOISE_FACTOR * sigma)  # a zero tolerance asks for the points exactly, noise or not
+    if noisy.mean() >= NOISY_FRACTION and not smoothed and warn:
+        warnings.warn(noise_message(noisy, taus, sigma), NoiseWarning, stacklevel=stacklevel)
     return noisy
 
 
@@ -114,26 +115,20 @@ def _chains(batch: Batch, state: State, fallback: np.ndarray) -> dict:
 
 def measure_chains(polylines: Polylines, radii, chains: dict, dtype) -> list[dict]:
     """Per tube: `distance`, `radius_error`, `segment`, `t` of every input point against the
-    chains as stored in `dtype`, measured in each tube's frame (`_measure`)."""
+    chains as stored in `dtype` (`_measure`, float64)."""
     stored = {k: np.asarray(chains[k], dtype).astype(np.float64) for k in ("position", "tangent", "radius", "radius_tangent")}
     starts = np.r_[0, np.cumsum(chains["counts"])]
-    probs, scales = [], []
+    probs = []
     for k, (p, r) in enumerate(zip(polylines.points, radii)):
-        c, s = frame(p)
         sl = slice(starts[k], starts[k + 1])
-        seg = chain_segments((stored["position"][sl] - c) / s, stored["tangent"][sl] / s, stored["radius"][sl] / s, stored["radius_tangent"][sl] / s)
-        probs.append(dict(segments=seg, points=(p - c) / s, radii=r / s))
-        scales.append(s)
-    meas = measure_many(probs, jnp.zeros(()).dtype)
-    for m, s in zip(meas, scales):
-        m["distance"] = m["distance"] * s
-        m["radius_error"] = m["radius_error"] * s
-    return meas
+        probs.append(dict(segments=chain_segments(*(stored[key][sl] for key in ("position", "tangent", "radius", "radius_tangent"))), points=p, radii=r))
+    return measure_many(probs)
 
 
-def _colors(polylines: Polylines, counts: np.ndarray, meas: list[dict]) -> list[np.ndarray] | None:
-    """Least-squares Hermite colour per chain at the points' measured parameters (numpy)."""
-    cols = polylines.colors()
+def _colors(polylines: Polylines, counts: np.ndarray, meas: list[dict], value_range=None) -> list[np.ndarray] | None:
+    """Least-squares Hermite colour per chain at the points' measured parameters (numpy);
+    values normalised over `value_range` (default: the polylines' own range)."""
+    cols = polylines.colors() if value_range is None else polylines.colors(vmin=value_range[0], vmax=value_range[1])
     if cols is None:
         return None
     out = []
@@ -149,11 +144,11 @@ def _colors(polylines: Polylines, counts: np.ndarray, meas: list[dict]) -> list[
     return out
 
 
-def _assemble(polylines, radii, chains, meas, taus, dtype, method, seconds) -> Reduction:
+def _assemble(polylines, radii, chains, meas, taus, dtype, method, seconds, value_range=None) -> Reduction:
     counts = chains["counts"]
     starts = np.r_[0, np.cumsum(counts)[:-1]]
     segs = np.concatenate([np.stack([s + np.arange(n - 1), s + np.arange(1, n)], axis=1) for s, n in zip(starts, counts)])
-    colors = _colors(polylines, counts, meas)
+    colors = _colors(polylines, counts, meas, value_range)
     col = ctan = None
     if colors is not None:
         col, ctan = np.concatenate([c[:, 0] for c in colors]), np.concatenate([c[:, 1] for c in colors])
@@ -174,8 +169,9 @@ def _above(meas, taus) -> np.ndarray:
     return np.array([bool(((m["distance"] > t) | (m["radius_error"] > t)).any()) for m, t in zip(meas, taus)])
 
 
-def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConfig = FitConfig(), dtype=np.float32) -> Reduction:
-    """`fit` of one chunk of polylines with given per-point tolerances `taus`."""
+def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConfig = FitConfig(), dtype=np.float32, value_range=None) -> Reduction:
+    """`fit` of one chunk of polylines with given per-point tolerances `taus` (no noise
+    check, no smoothing); colours from values over `value_range` (default: the chunk's)."""
     t_start = time.perf_counter()
     radii = polylines.radii()
     batch = _batch(polylines, radii, taus)
@@ -210,7 +206,7 @@ def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConf
         fixed = measure_chains(polylines.subset(np.flatnonzero(bad)), [radii[k] for k in np.flatnonzero(bad)], _subset_chains(chains, bad), dtype)
         for k, m in zip(np.flatnonzero(bad), fixed):
             meas[k] = m
-    result = _assemble(polylines, radii, chains, meas, taus, dtype, "fit", seconds)
+    result = _assemble(polylines, radii, chains, meas, taus, dtype, "fit", seconds, value_range)
     result.info.update(rounds=rounds, prune_rounds=merge_rounds, prune_removed=removed, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
     return result
 
@@ -325,8 +321,12 @@ def fit(
 
         bar = tqdm(total=polylines.num_points, desc="fit", unit="pt", unit_scale=True, leave=False)
     parts = []
+    value_range = None
+    if polylines.value is not None:
+        allv = np.concatenate(polylines.value)
+        value_range = (float(allv.min()), float(allv.max()))
     for idx in chunks(polylines):
-        part = fit_chunk(polylines.subset(idx), tuple(taus[k] for k in idx), prune=prune, config=config, dtype=dtype)
+        part = fit_chunk(polylines.subset(idx), tuple(taus[k] for k in idx), prune=prune, config=config, dtype=dtype, value_range=value_range)
         parts.append(part)
         if bar is not None:
             bar.update(part.input_points)

@@ -1,0 +1,324 @@
+"""Fitting a polyline file chunk by chunk: bounded memory, resumable, with progress.
+
+`fit_file(input, output, tol, work=...)`:
+
+1. **Read lazily**: `.trk` / `.tck` through nibabel's lazy loading (`lazy_load=True`), one
+   chunk of `chunk` streamlines at a time; other formats (`.csv`, `.npz`, `.bezdat`) are
+   read whole and cut into the same chunks. Memory is that of one chunk and its fit (plus
+   the fitted output, which is a fraction of the input).
+2. **Fit** each chunk (`_reduce.fit_chunk`, every point measured) and write its tubes and
+   counts to `work/chunk_NNNNNN.npz`, then record it in `work/manifest.json` (both writes
+   atomic). The manifest holds the settings and the input's size and modification time: a
+   run restarted with the same settings skips the chunks on record (it still reads past
+   their streamlines), one with other settings is refused (`ValueError`).
+3. **Join** the chunk files into `output` (node indices offset, chunk order) and return the
+   totals (`Totals`): counts, errors, time, peak resident memory. The work folder is removed
+   after the output is written, unless `keep_work`.
+
+The progress bar counts input points (tqdm), with the running reduction (points per node)
+and the worst error so far as a fraction of the tolerance. Colours from a per-point
+`value` are normalised over the first chunk's value range (a lazily read file's range is
+not known before the end).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import shutil
+import time
+import warnings
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from .._model import Tubes
+from .._polylines import Polylines
+from ._noise import noise_sigma
+from ._noise import smooth as smooth_polylines
+from ._reduce import NOISY_FRACTION, NoiseWarning, check_noise, fit_chunk, noise_message, tolerances
+from ._result import Reduction
+from ._select import FitConfig
+
+MANIFEST = "manifest.json"
+#: Streamlines per chunk by default (a whole-brain tractogram of 1e6 streamlines: 100 chunks).
+CHUNK = 10_000
+STREAMING_SUFFIXES = (".trk", ".tck")
+
+
+def count_points(path) -> tuple[int | None, int | None]:
+    """(streamlines, points) of a `.trk` / `.tck` file from its header and size, without
+    reading the data (None where not known)."""
+    import nibabel as nib
+
+    path = Path(path)
+    size = path.stat().st_size
+    if path.suffix.lower() == ".trk":
+        hdr = nib.streamlines.TrkFile._read_header(str(path))
+        n = int(hdr["nb_streamlines"])
+        per_point = 4 * (3 + int(hdr["nb_scalars_per_point"]))
+        data = size - 1000 - n * 4 * (1 + int(hdr["nb_properties_per_streamline"]))
+        return n, data // per_point
+    if path.suffix.lower() == ".tck":
+        hdr = nib.streamlines.TckFile._read_header(str(path))
+        n = int(hdr.get("count", 0)) or None
+        rows = (size - int(hdr["_offset_data"])) // 12
+        return n, (rows - (n or 0) - 1) if n else None
+    return None, None
+
+
+def read_chunks(path, chunk: int = CHUNK) -> Iterator[Polylines]:
+    """Polylines of `path`, `chunk` streamlines at a time (lazily for `.trk` / `.tck`)."""
+    path = Path(path)
+    if path.suffix.lower() not in STREAMING_SUFFIXES:
+        from ..io import load_polylines
+
+        pl = load_polylines(path)
+        for first in range(0, len(pl), chunk):
+            yield pl.subset(range(first, min(first + chunk, len(pl))))
+        return
+    import nibabel as nib
+
+    if not path.exists():
+        raise FileNotFoundError(f"no such file: {path}")
+    if path.stat().st_size == 0:
+        raise ValueError(f"{path}: empty file")
+    try:
+        obj = nib.streamlines.load(str(path), lazy_load=True)
+    except Exception as exc:  # nibabel raises many types on bad bytes
+        raise ValueError(f"{path}: truncated or unreadable {path.suffix} file ({type(exc).__name__}: {exc})") from exc
+    pts, rad, val = [], [], []
+    index = 0
+    try:
+        for item in obj.tractogram:
+            s = np.asarray(item.streamline, np.float64)
+            if len(s) < 2:
+                raise ValueError(f"{path}: streamline {index} has {len(s)} point(s); a tube needs at least 2")
+            pts.append(s)
+            dpp = item.data_for_points
+            if "radius" in dpp:
+                rad.append(np.asarray(dpp["radius"], np.float64).reshape(-1))
+            if "value" in dpp:
+                val.append(np.asarray(dpp["value"], np.float64).reshape(-1))
+            index += 1
+            if len(pts) == chunk:
+                yield Polylines(tuple(pts), tuple(rad) or None, tuple(val) or None)
+                pts, rad, val = [], [], []
+    except ValueError:
+        raise
+    except Exception as exc:
+        raise ValueError(f"{path}: truncated or unreadable {path.suffix} file near streamline {index} ({type(exc).__name__}: {exc})") from exc
+    if pts:
+        yield Polylines(tuple(pts), tuple(rad) or None, tuple(val) or None)
+    if index == 0:
+        raise ValueError(f"{path}: no streamlines")
+
+
+@dataclass
+class Totals:
+    """Counts and errors of a whole file, summed over its chunks."""
+
+    tubes: int = 0
+    input_points: int = 0
+    nodes: int = 0
+    segments: int = 0
+    max_distance: float = 0.0
+    sum_sq_distance: float = 0.0
+    max_radius_error: float = 0.0
+    max_ratio: float = 0.0
+    points_above: int = 0
+    tubes_above: int = 0
+    fallback_tubes: int = 0
+    noisy_tubes: int = 0
+    seconds: float = 0.0
+    chunks: int = 0
+    info: dict = field(default_factory=dict)
+
+    def add(self, row: dict) -> None:
+        for k in ("tubes", "input_points", "nodes", "segments", "points_above", "tubes_above", "fallback_tubes", "noisy_tubes"):
+            setattr(self, k, getattr(self, k) + int(row[k]))
+        for k in ("max_distance", "max_radius_error", "max_ratio"):
+            setattr(self, k, max(getattr(self, k), float(row[k])))
+        self.sum_sq_distance += float(row["sum_sq_distance"])
+        self.seconds += float(row["seconds"])
+        self.chunks += 1
+
+    @property
+    def rms_distance(self) -> float:
+        return float(np.sqrt(self.sum_sq_distance / max(self.input_points, 1)))
+
+    @property
+    def within_tolerance(self) -> bool:
+        return self.points_above == 0
+
+    def summary(self) -> str:
+        s = (
+            f"fit: {self.tubes} tubes, {self.input_points} points -> {self.nodes} nodes / {self.segments} segments "
+            f"({self.input_points / max(self.nodes, 1):.1f}x fewer nodes); distance max {self.max_distance:.4g} rms {self.rms_distance:.4g}, "
+            f"radius error max {self.max_radius_error:.4g}; max error/tolerance {self.max_ratio:.3f}; {self.seconds:.2f} s fitting"
+        )
+        if self.within_tolerance:
+            return s + "; all points within tolerance"
+        return s + f"; WARNING: {self.points_above} points in {self.tubes_above} tubes ABOVE tolerance"
+
+
+def chunk_row(r: Reduction, seconds: float, noisy: int) -> dict:
+    """The per-chunk record of the manifest."""
+    d = np.concatenate(r.distance)
+    return dict(
+        tubes=len(r.distance),
+        input_points=r.input_points,
+        nodes=r.num_nodes,
+        segments=r.num_segments,
+        max_distance=r.max_distance,
+        sum_sq_distance=float(np.sum(d * d)),
+        max_radius_error=r.max_radius_error,
+        max_ratio=float(r.ratio.max()),
+        points_above=r.points_above,
+        tubes_above=r.tubes_above,
+        fallback_tubes=int(r.info.get("fallback_tubes", 0)),
+        noisy_tubes=int(noisy),
+        seconds=seconds,
+    )
+
+
+def _settings(input_path: Path, tol, relative, smooth, prune, chunk, config: FitConfig) -> dict:
+    st = input_path.stat()
+    return dict(input=str(input_path.resolve()), size=st.st_size, mtime_ns=st.st_mtime_ns, tol=float(tol), relative=bool(relative), smooth=bool(smooth), prune=bool(prune), chunk=int(chunk), config=asdict(config))
+
+
+def _write_json(path: Path, obj) -> None:
+    from ..io import atomic_write
+
+    with atomic_write(path, "w") as fh:
+        json.dump(obj, fh, indent=1)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _open_work(work: Path, settings: dict) -> dict:
+    """Create or reopen the work folder; returns the chunk records already done."""
+    work.mkdir(parents=True, exist_ok=True)
+    man = work / MANIFEST
+    if man.exists():
+        old = json.loads(man.read_text())
+        if old.get("settings") != settings:
+            raise ValueError(f"{work}: holds a run with other settings or another input ({man}); use another --work folder or delete it")
+        return {int(k): v for k, v in old.get("chunks", {}).items() if (work / _chunk_name(int(k))).exists()}
+    _write_json(man, dict(settings=settings, chunks={}))
+    return {}
+
+
+def _chunk_name(i: int) -> str:
+    return f"chunk_{i:06d}.npz"
+
+
+def _save_chunk(path: Path, r: Reduction) -> None:
+    from ..io import save_npz
+
+    t = r.tubes
+    arrays = {k: np.asarray(getattr(t, k)) for k in ("position", "radius", "tangent", "radius_tangent", "segments")}
+    if t.color is not None:
+        arrays.update(color=np.asarray(t.color), color_tangent=np.asarray(t.color_tangent))
+    save_npz(path, arrays)
+
+
+def join_chunks(work: Path, n_chunks: int, dtype=np.float32) -> Tubes:
+    """The tubes of chunk files 0 .. n_chunks - 1, in order, as one set."""
+    parts = []
+    for i in range(n_chunks):
+        with np.load(work / _chunk_name(i)) as z:
+            parts.append({k: z[k] for k in z.files})
+    offs = np.cumsum([0] + [len(p["position"]) for p in parts[:-1]])
+    cat = lambda k: np.concatenate([p[k] for p in parts]) if all(k in p for p in parts) else None  # noqa: E731
+    seg = np.concatenate([p["segments"] + o for p, o in zip(parts, offs)])
+    return Tubes.from_arrays(cat("position"), cat("radius"), cat("tangent"), cat("radius_tangent"), seg, cat("color"), cat("color_tangent"), dtype=dtype)
+
+
+def peak_rss_mib() -> float:
+    """Peak resident memory of this process (MiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def fit_file(
+    input_path,
+    output_path,
+    tol: float,
+    *,
+    work=None,
+    relative: bool = False,
+    smooth: bool = False,
+    prune: bool = True,
+    chunk: int = CHUNK,
+    config: FitConfig = FitConfig(),
+    progress: bool = True,
+    keep_work: bool = False,
+    max_chunks: int | None = None,
+) -> Totals:
+    """Fit `input_path` chunk by chunk into `output_path` (module docstring). `max_chunks`
+    stops after that many new chunks (the run stays resumable; no output is written then)."""
+    from tqdm.auto import tqdm
+
+    from ..io import SAVERS, save
+
+    input_path, output_path = Path(input_path), Path(output_path)
+    if output_path.suffix.lower() not in SAVERS:
+        raise ValueError(f"cannot write {output_path}: tube formats are {', '.join(sorted(SAVERS))}")
+    if not np.isfinite(tol) or tol < 0:
+        raise ValueError(f"tolerance must be finite and >= 0, got {tol}")
+    if chunk < 1:
+        raise ValueError(f"chunk must be at least 1 streamline, got {chunk}")
+    if not input_path.exists():
+        raise FileNotFoundError(f"no such file: {input_path}")
+    work = Path(work) if work is not None else output_path.with_name(output_path.name + ".parts")
+    settings = _settings(input_path, tol, relative, smooth, prune, chunk, config)
+    done = _open_work(work, settings)
+    _, total_points = count_points(input_path)
+    totals = Totals()
+    for i in sorted(done):
+        totals.add(done[i])
+    bar = tqdm(total=total_points, initial=totals.input_points, unit="pt", unit_scale=True, desc="fit", disable=not progress)
+    value_range = None
+    new = 0
+    n_chunks = 0
+    stopped = warned = False
+    for i, pl in enumerate(read_chunks(input_path, chunk)):
+        n_chunks = i + 1
+        if pl.value is not None and value_range is None:
+            allv = np.concatenate(pl.value)
+            value_range = (float(allv.min()), float(allv.max()))
+        if i in done:
+            continue
+        if max_chunks is not None and new >= max_chunks:
+            stopped = True
+            break
+        t0 = time.perf_counter()
+        taus = tolerances(pl, tol, relative)
+        sigma = noise_sigma(pl)
+        noisy = check_noise(taus, sigma, smooth, warn=False)
+        if noisy.mean() >= NOISY_FRACTION and not smooth and not warned:
+            warnings.warn(f"{input_path} (chunk {i}): " + noise_message(noisy, taus, sigma), NoiseWarning, stacklevel=2)
+            warned = True
+        fit_input = smooth_polylines(pl, sigma)[0] if smooth else pl
+        r = fit_chunk(fit_input, taus, prune=prune, config=config, value_range=value_range)
+        row = chunk_row(r, time.perf_counter() - t0, int(noisy.sum()))
+        _save_chunk(work / _chunk_name(i), r)
+        done[i] = row
+        man = json.loads((work / MANIFEST).read_text())
+        man["chunks"][str(i)] = row
+        _write_json(work / MANIFEST, man)
+        totals.add(row)
+        new += 1
+        bar.update(row["input_points"])
+        bar.set_postfix(reduction=f"{totals.input_points / max(totals.nodes, 1):.1f}x", max_err=f"{totals.max_ratio:.3f} tol", refresh=False)
+    bar.close()
+    complete = not stopped and n_chunks > 0 and all(i in done for i in range(n_chunks))
+    totals.info.update(peak_rss_mib=peak_rss_mib(), complete=bool(complete), work=str(work), chunks_total=n_chunks if complete else None)
+    if complete:
+        save(output_path, join_chunks(work, n_chunks))
+        if not keep_work:
+            shutil.rmtree(work, ignore_errors=True)
+    return totals
