@@ -8,7 +8,8 @@
 - `measure(tubes, polylines, tol)`: per-point errors of any tube set (`_measure` definitions:
   distance of each input point to the centre curve; radius difference at that point).
 - Baselines under the same tolerance: `catmull_rom_all`, `catmull_rom_stride`,
-  `catmull_rom_rdp` (with `rdp`), `spline_fit` (`scipy.interpolate.splprep`).
+  `catmull_rom_rdp` (with `rdp`), `spline_fit` (`scipy.interpolate.splprep`),
+  `dipy_compress` (DIPY's linear `compress_streamlines`).
 - `noise_sigma(polylines)`: robust noise per polyline; `smooth(polylines)`: penalised
   (Whittaker) smoothing within the noise; `fit` warns (`NoiseWarning`) when the tolerance
   is below a few times the noise, and smooths first with `smooth=True`.
@@ -17,7 +18,7 @@
 
 from ._baselines import catmull_rom_all as catmull_rom_all, catmull_rom_rdp as catmull_rom_rdp
 from ._baselines import catmull_rom_stride as catmull_rom_stride, measure as measure, rdp as rdp
-from ._baselines import spline_fit as spline_fit
+from ._baselines import dipy_compress as dipy_compress, spline_fit as spline_fit
 from ._batch import enable_compilation_cache as enable_compilation_cache
 from ._noise import noise_sigma as noise_sigma, smooth as smooth
 from ._reduce import NoiseWarning as NoiseWarning, fit as fit, fit_chunk as fit_chunk, tolerances as tolerances

@@ -9,6 +9,10 @@ baseline never returns a result above tolerance either):
 - `catmull_rom_stride`: Catmull-Rom through every m-th point (and the last), largest m.
 - `catmull_rom_rdp`: Ramer-Douglas-Peucker decimation with `eps = f * tau_min`, then
   Catmull-Rom through the kept points, f from `RDP_FACTORS` (0 keeps every point).
+- `dipy_compress`: DIPY's `compress_streamlines` (linear compression: every point within
+  the tolerance of the kept points' polyline), with no limit on the segment length (DIPY's
+  default 10 mm limit keeps more points), kept points joined by straight segments (a Hermite
+  segment with both tangents equal to its chord is the chord), radius linear between them.
 - `spline_fit`: `scipy.interpolate.splprep` (cubic, on x, y, z and radius) with smoothing
   `s = K (f * tau_min)^2`, f from `SPLINE_FACTORS` (0 interpolates). A cubic B-spline is
   one Hermite cubic per knot span, converted exactly; its tangents differ on the two sides
@@ -182,6 +186,39 @@ def catmull_rom_rdp(polylines: Polylines, tol: float, *, relative: bool = False,
     chosen = _choose(polylines, radii, taus, cands)
     seconds = time.perf_counter() - t0
     return _result("RDP + catmull-rom", [c for c, _ in chosen], [m for _, m in chosen], taus, True, seconds, dtype)
+
+
+def _linear_segments(points, radii) -> dict:
+    """Straight segments between consecutive points (tangents = chords), radius linear."""
+    i = np.arange(len(points) - 1)
+    pair = lambda a: np.stack([a[i], a[i + 1]], axis=1)  # noqa: E731
+    chord = points[1:] - points[:-1]
+    dr = radii[1:] - radii[:-1]
+    return dict(position=pair(points), tangent=np.stack([chord, chord], axis=1), radius=pair(radii), radius_tangent=np.stack([dr, dr], axis=1))
+
+
+def dipy_compress(polylines: Polylines, tol: float, *, relative: bool = False, dtype=np.float32) -> Reduction:
+    """DIPY's `compress_streamlines` at the tolerance (per polyline its smallest tolerance
+    when `relative`); needs `dipy` (`pip install tubejax[bench]`)."""
+    try:
+        from dipy.tracking.streamlinespeed import compress_streamlines
+    except ImportError as exc:
+        raise ImportError("the DIPY baseline needs dipy: pip install 'tubejax[bench]'") from exc
+    t0 = time.perf_counter()
+    radii, taus = polylines.radii(), tolerances(polylines, tol, relative)
+    kept = []
+    if relative:
+        comp = [compress_streamlines(p, tol_error=float(tau.min()), max_segment_length=np.inf) for p, tau in zip(polylines.points, taus)]
+    else:
+        comp = compress_streamlines(list(polylines.points), tol_error=float(tol), max_segment_length=np.inf)
+    seconds = time.perf_counter() - t0
+    for p, c in zip(polylines.points, comp):
+        # compress_streamlines returns the kept points themselves: find their indices.
+        idx = np.flatnonzero((p[:, None, :] == np.asarray(c)[None, :, :]).all(-1).any(1))
+        kept.append(idx)
+    segs = [_linear_segments(p[i], r[i]) for p, r, i in zip(polylines.points, radii, kept)]
+    meas = _measure_segments(segs, polylines, radii)
+    return _result("DIPY compress_streamlines (linear)", segs, meas, taus, True, seconds, dtype, info=dict(dipy_seconds=seconds))
 
 
 def _spline_segments(p, r, s):

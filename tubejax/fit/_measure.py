@@ -28,7 +28,7 @@ import numpy as np
 
 INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
 #: Elements (points x curve samples) one block of the nearest-sample search may hold.
-BLOCK = 1 << 21
+BLOCK = 1 << 22
 KEYS = ("position", "tangent", "radius", "radius_tangent")
 
 
@@ -70,25 +70,29 @@ def measure_many(problems: list[dict], samples: int = 32, golden_steps: int = 30
     m = samples + 1
     u0 = np.zeros(len(pts))
     best = np.full(len(pts), np.inf)
-    # Nearest sample over all segments of the point's tube, tubes grouped by segment count.
+    # Nearest sample over all segments of the point's tube: tubes grouped by (segment,
+    # point) counts rounded up to powers of two, squared distances by batched products.
+    pt_start = np.r_[0, np.cumsum(n_pts)[:-1]]
     width = 1 << np.ceil(np.log2(np.maximum(n_seg, 1))).astype(int)
-    for w in np.unique(width):
-        tubes = np.flatnonzero(width == w)
-        # Padded sample table of these tubes: (len(tubes), w * m, 3), padding far away.
-        local = np.arange(w)
-        sidx = seg_start[tubes][:, None] + np.minimum(local[None, :], n_seg[tubes][:, None] - 1)
-        table = grid[sidx].reshape(len(tubes), w * m, 3)
-        valid = np.repeat(local[None, :] < n_seg[tubes][:, None], m, axis=1)
-        rows = np.flatnonzero(np.isin(tube, tubes))
-        which = np.searchsorted(tubes, tube[rows])
-        block = max(1, BLOCK // (w * m))
-        for lo in range(0, len(rows), block):
-            r, q = rows[lo : lo + block], which[lo : lo + block]
-            d2 = ((table[q] - pts[r][:, None, :]) ** 2).sum(-1)
-            d2 = np.where(valid[q], d2, np.inf)
-            j = np.argmin(d2, axis=1)
-            best[r] = np.sqrt(d2[np.arange(len(r)), j])
-            u0[r] = j // m + ts[j % m]
+    height = 1 << np.ceil(np.log2(np.maximum(n_pts, 1))).astype(int)
+    for w, k in sorted(set(zip(width.tolist(), height.tolist()))):
+        group = np.flatnonzero((width == w) & (height == k))
+        block = max(1, BLOCK // (w * m * k))
+        for lo in range(0, len(group), block):
+            tubes = group[lo : lo + block]
+            sidx = seg_start[tubes][:, None] + np.minimum(np.arange(w)[None, :], n_seg[tubes][:, None] - 1)
+            table = grid[sidx].reshape(len(tubes), w * m, 3)
+            pidx = pt_start[tubes][:, None] + np.minimum(np.arange(k)[None, :], n_pts[tubes][:, None] - 1)
+            p = pts[pidx]  # (B, k, 3), padded by repeating the last point
+            d2 = (table * table).sum(-1)[:, None, :] - 2.0 * (p @ np.swapaxes(table, 1, 2))
+            d2 = np.where(np.repeat(np.arange(w) < n_seg[tubes][:, None], m, axis=1)[:, None, :], d2, np.inf)
+            j = np.argmin(d2, axis=2)  # (B, k)
+            real = np.arange(k)[None, :] < n_pts[tubes][:, None]
+            rows = pidx[real]
+            jj = j[real]
+            near = table[np.nonzero(real)[0], jj]
+            best[rows] = np.sqrt(((near - pts[rows]) ** 2).sum(-1))
+            u0[rows] = jj // m + ts[jj % m]
     # Golden section over the sample intervals on both sides of the nearest sample.
     top = n_seg[tube].astype(np.float64)
     h = 1.0 / samples
