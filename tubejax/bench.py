@@ -1,7 +1,8 @@
 """Benchmarks that print figures (never assert times): `python -m tubejax.bench intersect`.
 
-`fit`: fitting a tractography-sized polyline set (300 streamlines, 15,000 points) under a
-tolerance: time, node counts and errors of the fitter (cold and warm) and each baseline.
+`fit`: fitting under a tolerance, the fitter and its baselines (DIPY's compress_streamlines,
+splprep, RDP, Catmull-Rom) on the fornix and a synthetic tractogram: time, points/s, node
+counts, errors, nodes over DIPY's points and over splprep's knots.
 
 `intersect`: ray / sub-segment tests per second of the JAX kernel on random pairs (rays
 aimed near random curved sub-segments, about half of them hitting), for float32 and
@@ -165,31 +166,75 @@ def _fit_row(r, seconds) -> dict:
     return {**r.row(), "seconds": seconds}
 
 
-def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
-    """Fitting a tractography-like set (`n // 50` streamlines, `n` points, `tubejax.flows`) under
-    an absolute tolerance `tol` (mm): the fitter cold (with compilation, unless the persistent
-    cache holds the kernels) and warm, and every baseline, in one process; ratio = time over the
-    warm fit's."""
-    from . import fit as F
-    from .flows import tractography
+def fornix():
+    """The fornix (300 streamlines, 14,576 points, DIPY's bundled `tracks300.trk`) as
+    polylines, or None without dipy."""
+    try:
+        from dipy.data import get_fnames
+    except ImportError:
+        return None
+    from .io import load_polylines
 
-    pl = tractography(max(1, n // 50), n, seed=seed)
+    return load_polylines(get_fnames(name="fornix"))
+
+
+def fit_methods():
+    """(label, function) of the fitter and every baseline, in table order (DIPY only when installed)."""
+    from . import fit as F
+
+    methods = [("fit", F.fit)]
+    try:
+        import dipy  # noqa: F401
+
+        methods.append(("DIPY compress_streamlines", F.dipy_compress))
+    except ImportError:
+        pass
+    return methods + [("scipy splprep", F.spline_fit), ("RDP + Catmull-Rom", F.catmull_rom_rdp), ("Catmull-Rom every m-th", F.catmull_rom_stride), ("Catmull-Rom all points", F.catmull_rom_all)]
+
+
+def bench_fit_set(name: str, polylines, tol: float) -> dict:
+    """Every method on one polyline set at `tol`, in this process: wall time (including each
+    method's own measurement of its result), points per second, counts, errors, and the
+    fitter's nodes over DIPY's points and over splprep's knots (a spline's knots: its
+    segments plus one per tube)."""
+    import warnings
+
     rows = {}
-    for label in ("fit (cold)", "fit (warm)"):
-        t0 = time.perf_counter()
-        r = F.fit(pl, tol)
-        rows[label] = _fit_row(r, time.perf_counter() - t0)
-    for fn in (F.catmull_rom_all, F.catmull_rom_rdp, F.spline_fit, F.catmull_rom_stride):
-        t0 = time.perf_counter()
-        r = fn(pl, tol)
-        rows[r.method] = _fit_row(r, time.perf_counter() - t0)
-    warm = rows["fit (warm)"]["seconds"]
-    print(f"fit: {len(pl)} streamlines, {pl.num_points} points, tolerance {tol} (distance to the centre curve and radius error per point)")
-    print(f"{'method':32s} {'seconds':>8s} {'ratio':>6s} {'nodes':>7s} {'segments':>8s} {'max dist':>9s} {'rms dist':>9s} {'above':>6s}")
+    for label, fn in fit_methods():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            t0 = time.perf_counter()
+            r = fn(polylines, tol)
+            sec = time.perf_counter() - t0
+        rows[label] = {**_fit_row(r, sec), "points_per_second": polylines.num_points / sec, "knots": r.num_segments + len(polylines)}
+    fit = rows["fit"]
+    out = dict(name=name, streamlines=len(polylines), points=polylines.num_points, tolerance=tol, rows=rows)
+    if "DIPY compress_streamlines" in rows:
+        out["nodes_over_dipy_points"] = fit["nodes"] / rows["DIPY compress_streamlines"]["nodes"]
+    out["nodes_over_splprep_knots"] = fit["nodes"] / rows["scipy splprep"]["knots"]
+    print(f"{name}: {len(polylines)} streamlines, {polylines.num_points} points, tolerance {tol} (distance to the centre curve and radius error per point)")
+    print(f"{'method':28s} {'seconds':>8s} {'points/s':>9s} {'nodes':>7s} {'segments':>8s} {'max dist':>9s} {'rms dist':>9s} {'above':>6s}")
     for k, r in rows.items():
-        r["ratio_to_fit_warm"] = r["seconds"] / warm
-        print(f"{k:32s} {r['seconds']:8.2f} {r['ratio_to_fit_warm']:6.2f} {r['nodes']:7d} {r['segments']:8d} {r['max_distance']:9.4g} {r['rms_distance']:9.4g} {r['points_above']:6d}")
-    return rows
+        print(f"{k:28s} {r['seconds']:8.3f} {r['points_per_second']:9.3g} {r['nodes']:7d} {r['segments']:8d} {r['max_distance']:9.4g} {r['rms_distance']:9.4g} {r['points_above']:6d}")
+    ratios = [f"fit nodes / splprep knots {out['nodes_over_splprep_knots']:.3f}"]
+    if "nodes_over_dipy_points" in out:
+        ratios.insert(0, f"fit nodes / DIPY points {out['nodes_over_dipy_points']:.3f} ({1 / out['nodes_over_dipy_points']:.2f}x fewer)")
+    print("  " + "; ".join(ratios))
+    return out
+
+
+def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
+    """Fitting at an absolute tolerance `tol` (mm), every method in one process, each result
+    measured by the same `tubejax.fit.measure` definitions: the fornix (DIPY's bundled
+    streamlines; without dipy the tractography-like set of `tubejax.flows`) and a synthetic
+    tractogram of about `n` points (`flows.tractogram_chunk`: 30-90 mm streamlines, 2 mm steps)."""
+    from . import flows
+
+    sets = {}
+    fx = fornix()
+    sets["fornix" if fx is not None else "tractography-like (flows)"] = fx if fx is not None else flows.tractography(seed=seed)
+    sets["synthetic tractogram"] = flows.tractogram_chunk(0, max(2, n // 32), seed=seed)
+    return {name: bench_fit_set(name, pl, tol) for name, pl in sets.items()}
 
 
 BENCHES = {"intersect": bench_intersect, "trace": bench_trace, "render": bench_render, "fit": bench_fit}

@@ -14,9 +14,9 @@
   a C-shaped and a hooked bundle, straight projections), step about 1 mm, with tracking
   noise, value = an FA-like scalar. No radius (tractography has none).
 - `tractogram_chunks`: whole-brain-sized synthetic tractograms (1e3 to 1e6 streamlines and
-  more), generated chunk by chunk, vectorised: short streamlines (15 to 35 mm by default,
-  1 mm steps) along the same five bundles, with the same cross-section offsets, wobble and
-  tracking noise. Chunk `i` depends only on `(seed, i)`, so any chunk can be regenerated
+  more), generated chunk by chunk, vectorised: streamlines of 30 to 90 mm by default, in
+  2 mm steps (about 32 points each, so 1e6 streamlines are 3.2e7 points), along the same
+  five bundles, with the same cross-section offsets, wobble and tracking noise. Chunk `i` depends only on `(seed, i)`, so any chunk can be regenerated
   alone and a file of any size is written in bounded memory.
 
 Every generator is deterministic for a given `seed` and returns `tubejax.Polylines`.
@@ -192,7 +192,7 @@ def _axis_lengths(samples: int = 2001) -> np.ndarray:
     return np.array([float(np.linalg.norm(np.diff(a(s), axis=0), axis=1).sum()) for a in _bundle_axes()])
 
 
-def tractogram_chunk(index: int, size: int, *, seed: int = 0, length=(15.0, 35.0), step: float = 1.0, noise: float = 0.05) -> Polylines:
+def tractogram_chunk(index: int, size: int, *, seed: int = 0, length=(30.0, 90.0), step: float = 2.0, noise: float = 0.05) -> Polylines:
     """Chunk `index` (of `size` streamlines) of the synthetic tractogram (module docstring).
 
     Streamline k of the chunk follows bundle `k % 5` over a random stretch of
