@@ -125,23 +125,24 @@ def measure_chains(polylines: Polylines, radii, chains: dict, dtype) -> list[dic
     return measure_many(probs)
 
 
-def _colors(polylines: Polylines, counts: np.ndarray, meas: list[dict], value_range=None) -> list[np.ndarray] | None:
-    """Least-squares Hermite colour per chain at the points' measured parameters (numpy);
-    values normalised over `value_range` (default: the polylines' own range)."""
+def _colors(polylines: Polylines, counts: np.ndarray, meas: list[dict], value_range=None) -> np.ndarray | None:
+    """Least-squares Hermite colour `(nodes, 2, 3)` (value, tangent) of every chain at the
+    points' measured parameters; values normalised over `value_range` (default: the
+    polylines' own range)."""
     cols = polylines.colors() if value_range is None else polylines.colors(vmin=value_range[0], vmax=value_range[1])
     if cols is None:
         return None
-    out = []
-    for n, m, c in zip(counts, meas, cols):
-        s, tt = m["segment"], m["t"]
-        t2, t3 = tt * tt, tt * tt * tt
-        basis = np.stack([2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + tt, -2 * t3 + 3 * t2, t3 - t2], axis=1)
-        a = np.zeros((len(tt), 2 * n))
-        rows = np.arange(len(tt))
-        for b, col in enumerate((2 * s, 2 * s + 1, 2 * s + 2, 2 * s + 3)):
-            a[rows, col] += basis[:, b]
-        out.append(np.linalg.lstsq(a, c, rcond=None)[0].reshape(n, 2, 3))
-    return out
+    from types import SimpleNamespace
+
+    from ._linear import fit_attribute
+
+    node_start = np.r_[0, np.cumsum(counts)[:-1]]
+    tube = np.repeat(np.arange(len(counts)), polylines.counts)
+    span = node_start[tube] + np.concatenate([m["segment"] for m in meas])
+    lay = SimpleNamespace(span=span, tube=tube, node_tube=np.repeat(np.arange(len(counts)), counts), node_start=node_start, node_count=counts)
+    n = int(counts.sum())
+    value, tangent = fit_attribute(lay, np.concatenate([m["t"] for m in meas]), np.concatenate(cols), np.ones(len(span)), np.zeros((n, 3)), np.zeros((n, 3)), ridge=1e-6)
+    return np.stack([value, tangent], axis=1)
 
 
 def _assemble(polylines, radii, chains, meas, taus, dtype, method, seconds, value_range=None) -> Reduction:
@@ -151,7 +152,7 @@ def _assemble(polylines, radii, chains, meas, taus, dtype, method, seconds, valu
     colors = _colors(polylines, counts, meas, value_range)
     col = ctan = None
     if colors is not None:
-        col, ctan = np.concatenate([c[:, 0] for c in colors]), np.concatenate([c[:, 1] for c in colors])
+        col, ctan = colors[:, 0], colors[:, 1]
     tubes = Tubes.from_arrays(chains["position"], chains["radius"], chains["tangent"], chains["radius_tangent"], segs, col, ctan, dtype=dtype)
     return Reduction(
         tubes=tubes,
