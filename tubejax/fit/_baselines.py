@@ -11,8 +11,8 @@ baseline never returns a result above tolerance either):
   Catmull-Rom through the kept points, f from `RDP_FACTORS` (0 keeps every point).
 - `dipy_compress`: DIPY's `compress_streamlines` (linear compression: every point within
   the tolerance of the kept points' polyline), with no limit on the segment length (DIPY's
-  default 10 mm limit keeps more points), kept points joined by straight segments (a Hermite
-  segment with both tangents equal to its chord is the chord), radius linear between them.
+  default 10 mm limit keeps more points), kept points joined by straight segments (Hermite
+  segments with zero tangents: exactly the chords, one shared node per kept point).
 - `spline_fit`: `scipy.interpolate.splprep` (cubic, on x, y, z and radius) with smoothing
   `s = K (f * tau_min)^2`, f from `SPLINE_FACTORS` (0 interpolates). A cubic B-spline is
   one Hermite cubic per knot span, converted exactly; its tangents differ on the two sides
@@ -189,12 +189,14 @@ def catmull_rom_rdp(polylines: Polylines, tol: float, *, relative: bool = False,
 
 
 def _linear_segments(points, radii) -> dict:
-    """Straight segments between consecutive points (tangents = chords), radius linear."""
+    """Straight segments between consecutive points as Hermite segments with zero tangents:
+    the curve is the chord itself (traversed with a smoothstep speed), so a kept point is one
+    shared node whatever the angle between its segments; the radius likewise runs
+    monotonically between the kept points' radii."""
     i = np.arange(len(points) - 1)
     pair = lambda a: np.stack([a[i], a[i + 1]], axis=1)  # noqa: E731
-    chord = points[1:] - points[:-1]
-    dr = radii[1:] - radii[:-1]
-    return dict(position=pair(points), tangent=np.stack([chord, chord], axis=1), radius=pair(radii), radius_tangent=np.stack([dr, dr], axis=1))
+    zero = np.zeros((len(i), 2))
+    return dict(position=pair(points), tangent=np.zeros((len(i), 2, 3)), radius=pair(radii), radius_tangent=zero)
 
 
 def dipy_compress(polylines: Polylines, tol: float, *, relative: bool = False, dtype=np.float32) -> Reduction:

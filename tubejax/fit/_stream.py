@@ -17,8 +17,9 @@
 
 The progress bar counts input points (tqdm), with the running reduction (points per node)
 and the worst error so far as a fraction of the tolerance. Colours from a per-point
-`value` are normalised over the first chunk's value range (a lazily read file's range is
-not known before the end).
+`value` are normalised over the first chunk's value range, and polylines without a radius
+get the first chunk's default radius (`Polylines.default_radius`) throughout: a lazily
+read file's ranges are not known before the end.
 """
 
 from __future__ import annotations
@@ -52,9 +53,15 @@ STREAMING_SUFFIXES = (".trk", ".tck")
 def count_points(path) -> tuple[int | None, int | None]:
     """(streamlines, points) of a `.trk` / `.tck` file from its header and size, without
     reading the data (None where not known)."""
+    try:
+        return _count_points(Path(path))
+    except Exception:  # unreadable header: the reading itself reports it
+        return None, None
+
+
+def _count_points(path: Path):
     import nibabel as nib
 
-    path = Path(path)
     size = path.stat().st_size
     if path.suffix.lower() == ".trk":
         hdr = nib.streamlines.TrkFile._read_header(str(path))
@@ -92,17 +99,18 @@ def read_chunks(path, chunk: int = CHUNK) -> Iterator[Polylines]:
         raise ValueError(f"{path}: truncated or unreadable {path.suffix} file ({type(exc).__name__}: {exc})") from exc
     pts, rad, val = [], [], []
     index = 0
+    tract = obj.tractogram
+    # `streamlines` applies the file's affine (to RAS+ mm); iterating the tractogram's items would not.
+    names = [n for n in ("radius", "value") if n in tract.data_per_point]
+    extra = [tract.data_per_point[n] for n in names]
     try:
-        for item in obj.tractogram:
-            s = np.asarray(item.streamline, np.float64)
+        for s, *data in zip(tract.streamlines, *extra):
+            s = np.asarray(s, np.float64)
             if len(s) < 2:
                 raise ValueError(f"{path}: streamline {index} has {len(s)} point(s); a tube needs at least 2")
             pts.append(s)
-            dpp = item.data_for_points
-            if "radius" in dpp:
-                rad.append(np.asarray(dpp["radius"], np.float64).reshape(-1))
-            if "value" in dpp:
-                val.append(np.asarray(dpp["value"], np.float64).reshape(-1))
+            for name, d in zip(names, data):
+                (rad if name == "radius" else val).append(np.asarray(d, np.float64).reshape(-1))
             index += 1
             if len(pts) == chunk:
                 yield Polylines(tuple(pts), tuple(rad) or None, tuple(val) or None)
@@ -187,7 +195,8 @@ def chunk_row(r: Reduction, seconds: float, noisy: int) -> dict:
 
 def _settings(input_path: Path, tol, relative, smooth, prune, chunk, config: FitConfig) -> dict:
     st = input_path.stat()
-    return dict(input=str(input_path.resolve()), size=st.st_size, mtime_ns=st.st_mtime_ns, tol=float(tol), relative=bool(relative), smooth=bool(smooth), prune=bool(prune), chunk=int(chunk), config=asdict(config))
+    settings = dict(input=str(input_path.resolve()), size=st.st_size, mtime_ns=st.st_mtime_ns, tol=float(tol), relative=bool(relative), smooth=bool(smooth), prune=bool(prune), chunk=int(chunk), config=asdict(config))
+    return json.loads(json.dumps(settings))  # as the manifest holds them (tuples become lists)
 
 
 def _write_json(path: Path, obj) -> None:
@@ -260,9 +269,7 @@ def fit_file(
 ) -> Totals:
     """Fit `input_path` chunk by chunk into `output_path` (module docstring). `max_chunks`
     stops after that many new chunks (the run stays resumable; no output is written then)."""
-    from tqdm.auto import tqdm
-
-    from ..io import SAVERS, save
+    from ..io import SAVERS
 
     input_path, output_path = Path(input_path), Path(output_path)
     if output_path.suffix.lower() not in SAVERS:
@@ -275,8 +282,22 @@ def fit_file(
         raise FileNotFoundError(f"no such file: {input_path}")
     work = Path(work) if work is not None else output_path.with_name(output_path.name + ".parts")
     settings = _settings(input_path, tol, relative, smooth, prune, chunk, config)
-    done = _open_work(work, settings)
     _, total_points = count_points(input_path)
+    fresh = not (work / MANIFEST).exists()
+    done = _open_work(work, settings)
+    try:
+        return _run(input_path, output_path, tol, work, done, total_points, relative=relative, smooth=smooth, prune=prune, chunk=chunk, config=config, progress=progress, keep_work=keep_work, max_chunks=max_chunks)
+    except BaseException:
+        if fresh and not any(work.glob("chunk_*.npz")):  # nothing worth resuming
+            shutil.rmtree(work, ignore_errors=True)
+        raise
+
+
+def _run(input_path, output_path, tol, work, done, total_points, *, relative, smooth, prune, chunk, config, progress, keep_work, max_chunks) -> Totals:
+    from tqdm.auto import tqdm
+
+    from ..io import save
+
     totals = Totals()
     for i in sorted(done):
         totals.add(done[i])
@@ -285,11 +306,15 @@ def fit_file(
     new = 0
     n_chunks = 0
     stopped = warned = False
+    radius = None
     for i, pl in enumerate(read_chunks(input_path, chunk)):
         n_chunks = i + 1
         if pl.value is not None and value_range is None:
             allv = np.concatenate(pl.value)
             value_range = (float(allv.min()), float(allv.max()))
+        if pl.radius is None:  # one default radius for the whole file: the first chunk's
+            radius = pl.default_radius() if radius is None else radius
+            pl = Polylines(pl.points, tuple(np.full(len(p), radius) for p in pl.points), pl.value)
         if i in done:
             continue
         if max_chunks is not None and new >= max_chunks:
