@@ -1,11 +1,10 @@
-"""Segments needed against max error: the fitter against Catmull-Rom / RDP / splprep baselines.
+"""Segments needed against max error: the fitter against Catmull-Rom / RDP / splprep / DIPY baselines.
 
 For each data set and tolerance, every method returns its fewest-segment result that keeps
 every input point within the tolerance (distance to the centre curve and radius error,
 measured by `tubejax.fit.measure` definitions on the returned tubes). Prints, for the
 tractography-sized input (300 streamlines, 15,000 points), the time, node and segment
-counts and errors of every method in the same run, with the fitter timed cold (including
-compilation) and warm (`tubejax.bench.bench_fit`).
+counts and errors of every method in the same run (`tubejax.bench.bench_fit_set`).
 
     python experiments/fit_reduction.py [--quick] [--seed 0] [--out experiments/out/fit_reduction.json]
 
@@ -62,6 +61,9 @@ def _row(r, tol, seconds=None) -> dict:
 def run_dataset(name, polylines, tols, *, log=print) -> list[dict]:
     from tubejax import fit as F
 
+    from tubejax.bench import fit_methods
+
+    baselines = [fn for label, fn in fit_methods() if label not in ("fit", "Catmull-Rom all points")]
     rows = []
     base = F.catmull_rom_all(polylines)
     rows.append(_row(base, 0.0))
@@ -69,7 +71,7 @@ def run_dataset(name, polylines, tols, *, log=print) -> list[dict]:
         t0 = time.perf_counter()
         r = F.fit(polylines, tol)
         rows.append(_row(r, tol, time.perf_counter() - t0))
-        for fn in (F.catmull_rom_rdp, F.spline_fit, F.catmull_rom_stride):
+        for fn in baselines:
             rows.append(_row(fn(polylines, tol), tol))
     for row in rows:
         log(f"  {name:16s} tol {row['tolerance']:<8.3g} {row['method']:32s} segments {row['segments']:6d} nodes {row['nodes']:6d}  "
@@ -92,19 +94,17 @@ def _versions() -> dict:
     return dict(python=platform.python_version(), numpy=np.__version__, jax=jax.__version__, optimistix=optimistix.__version__, scipy=scipy.__version__, platform=platform.platform(), device=str(jax.devices()[0]))
 
 
-def main(*, seed: int = 0, quick: bool = False, out=None, figure=FIGURE, cache: bool = False) -> dict:
-    """Run everything; `cache`: JAX's persistent compilation cache is on (then the fitter's
-    "cold" time may load kernels compiled by an earlier process instead of compiling)."""
+def main(*, seed: int = 0, quick: bool = False, out=None, figure=FIGURE) -> dict:
+    """Run everything (the fitter and its measurement are numpy: nothing to compile)."""
     from tubejax.io import atomic_write
 
     out = Path(out) if out else DEFAULT_OUT
     data = datasets(seed, quick)
-    config = dict(quick=quick, compilation_cache=cache, tolerances={k: v[1] for k, v in data.items()}, units={k: v[2] for k, v in data.items()})
+    config = dict(quick=quick, tolerances={k: v[1] for k, v in data.items()}, units={k: v[2] for k, v in data.items()})
     result = dict(config=config, seed=seed, git_revision=_git_revision(), versions=_versions())
-    from tubejax.bench import bench_fit
+    from tubejax.bench import bench_fit_set
 
-    n = data["tractography"][0].num_points
-    result["benchmark"] = dict(points=n, streamlines=n // 50, tolerance=0.25, rows=bench_fit(n, 0.25, seed=seed))
+    result["benchmark"] = bench_fit_set("tractography", data["tractography"][0], 0.25)
     result["datasets"] = {}
     for name, (pl, tols, _) in data.items():
         result["datasets"][name] = dict(tubes=len(pl), points=pl.num_points, rows=run_dataset(name, pl, tols))
@@ -120,6 +120,7 @@ STYLE = {
     "fit": dict(color="C3", marker="o", label="tubejax fit (least squares + split/prune)"),
     "RDP + catmull-rom": dict(color="C0", marker="s", label="RDP + Catmull-Rom"),
     "scipy splprep": dict(color="C2", marker="^", label="scipy splprep"),
+    "DIPY compress_streamlines (linear)": dict(color="C4", marker="D", label="DIPY compress_streamlines (linear)"),
     "catmull-rom (every m-th point)": dict(color="C1", marker="v", label="Catmull-Rom, every m-th point"),
 }
 
@@ -182,10 +183,5 @@ if __name__ == "__main__":
     ap.add_argument("--quick", action="store_true", help="small sizes (CI)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help=f"JSON path (default {DEFAULT_OUT.relative_to(ROOT)})")
-    ap.add_argument("--cache", action="store_true", help="use the persistent JAX compilation cache (cold timing then excludes compilation)")
     a = ap.parse_args()
-    if a.cache:
-        from tubejax.fit import enable_compilation_cache
-
-        enable_compilation_cache()
-    main(seed=a.seed, quick=a.quick, out=a.out, cache=a.cache)
+    main(seed=a.seed, quick=a.quick, out=a.out)

@@ -111,17 +111,7 @@ def _tubes_from_segments(segs: list[dict], shared: bool, dtype) -> tuple[Tubes, 
 
 def _result(method, segs, meas, taus, shared, seconds, dtype, info=None) -> Reduction:
     tubes, nodes = _tubes_from_segments(segs, shared, dtype)
-    return Reduction(
-        tubes=tubes,
-        segments_per_tube=np.array([len(s["position"]) for s in segs]),
-        nodes_per_tube=nodes,
-        distance=tuple(m["distance"] for m in meas),
-        radius_error=tuple(m["radius_error"] for m in meas),
-        tolerance=tuple(taus),
-        method=method,
-        seconds=seconds,
-        info=info or {},
-    )
+    return Reduction.measured(tubes, [len(s["position"]) for s in segs], nodes, meas, taus, method=method, seconds=seconds, info=info)
 
 
 def _choose(polylines, radii, taus, candidates):

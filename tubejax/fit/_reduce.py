@@ -154,16 +154,7 @@ def _assemble(polylines, radii, chains, meas, taus, dtype, method, seconds, valu
     if colors is not None:
         col, ctan = colors[:, 0], colors[:, 1]
     tubes = Tubes.from_arrays(chains["position"], chains["radius"], chains["tangent"], chains["radius_tangent"], segs, col, ctan, dtype=dtype)
-    return Reduction(
-        tubes=tubes,
-        segments_per_tube=counts - 1,
-        nodes_per_tube=counts,
-        distance=tuple(m["distance"] for m in meas),
-        radius_error=tuple(m["radius_error"] for m in meas),
-        tolerance=tuple(taus),
-        method=method,
-        seconds=seconds,
-    )
+    return Reduction.measured(tubes, counts - 1, counts, meas, taus, method=method, seconds=seconds)
 
 
 def _above(meas, taus) -> np.ndarray:

@@ -32,6 +32,21 @@ class Reduction:
     seconds: float = 0.0
     info: dict = field(default_factory=dict)
 
+    @classmethod
+    def measured(cls, tubes: Tubes, segments_per_tube, nodes_per_tube, meas: list[dict], taus, *, method: str, seconds: float, info=None) -> "Reduction":
+        """A result from per-tube measurements (dicts with `distance` and `radius_error`)."""
+        return cls(
+            tubes=tubes,
+            segments_per_tube=np.asarray(segments_per_tube),
+            nodes_per_tube=np.asarray(nodes_per_tube),
+            distance=tuple(m["distance"] for m in meas),
+            radius_error=tuple(m["radius_error"] for m in meas),
+            tolerance=tuple(taus),
+            method=method,
+            seconds=seconds,
+            info=info or {},
+        )
+
     @property
     def input_points(self) -> int:
         return int(sum(len(d) for d in self.distance))
