@@ -142,12 +142,13 @@ def plot(json_path, png_path) -> Path:
     above = 0
     for ax, name in zip(axes.flat, names):
         rows = res["datasets"][name]["rows"]
-        above += sum(r["points_above"] > 0 for r in rows)
+        above += sum(r["points_above"] > 0 for r in rows if r["tolerance"] > 0)  # the tolerance-0 row is the error-0 reference (rounding 1e-14)
+        tols = sorted({r["tolerance"] for r in rows if r["tolerance"] > 0})
+        lo = 10 ** np.floor(np.log10(min(tols)) - 1.3)  # errors below are drawn at this edge (exact results)
         for method, st in STYLE.items():
-            pts = sorted((r["max_distance"], r["segments"]) for r in rows if r["method"] == method)
+            pts = sorted((max(r["max_distance"], lo), r["segments"]) for r in rows if r["method"] == method)
             if pts:
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], ls="-", ms=6, **st)
-        tols = sorted({r["tolerance"] for r in rows if r["tolerance"] > 0})
         for t in tols:
             ax.axvline(t, color="0.6", lw=0.8, ls=":", zorder=0)
         allpts = [r for r in rows if r["method"].startswith("catmull-rom (all")]
@@ -156,8 +157,8 @@ def plot(json_path, png_path) -> Path:
         ax.set_xscale("log")
         ax.set_yscale("log")
         # Whole decades around the tolerances asked, so that the ticks stay readable.
-        errs = [r["max_distance"] for r in rows if r["max_distance"] > 0] + tols
-        ax.set_xlim(10 ** np.floor(np.log10(min(errs)) - 0.3), 10 ** np.ceil(np.log10(max(errs)) + 0.05))
+        errs = [r["max_distance"] for r in rows if r["max_distance"] > lo] + tols
+        ax.set_xlim(lo, 10 ** np.ceil(np.log10(max(errs)) + 0.05))
         unit = res["config"]["units"].get(name, "")
         ax.set_xlabel(f"max distance of input points to the curve [{unit}]", fontsize=8)
         ax.set_ylabel("segments (all points within tolerance)", fontsize=8)

@@ -14,7 +14,8 @@ Per size N (synthetic whole-brain-like tractograms, `tubejax.flows.tractogram_ch
    splprep and RDP are too slow for the whole file at the large sizes, so their knots and
    time for the whole file are extrapolated from the subset (per point), and marked so.
 
-Plus the fornix (DIPY's bundled 300 streamlines) with every method. Writes
+Plus the fornix (DIPY's bundled 300 streamlines) with every method, and the noisy case
+(`noise_case`: clean, noisy, noisy with `--smooth`). Writes
 `experiments/out/fit_scaling.json` after every size (a stopped run resumes) and draws
 `paper_figs/fit_scaling.png` from that JSON only (`plot`).
 
@@ -118,6 +119,37 @@ def run_size(n: int, data: Path, reports: Path, seed: int) -> dict:
     )
 
 
+def noise_case(data: Path, repeat: int = 2) -> dict:
+    """The noisy case of issue 15: 20 tractography-like streamlines, 2,400 points, noise sigma
+    0.05 mm, tolerance 0.1 mm, through `fit_file` as the command line runs it: clean input,
+    noisy input (a `NoiseWarning`), noisy input with smoothing; interleaved, best of `repeat`."""
+    import warnings
+
+    from tubejax import flows
+    from tubejax.fit import NoiseWarning
+    from tubejax.fit._stream import fit_file
+    from tubejax.io import save_polylines
+
+    cases = {"clean": (0.0, False), "noisy": (0.05, False), "noisy --smooth": (0.05, True)}
+    rows = {k: dict(seconds=np.inf) for k in cases}
+    for _ in range(repeat):
+        for name, (sigma, smooth) in cases.items():
+            src = data / f"noise_{sigma}.csv"
+            if not src.exists():
+                save_polylines(src, flows.tractography(20, 2400, noise=sigma, seed=1))
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", NoiseWarning)
+                t0 = time.perf_counter()
+                tot = fit_file(src, data / "noise_out.npz", 0.1, smooth=smooth, progress=False)
+                sec = time.perf_counter() - t0
+            if sec < rows[name]["seconds"]:
+                rows[name] = dict(seconds=sec, nodes=tot.nodes, input_points=tot.input_points, max_distance=tot.max_distance, points_above=tot.points_above,
+                                  noisy_tubes=tot.noisy_tubes, warnings=[str(w.message) for w in caught if issubclass(w.category, NoiseWarning)])
+    for r in rows.values():
+        r["ratio_to_clean"] = r["seconds"] / rows["clean"]["seconds"]
+    return rows
+
+
 def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None, figure=FIGURE) -> dict:
     from tubejax.bench import bench_fit_set, fornix
 
@@ -137,6 +169,11 @@ def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None,
         if fx is not None:
             result["fornix"] = bench_fit_set("fornix", fx, TOL)
             write_json(NAME, result, out)
+    if "noise" not in result:
+        result["noise"] = noise_case(data)
+        write_json(NAME, result, out)
+        for k, r in result["noise"].items():
+            print(f"  noise case, {k}: {r['seconds']:.2f} s ({r['ratio_to_clean']:.2f}x clean), {r['nodes']} nodes, max distance {r['max_distance']:.3g}, warning: {bool(r['warnings'])}")
     for n in sizes:
         if str(n) in result["sizes"]:
             continue

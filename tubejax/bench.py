@@ -206,16 +206,18 @@ def bench_fit_set(name: str, polylines, tol: float) -> dict:
             t0 = time.perf_counter()
             r = fn(polylines, tol)
             sec = time.perf_counter() - t0
-        rows[label] = {**_fit_row(r, sec), "points_per_second": polylines.num_points / sec, "knots": r.num_segments + len(polylines)}
+        own = r.info.get("dipy_seconds", r.seconds) if label != "fit" else sec
+        rows[label] = {**_fit_row(r, sec), "own_seconds": own, "points_per_second": polylines.num_points / sec, "knots": r.num_segments + len(polylines)}
     fit = rows["fit"]
     out = dict(name=name, streamlines=len(polylines), points=polylines.num_points, tolerance=tol, rows=rows)
     if "DIPY compress_streamlines" in rows:
         out["nodes_over_dipy_points"] = fit["nodes"] / rows["DIPY compress_streamlines"]["nodes"]
     out["nodes_over_splprep_knots"] = fit["nodes"] / rows["scipy splprep"]["knots"]
     print(f"{name}: {len(polylines)} streamlines, {polylines.num_points} points, tolerance {tol} (distance to the centre curve and radius error per point)")
-    print(f"{'method':28s} {'seconds':>8s} {'points/s':>9s} {'nodes':>7s} {'segments':>8s} {'max dist':>9s} {'rms dist':>9s} {'above':>6s}")
+    print(f"{'method':28s} {'seconds':>8s} {'own s':>8s} {'points/s':>9s} {'nodes':>7s} {'segments':>8s} {'max dist':>9s} {'rms dist':>9s} {'above':>6s}")
     for k, r in rows.items():
-        print(f"{k:28s} {r['seconds']:8.3f} {r['points_per_second']:9.3g} {r['nodes']:7d} {r['segments']:8d} {r['max_distance']:9.4g} {r['rms_distance']:9.4g} {r['points_above']:6d}")
+        print(f"{k:28s} {r['seconds']:8.3f} {r['own_seconds']:8.3f} {r['points_per_second']:9.3g} {r['nodes']:7d} {r['segments']:8d} {r['max_distance']:9.4g} {r['rms_distance']:9.4g} {r['points_above']:6d}")
+    print("  (seconds: the call, with its measurement of the result; own s: the method alone, for the fitter everything)")
     ratios = [f"fit nodes / splprep knots {out['nodes_over_splprep_knots']:.3f}"]
     if "nodes_over_dipy_points" in out:
         ratios.insert(0, f"fit nodes / DIPY points {out['nodes_over_dipy_points']:.3f} ({1 / out['nodes_over_dipy_points']:.2f}x fewer)")

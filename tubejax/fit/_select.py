@@ -9,7 +9,11 @@ an upper bound of the distance to the curve) decide:
    consecutive nodes) holding a point above `margin` tolerances is cut at its middle point;
    refit the tubes that changed; repeat. Midpoints keep the nodes on a dyadic grid of the
    input points, so neighbouring spans stay of similar length, which is what a chain of
-   shared node tangents fits well (one tangent serves both sides of a node).
+   shared node tangents fits well (one tangent serves both sides of a node). A fresh fit
+   takes `early_iterations` steps first: a tube then within tolerance, or more than
+   `early_split` tolerances above it, is decided; the others get the remaining steps. A fit
+   that is close (below `continue_below`) and still improving (worst error at least halved)
+   is continued from where it stopped, up to `max_continue` times, before nodes are added.
 2. **Merge** (`merge`): remove interior nodes whose two spans are both well within
    tolerance (below `merge_below`), never two neighbours in one round; refit; a removal
    whose merged span fails is undone (and not tried again); a tube that still fails is
@@ -23,7 +27,7 @@ used here are the fitter's own; the caller measures the result independently
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -42,6 +46,8 @@ class FitConfig:
     merge_below: float = 0.7  # merge candidates: both spans below this many tolerances
     merge_rounds: int = 3
     max_rounds: int = 24  # fitting rounds before a tube is given up
+    early_iterations: int = 2  # steps after which a fresh fit far above tolerance is split at once
+    early_split: float = 64.0  # "far above": worst ratio above this after the early steps (lower splits exact inputs too soon)
     continue_below: float = 2.0  # a fit this close (worst ratio) and still improving is continued, not split
     max_continue: int = 3
 
@@ -126,6 +132,13 @@ class _Fit:
     def bad_spans(self) -> np.ndarray:
         return np.flatnonzero(self.span > self.margin)
 
+    def worst(self) -> np.ndarray:
+        """Per fitted tube: its worst span ratio."""
+        out = np.zeros(len(self.tubes))
+        spans = np.flatnonzero(~self.lay.is_last_node)
+        np.maximum.at(out, self.lay.tube[self.lay.node_point[spans]], self.span[spans])
+        return out
+
     def tube_ok(self) -> np.ndarray:
         """Per fitted tube: every span within `margin`."""
         bad = np.zeros(len(self.tubes), bool)
@@ -155,26 +168,40 @@ def top_down(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig) -
     continued = np.zeros(n_tubes, int)
     fresh, warm = np.asarray(tubes), np.zeros(0, int)
     rounds = 0
+    early = replace(config, iterations=config.early_iterations)
+    rest = replace(config, iterations=config.iterations - config.early_iterations)
     while (len(fresh) or len(warm)) and rounds < config.max_rounds:
         rounds += 1
-        done_fresh, done_warm = [], []
-        for group, start in ((fresh, None), (warm, state)):
-            if len(group):
-                fit = _Fit(batch, group, state.node, config, warm=start)
-                fit.store(state)
-                (done_fresh if start is None else done_warm).append(fit)
+        fits = []  # (fit, flags of the fitted tubes decided by it)
+        if len(fresh):
+            # A few steps first: tubes already within tolerance, or far above it (they will
+            # be split whatever the remaining steps do), are decided; the others go on.
+            fit = _Fit(batch, fresh, state.node, early)
+            fit.store(state)
+            worst = fit.worst()
+            mid = (worst > config.margin) & (worst <= config.early_split)
+            fits.append((fit, ~mid))
+            if mid.any():
+                fit2 = _Fit(batch, fresh[mid], state.node, rest, warm=state)
+                fit2.store(state)
+                fits.append((fit2, np.ones(int(mid.sum()), bool)))
+        if len(warm):
+            fit = _Fit(batch, warm, state.node, config, warm=state)
+            fit.store(state)
+            fits.append((fit, np.ones(len(warm), bool)))
         fresh_next, warm_next = [], []
-        for fit in done_fresh + done_warm:
+        for fit, mine in fits:
             active = fit.tubes
             bad = fit.bad_spans()
+            bad = bad[mine[fit.lay.tube[fit.lay.node_point[bad]]]]
             worst = np.zeros(len(active))
             np.maximum.at(worst, fit.lay.tube[fit.lay.node_point[bad]], fit.span[bad])
             has_bad = worst > 0
             # Still converging (close, and the worst error at least halved since the previous
             # fit of this node set): continue the fit before adding nodes.
             go_on = has_bad & (worst < config.continue_below) & (worst < CONTINUE_GAIN * last[active]) & (continued[active] < config.max_continue)
-            last[active] = np.where(go_on, worst, np.inf)
-            continued[active] = np.where(go_on, continued[active] + 1, 0)
+            last[active] = np.where(mine, np.where(go_on, worst, np.inf), last[active])
+            continued[active] = np.where(mine, np.where(go_on, continued[active] + 1, 0), continued[active])
             split_span = bad[~go_on[fit.lay.tube[fit.lay.node_point[bad]]]]
             a, b = fit.rows[fit.lay.node_point[split_span]], fit.rows[fit.lay.node_point[split_span + 1]]
             ok = b - a >= 2
