@@ -159,7 +159,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None,
     reports = OUT / NAME
     reports.mkdir(parents=True, exist_ok=True)
     sizes = tuple(sizes or (QUICK_SIZES if quick else SIZES))
-    config = dict(quick=quick, tolerance=TOL, sizes=list(sizes), subset=SUBSET, chunk=CHUNK, data=str(data), load_average=list(os.getloadavg()))
+    config = dict(quick=quick, tolerance=TOL, sizes=list(sizes), subset=SUBSET, chunk=CHUNK, data=str(data))
     result = _load(out) if out.exists() else None
     if result is None or result.get("config", {}).get("tolerance") != TOL:
         result = dict(metadata(config, seed), sizes={})
@@ -178,7 +178,9 @@ def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None,
         if str(n) in result["sizes"]:
             continue
         print(f"--- {n} streamlines", flush=True)
+        load = list(os.getloadavg())
         result["sizes"][str(n)] = run_size(n, data, reports, seed)
+        result["sizes"][str(n)]["load_average"] = dict(start=load, end=list(os.getloadavg()))
         write_json(NAME, result, out)
         r = result["sizes"][str(n)]
         print(f"  fit {r['fit']['points_per_second']:.3g} points/s, {r['fit']['output_nodes']} nodes; DIPY {r['dipy']['points_kept']} points; nodes / DIPY {r['nodes_over_dipy_points']:.3f}; "
@@ -220,9 +222,8 @@ def plot(json_path, png_path) -> Path:
         ax.grid(True, which="major", alpha=0.3)
         ax.legend(fontsize=7)
     above = sum(r["fit"]["points_above_tolerance"] for r in sizes)
-    load = res["config"].get("load_average", [float("nan")])[0]
     fig.suptitle(f"Fitting at {res['config']['tolerance']} mm, synthetic tractograms {int(min(r['streamlines'] for r in sizes)):,} to {int(max(r['streamlines'] for r in sizes)):,} streamlines "
-                 f"({'every point within tolerance' if above == 0 else f'{above} points ABOVE'}; 2 shared cores, load {load:.1f} at start)", fontsize=9)
+                 f"({'every point within tolerance' if above == 0 else f'{above} points ABOVE'}; 2 cores shared with other work)", fontsize=9)
     fig.tight_layout(rect=(0, 0, 1, 0.94))
     return save_figure(fig, png_path)
 

@@ -4,6 +4,8 @@
   per-point tolerance (`_reduce`, `_select`), on least-squares chain fits vectorised over
   many tubes (`_linear`: Gauss-Newton on tangent-distance residuals, block-tridiagonal
   normal equations in numpy).
+- `fit_file(input, output, tol)`: a `.trk` / `.tck` (or any polyline file) chunk by chunk,
+  bounded memory, resumable (`_stream`); returns `Totals`.
 - `Reduction`: the result (tubes, node and segment counts, per-point errors, `summary()`).
 - `measure(tubes, polylines, tol)`: per-point errors of any tube set (`_measure` definitions:
   distance of each input point to the centre curve; radius difference at that point).
@@ -24,3 +26,4 @@ from ._noise import noise_sigma as noise_sigma, smooth as smooth
 from ._reduce import NoiseWarning as NoiseWarning, fit as fit, fit_chunk as fit_chunk, tolerances as tolerances
 from ._result import Reduction as Reduction
 from ._select import FitConfig as FitConfig
+from ._stream import Totals as Totals, fit_file as fit_file
