@@ -88,10 +88,9 @@ def _git_revision() -> str:
 
 def _versions() -> dict:
     import jax
-    import optimistix
     import scipy
 
-    return dict(python=platform.python_version(), numpy=np.__version__, jax=jax.__version__, optimistix=optimistix.__version__, scipy=scipy.__version__, platform=platform.platform(), device=str(jax.devices()[0]))
+    return dict(python=platform.python_version(), numpy=np.__version__, jax=jax.__version__, scipy=scipy.__version__, platform=platform.platform(), device=str(jax.devices()[0]))
 
 
 def main(*, seed: int = 0, quick: bool = False, out=None, figure=FIGURE) -> dict:
