@@ -1,11 +1,10 @@
-"""Segments needed against max error: the fitter against Catmull-Rom / RDP / splprep baselines.
+"""Segments needed against max error: the fitter against Catmull-Rom / RDP / splprep / DIPY baselines.
 
 For each data set and tolerance, every method returns its fewest-segment result that keeps
 every input point within the tolerance (distance to the centre curve and radius error,
 measured by `tubejax.fit.measure` definitions on the returned tubes). Prints, for the
 tractography-sized input (300 streamlines, 15,000 points), the time, node and segment
-counts and errors of every method in the same run, with the fitter timed cold (including
-compilation) and warm (`tubejax.bench.bench_fit`).
+counts and errors of every method in the same run (`tubejax.bench.bench_fit_set`).
 
     python experiments/fit_reduction.py [--quick] [--seed 0] [--out experiments/out/fit_reduction.json]
 
@@ -62,6 +61,9 @@ def _row(r, tol, seconds=None) -> dict:
 def run_dataset(name, polylines, tols, *, log=print) -> list[dict]:
     from tubejax import fit as F
 
+    from tubejax.bench import fit_methods
+
+    baselines = [fn for label, fn in fit_methods() if label not in ("fit", "Catmull-Rom all points")]
     rows = []
     base = F.catmull_rom_all(polylines)
     rows.append(_row(base, 0.0))
@@ -69,7 +71,7 @@ def run_dataset(name, polylines, tols, *, log=print) -> list[dict]:
         t0 = time.perf_counter()
         r = F.fit(polylines, tol)
         rows.append(_row(r, tol, time.perf_counter() - t0))
-        for fn in (F.catmull_rom_rdp, F.spline_fit, F.catmull_rom_stride):
+        for fn in baselines:
             rows.append(_row(fn(polylines, tol), tol))
     for row in rows:
         log(f"  {name:16s} tol {row['tolerance']:<8.3g} {row['method']:32s} segments {row['segments']:6d} nodes {row['nodes']:6d}  "
@@ -86,25 +88,22 @@ def _git_revision() -> str:
 
 def _versions() -> dict:
     import jax
-    import optimistix
     import scipy
 
-    return dict(python=platform.python_version(), numpy=np.__version__, jax=jax.__version__, optimistix=optimistix.__version__, scipy=scipy.__version__, platform=platform.platform(), device=str(jax.devices()[0]))
+    return dict(python=platform.python_version(), numpy=np.__version__, jax=jax.__version__, scipy=scipy.__version__, platform=platform.platform(), device=str(jax.devices()[0]))
 
 
-def main(*, seed: int = 0, quick: bool = False, out=None, figure=FIGURE, cache: bool = False) -> dict:
-    """Run everything; `cache`: JAX's persistent compilation cache is on (then the fitter's
-    "cold" time may load kernels compiled by an earlier process instead of compiling)."""
+def main(*, seed: int = 0, quick: bool = False, out=None, figure=FIGURE) -> dict:
+    """Run everything (the fitter and its measurement are numpy: nothing to compile)."""
     from tubejax.io import atomic_write
 
     out = Path(out) if out else DEFAULT_OUT
     data = datasets(seed, quick)
-    config = dict(quick=quick, compilation_cache=cache, tolerances={k: v[1] for k, v in data.items()}, units={k: v[2] for k, v in data.items()})
+    config = dict(quick=quick, tolerances={k: v[1] for k, v in data.items()}, units={k: v[2] for k, v in data.items()})
     result = dict(config=config, seed=seed, git_revision=_git_revision(), versions=_versions())
-    from tubejax.bench import bench_fit
+    from tubejax.bench import bench_fit_set
 
-    n = data["tractography"][0].num_points
-    result["benchmark"] = dict(points=n, streamlines=n // 50, tolerance=0.25, rows=bench_fit(n, 0.25, seed=seed))
+    result["benchmark"] = bench_fit_set("tractography", data["tractography"][0], 0.25)
     result["datasets"] = {}
     for name, (pl, tols, _) in data.items():
         result["datasets"][name] = dict(tubes=len(pl), points=pl.num_points, rows=run_dataset(name, pl, tols))
@@ -120,6 +119,7 @@ STYLE = {
     "fit": dict(color="C3", marker="o", label="tubejax fit (least squares + split/prune)"),
     "RDP + catmull-rom": dict(color="C0", marker="s", label="RDP + Catmull-Rom"),
     "scipy splprep": dict(color="C2", marker="^", label="scipy splprep"),
+    "DIPY compress_streamlines (linear)": dict(color="C4", marker="D", label="DIPY compress_streamlines (linear)"),
     "catmull-rom (every m-th point)": dict(color="C1", marker="v", label="Catmull-Rom, every m-th point"),
 }
 
@@ -141,12 +141,13 @@ def plot(json_path, png_path) -> Path:
     above = 0
     for ax, name in zip(axes.flat, names):
         rows = res["datasets"][name]["rows"]
-        above += sum(r["points_above"] > 0 for r in rows)
+        above += sum(r["points_above"] > 0 for r in rows if r["tolerance"] > 0)  # the tolerance-0 row is the error-0 reference (rounding 1e-14)
+        tols = sorted({r["tolerance"] for r in rows if r["tolerance"] > 0})
+        lo = 10 ** np.floor(np.log10(min(tols)) - 1.3)  # errors below are drawn at this edge (exact results)
         for method, st in STYLE.items():
-            pts = sorted((r["max_distance"], r["segments"]) for r in rows if r["method"] == method)
+            pts = sorted((max(r["max_distance"], lo), r["segments"]) for r in rows if r["method"] == method)
             if pts:
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], ls="-", ms=6, **st)
-        tols = sorted({r["tolerance"] for r in rows if r["tolerance"] > 0})
         for t in tols:
             ax.axvline(t, color="0.6", lw=0.8, ls=":", zorder=0)
         allpts = [r for r in rows if r["method"].startswith("catmull-rom (all")]
@@ -155,8 +156,8 @@ def plot(json_path, png_path) -> Path:
         ax.set_xscale("log")
         ax.set_yscale("log")
         # Whole decades around the tolerances asked, so that the ticks stay readable.
-        errs = [r["max_distance"] for r in rows if r["max_distance"] > 0] + tols
-        ax.set_xlim(10 ** np.floor(np.log10(min(errs)) - 0.3), 10 ** np.ceil(np.log10(max(errs)) + 0.05))
+        errs = [r["max_distance"] for r in rows if r["max_distance"] > lo] + tols
+        ax.set_xlim(lo, 10 ** np.ceil(np.log10(max(errs)) + 0.05))
         unit = res["config"]["units"].get(name, "")
         ax.set_xlabel(f"max distance of input points to the curve [{unit}]", fontsize=8)
         ax.set_ylabel("segments (all points within tolerance)", fontsize=8)
@@ -182,10 +183,5 @@ if __name__ == "__main__":
     ap.add_argument("--quick", action="store_true", help="small sizes (CI)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help=f"JSON path (default {DEFAULT_OUT.relative_to(ROOT)})")
-    ap.add_argument("--cache", action="store_true", help="use the persistent JAX compilation cache (cold timing then excludes compilation)")
     a = ap.parse_args()
-    if a.cache:
-        from tubejax.fit import enable_compilation_cache
-
-        enable_compilation_cache()
-    main(seed=a.seed, quick=a.quick, out=a.out, cache=a.cache)
+    main(seed=a.seed, quick=a.quick, out=a.out)

@@ -2,9 +2,15 @@
 
 INPUT is any polyline file (`.csv`, `.trk`, `.tck`; `.npz` / `.bezdat` tube files give
 their node chains). Every input point ends within `--tol` of the fitted centre curve and
-radius (absolute, or a fraction of the point's radius with `--relative`). Prints one summary
-line with node counts and errors; exits with status 3 if some points could not be brought
-within tolerance (the summary then says how many). `tubejax render OUT.npz` renders it.
+radius (absolute, or a fraction of the point's radius with `--relative`). `.trk` / `.tck`
+files are read lazily, `--chunk` streamlines at a time; each fitted chunk is written to a
+work folder (`OUT.parts`, or `--work`) with a manifest, so an interrupted run resumes where
+it stopped when started again with the same arguments. Prints one summary line with node
+counts, errors and peak memory; exits with status 3 if some points could not be brought
+within tolerance (the summary then says how many). A tolerance below about three times
+the input's estimated noise gets a warning; `--smooth` smooths the polylines first
+(penalised least squares within the noise) and the tolerance then holds for the smoothed
+points. `tubejax render OUT.npz` renders the result.
 """
 
 from __future__ import annotations
@@ -12,8 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import time
+import warnings
 
-from ._args import POSITIVE, add_common, add_input, add_output, progress_enabled, use_compilation_cache
+from ._args import COUNT, POSITIVE, add_common, add_input, add_output, progress_enabled, use_compilation_cache
 
 
 def register(sub) -> None:
@@ -24,46 +31,60 @@ def register(sub) -> None:
     p.add_argument("--tol", type=POSITIVE, required=True, help="error bound per point, > 0 (units of the data, or fraction of the radius with --relative)")
     p.add_argument("--relative", action="store_true", help="tolerance relative to each point's radius")
     add_output(p, "--out", required=True, formats=SAVERS, what="tube file", help="output tube file")
-    add_output(p, "--report", default=None, formats=(".json",), what="report", help="also write counts and errors as JSON here (written together with --out, or neither)")
-    p.add_argument("--no-prune", action="store_true", help="skip the node-removal pass (faster, more nodes)")
+    add_output(p, "--report", default=None, formats=(".json",), what="report", help="also write counts and errors as JSON here")
+    p.add_argument("--smooth", action="store_true", help="smooth the polylines within their estimated noise before fitting (the tolerance then holds for the smoothed points)")
+    p.add_argument("--no-prune", action="store_true", help="skip the node-merging pass (faster, more nodes)")
+    p.add_argument("--chunk", type=COUNT, default=10_000, help="streamlines per chunk (memory and resume granularity)")
+    p.add_argument("--work", default=None, help="work folder for the chunk files and manifest (default: OUT.parts)")
+    p.add_argument("--keep-work", action="store_true", help="keep the work folder after the output is written")
     add_common(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..fit import fit
-    from ..io import atomic_group, atomic_write, load_polylines, save
+    import sys
+
+    from ..fit import NoiseWarning, fit_file
+    from ..io import atomic_write
 
     use_compilation_cache(args)
     t0 = time.perf_counter()
-    polylines = load_polylines(args.input)
-    result = fit(polylines, args.tol, relative=args.relative, prune=not args.no_prune, progress=progress_enabled(args))
-    with atomic_group():  # the tubes and the report land together, or neither
-        save(args.out, result.tubes)
-        if args.report:
-            with atomic_write(args.report, "w") as fh:
-                json.dump(_report(args, polylines, result), fh, indent=2)
-    print(f"{args.input} -> {args.out}: {result.summary()} (total {time.perf_counter() - t0:.2f} s incl. loading and compilation)")
-    return 0 if result.within_tolerance else 3
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", NoiseWarning)
+        totals = fit_file(args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk, progress=progress_enabled(args), keep_work=args.keep_work)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    wall = time.perf_counter() - t0
+    print(f"{args.input} -> {args.out}: {totals.summary()} (total {wall:.2f} s incl. reading and writing; {totals.input_points / max(wall, 1e-9):.3g} points/s; peak memory {totals.info['peak_rss_mib']:.0f} MiB)")
+    if args.report:
+        # Both output paths were checked before the fit (tubejax.commands._args), so this write does not fail for a bad path.
+        with atomic_write(args.report, "w") as fh:
+            json.dump(_report(args, totals, wall), fh, indent=2)
+    return 0 if totals.within_tolerance else 3
 
 
-def _report(args, polylines, result) -> dict:
-    """The --report JSON: counts and errors of the fit."""
+def _report(args, totals, wall) -> dict:
+    """The --report JSON: counts, errors and costs of the fit."""
     return dict(
         input=str(args.input),
         output=str(args.out),
         tolerance=args.tol,
         relative=args.relative,
-        tubes=len(polylines),
-        input_points=result.input_points,
-        output_nodes=result.num_nodes,
-        output_segments=result.num_segments,
-        max_distance=result.max_distance,
-        rms_distance=result.rms_distance,
-        max_radius_error=result.max_radius_error,
-        rms_radius_error=result.rms_radius_error,
-        points_above_tolerance=result.points_above,
-        tubes_above_tolerance=result.tubes_above,
-        seconds=result.seconds,
-        info=result.info,
+        smoothed=args.smooth,
+        tubes=totals.tubes,
+        input_points=totals.input_points,
+        output_nodes=totals.nodes,
+        output_segments=totals.segments,
+        max_distance=totals.max_distance,
+        rms_distance=totals.rms_distance,
+        max_radius_error=totals.max_radius_error,
+        points_above_tolerance=totals.points_above,
+        tubes_above_tolerance=totals.tubes_above,
+        noisy_tubes=totals.noisy_tubes,
+        fallback_tubes=totals.fallback_tubes,
+        seconds_fitting=totals.seconds,
+        seconds_total=wall,
+        points_per_second=totals.input_points / max(wall, 1e-9),
+        peak_rss_mib=totals.info["peak_rss_mib"],
+        chunks=totals.chunks,
     )

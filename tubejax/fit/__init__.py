@@ -1,21 +1,29 @@
 """Fitting Hermite tubes to polylines, with few nodes for an error bound.
 
-- `fit(polylines, tol, relative=False)`: split-and-refit plus pruning under a per-point
-  tolerance (`_reduce`), on the least-squares chain fit (`_lsq`: optimistix Gauss-Newton
-  on tangent-distance residuals, vmapped over tubes of equal padded node count).
+- `fit(polylines, tol, relative=False)`: node selection (split, then merge) under a
+  per-point tolerance (`_reduce`, `_select`), on least-squares chain fits vectorised over
+  many tubes (`_linear`: Gauss-Newton on tangent-distance residuals, block-tridiagonal
+  normal equations in numpy).
+- `fit_file(input, output, tol)`: a `.trk` / `.tck` (or any polyline file) chunk by chunk,
+  bounded memory, resumable (`_stream`); returns `Totals`.
 - `Reduction`: the result (tubes, node and segment counts, per-point errors, `summary()`).
 - `measure(tubes, polylines, tol)`: per-point errors of any tube set (`_measure` definitions:
   distance of each input point to the centre curve; radius difference at that point).
 - Baselines under the same tolerance: `catmull_rom_all`, `catmull_rom_stride`,
-  `catmull_rom_rdp` (with `rdp`), `spline_fit` (`scipy.interpolate.splprep`).
+  `catmull_rom_rdp` (with `rdp`), `spline_fit` (`scipy.interpolate.splprep`),
+  `dipy_compress` (DIPY's linear `compress_streamlines`).
+- `noise_sigma(polylines)`: robust noise per polyline; `smooth(polylines)`: penalised
+  (Whittaker) smoothing within the noise; `fit` warns (`NoiseWarning`) when the tolerance
+  is below a few times the noise, and smooths first with `smooth=True`.
 - `enable_compilation_cache()`: JAX's persistent cache, for command-line entry points.
 """
 
 from ._baselines import catmull_rom_all as catmull_rom_all, catmull_rom_rdp as catmull_rom_rdp
 from ._baselines import catmull_rom_stride as catmull_rom_stride, measure as measure, rdp as rdp
-from ._baselines import spline_fit as spline_fit
+from ._baselines import dipy_compress as dipy_compress, spline_fit as spline_fit
 from ._batch import enable_compilation_cache as enable_compilation_cache
-from ._chain import Chain as Chain
-from ._lsq import FitConfig as FitConfig, fit_chain as fit_chain
-from ._reduce import fit as fit, tolerances as tolerances
+from ._noise import noise_sigma as noise_sigma, smooth as smooth
+from ._reduce import NoiseWarning as NoiseWarning, fit as fit, fit_chunk as fit_chunk, tolerances as tolerances
 from ._result import Reduction as Reduction
+from ._select import FitConfig as FitConfig
+from ._stream import Totals as Totals, fit_file as fit_file
