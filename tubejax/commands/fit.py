@@ -49,17 +49,23 @@ def run(args: argparse.Namespace) -> int:
 
     use_compilation_cache(args)
     t0 = time.perf_counter()
+
+    def write_report(totals):  # with the tubes, in one atomic group: both land or neither
+        if args.report:
+            with atomic_write(args.report, "w") as fh:
+                json.dump(_report(args, totals, time.perf_counter() - t0), fh, indent=2)
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NoiseWarning)
-        totals = fit_file(args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk, progress=progress_enabled(args), keep_work=args.keep_work)
+        totals = fit_file(
+            args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk,
+            progress=progress_enabled(args), keep_work=args.keep_work, on_output=write_report,
+        )
+
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     wall = time.perf_counter() - t0
     print(f"{args.input} -> {args.out}: {totals.summary()} (total {wall:.2f} s incl. reading and writing; {totals.input_points / max(wall, 1e-9):.3g} points/s; peak memory {totals.info['peak_rss_mib']:.0f} MiB)")
-    if args.report:
-        # Both output paths were checked before the fit (tubejax.commands._args), so this write does not fail for a bad path.
-        with atomic_write(args.report, "w") as fh:
-            json.dump(_report(args, totals, wall), fh, indent=2)
     return 0 if totals.within_tolerance else 3
 
 

@@ -266,9 +266,12 @@ def fit_file(
     progress: bool = True,
     keep_work: bool = False,
     max_chunks: int | None = None,
+    on_output=None,
 ) -> Totals:
     """Fit `input_path` chunk by chunk into `output_path` (module docstring). `max_chunks`
-    stops after that many new chunks (the run stays resumable; no output is written then)."""
+    stops after that many new chunks (the run stays resumable; no output is written then).
+    `on_output(totals)` runs with the output's write in one `io.atomic_group`, so what it
+    writes (e.g. a report) lands together with the output, or neither does."""
     from ..io import SAVERS
 
     input_path, output_path = Path(input_path), Path(output_path)
@@ -286,17 +289,22 @@ def fit_file(
     fresh = not (work / MANIFEST).exists()
     done = _open_work(work, settings)
     try:
-        return _run(input_path, output_path, tol, work, done, total_points, relative=relative, smooth=smooth, prune=prune, chunk=chunk, config=config, progress=progress, keep_work=keep_work, max_chunks=max_chunks)
-    except BaseException:
+        return _run(input_path, output_path, tol, work, done, total_points, relative=relative, smooth=smooth, prune=prune, chunk=chunk, config=config, progress=progress, keep_work=keep_work, max_chunks=max_chunks, on_output=on_output)
+    except KeyboardInterrupt:
         if fresh and not any(work.glob("chunk_*.npz")):  # nothing worth resuming
+            shutil.rmtree(work, ignore_errors=True)
+        raise
+    except BaseException:
+        # An error (not an interruption) leaves nothing behind that this run made: the next run starts afresh.
+        if fresh:
             shutil.rmtree(work, ignore_errors=True)
         raise
 
 
-def _run(input_path, output_path, tol, work, done, total_points, *, relative, smooth, prune, chunk, config, progress, keep_work, max_chunks) -> Totals:
+def _run(input_path, output_path, tol, work, done, total_points, *, relative, smooth, prune, chunk, config, progress, keep_work, max_chunks, on_output=None) -> Totals:
     from tqdm.auto import tqdm
 
-    from ..io import save
+    from ..io import atomic_group, save
 
     totals = Totals()
     for i in sorted(done):
@@ -343,7 +351,10 @@ def _run(input_path, output_path, tol, work, done, total_points, *, relative, sm
     complete = not stopped and n_chunks > 0 and all(i in done for i in range(n_chunks))
     totals.info.update(peak_rss_mib=peak_rss_mib(), complete=bool(complete), work=str(work), chunks_total=n_chunks if complete else None)
     if complete:
-        save(output_path, join_chunks(work, n_chunks))
+        with atomic_group():
+            save(output_path, join_chunks(work, n_chunks))
+            if on_output is not None:
+                on_output(totals)
         if not keep_work:
             shutil.rmtree(work, ignore_errors=True)
     return totals
