@@ -15,7 +15,8 @@ class SubSegments(eqx.Module):
     """Quadratic Bezier sub-segments, two per Hermite segment, in segment order.
 
     Sub-segment `2k` is the first half of segment `k`, `2k+1` the second half; the segment's
-    curve parameter is `(half + t_local) / 2`.
+    curve parameter is `(half + t_local) / 2`. `control_values (S, 3, K)`: the tubes' scalar
+    splines split alike (None when the tubes have none).
     """
 
     control: Float[Array, "S 3 3"]
@@ -23,6 +24,7 @@ class SubSegments(eqx.Module):
     control_color: Float[Array, "S 3 3"]
     segment: Int[Array, " S"]
     half: Int[Array, " S"]
+    control_values: Float[Array, "S 3 K"] | None = None
 
 
 def split_attribute(n_i, t_i, n_j, t_j, c=SPLIT_CONSTANT):
@@ -52,6 +54,9 @@ def split(tubes: Tubes, c: float = SPLIT_CONSTANT) -> SubSegments:
     else:
         col = sp(tubes.color[i], tubes.color_tangent[i], tubes.color[j], tubes.color_tangent[j], c)
     m = tubes.segments.shape[0]
+    val = None
+    if tubes.values is not None:
+        val = sp(tubes.values[i], tubes.value_tangent[i], tubes.values[j], tubes.value_tangent[j], c).reshape(2 * m, 3, -1)
     seg = jnp.repeat(jnp.arange(m, dtype=jnp.int32), 2)
     half = jnp.tile(jnp.arange(2, dtype=jnp.int32), m)
     return SubSegments(
@@ -60,6 +65,7 @@ def split(tubes: Tubes, c: float = SPLIT_CONSTANT) -> SubSegments:
         control_color=col.reshape(2 * m, 3, 3),
         segment=seg,
         half=half,
+        control_values=val,
     )
 
 
