@@ -1,6 +1,6 @@
-"""Reading and writing tube sets.
+"""Reading and writing tube sets, in the input's own space and with every per-point scalar.
 
-Native layout (`.npz`), keys exactly as the `Tubes` fields:
+Native layout (`.npz`), keys as the `Tubes` fields:
 
 =================  ==========  =========================================
 key                shape       meaning
@@ -12,30 +12,59 @@ key                shape       meaning
 ``segments``       (M, 2)      node index pairs (int)
 ``color``          (N, 3)      optional node colours
 ``color_tangent``  (N, 3)      optional, present iff ``color`` is
+``values``         (N, K)      optional per-node scalars (a spline each)
+``value_tangent``  (N, K)      optional, present iff ``values`` is
+``value_names``    (K,)        the scalars' names (unicode strings)
+``affine``         (4, 4)      optional: the source file's voxel -> RAS+ mm
+``dimensions``     (3,)        with it: the reference volume's voxel counts
+``voxel_sizes``    (3,)        with it: mm per voxel
+``voxel_order``    ()          with it: e.g. ``RAS`` (unicode string)
+``header_fields``  ()          with it: JSON, the source format and its other fields
 =================  ==========  =========================================
+
+The last five are the `Header` (`tubejax._header`) of a `.trk` / `.tck` input, kept so
+that output written later goes back into that space.
 
 Other formats (`load` picks by extension through `LOADERS`, `save` through `SAVERS`;
 `load_polylines` / `save_polylines` read and write the raw polylines that fitting takes):
 
 - ``.csv`` polylines, one point per row, a header row naming the columns. Required
-  ``tube`` (integer id), ``x``, ``y``, ``z``; optional ``radius`` (>= 0) and ``value``
-  (any scalar, e.g. speed or FA; coloured through viridis over the file's range when
-  loaded as tubes). Columns in any order; lines starting with ``#`` are comments. The
-  rows of one tube are contiguous and in curve order. Loaded as tubes: Catmull-Rom
-  through every point.
-- ``.trk`` (TrackVis) and ``.tck`` (MRtrix) streamlines through nibabel, in RAS+ mm.
-  A per-point scalar named ``radius`` (and ``value``) in a ``.trk`` is used; ``.tck`` has
-  no per-point data. Without radius: `DEFAULT_RADIUS_FRACTION` of the bounding-box
-  diagonal.
+  ``tube`` (integer id), ``x``, ``y``, ``z``; optional ``radius`` (>= 0); every other
+  column is a named per-point scalar (``value`` is the one coloured through viridis over
+  the file's range when loaded as tubes). Columns in any order; lines starting with ``#``
+  are comments. The rows of one tube are contiguous and in curve order. Loaded as tubes:
+  Catmull-Rom through every point, scalars kept as `Tubes.values`.
+- ``.trk`` (TrackVis) and ``.tck`` (MRtrix) streamlines through nibabel, in RAS+ mm, with
+  the file's `Header` (affine, dimensions, voxel sizes, voxel order; a `.tck`'s other
+  header lines). Every per-point scalar of a `.trk` is kept: ``radius`` is the radius, any
+  other is a named scalar (a scalar of C > 1 columns becomes ``name[0]`` .. ``name[C-1]``,
+  regrouped when written); per-streamline properties become per-point scalars constant
+  along their streamline. ``.tck`` has no per-point data. Without radius:
+  `DEFAULT_RADIUS_FRACTION` of the bounding-box diagonal.
+
+  Tubes written as ``.trk`` / ``.tck`` (`save_tubes_streamlines`): a Hermite tube is not a
+  polyline, so each chain is written as its centre curve resampled (`_polylines.resample`):
+  every node is a point, the points between are at most ``step`` apart (equal arc length
+  within a segment), or, without a step, close enough for the chord error. A ``.trk`` gets
+  ``radius`` and every scalar at every point, and the exact Hermite nodes in one more
+  per-point field, ``tubejax_hermite`` (`HERMITE_COLUMNS`: the point's segment within its
+  streamline and parameter t; at nodes, where t = 0, the tangents of position, radius,
+  colour and scalars and the colour), so `load` of that `.trk` restores the tubes exactly
+  (float32). A file whose points no longer lie on the curve those columns describe (moved
+  or resampled by another tool) is loaded from its points instead, with a warning. A
+  ``.tck`` keeps the resampled centre curve only (the format has no per-point data).
 - ``.bezdat`` (OnTubeVis): a ``BezDatA 1.0`` header line, then ``PT x y z r R G B``
   lines (points; colour channels 0..255) and ``BC i0 i1 i2 i3`` lines (one cubic Bezier
   segment by point index). Hermite tangents are ``3 (b1 - b0)`` and ``3 (b3 - b2)``; a
   point shared by consecutive segments with equal tangents is one node, otherwise it is
   duplicated (a corner). Written back exactly (Hermite and cubic Bezier are one form).
+- ``.ply`` (binary), ``.obj``, ``.vtp`` (VTK XML PolyData): a tessellated mesh of the
+  tube surface for other tools, written only (`tubejax.mesh`).
 
 Errors (all `ValueError` naming the file, `FileNotFoundError` for a missing file): empty
 file, no points, a polyline with fewer than two points, NaN or inf values, negative radii,
-unknown extension, truncated or malformed content (with the row / line where known).
+scalars without one number per point, reserved scalar names, unknown extension, truncated
+or malformed content (with the row / line where known).
 
 Writes are atomic (`atomic_write`): a temporary file in the target folder, then
 `os.replace`, with the permissions a plain `open` gives (0666 less the umask). Inside
@@ -50,16 +79,19 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import os
+import re
 import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from ._header import Header
 from ._model import Tubes
-from ._polylines import DEFAULT_RADIUS_FRACTION, Polylines, polylines_from_tubes
+from ._polylines import DEFAULT_RADIUS_FRACTION, Polylines, chains, polylines_from_tubes, resample
 
-NPZ_KEYS = ("position", "radius", "tangent", "radius_tangent", "segments", "color", "color_tangent")
+TUBE_KEYS = ("position", "radius", "tangent", "radius_tangent", "segments", "color", "color_tangent", "values", "value_tangent", "value_names")
+NPZ_KEYS = TUBE_KEYS + Header.NPZ_KEYS
 REQUIRED_KEYS = NPZ_KEYS[:5]
 
 
@@ -194,18 +226,29 @@ def save_npz(path, arrays: dict) -> None:
         np.savez_compressed(fh, **arrays)
 
 
-def save(path, tubes: Tubes) -> None:
-    """Write `tubes` to `path` (atomically); the format is chosen by extension (see `SAVERS`)."""
+def save(path, tubes: Tubes, **options) -> None:
+    """Write `tubes` to `path` (atomically); the format is chosen by extension (see `SAVERS`).
+
+    `options` go to the writer: ``step`` / ``chord_error`` for `.trk` / `.tck` (the
+    resampling), ``chord_error`` for the meshes (`.ply`, `.obj`, `.vtp`); `SAVE_OPTIONS`
+    lists them."""
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in SAVERS:
         raise ValueError(f"cannot save {path}: unknown tube file extension {ext!r}; writable: {', '.join(sorted(SAVERS))}")
-    SAVERS[ext](path, tubes)
+    unknown = sorted(k for k, v in options.items() if v is not None and k not in SAVE_OPTIONS.get(ext, ()))
+    if unknown:
+        raise ValueError(f"cannot save {path}: option(s) {', '.join(unknown)} do not apply to {ext} (options there: {', '.join(SAVE_OPTIONS.get(ext, ())) or 'none'})")
+    SAVERS[ext](path, tubes, **{k: v for k, v in options.items() if v is not None})
 
 
 def save_tubes_npz(path, tubes: Tubes) -> None:
-    """The native `.npz` layout."""
-    arrays = {k: np.asarray(getattr(tubes, k)) for k in NPZ_KEYS if getattr(tubes, k) is not None}
+    """The native `.npz` layout (the header's keys when the tubes have one)."""
+    arrays = {k: np.asarray(getattr(tubes, k)) for k in TUBE_KEYS[:-1] if getattr(tubes, k) is not None}
+    if tubes.values is not None:
+        arrays["value_names"] = np.array(tubes.value_names, dtype=str).reshape(-1)
+    if tubes.header is not None:
+        arrays.update(tubes.header.to_arrays())
     save_npz(path, arrays)
 
 
@@ -219,6 +262,9 @@ def load_npz(path, dtype=None) -> Tubes:
     if unknown:
         raise ValueError(f"{path}: unknown key(s) {', '.join(unknown)}")
     dtype = dtype or (arrays["position"].dtype if arrays["position"].dtype.kind == "f" else np.float32)
+    names = arrays.get("value_names")
+    if names is not None and names.dtype.kind != "U":
+        raise ValueError(f"{path}: value_names must be an array of strings, got dtype {names.dtype}")
     try:
         return Tubes.from_arrays(
             arrays["position"],
@@ -228,6 +274,10 @@ def load_npz(path, dtype=None) -> Tubes:
             arrays["segments"],
             arrays.get("color"),
             arrays.get("color_tangent"),
+            values=arrays.get("values"),
+            value_tangent=arrays.get("value_tangent"),
+            value_names=None if names is None else tuple(str(n) for n in names.reshape(-1)),
+            header=Header.from_arrays(arrays),
             dtype=dtype,
         )
     except ValueError as exc:
@@ -253,7 +303,7 @@ def _wrap(path: Path, fn, *args):
 # ---------------------------------------------------------------- CSV polylines
 
 CSV_REQUIRED = ("tube", "x", "y", "z")
-CSV_OPTIONAL = ("radius", "value")
+CSV_OPTIONAL = ("radius",)
 
 
 def load_csv_polylines(path) -> Polylines:
@@ -265,17 +315,14 @@ def load_csv_polylines(path) -> Polylines:
     body = [(n + 1, ln) for n, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("#")]
     if not body:
         raise ValueError(f"{path}: no header row and no points (only comments or blank lines)")
-    header_line, header = body[0][0], [h.strip().lower() for h in body[0][1].split(",")]
+    header_line = body[0][0]
+    header = [h.strip() for h in body[0][1].split(",")]
+    header = [h.lower() if h.lower() in CSV_REQUIRED + CSV_OPTIONAL else h for h in header]  # scalars keep their case
     missing = [c for c in CSV_REQUIRED if c not in header]
-    unknown = [c for c in header if c not in CSV_REQUIRED + CSV_OPTIONAL]
-    if missing or unknown:
-        raise ValueError(
-            f"{path}: line {header_line}: header {header} "
-            + (f"lacks column(s) {', '.join(missing)}" if missing else f"has unknown column(s) {', '.join(unknown)}")
-            + f"; expected {', '.join(CSV_REQUIRED)} and optionally {', '.join(CSV_OPTIONAL)}"
-        )
-    if len(set(header)) != len(header):
-        raise ValueError(f"{path}: line {header_line}: repeated column names in header {header}")
+    if missing:
+        raise ValueError(f"{path}: line {header_line}: header {header} lacks column(s) {', '.join(missing)}; expected {', '.join(CSV_REQUIRED)}, optionally {', '.join(CSV_OPTIONAL)} and any named scalars")
+    if len(set(header)) != len(header) or "" in header:
+        raise ValueError(f"{path}: line {header_line}: repeated or empty column names in header {header}")
     rows = body[1:]
     if not rows:
         raise ValueError(f"{path}: header but no points")
@@ -313,17 +360,17 @@ def load_csv_polylines(path) -> Polylines:
             raise ValueError(f"{path}: line {rows[starts[k]][0]}: tube {int(run_ids[k])} has 1 point; a tube needs at least 2")
     sl = [slice(bounds[k], bounds[k + 1]) for k in range(len(starts))]
     rad = tuple(col["radius"][s] for s in sl) if "radius" in col else None
-    val = tuple(col["value"][s] for s in sl) if "value" in col else None
-    return _wrap(path, Polylines, tuple(pts[s] for s in sl), rad, val)
+    scalars = {h: tuple(col[h][s] for s in sl) for h in header if h not in CSV_REQUIRED + CSV_OPTIONAL}
+    return _wrap(path, lambda: Polylines(tuple(pts[s] for s in sl), rad, scalars=scalars))
 
 
 def save_csv_polylines(path, polylines: Polylines) -> None:
-    """Write polylines as CSV (`tube,x,y,z[,radius][,value]`, 17 significant digits), atomically."""
-    cols = ["tube", "x", "y", "z"] + [c for c in CSV_OPTIONAL if getattr(polylines, c) is not None]
+    """Write polylines as CSV (`tube,x,y,z[,radius][,scalar...]`, 17 significant digits), atomically."""
+    extra = ([("radius", polylines.radius)] if polylines.radius is not None else []) + list(polylines.scalars.items())
+    cols = ["tube", "x", "y", "z"] + [name for name, _ in extra]
     parts = []
     for k, p in enumerate(polylines.points):
-        block = [np.full((len(p), 1), k, np.float64), p]
-        block += [getattr(polylines, c)[k][:, None] for c in cols[4:]]
+        block = [np.full((len(p), 1), k, np.float64), p] + [arrs[k][:, None] for _, arrs in extra]
         parts.append(np.concatenate(block, axis=1))
     data = np.concatenate(parts)
     with atomic_write(path, "w") as fh:
@@ -334,37 +381,202 @@ def save_csv_polylines(path, polylines: Polylines) -> None:
 
 # ---------------------------------------------------------------- .trk / .tck (nibabel)
 
+#: The per-point field of a `.trk` written from tubes that holds the exact Hermite nodes.
+HERMITE_FIELD = "tubejax_hermite"
+#: Its columns, in order: the point's segment within its streamline and its parameter t
+#: there (a node has t = 0; the last point is segment = segment count, t = 0), then at nodes
+#: (zero elsewhere) dp/dt, dr/dt, colour and d colour/dt (only when the tubes have colour)
+#: and one d value/dt per scalar, in the file's scalar order (`_file_order`).
+HERMITE_COLUMNS = ("segment", "t", "tangent_x", "tangent_y", "tangent_z", "radius_tangent", "(color_r, color_g, color_b, color_tangent_r, color_tangent_g, color_tangent_b)", "(value_tangent per scalar)")
+#: A `.trk` holds at most this many named per-point fields (nibabel's and TrackVis's limit),
+#: each name at most `TRK_NAME_LENGTH` bytes including ``\0`` and the column count.
+TRK_MAX_FIELDS = 10
+TRK_NAME_LENGTH = 20
+#: Restored Hermite nodes must reproduce the file's points to this fraction of the largest
+#: coordinate (float32 storage gives about 1e-7); a file edited by another tool does not.
+STALE_TOLERANCE = 1e-5
 
-def load_streamlines(path) -> Polylines:
-    """Polylines from a TrackVis `.trk` or MRtrix `.tck` file (RAS+ mm, through nibabel)."""
+_COLUMN = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+def _groups(names) -> dict:
+    """Scalar names grouped into the `.trk` fields they are written as: ``name[0]`` ..
+    ``name[C-1]`` (complete, in order) form one C-column field ``name``; any other name is
+    a field of its own. Fields in the order nibabel writes them (sorted)."""
+    names = list(names)
+    groups: dict = {}
+    for name in names:
+        m = _COLUMN.match(name)
+        groups.setdefault(m.group(1) if m else name, []).append(name)
+    out = {}
+    for base, members in groups.items():
+        whole = [f"{base}[{c}]" for c in range(len(members))]
+        if members == whole and base not in names:
+            out[base] = members
+        else:
+            out.update({n: [n] for n in members})
+    return {k: out[k] for k in sorted(out)}
+
+
+def _file_order(names) -> list:
+    """The order in which scalars `names` come back from a `.trk` this module writes."""
+    return [n for members in _groups(names).values() for n in members]
+
+
+def _open_tractogram(path: Path, lazy: bool):
     import nibabel as nib
 
-    path = Path(path)
     _check_nonempty(path)
     try:
-        obj = nib.streamlines.load(str(path), lazy_load=False)
+        return nib.streamlines.load(str(path), lazy_load=lazy)
     except Exception as exc:  # nibabel raises many types (HeaderError, DataError, TypeError) on bad bytes
         raise ValueError(f"{path}: truncated or unreadable {path.suffix} file ({type(exc).__name__}: {exc})") from exc
-    sl = [np.asarray(s, np.float64) for s in obj.streamlines]
+
+
+def _columns(name: str, arr) -> dict:
+    """One `.trk` field as named scalars: ``name``, or ``name[c]`` per column."""
+    a = np.asarray(arr, np.float64)
+    a = a.reshape(len(a), -1) if a.ndim != 1 else a[:, None]
+    return {name: a[:, 0]} if a.shape[1] == 1 else {f"{name}[{c}]": a[:, c] for c in range(a.shape[1])}
+
+
+def iter_streamlines(path, chunk: int | None = None, *, lazy: bool = True, hermite: bool = False):
+    """Polylines of a `.trk` / `.tck` file, `chunk` streamlines at a time (all at once when
+    None), with every per-point scalar, per-streamline properties as constant scalars, and
+    the file's `Header`. Read lazily (`lazy`, nibabel's `lazy_load`) one chunk in memory at a
+    time. With `hermite`, yields `(polylines, columns)`: the `HERMITE_FIELD` per polyline, or
+    None when the file has none."""
+    path = Path(path)
+    obj = _open_tractogram(path, lazy)
+    header = _wrap(path, Header.from_nibabel, obj.header, path.suffix.lower())
+    tract = obj.tractogram
+    # `streamlines` applies the file's affine (to RAS+ mm); iterating the tractogram's items would not.
+    point_names = list(tract.data_per_point.keys())
+    line_names = list(tract.data_per_streamline.keys())
+    clash = sorted(set(point_names) & set(line_names))
+    if clash:
+        raise ValueError(f"{path}: {clash[0]!r} is both a per-point scalar and a per-streamline property")
+    sources = [tract.data_per_point[n] for n in point_names] + [tract.data_per_streamline[n] for n in line_names]
+
+    def build(rows):
+        pts = tuple(s for s, _ in rows)
+        fields: dict = {}
+        for i, name in enumerate(point_names + line_names):
+            per_line = [d[i] if i < len(point_names) else np.broadcast_to(np.asarray(d[i], np.float64).reshape(1, -1), (len(s), np.size(d[i]))) for s, d in rows]
+            fields[name] = per_line
+        extras = fields.pop(HERMITE_FIELD, None)
+        radius = fields.pop("radius", None)
+        if radius is not None:
+            if any(np.size(r) != len(s) for r, s in zip(radius, pts)):
+                raise ValueError(f"{path}: the radius field must have one column")
+            radius = tuple(np.asarray(r, np.float64).reshape(-1) for r in radius)
+        scalars: dict = {}
+        for name, per_line in fields.items():
+            cols = [_columns(name, a) for a in per_line]
+            for key in cols[0]:
+                scalars[key] = tuple(c[key] for c in cols)
+        pl = _wrap(path, lambda: Polylines(pts, radius, scalars=scalars, header=header))
+        return (pl, None if extras is None else tuple(np.asarray(e, np.float64).reshape(len(s), -1) for e, s in zip(extras, pts))) if hermite else pl
+
+    rows, index = [], 0
+    try:
+        for s, *data in zip(tract.streamlines, *sources):
+            s = np.asarray(s, np.float64)
+            if len(s) < 2:
+                raise ValueError(f"{path}: streamline {index} has {len(s)} point(s); a tube needs at least 2")
+            rows.append((s, data))
+            index += 1
+            if chunk is not None and len(rows) == chunk:
+                yield build(rows)
+                rows = []
+    except ValueError:
+        raise
+    except Exception as exc:
+        raise ValueError(f"{path}: truncated or unreadable {path.suffix} file near streamline {index} ({type(exc).__name__}: {exc})") from exc
     expected = obj.header.get("nb_streamlines")
-    if expected is not None and int(expected) > 0 and int(expected) != len(sl):
-        raise ValueError(f"{path}: header announces {int(expected)} streamlines, file holds {len(sl)} (truncated?)")
-    if not sl:
+    if expected is not None and int(expected) > 0 and int(expected) != index:
+        raise ValueError(f"{path}: header announces {int(expected)} streamlines, file holds {index} (truncated?)")
+    if index == 0:
         raise ValueError(f"{path}: no streamlines")
-    dpp = obj.tractogram.data_per_point
-    extra = {}
-    for name in ("radius", "value"):
-        if name in dpp:
-            extra[name] = tuple(np.asarray(a, np.float64).reshape(-1) for a in dpp[name])
-    for k, s in enumerate(sl):
-        if len(s) < 2:
-            raise ValueError(f"{path}: streamline {k} has {len(s)} point(s); a tube needs at least 2")
-    return _wrap(path, Polylines, tuple(sl), extra.get("radius"), extra.get("value"))
+    if rows:
+        yield build(rows)
 
 
-def save_streamlines(path, polylines: Polylines) -> None:
-    """Write `.trk` (with `radius` / `value` as per-point scalars when present) or `.tck`
-    (points only), identity affine, atomically."""
+def load_streamlines(path) -> Polylines:
+    """Polylines from a TrackVis `.trk` or MRtrix `.tck` file (RAS+ mm, through nibabel),
+    with all their scalars and the file's header (`iter_streamlines`)."""
+    return next(iter_streamlines(path, lazy=False))
+
+
+def load_streamline_tubes(path, dtype=None) -> Tubes:
+    """Tubes from a `.trk` / `.tck`: the exact Hermite nodes where the file has the
+    `HERMITE_FIELD` (written by `save_tubes_streamlines`) and its points still lie on that
+    curve, else Catmull-Rom through every point."""
+    path = Path(path)
+    polylines, extras = next(iter_streamlines(path, lazy=False, hermite=True))
+    if extras is not None:
+        tubes, problem = _restore(polylines, extras, dtype or np.float32)
+        if tubes is not None:
+            return tubes
+        import warnings
+
+        warnings.warn(f"{path}: the exact tube nodes in {HERMITE_FIELD!r} do not match the streamlines ({problem}; edited by another tool?); using Catmull-Rom through the points", stacklevel=2)
+    return polylines.to_tubes(dtype=dtype)
+
+
+def _restore(polylines: Polylines, extras: tuple, dtype) -> tuple[Tubes | None, str]:
+    """The tubes `save_tubes_streamlines` wrote, from its `HERMITE_FIELD` columns; `(None,
+    why)` when they do not describe the file's points."""
+    from ._polylines import evaluate
+
+    k = len(polylines.scalar_names)
+    width = extras[0].shape[1]
+    if width not in (6 + k, 12 + k) or any(e.shape[1] != width for e in extras):
+        return None, f"{width} columns for {k} scalar(s)"
+    color = width == 12 + k
+    table = polylines.scalar_table()
+    parts = {n: [] for n in ("position", "radius", "tangent", "radius_tangent", "color", "color_tangent", "values", "value_tangent", "segments", "where")}
+    offset = 0
+    for i, (p, r, e) in enumerate(zip(polylines.points, polylines.radii(), extras)):
+        node = e[:, 1] == 0
+        count = int(node.sum())
+        if count < 2 or not np.array_equal(e[node, 0], np.arange(count)) or not node[0] or not node[-1]:
+            return None, f"streamline {i}: nodes not numbered 0, 1, ... with the ends among them"
+        parts["position"].append(p[node])
+        parts["radius"].append(r[node])
+        parts["tangent"].append(e[node, 2:5])
+        parts["radius_tangent"].append(e[node, 5])
+        if color:
+            parts["color"].append(e[node, 6:9])
+            parts["color_tangent"].append(e[node, 9:12])
+        if k:
+            parts["values"].append(table[i][node])
+            parts["value_tangent"].append(e[node, width - k :])
+        parts["segments"].append(offset + np.stack([np.arange(count - 1), np.arange(1, count)], axis=1))
+        local = np.minimum(e[:, 0], count - 2)  # the last point is the end of the last segment
+        parts["where"].append(np.stack([offset - i + local, np.where(e[:, 0] > count - 2, 1.0, e[:, 1])], axis=1))
+        offset += count
+    cat = {n: np.concatenate(v) if v else None for n, v in parts.items()}
+    try:
+        tubes = Tubes.from_arrays(
+            cat["position"], cat["radius"], cat["tangent"], cat["radius_tangent"], cat["segments"], cat["color"], cat["color_tangent"],
+            values=cat["values"], value_tangent=cat["value_tangent"], value_names=polylines.scalar_names if k else None, header=polylines.header, dtype=dtype,
+        )
+    except ValueError as exc:
+        return None, str(exc)
+    points = np.concatenate(polylines.points)
+    on_curve = evaluate(tubes, cat["where"][:, 0].astype(np.int64), cat["where"][:, 1])["position"]
+    error = float(np.abs(on_curve - points).max())
+    bound = STALE_TOLERANCE * max(1.0, float(np.abs(points).max()))
+    if error > bound:
+        return None, f"points up to {error:.3g} off the curve, more than {bound:.3g}"
+    return tubes, ""
+
+
+def save_streamlines(path, polylines: Polylines, extra: dict | None = None) -> None:
+    """Write `.trk` (radius and every scalar as per-point fields, `extra` fields too:
+    name -> one `(K, C)` array per polyline) or `.tck` (points only), in the polylines'
+    header's space (identity without one), atomically."""
     import nibabel as nib
     from nibabel.streamlines import Tractogram
 
@@ -372,14 +584,50 @@ def save_streamlines(path, polylines: Polylines) -> None:
     ext = path.suffix.lower()
     dpp = {}
     if ext == ".trk":
-        for name in ("radius", "value"):
-            arrs = getattr(polylines, name)
-            if arrs is not None:
-                dpp[name] = [np.asarray(a, np.float32)[:, None] for a in arrs]
+        if polylines.radius is not None:
+            dpp["radius"] = [np.asarray(a, np.float32)[:, None] for a in polylines.radius]
+        for base, members in _groups(polylines.scalar_names).items():
+            dpp[base] = [np.stack([polylines.scalars[n][k] for n in members], axis=1).astype(np.float32) for k in range(len(polylines))]
+        dpp.update({name: [np.asarray(a, np.float32) for a in arrs] for name, arrs in (extra or {}).items()})
+        if len(dpp) > TRK_MAX_FIELDS:
+            raise ValueError(f"cannot write {path}: a .trk holds at most {TRK_MAX_FIELDS} named per-point fields, these are {len(dpp)} ({', '.join(dpp)}); write .npz to keep them all")
+        for name, arrs in dpp.items():
+            width = arrs[0].shape[1]
+            if len(name.encode("latin-1", "replace")) + (len(str(width)) + 1 if width > 1 else 0) > TRK_NAME_LENGTH:
+                raise ValueError(f"cannot write {path}: scalar name {name!r} is too long for a .trk ({TRK_NAME_LENGTH} bytes including the column count)")
+    header = None if polylines.header is None else polylines.header.to_nibabel(ext)
     tract = Tractogram([np.asarray(p, np.float32) for p in polylines.points], data_per_point=dpp, affine_to_rasmm=np.eye(4))
     fmt = nib.streamlines.TrkFile if ext == ".trk" else nib.streamlines.TckFile
     with atomic_write(path) as fh:
-        fmt(tract).save(fh)
+        fmt(tract, header=header).save(fh)
+
+
+def save_tubes_streamlines(path, tubes: Tubes, step: float | None = None, chord_error: float | None = None) -> None:
+    """Tubes as `.trk` / `.tck` streamlines (module docstring): each chain's centre curve
+    resampled (`resample`: points at most `step` apart, or within `chord_error`), with
+    radius, scalars and, in a `.trk`, the exact nodes (`HERMITE_FIELD`)."""
+    path = Path(path)
+    polylines, where = resample(tubes, step, chord_error)
+    if path.suffix.lower() == ".tck":
+        save_streamlines(path, polylines)
+        return
+    seg = np.asarray(tubes.segments)
+    node_fields = [np.asarray(tubes.tangent), np.asarray(tubes.radius_tangent)[:, None]]
+    if tubes.color is not None:
+        node_fields += [np.asarray(tubes.color), np.asarray(tubes.color_tangent)]
+    if tubes.values is not None:
+        order = [tubes.value_names.index(n) for n in _file_order(tubes.value_names)]
+        node_fields.append(np.asarray(tubes.value_tangent)[:, order])
+    per_node = np.concatenate([np.asarray(f, np.float64) for f in node_fields], axis=1)
+    columns = []
+    for chain, w in zip(chains(tubes), where):
+        s, t = w[:, 0].astype(np.int64), w[:, 1]
+        is_node = (t == 0) | (t == 1)
+        local = np.where(t == 1, s - chain[0] + 1, s - chain[0])
+        node = np.where(t == 1, seg[s, 1], seg[s, 0])
+        data = np.where(is_node[:, None], per_node[node], 0.0)
+        columns.append(np.concatenate([local[:, None], np.where(t == 1, 0.0, t)[:, None], data], axis=1))
+    save_streamlines(path, polylines, {HERMITE_FIELD: columns})
 
 
 # ---------------------------------------------------------------- .bezdat (OnTubeVis)
@@ -503,12 +751,20 @@ LOADERS = {
     ".npz": load_npz,
     ".bezdat": load_bezdat,
     ".csv": _polylines_to_tubes(load_csv_polylines),
-    ".trk": _polylines_to_tubes(load_streamlines),
-    ".tck": _polylines_to_tubes(load_streamlines),
+    ".trk": load_streamline_tubes,
+    ".tck": load_streamline_tubes,
 }
 
-#: Tube writers by extension.
-SAVERS = {".npz": save_tubes_npz, ".bezdat": save_bezdat}
+def _save_mesh(path, tubes: Tubes, chord_error: float | None = None) -> None:
+    from .mesh import save_mesh
+
+    save_mesh(path, tubes, chord_error)
+
+
+#: Tube writers by extension (meshes: `tubejax.mesh`).
+SAVERS = {".npz": save_tubes_npz, ".bezdat": save_bezdat, ".trk": save_tubes_streamlines, ".tck": save_tubes_streamlines, ".ply": _save_mesh, ".obj": _save_mesh, ".vtp": _save_mesh}
+#: The `save` options each writer takes.
+SAVE_OPTIONS = {".trk": ("step", "chord_error"), ".tck": ("step", "chord_error"), ".ply": ("chord_error",), ".obj": ("chord_error",), ".vtp": ("chord_error",)}
 
 #: Polyline readers by extension; tube formats give their node chains (`polylines_from_tubes`).
 POLYLINE_LOADERS = {
