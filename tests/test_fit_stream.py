@@ -91,8 +91,9 @@ def test_cli_fit_errors(tmp_path, capsys):
     bad.write_bytes(b"not a trackvis file" * 10)
     assert cli.main(["fit", str(bad), "--tol", "0.1", "--out", str(tmp_path / "o.npz"), "--no-cache"]) == 1
     assert "unreadable" in capsys.readouterr().err
-    assert cli.main(["fit", str(tmp_path / "missing.tck"), "--tol", "0.1", "--out", str(tmp_path / "o.npz"), "--no-cache"]) == 1
-    assert "no such file" in capsys.readouterr().err
+    # a missing input is a usage error (exit 2), caught before any work
+    assert cli.main(["fit", str(tmp_path / "missing.tck"), "--tol", "0.1", "--out", str(tmp_path / "o.npz"), "--no-cache"]) == 2
+    assert "no such polyline file" in capsys.readouterr().err
 
 
 def test_noise_estimate_is_robust_and_close():

@@ -21,9 +21,8 @@ def _same(a: Polylines, b: Polylines, atol):
     assert len(a) == len(b)
     for x, y in zip(a.points, b.points):
         np.testing.assert_allclose(y, x, rtol=0, atol=atol)
-    for name in ("radius", "value"):
-        xa, xb = getattr(a, name), getattr(b, name)
-        assert (xa is None) == (xb is None)
+    assert (a.radius is None) == (b.radius is None) and a.scalar_names == b.scalar_names
+    for xa, xb in [(a.radius, b.radius)] + [(a.scalars[n], b.scalars[n]) for n in a.scalar_names]:
         if xa is not None:
             for x, y in zip(xa, xb):
                 np.testing.assert_allclose(y, x, rtol=0, atol=atol)
@@ -143,7 +142,7 @@ def test_missing_file_and_unknown_extension(tmp_path):
     with pytest.raises(ValueError, match="unknown .*extension"):
         io.load_polylines(path)
     with pytest.raises(ValueError, match="unknown .*extension"):
-        io.save(tmp_path / "x.obj", datasets.helix(4))
+        io.save(tmp_path / "x.vtk", datasets.helix(4))
     with pytest.raises(ValueError, match="unknown .*extension"):
         io.save_polylines(tmp_path / "x.obj", _polylines())
 
@@ -154,7 +153,8 @@ def test_missing_file_and_unknown_extension(tmp_path):
         ("tube,x,y,z\n", "header but no points"),
         ("# only a comment\n", "no header row"),
         ("tube,x,y\n0,1,2\n", "lacks column.*z"),
-        ("tube,x,y,z,w\n0,1,2,3,4\n", "unknown column.*w"),
+        ("tube,x,y,z,tubejax_w\n0,1,2,3,4\n0,1,2,3,4\n", "'tubejax_w' is reserved"),
+        ("tube,x,y,z,fa,fa\n0,1,2,3,4,5\n", "repeated or empty column"),
         ("tube,x,y,z\n0,0,0,0\n0,1,1,1\n1,2,2,2\n", "tube 1 has 1 point"),
         ("tube,x,y,z\n0,0,0,0\n0,nan,1,1\n", "line 3: column 'x' is not finite"),
         ("tube,x,y,z,radius\n0,0,0,0,1\n0,1,1,1,inf\n", "line 3: column 'radius' is not finite"),

@@ -19,6 +19,8 @@ clean streamline is left (nearly) as it is.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .._polylines import Polylines
@@ -105,4 +107,4 @@ def smooth(polylines: Polylines, sigma: np.ndarray | None = None) -> tuple[Polyl
         best[take] = y[take]
         chosen[ok] = lam
     pts = tuple(best[start[k] : start[k + 1]] for k in range(len(polylines)))
-    return Polylines(pts, polylines.radius, polylines.value), chosen
+    return dataclasses.replace(polylines, points=pts), chosen  # radius, scalars and header kept

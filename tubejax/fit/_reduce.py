@@ -34,11 +34,13 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from .._model import Tubes, catmull_rom_tangents
+from .._model import concatenate as concatenate_tubes
 from .._polylines import Polylines
 from ._measure import chain_segments, measure_many
 from ._noise import NOISE_FACTOR, noise_sigma
 from ._noise import smooth as smooth_polylines
 from ._result import Reduction
+from ._scalars import carry
 from ._select import Batch, FitConfig, State, merge, top_down
 
 #: Weights use tolerances no smaller than this fraction of the tube's median tolerance
@@ -132,16 +134,9 @@ def _colors(polylines: Polylines, counts: np.ndarray, meas: list[dict], value_ra
     cols = polylines.colors() if value_range is None else polylines.colors(vmin=value_range[0], vmax=value_range[1])
     if cols is None:
         return None
-    from types import SimpleNamespace
+    from ._scalars import fit_node_attribute
 
-    from ._linear import fit_attribute
-
-    node_start = np.r_[0, np.cumsum(counts)[:-1]]
-    tube = np.repeat(np.arange(len(counts)), polylines.counts)
-    span = node_start[tube] + np.concatenate([m["segment"] for m in meas])
-    lay = SimpleNamespace(span=span, tube=tube, node_tube=np.repeat(np.arange(len(counts)), counts), node_start=node_start, node_count=counts)
-    n = int(counts.sum())
-    value, tangent = fit_attribute(lay, np.concatenate([m["t"] for m in meas]), np.concatenate(cols), np.ones(len(span)), np.zeros((n, 3)), np.zeros((n, 3)), ridge=1e-6)
+    value, tangent = fit_node_attribute(counts, polylines.counts, meas, np.concatenate(cols))
     return np.stack([value, tangent], axis=1)
 
 
@@ -198,7 +193,7 @@ def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConf
         fixed = measure_chains(polylines.subset(np.flatnonzero(bad)), [radii[k] for k in np.flatnonzero(bad)], _subset_chains(chains, bad), dtype)
         for k, m in zip(np.flatnonzero(bad), fixed):
             meas[k] = m
-    result = _assemble(polylines, radii, chains, meas, taus, dtype, "fit", seconds, value_range)
+    result = carry(_assemble(polylines, radii, chains, meas, taus, dtype, "fit", seconds, value_range), polylines, meas)  # scalars and header
     result.info.update(rounds=rounds, prune_rounds=merge_rounds, prune_removed=removed, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
     return result
 
@@ -246,16 +241,14 @@ def concatenate(parts: Iterable[Reduction], *, method: str, seconds: float) -> R
         r = parts[0]
         r.method, r.seconds = method, seconds
         return r
-    tubes = [p.tubes for p in parts]
-    offs = np.cumsum([0] + [t.num_nodes for t in tubes[:-1]])
-    cat = lambda name: None if getattr(tubes[0], name) is None else np.concatenate([np.asarray(getattr(t, name)) for t in tubes])  # noqa: E731
-    seg = np.concatenate([np.asarray(t.segments) + o for t, o in zip(tubes, offs)])
-    out = Tubes.from_arrays(cat("position"), cat("radius"), cat("tangent"), cat("radius_tangent"), seg, cat("color"), cat("color_tangent"), dtype=np.asarray(tubes[0].position).dtype)
+    out = concatenate_tubes([p.tubes for p in parts])
     info = {}
     for p in parts:
         for k, v in p.info.items():
             if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
                 info[k] = info.get(k, 0) + int(v)
+            elif k == "value_max_error":
+                info[k] = {n: max(e, info.get(k, {}).get(n, 0.0)) for n, e in v.items()}
     join = lambda name: tuple(a for p in parts for a in getattr(p, name))  # noqa: E731
     return Reduction(
         tubes=out,

@@ -11,9 +11,11 @@
    atomic). The manifest holds the settings and the input's size and modification time: a
    run restarted with the same settings skips the chunks on record (it still reads past
    their streamlines), one with other settings is refused (`ValueError`).
-3. **Join** the chunk files into `output` (node indices offset, chunk order) and return the
-   totals (`Totals`): counts, errors, time, peak resident memory. The work folder is removed
-   after the output is written, unless `keep_work`.
+3. **Join** the chunk files into `output` (node indices offset, chunk order; any format of
+   `tubejax.save`, in the input's space with its `Header`; a `.trk` / `.tck` resampled at
+   the input's mean point spacing unless `save_options` say otherwise) and return the
+   totals (`Totals`): counts, errors (per scalar too), time, peak resident memory. The work
+   folder is removed after the output is written, unless `keep_work`.
 
 The progress bar counts input points (tqdm), with the running reduction (points per node)
 and the worst error so far as a fraction of the tolerance. Colours from a per-point
@@ -24,6 +26,7 @@ read file's ranges are not known before the end.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import resource
@@ -87,42 +90,9 @@ def read_chunks(path, chunk: int = CHUNK) -> Iterator[Polylines]:
         for first in range(0, len(pl), chunk):
             yield pl.subset(range(first, min(first + chunk, len(pl))))
         return
-    import nibabel as nib
+    from ..io import iter_streamlines
 
-    if not path.exists():
-        raise FileNotFoundError(f"no such file: {path}")
-    if path.stat().st_size == 0:
-        raise ValueError(f"{path}: empty file")
-    try:
-        obj = nib.streamlines.load(str(path), lazy_load=True)
-    except Exception as exc:  # nibabel raises many types on bad bytes
-        raise ValueError(f"{path}: truncated or unreadable {path.suffix} file ({type(exc).__name__}: {exc})") from exc
-    pts, rad, val = [], [], []
-    index = 0
-    tract = obj.tractogram
-    # `streamlines` applies the file's affine (to RAS+ mm); iterating the tractogram's items would not.
-    names = [n for n in ("radius", "value") if n in tract.data_per_point]
-    extra = [tract.data_per_point[n] for n in names]
-    try:
-        for s, *data in zip(tract.streamlines, *extra):
-            s = np.asarray(s, np.float64)
-            if len(s) < 2:
-                raise ValueError(f"{path}: streamline {index} has {len(s)} point(s); a tube needs at least 2")
-            pts.append(s)
-            for name, d in zip(names, data):
-                (rad if name == "radius" else val).append(np.asarray(d, np.float64).reshape(-1))
-            index += 1
-            if len(pts) == chunk:
-                yield Polylines(tuple(pts), tuple(rad) or None, tuple(val) or None)
-                pts, rad, val = [], [], []
-    except ValueError:
-        raise
-    except Exception as exc:
-        raise ValueError(f"{path}: truncated or unreadable {path.suffix} file near streamline {index} ({type(exc).__name__}: {exc})") from exc
-    if pts:
-        yield Polylines(tuple(pts), tuple(rad) or None, tuple(val) or None)
-    if index == 0:
-        raise ValueError(f"{path}: no streamlines")
+    yield from iter_streamlines(path, chunk, lazy=True)
 
 
 @dataclass
@@ -143,9 +113,12 @@ class Totals:
     noisy_tubes: int = 0
     seconds: float = 0.0
     chunks: int = 0
+    value_max_error: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
 
     def add(self, row: dict) -> None:
+        for name, e in row.get("value_max_error", {}).items():
+            self.value_max_error[name] = max(self.value_max_error.get(name, 0.0), float(e))
         for k in ("tubes", "input_points", "nodes", "segments", "points_above", "tubes_above", "fallback_tubes", "noisy_tubes"):
             setattr(self, k, getattr(self, k) + int(row[k]))
         for k in ("max_distance", "max_radius_error", "max_ratio"):
@@ -168,6 +141,8 @@ class Totals:
             f"({self.input_points / max(self.nodes, 1):.1f}x fewer nodes); distance max {self.max_distance:.4g} rms {self.rms_distance:.4g}, "
             f"radius error max {self.max_radius_error:.4g}; max error/tolerance {self.max_ratio:.3f}; {self.seconds:.2f} s fitting"
         )
+        if self.value_max_error:
+            s += "; scalar error max " + ", ".join(f"{n} {e:.3g}" for n, e in self.value_max_error.items())
         if self.within_tolerance:
             return s + "; all points within tolerance"
         return s + f"; WARNING: {self.points_above} points in {self.tubes_above} tubes ABOVE tolerance"
@@ -190,6 +165,7 @@ def chunk_row(r: Reduction, seconds: float, noisy: int) -> dict:
         fallback_tubes=int(r.info.get("fallback_tubes", 0)),
         noisy_tubes=int(noisy),
         seconds=seconds,
+        value_max_error=dict(r.info.get("value_max_error", {})),
     )
 
 
@@ -226,25 +202,17 @@ def _chunk_name(i: int) -> str:
 
 
 def _save_chunk(path: Path, r: Reduction) -> None:
-    from ..io import save_npz
+    from ..io import save_tubes_npz
 
-    t = r.tubes
-    arrays = {k: np.asarray(getattr(t, k)) for k in ("position", "radius", "tangent", "radius_tangent", "segments")}
-    if t.color is not None:
-        arrays.update(color=np.asarray(t.color), color_tangent=np.asarray(t.color_tangent))
-    save_npz(path, arrays)
+    save_tubes_npz(path, r.tubes)
 
 
 def join_chunks(work: Path, n_chunks: int, dtype=np.float32) -> Tubes:
     """The tubes of chunk files 0 .. n_chunks - 1, in order, as one set."""
-    parts = []
-    for i in range(n_chunks):
-        with np.load(work / _chunk_name(i)) as z:
-            parts.append({k: z[k] for k in z.files})
-    offs = np.cumsum([0] + [len(p["position"]) for p in parts[:-1]])
-    cat = lambda k: np.concatenate([p[k] for p in parts]) if all(k in p for p in parts) else None  # noqa: E731
-    seg = np.concatenate([p["segments"] + o for p, o in zip(parts, offs)])
-    return Tubes.from_arrays(cat("position"), cat("radius"), cat("tangent"), cat("radius_tangent"), seg, cat("color"), cat("color_tangent"), dtype=dtype)
+    from .._model import concatenate
+    from ..io import load_npz
+
+    return concatenate([load_npz(work / _chunk_name(i), dtype=dtype) for i in range(n_chunks)])
 
 
 def peak_rss_mib() -> float:
@@ -266,9 +234,12 @@ def fit_file(
     progress: bool = True,
     keep_work: bool = False,
     max_chunks: int | None = None,
+    save_options: dict | None = None,
 ) -> Totals:
     """Fit `input_path` chunk by chunk into `output_path` (module docstring). `max_chunks`
-    stops after that many new chunks (the run stays resumable; no output is written then)."""
+    stops after that many new chunks (the run stays resumable; no output is written then).
+    `save_options` go to `tubejax.save` (`step`, `chord_error`); a `.trk` / `.tck` output
+    without either is resampled at the input's mean point spacing."""
     from ..io import SAVERS
 
     input_path, output_path = Path(input_path), Path(output_path)
@@ -286,14 +257,14 @@ def fit_file(
     fresh = not (work / MANIFEST).exists()
     done = _open_work(work, settings)
     try:
-        return _run(input_path, output_path, tol, work, done, total_points, relative=relative, smooth=smooth, prune=prune, chunk=chunk, config=config, progress=progress, keep_work=keep_work, max_chunks=max_chunks)
+        return _run(input_path, output_path, tol, work, done, total_points, relative=relative, smooth=smooth, prune=prune, chunk=chunk, config=config, progress=progress, keep_work=keep_work, max_chunks=max_chunks, save_options=save_options)
     except BaseException:
         if fresh and not any(work.glob("chunk_*.npz")):  # nothing worth resuming
             shutil.rmtree(work, ignore_errors=True)
         raise
 
 
-def _run(input_path, output_path, tol, work, done, total_points, *, relative, smooth, prune, chunk, config, progress, keep_work, max_chunks) -> Totals:
+def _run(input_path, output_path, tol, work, done, total_points, *, relative, smooth, prune, chunk, config, progress, keep_work, max_chunks, save_options=None) -> Totals:
     from tqdm.auto import tqdm
 
     from ..io import save
@@ -307,14 +278,16 @@ def _run(input_path, output_path, tol, work, done, total_points, *, relative, sm
     n_chunks = 0
     stopped = warned = False
     radius = None
+    length = steps = 0.0  # of the input polylines: the default step of a streamline output
     for i, pl in enumerate(read_chunks(input_path, chunk)):
         n_chunks = i + 1
+        length, steps = length + pl.arc_length(), steps + pl.num_points - len(pl)
         if pl.value is not None and value_range is None:
             allv = np.concatenate(pl.value)
             value_range = (float(allv.min()), float(allv.max()))
         if pl.radius is None:  # one default radius for the whole file: the first chunk's
             radius = pl.default_radius() if radius is None else radius
-            pl = Polylines(pl.points, tuple(np.full(len(p), radius) for p in pl.points), pl.value)
+            pl = dataclasses.replace(pl, radius=tuple(np.full(len(p), radius) for p in pl.points))
         if i in done:
             continue
         if max_chunks is not None and new >= max_chunks:
@@ -343,7 +316,11 @@ def _run(input_path, output_path, tol, work, done, total_points, *, relative, sm
     complete = not stopped and n_chunks > 0 and all(i in done for i in range(n_chunks))
     totals.info.update(peak_rss_mib=peak_rss_mib(), complete=bool(complete), work=str(work), chunks_total=n_chunks if complete else None)
     if complete:
-        save(output_path, join_chunks(work, n_chunks))
+        options = dict(save_options or {})
+        if output_path.suffix.lower() in STREAMING_SUFFIXES and options.get("step") is None and options.get("chord_error") is None:
+            options["step"] = length / max(steps, 1.0)
+        totals.info["save_options"] = options
+        save(output_path, join_chunks(work, n_chunks), **options)
         if not keep_work:
             shutil.rmtree(work, ignore_errors=True)
     return totals
