@@ -5,7 +5,8 @@ The paper's baseline (Sect. 4) tessellates *swept circles*: rings of `ring_verti
 each segment. `swept_circle_mesh` builds that surface for one segment per pair: rings at
 `intervals + 1` equally spaced t, each a regular polygon inscribed in the circle of radius
 r(t) around p(t) in the plane normal to p'(t), oriented by a rotation-minimising frame
-(double reflection, Wang et al. 2008) so the quads do not twist. An isolated segment of
+(double reflection, Wang et al. 2008; `tubejax.mesh.rotation_minimising_frames`) so the
+quads do not twist. An isolated segment of
 the reference ends in the balls at its nodes; the mesh closes its ends with tessellated
 hemispheres (`ring_vertices // 4` latitude bands, at least 1) so the same rays count;
 `triangles(...)["swept"]` is what one segment inside a long tube costs, without caps.
@@ -24,37 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
+from tubejax.mesh import any_normal as _any_normal
+from tubejax.mesh import rotation_minimising_frames as _rmf
+
 #: Tessellation levels charted: (vertices per ring, intervals per segment). The paper's
 #: range (6..30 vertices, 1 + up to 5 extra rings), then two finer ones to show the limit.
 LEVELS: tuple[tuple[int, int], ...] = ((6, 1), (8, 2), (12, 3), (16, 4), (24, 5), (30, 6), (48, 12), (64, 24))
-
-
-def _rmf(points, tangents, first_normal):
-    """Rotation-minimising frame along samples `points (n,S,3)` with unit `tangents (n,S,3)`,
-    starting from `first_normal (n,3)`: `(u, v)` each `(n,S,3)` (double reflection)."""
-    dot = lambda a, b: np.sum(a * b, axis=1, keepdims=True)  # noqa: E731
-
-    def reflect(x, w, c):
-        return x - np.where(c > 1e-30, 2.0 / np.maximum(c, 1e-30), 0.0) * dot(w, x) * w
-
-    u = np.empty_like(tangents)
-    u[:, 0] = first_normal
-    for i in range(tangents.shape[1] - 1):
-        w1 = points[:, i + 1] - points[:, i]
-        c1 = dot(w1, w1)
-        r_l, t_l = reflect(u[:, i], w1, c1), reflect(tangents[:, i], w1, c1)
-        w2 = tangents[:, i + 1] - t_l
-        r = reflect(r_l, w2, dot(w2, w2))
-        r = r - dot(r, tangents[:, i + 1]) * tangents[:, i + 1]  # rounding: stay in the normal plane
-        u[:, i + 1] = r / np.linalg.norm(r, axis=1, keepdims=True)
-    return u, np.cross(tangents, u)
-
-
-def _any_normal(t):
-    """A unit vector perpendicular to each unit `t (n,3)`."""
-    helper = np.where(np.abs(t[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0.0, 1.0, 0]]))
-    u = np.cross(t, helper)
-    return u / np.linalg.norm(u, axis=1, keepdims=True)
 
 
 def _grid_triangles(points, normals, params):

@@ -26,7 +26,7 @@ import numpy as np
 
 #: Header fields of nibabel's `.tck` reader that describe the file itself (rewritten on every
 #: save), not the data: not carried.
-TCK_INTERNAL = ("magic_number", "count", "datatype", "file", "_offset_data", "_dtype", "nb_streamlines", "voxel_to_rasmm", "dimensions", "voxel_sizes", "voxel_order")
+TCK_INTERNAL = ("magic_number", "count", "datatype", "file", "endianness", "_offset_data", "_dtype", "nb_streamlines", "voxel_to_rasmm", "dimensions", "voxel_sizes", "voxel_order")
 
 _AXES = {"L": 0, "R": 0, "P": 1, "A": 1, "I": 2, "S": 2}
 

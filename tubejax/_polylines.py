@@ -29,7 +29,7 @@ from ._model import Tubes, check_value_names
 DEFAULT_RADIUS_FRACTION = 0.002
 
 #: Default chord error of a resampled curve or a mesh: this fraction of the median radius.
-CHORD_FRACTION = 0.02
+CHORD_FRACTION = 0.05
 
 #: Most intervals a segment is cut into when resampling for a chord error.
 MAX_INTERVALS = 4096

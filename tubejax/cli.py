@@ -19,7 +19,7 @@ import warnings
 from .commands._args import Parser, UsageError, check_paths
 
 #: Sub-command modules, in the order `tubejax --help` lists them.
-COMMANDS = ["render", "view", "trace", "fit", "study", "bench"]
+COMMANDS = ["render", "view", "trace", "fit", "export", "study", "bench"]
 
 
 def build_parser() -> Parser:

@@ -1,4 +1,4 @@
-"""`tubejax fit INPUT --tol X --out OUT.npz`: fit Hermite tubes with few nodes to polylines.
+"""`tubejax fit INPUT --tol X --out OUT`: fit Hermite tubes with few nodes to polylines.
 
 INPUT is any polyline file (`.csv`, `.trk`, `.tck`; `.npz` / `.bezdat` tube files give
 their node chains). Every input point ends within `--tol` of the fitted centre curve and
@@ -11,6 +11,14 @@ within tolerance (the summary then says how many). A tolerance below about three
 the input's estimated noise gets a warning; `--smooth` smooths the polylines first
 (penalised least squares within the noise) and the tolerance then holds for the smoothed
 points. `tubejax render OUT.npz` renders the result.
+
+Every per-point scalar of the input (e.g. `fa` in a `.trk`) is fitted as a spline at the
+fitted nodes (its largest error is in the summary line) and the input's header (affine,
+dimensions, voxel sizes and order) is kept. OUT's extension picks the format, as in
+`tubejax export`: `.npz` (everything), `.trk` / `.tck` (the fitted curves resampled at the
+input's mean point spacing or `--step`, in the input's space; a `.trk` also keeps radius,
+scalars and the exact nodes), `.ply` / `.obj` / `.vtp` (a closed surface mesh within
+`--chord-error`), `.bezdat`. Details: docs/formats.md.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ import time
 import warnings
 
 from ._args import COUNT, POSITIVE, add_common, add_input, add_output, progress_enabled, use_compilation_cache
+from .export import add_save_options, check_save_options
 
 
 def register(sub) -> None:
@@ -32,13 +41,14 @@ def register(sub) -> None:
     p.add_argument("--relative", action="store_true", help="tolerance relative to each point's radius")
     add_output(p, "--out", required=True, formats=SAVERS, what="tube file", help="output tube file")
     add_output(p, "--report", default=None, formats=(".json",), what="report", help="also write counts and errors as JSON here")
+    add_save_options(p)
     p.add_argument("--smooth", action="store_true", help="smooth the polylines within their estimated noise before fitting (the tolerance then holds for the smoothed points)")
     p.add_argument("--no-prune", action="store_true", help="skip the node-merging pass (faster, more nodes)")
     p.add_argument("--chunk", type=COUNT, default=10_000, help="streamlines per chunk (memory and resume granularity)")
     p.add_argument("--work", default=None, help="work folder for the chunk files and manifest (default: OUT.parts)")
     p.add_argument("--keep-work", action="store_true", help="keep the work folder after the output is written")
     add_common(p)
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check=check_save_options)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -51,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NoiseWarning)
-        totals = fit_file(args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk, progress=progress_enabled(args), keep_work=args.keep_work)
+        totals = fit_file(args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk, progress=progress_enabled(args), keep_work=args.keep_work, save_options=dict(step=args.step, chord_error=args.chord_error))
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     wall = time.perf_counter() - t0
@@ -78,6 +88,7 @@ def _report(args, totals, wall) -> dict:
         max_distance=totals.max_distance,
         rms_distance=totals.rms_distance,
         max_radius_error=totals.max_radius_error,
+        max_value_error=totals.value_max_error,
         points_above_tolerance=totals.points_above,
         tubes_above_tolerance=totals.tubes_above,
         noisy_tubes=totals.noisy_tubes,
