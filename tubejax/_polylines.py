@@ -215,7 +215,7 @@ def _arc_params(tubes: Tubes, segs: np.ndarray, n: np.ndarray) -> tuple[np.ndarr
     frac = (np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)) / np.repeat(n, n)
     target = frac * arc[owner, -1]
     # The sample interval holding each target (rows stacked end to end), then linear interpolation.
-    offset = np.arange(len(segs))[:, None] * (arc[:, -1:] + 1.0)
+    offset = np.cumsum(np.r_[0.0, arc[:-1, -1] + 1.0])[:, None]
     idx = np.searchsorted((arc + offset).ravel(), target + offset[owner, 0], side="right") - 1 - owner * arc.shape[1]
     idx = np.clip(idx, 0, len(ts) - 2)
     a0, a1 = arc[owner, idx], arc[owner, idx + 1]
