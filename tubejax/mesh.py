@@ -11,11 +11,13 @@ closed triangle mesh per chain of segments (`tubejax._polylines.chains`):
    reflection, Wang et al. 2008) along the whole chain so that quads do not twist. Vertex
    normals are exact: cos(phi) e - sin(phi) T, the sphere's normal there.
 2. **Resolution for a chord error.** `sides` (one count for the whole set) keeps every ring
-   edge within half the chord error of its circle; along the curve each segment gets
-   2^k equal parameter intervals, doubled until the midpoints of the edges between rings and
-   of the quads' diagonals lie within 3/4 of the chord error of the surface points at the
+   edge within half the chord error of its circle; along the curve, starting from a ring at
+   every node, every interval is halved until the midpoints of its edges between rings and
+   of its quads' diagonals lie within 3/4 of the chord error of the surface points at the
    middle parameter (for a surface that is locally quadratic, the error inside a triangle is
    at most 4/3 of that at its edge midpoints, so the whole mesh is within `chord_error`).
+   Where a curve bends tighter than its radius (or has a cusp) the envelope folds into the
+   tube: the mesh keeps those sheets (they lie inside, hidden; the surface stays closed).
 3. **Closed ends.** Each chain ends in the cap of its end sphere beyond the last ring
    (latitude rows down to a pole vertex, meridian steps within a quarter of the chord
    error), so every edge is shared by exactly two triangles. Triangles are wound
@@ -42,7 +44,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from ._model import Tubes
-from ._polylines import CHORD_FRACTION, MAX_INTERVALS, chains
+from ._polylines import CHORD_FRACTION, chains
 
 #: Fewest vertices per ring (a hexagon, the paper's coarsest tessellation).
 MIN_SIDES = 6
@@ -53,6 +55,9 @@ MAX_SIDES = 512
 RING_SHARE, CAP_SHARE, MIDPOINT_SHARE = 0.5, 0.25, 0.75
 #: Ring vertices (samples x sides) per batch of chains: bounds the memory of one batch.
 BATCH = 1 << 21
+#: Shortest parameter interval between rings (a cusp, where the curve's speed vanishes,
+#: stops the halving here).
+MIN_INTERVAL = 2.0**-12
 
 
 @dataclass(frozen=True)
@@ -141,19 +146,25 @@ def ring_sides(radius: float, chord_error: float) -> int:
     return int(np.clip(np.ceil(np.pi / np.arccos(1.0 - x)), MIN_SIDES, MAX_SIDES))
 
 
-def _samples(chain_list, n: np.ndarray, factor: int):
-    """Per chain the (segment, t) of `factor * n[s]` equal parameter intervals per segment
-    and the chain's end: padded arrays `(C, S)`, the real sample counts `(C,)`."""
-    counts = np.array([int((factor * n[c]).sum()) + 1 for c in chain_list])
+def _initial_rings(chain) -> tuple[np.ndarray, np.ndarray]:
+    """A ring at every node of a chain: (segment, t) with t = 0, and the end's t = 1."""
+    return np.r_[chain, chain[-1]], np.r_[np.zeros(len(chain)), 1.0]
+
+
+def _interleave(rings):
+    """Per chain its rings and the midpoints between them, ring, mid, ring, ..., ring:
+    padded `(C, S)` arrays of (segment, t) and the real sample counts `(C,)`."""
+    counts = np.array([2 * len(s) - 1 for s, _ in rings])
     width = int(counts.max())
-    seg = np.empty((len(chain_list), width), np.int64)
-    t = np.empty((len(chain_list), width))
-    for k, c in enumerate(chain_list):
-        m = factor * n[c]
-        s = np.repeat(c, m)
-        u = (np.arange(len(s)) - np.repeat(np.cumsum(m) - m, m)) / np.repeat(m, m)
-        s, u = np.r_[s, c[-1]], np.r_[u, 1.0]
-        seg[k], t[k] = np.pad(s, (0, width - len(s)), mode="edge"), np.pad(u, (0, width - len(u)), mode="edge")
+    seg = np.empty((len(rings), width), np.int64)
+    t = np.empty((len(rings), width))
+    for k, (s, u) in enumerate(rings):
+        end = np.where(s[1:] == s[:-1], u[1:], 1.0)  # a ring on the next segment is this one's t = 1
+        ms = np.empty(len(s) * 2 - 1, np.int64)
+        mt = np.empty(len(s) * 2 - 1)
+        ms[0::2], mt[0::2] = s, u
+        ms[1::2], mt[1::2] = s[:-1], 0.5 * (u[:-1] + end)
+        seg[k], t[k] = np.pad(ms, (0, width - len(ms)), mode="edge"), np.pad(mt, (0, width - len(mt)), mode="edge")
     return seg, t, counts
 
 
@@ -181,13 +192,12 @@ def _rings(tubes: Tubes, seg, t, sides: int, half: bool = False) -> dict:
     return out
 
 
-def _refine(tubes: Tubes, chain_list, n: np.ndarray, sides: int, tol: float) -> None:
-    """Double `n` (intervals per segment) where the midpoint checks of the module docstring
-    exceed `tol`, until none does (or `MAX_INTERVALS`); in place."""
-    todo = list(range(len(chain_list)))
+def _refine(tubes: Tubes, rings: list, sides: int, tol: float) -> None:
+    """Add a ring in the middle of every interval whose midpoint checks (module docstring)
+    exceed `tol`, until none does or intervals reach `MIN_INTERVAL`; `rings` in place."""
+    todo = list(range(len(rings)))
     while todo:
-        sub = [chain_list[k] for k in todo]
-        seg, t, counts = _samples(sub, n, 2)
+        seg, t, counts = _interleave([rings[k] for k in todo])
         ring = _rings(tubes, seg, t, sides, half=True)
         x, h = ring["vertex"], ring["half"]
         a, mid, b = x[:, 0:-2:2], x[:, 1:-1:2], x[:, 2::2]
@@ -195,15 +205,13 @@ def _refine(tubes: Tubes, chain_list, n: np.ndarray, sides: int, tol: float) -> 
         diagonal = np.linalg.norm(h[:, 1:-1:2] - 0.5 * (a + np.roll(b, -1, axis=2)), axis=-1).max(-1)
         err = np.maximum(along, diagonal)  # (C, intervals)
         again = []
-        for k, (c, cnt) in enumerate(zip(sub, counts)):
-            e = err[k, : (cnt - 1) // 2]
-            owner = np.repeat(np.arange(len(c)), n[c])
-            worst = np.zeros(len(c))
-            np.maximum.at(worst, owner, e)
-            bad = (worst > tol) & (n[c] < MAX_INTERVALS)
-            if bad.any():
-                n[c[bad]] *= 2
-                again.append(todo[k])
+        for row, (k, cnt) in enumerate(zip(todo, counts)):
+            s, u = rings[k]
+            split = np.flatnonzero((err[row, : (cnt - 1) // 2] > tol) & (t[row, 1:cnt:2] - u[:-1] >= MIN_INTERVAL))
+            if len(split):
+                order = np.argsort(np.r_[np.arange(len(s)), split + 0.5], kind="stable")
+                rings[k] = (np.r_[s, s[split]][order], np.r_[u, t[row, 2 * split + 1]][order])
+                again.append(k)
         todo = again
 
 
@@ -233,21 +241,20 @@ def tessellate(tubes: Tubes, chord_error: float | None = None) -> Mesh:
         raise ValueError(f"chord error must be a positive number, got {chord_error}")
     chain_list = chains(tubes)
     sides = ring_sides(float(radius.max()), chord_error)
-    n = np.ones(tubes.num_segments, np.int64)
     # Cap rows: meridian steps whose chords are within CAP_SHARE of the chord error.
     step = 2.0 * np.arccos(max(1.0 - CAP_SHARE * chord_error / max(float(radius.max()), 1e-300), -1.0))
     bands = int(np.clip(np.ceil(np.pi / max(step, 1e-9)), 2, MAX_SIDES))
     pieces = []
     for batch in _batches(chain_list, sides):
-        sub = [chain_list[k] for k in batch]
-        _refine(tubes, sub, n, sides, MIDPOINT_SHARE * chord_error)
-        pieces.append((batch, _chain_meshes(tubes, sub, n, sides, bands)))
+        rings = [_initial_rings(chain_list[k]) for k in batch]
+        _refine(tubes, rings, sides, MIDPOINT_SHARE * chord_error)
+        pieces.append((batch, _chain_meshes(tubes, rings, sides, bands)))
     return _join(pieces, len(chain_list), chord_error, tubes.value_names)
 
 
-def _chain_meshes(tubes: Tubes, sub, n: np.ndarray, sides: int, bands: int) -> list[dict]:
-    """Vertex and face arrays of each chain in `sub`: cap rows, rings, cap rows, two poles."""
-    seg, t, counts = _samples(sub, n, 2)
+def _chain_meshes(tubes: Tubes, rings: list, sides: int, bands: int) -> list[dict]:
+    """Vertex and face arrays of each chain (its `rings`): cap rows, rings, cap rows, two poles."""
+    seg, t, counts = _interleave(rings)  # the frames as the checks had them
     ring = _rings(tubes, seg, t, sides)
     cv = ring["curve"]
     shape = seg.shape
@@ -255,7 +262,7 @@ def _chain_meshes(tubes: Tubes, sub, n: np.ndarray, sides: int, bands: int) -> l
     out = []
     angles = 2 * np.pi * np.arange(sides) / sides
     for k, cnt in enumerate(counts):
-        keep = np.arange(0, cnt, 2)  # the rings: even samples of the doubled sampling
+        keep = np.arange(0, cnt, 2)  # the rings: even samples
         rows_v, rows_n = [ring["vertex"][k, keep]], [ring["normal"][k, keep]]
         row_at = [keep]  # sample index each row takes its colour / values from
         caps = []
