@@ -9,7 +9,11 @@ Public API:
 - `tube_bvh`, `BVH`, `build_bvh`: the bounding volume hierarchy `trace` and the GLSL
   compute paths traverse (build once, pass as `accel=`).
 - `obb`, `OBB`: oriented bounding box of a sub-segment.
-- `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`).
+- `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`:
+  `.trk` / `.tck` in the input's space, `.csv`, `.bezdat`, meshes `.ply` / `.obj` / `.vtp`).
+- `Polylines`, `Header`: raw polylines with named per-point scalars (what fitting takes) and
+  the spatial header of a streamline file.
+- `mesh`: closed triangle meshes of the tube surface for a chord error (`tessellate`).
 - `datasets`: procedural helix, furball, bundle.
 """
 
@@ -23,5 +27,8 @@ from ._bvh import BVH as BVH, build_bvh as build_bvh
 from ._trace import TraceResult as TraceResult, trace as trace, tube_bvh as tube_bvh
 from .camera import Camera as Camera, orbit_camera as orbit_camera
 from .io import load as load, save as save
+from . import mesh as mesh
+from ._header import Header as Header
+from ._polylines import Polylines as Polylines
 
 __version__ = "0.1.0"

@@ -13,9 +13,10 @@ closed triangle mesh per chain of segments (`tubejax._polylines.chains`):
 2. **Resolution for a chord error.** `sides` (one count for the whole set) keeps every ring
    edge within half the chord error of its circle; along the curve, starting from a ring at
    every node, every interval is halved until the midpoints of its edges between rings and
-   of its quads' diagonals lie within 3/4 of the chord error of the surface points at the
+   of its quads' diagonals lie within 0.7 of the chord error of the surface points at the
    middle parameter (for a surface that is locally quadratic, the error inside a triangle is
-   at most 4/3 of that at its edge midpoints, so the whole mesh is within `chord_error`).
+   at most 4/3 of that at its edge midpoints, so the whole mesh is within 0.93 of
+   `chord_error` to first order; the margin covers higher orders and float32 storage).
    Where a curve bends tighter than its radius (or has a cusp) the envelope folds into the
    tube: the mesh keeps those sheets (they lie inside, hidden; the surface stays closed).
 3. **Closed ends.** Each chain ends in the cap of its end sphere beyond the last ring
@@ -52,7 +53,7 @@ MIN_SIDES = 6
 MAX_SIDES = 512
 #: Shares of the chord error: ring edges, cap meridian steps, and the midpoints checked
 #: along the curve (edges between rings, quad diagonals).
-RING_SHARE, CAP_SHARE, MIDPOINT_SHARE = 0.5, 0.25, 0.75
+RING_SHARE, CAP_SHARE, MIDPOINT_SHARE = 0.5, 0.25, 0.7
 #: Ring vertices (samples x sides) per batch of chains: bounds the memory of one batch.
 BATCH = 1 << 21
 #: Shortest parameter interval between rings (a cusp, where the curve's speed vanishes,
