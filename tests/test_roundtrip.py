@@ -464,3 +464,23 @@ def test_resample_bad_step():
         warnings.simplefilter("error")
         pl, where = resample(datasets.helix(4), chord_error=1e-3)
     assert len(pl) == 1 and where[0][0, 1] == 0.0 and where[0][-1, 1] == 1.0
+
+
+def test_concatenation_keeps_values_header_and_errors():
+    """Chunks of a fit join with their scalars, header and per-scalar errors (the largest)."""
+    from tubejax import fit as F
+    from tubejax._model import concatenate
+    from tubejax.fit._reduce import concatenate as join_reductions
+
+    pl = flows.tractography(seed=4).subset(range(8))
+    pl = Polylines(pl.points, pl.radius, pl.value, scalars={"md": [np.linspace(0, 1, len(p)) for p in pl.points]}, header=Header(affine=AFFINE))
+    parts = [F.fit(pl.subset(range(0, 4)), TOL), F.fit(pl.subset(range(4, 8)), TOL)]
+    joined = join_reductions(parts, method="fit", seconds=0.0)
+    assert joined.tubes.value_names == ("value", "md") and joined.tubes.header == Header(affine=AFFINE)
+    assert joined.tubes.num_nodes == sum(p.tubes.num_nodes for p in parts)
+    for name in ("value", "md"):
+        assert joined.info["value_max_error"][name] == max(p.info["value_max_error"][name] for p in parts)
+    np.testing.assert_array_equal(np.asarray(joined.tubes.values), np.concatenate([np.asarray(p.tubes.values) for p in parts]))
+    other = Tubes.from_arrays(np.zeros((2, 3)), 0.1, np.ones((2, 3)), values={"fa": [0.0, 1.0]})
+    with pytest.raises(ValueError, match="has values \\['fa'\\], the first has \\['value', 'md'\\]"):
+        concatenate([joined.tubes, other])
