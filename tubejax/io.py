@@ -462,8 +462,10 @@ def iter_streamlines(path, chunk: int | None = None, *, lazy: bool = True, hermi
         pts = tuple(s for s, _ in rows)
         fields: dict = {}
         for i, name in enumerate(point_names + line_names):
-            per_line = [d[i] if i < len(point_names) else np.broadcast_to(np.asarray(d[i], np.float64).reshape(1, -1), (len(s), np.size(d[i]))) for s, d in rows]
-            fields[name] = per_line
+            if i < len(point_names):
+                fields[name] = [d[i] for _, d in rows]
+            else:  # a property: its value at every point of its streamline
+                fields[name] = [np.tile(np.asarray(d[i], np.float64).reshape(1, -1), (len(s), 1)) for s, d in rows]
         extras = fields.pop(HERMITE_FIELD, None)
         radius = fields.pop("radius", None)
         if radius is not None:
@@ -476,7 +478,9 @@ def iter_streamlines(path, chunk: int | None = None, *, lazy: bool = True, hermi
             for key in cols[0]:
                 scalars[key] = tuple(c[key] for c in cols)
         pl = _wrap(path, lambda: Polylines(pts, radius, scalars=scalars, header=header))
-        return (pl, None if extras is None else tuple(np.asarray(e, np.float64).reshape(len(s), -1) for e, s in zip(extras, pts))) if hermite else pl
+        if not hermite:
+            return pl
+        return pl, None if extras is None else tuple(np.asarray(e, np.float64).reshape(len(s), -1) for e, s in zip(extras, pts))
 
     rows, index = [], 0
     try:
