@@ -228,6 +228,8 @@ def _value_arrays(values, value_tangent, value_names, n: int, dtype):
         value_tangent = np.stack([np.asarray(tangents.get(k, np.zeros(n)), dtype).reshape(-1) for k in value_names], axis=1) if cols else np.zeros((n, 0), dtype)
     values = np.asarray(values, dtype)
     value_tangent = np.zeros_like(values) if value_tangent is None else np.asarray(value_tangent, dtype)
+    if values.ndim == 1 and value_names is not None and len(value_names) == 1:  # one scalar: (N,) is (N, 1)
+        values, value_tangent = values[:, None], value_tangent.reshape(-1, 1)
     names = check_value_names(value_names or (), values.shape[1] if values.ndim == 2 else None)
     return values, value_tangent, names
 
