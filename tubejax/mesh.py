@@ -253,39 +253,39 @@ def tessellate(tubes: Tubes, chord_error: float | None = None) -> Mesh:
     return _join(pieces, len(chain_list), chord_error, tubes.value_names)
 
 
+def _cap(ring: dict, k: int, end: int, sign: float, sides: int, bands: int):
+    """Rows of chain `k`'s end cap at sample `end` (sign -1: the start, +1: the end): the end
+    sphere's latitudes psi from the last ring's phi to the pole at sign * T, `bands - 1` rows
+    of vertices and normals `(bands - 1, sides, 3)`, then the pole's vertex and normal."""
+    cv = ring["curve"]
+    width = ring["centre"].shape[1]
+    phi = np.arcsin(cv["sin_phi"][k * width + end])
+    psi = phi + (-sign * np.pi / 2 - phi) * np.arange(1, bands) / bands
+    angles = 2 * np.pi * np.arange(sides) / sides
+    e = np.cos(angles)[:, None] * ring["u"][k, end] + np.sin(angles)[:, None] * ring["v"][k, end]
+    tangent = ring["tangent"][k, end]
+    normal = np.cos(psi)[:, None, None] * e[None] - np.sin(psi)[:, None, None] * tangent
+    centre, r = ring["centre"][k, end], cv["radius"][k * width + end]
+    return centre + r * normal, normal, centre + r * sign * tangent, sign * tangent
+
+
 def _chain_meshes(tubes: Tubes, rings: list, sides: int, bands: int) -> list[dict]:
-    """Vertex and face arrays of each chain (its `rings`): cap rows, rings, cap rows, two poles."""
+    """Vertex and face arrays of each chain (its `rings`): start cap rows, rings, end cap
+    rows, then the two poles; colour and values from the sample each row stands at."""
     seg, t, counts = _interleave(rings)  # the frames as the checks had them
     ring = _rings(tubes, seg, t, sides)
     cv = ring["curve"]
-    shape = seg.shape
-    attrs = {k: None if cv[k] is None else cv[k].reshape(shape + (-1,)) for k in ("color", "values")}
+    attrs = {k: None if cv[k] is None else cv[k].reshape(seg.shape + (-1,)) for k in ("color", "values")}
     out = []
-    angles = 2 * np.pi * np.arange(sides) / sides
     for k, cnt in enumerate(counts):
-        keep = np.arange(0, cnt, 2)  # the rings: even samples
-        rows_v, rows_n = [ring["vertex"][k, keep]], [ring["normal"][k, keep]]
-        row_at = [keep]  # sample index each row takes its colour / values from
-        caps = []
-        for end, sign in ((0, -1.0), (cnt - 1, 1.0)):
-            # Cap rows from the ring towards the pole: psi from phi to +-pi/2 (pole at -+T).
-            sin = cv["sin_phi"].reshape(shape)[k, end]
-            phi = np.arcsin(sin)
-            target = np.pi / 2 if sign < 0 else -np.pi / 2
-            psi = phi + (target - phi) * np.arange(1, bands) / bands
-            e = np.cos(angles)[:, None] * ring["u"][k, end][None] + np.sin(angles)[:, None] * ring["v"][k, end][None]
-            normal = np.cos(psi)[:, None, None] * e[None] - np.sin(psi)[:, None, None] * ring["tangent"][k, end][None, None]
-            centre, r = ring["centre"][k, end], cv["radius"].reshape(shape)[k, end]
-            pole_n = sign * ring["tangent"][k, end]
-            caps.append((centre + r * normal, normal, centre + r * pole_n, pole_n, end))
-        (v0, n0, p0, pn0, e0), (v1, n1, p1, pn1, e1) = caps
-        vert = np.concatenate([v0[::-1], rows_v[0], v1]).reshape(-1, 3)
-        norm = np.concatenate([n0[::-1], rows_n[0], n1]).reshape(-1, 3)
-        src = np.r_[np.full(bands - 1, e0), keep, np.full(bands - 1, e1)]
-        vert = np.concatenate([vert, p0[None], p1[None]])
-        norm = np.concatenate([norm, pn0[None], pn1[None]])
-        src_v = np.r_[np.repeat(src, sides), e0, e1]  # the sample each vertex takes colour and values from
-        out.append(dict(vertices=vert, normals=norm, faces=_grid_faces(len(src), sides), colors=None if attrs["color"] is None else attrs["color"][k, src_v], values=None if attrs["values"] is None else attrs["values"][k, src_v]))
+        keep = np.arange(0, cnt, 2)  # the rings: even samples (odd ones are the checked midpoints)
+        v0, n0, p0, pn0 = _cap(ring, k, 0, -1.0, sides, bands)
+        v1, n1, p1, pn1 = _cap(ring, k, cnt - 1, 1.0, sides, bands)
+        vert = np.concatenate([v0[::-1].reshape(-1, 3), ring["vertex"][k, keep].reshape(-1, 3), v1.reshape(-1, 3), p0[None], p1[None]])
+        norm = np.concatenate([n0[::-1].reshape(-1, 3), ring["normal"][k, keep].reshape(-1, 3), n1.reshape(-1, 3), pn0[None], pn1[None]])
+        rows = np.r_[np.zeros(bands - 1, np.int64), keep, np.full(bands - 1, cnt - 1)]  # the sample of each row
+        src = np.r_[np.repeat(rows, sides), 0, cnt - 1]
+        out.append(dict(vertices=vert, normals=norm, faces=_grid_faces(len(rows), sides), colors=None if attrs["color"] is None else attrs["color"][k, src], values=None if attrs["values"] is None else attrs["values"][k, src]))
     return out
 
 
