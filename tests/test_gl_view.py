@@ -95,4 +95,4 @@ def test_viewer_without_display_is_one_line(scene):
 
 def test_viewer_bad_keys(display, scene):
     res = view(display, str(scene), "--keys", "bz")
-    assert res.returncode == 1 and "unknown key" in res.stderr and "Traceback" not in res.stderr
+    assert res.returncode == 2 and "unknown key" in res.stderr and "Traceback" not in res.stderr

@@ -25,6 +25,7 @@ from tubejax import reference
 from tubejax.methods import get_method
 from tubejax.methods.cubic import hermite_to_bezier
 from tubejax.study import load_cases
+from test_study_kernel import near_double_root
 
 DATA = Path(__file__).resolve().parent / "data"
 CLAIM_FILES = ("root_claims_kernel_miss.npz", "root_claims_counterexamples.npz")
@@ -34,7 +35,8 @@ TOL64, TOL32 = 1e-6, 5e-5
 
 def cases(*names):
     """Concatenated case arrays (origin, direction, control, control_radius) of the files."""
-    parts = [load_cases(DATA / n) for n in names]
+    # The near-double-root case has an end radius < 0 (f sees only r^2), which load_cases refuses.
+    parts = [near_double_root() if n == NEAR_DOUBLE else load_cases(DATA / n) for n in names]
     return [np.concatenate([np.asarray(getattr(p, f), np.float64) for p in parts]) for f in ("origin", "direction", "control", "control_radius")]
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tubejax.study import count_cases, kernel_errors, load_cases
+from tubejax.study import Cases, count_cases, kernel_errors, load_cases
 from tubejax.study._reference import _frame, reference_hit
 from test_study_certified import one_interval_case
 
@@ -91,12 +91,19 @@ def test_paper_scheme_alone_misses_the_hit():
         assert np.all(check(err)), (paper, err)
 
 
+def near_double_root():
+    """The near-double-root case. Its end radius r2 < 0, which `load_cases` refuses for a
+    tube; f sees r only as r^2 (a swept sphere of radius |r(t)|), so it is read as it is."""
+    z = np.load(DATA / "root_claims_g_near_double_root.npz")
+    return Cases(*(np.asarray(z[k], np.float64) for k in ("origin", "direction", "control", "control_radius")))
+
+
 def test_kernel_finds_the_hit_next_to_a_near_double_root_of_g():
     """g has two roots 3e-8 apart (a nearly tangent ray); the claims hold. With g floored at
     the float32 floor (1e-12) the float64 kernel missed the minimum (error 0.056 of the
     scale, `test_float32_floor_in_float64_misses_the_hit`); with `G_FLOOR_FLOAT64` it finds it
     (float64, 40 halvings)."""
-    c = load_cases(DATA / "root_claims_g_near_double_root.npz")
+    c = near_double_root()
     (res,) = count_cases(c.origin, c.direction, c.control, c.control_radius)
     assert [iv.count("front", 1) for iv in res.intervals] == [1, 0]  # the claims hold
     e = kernel_errors(c, iterations=40, tol=1e-6)
@@ -118,7 +125,7 @@ def test_float32_floor_in_float64_misses_the_hit(monkeypatch):
     from tubejax._constants import G_FLOOR, G_FLOOR_FLOAT64
 
     assert kernel.g_floor(jnp.float64) == G_FLOOR_FLOAT64 and kernel.g_floor(jnp.float32) == G_FLOOR
-    c = load_cases(DATA / "root_claims_g_near_double_root.npz")
+    c = near_double_root()
     e = kernel_errors(c, iterations=40, tol=1e-6)
     monkeypatch.setattr(kernel, "g_floor", lambda dtype: G_FLOOR)
     args = [jnp.asarray(getattr(c, f)) for f in ("origin", "direction", "control", "control_radius")]

@@ -36,12 +36,13 @@ class Cases(eqx.Module):
         return Cases(*(np.asarray(a)[index] for a in (self.origin, self.direction, self.control, self.control_radius)))
 
 
-def check_cases(origin, direction, control, control_radius):
+def check_cases(origin, direction, control, control_radius, tube=True):
     """Float64 numpy arrays of consistent shapes, finite, end radii >= 0, directions nonzero,
     at least one case; else `ValueError` naming the key (and the case) at fault.
 
-    The end control radii are radii of the tube, so they must be >= 0 as node radii are;
-    the middle one is a Bezier control value, which the split of a valid Hermite tube with
+    The end control radii are radii of the tube, so they must be >= 0 as node radii are
+    (`tube=False` lifts that for the analysis functions, which see r only as r^2: a sweep
+    of |r(t)|, as some found counterexamples are); the middle one is a Bezier control value, which the split of a valid Hermite tube with
     a steep radius tangent can make negative (the `varying_radius` distribution does so on
     purpose), and the counts see r only through r^2."""
     arrays = {"origin": origin, "direction": direction, "control": control, "control_radius": control_radius}
@@ -63,10 +64,11 @@ def check_cases(origin, direction, control, control_radius):
         bad = ~np.isfinite(a.reshape(m, -1)).all(axis=1)
         if bad.any():
             raise ValueError(f"{name} of case {int(np.flatnonzero(bad)[0])} is not finite")
-    neg = (r[:, [0, 2]] < 0).any(axis=1)  # the middle one may be < 0 (a split can give that)
-    if neg.any():
-        i = int(np.flatnonzero(neg)[0])
-        raise ValueError(f"control_radius of case {i} has a negative end radius: {r[i].tolist()} (the ends are radii of the tube, >= 0)")
+    if tube:
+        neg = (r[:, [0, 2]] < 0).any(axis=1)  # the middle one may be < 0 (a split can give that)
+        if neg.any():
+            i = int(np.flatnonzero(neg)[0])
+            raise ValueError(f"control_radius of case {i} has a negative end radius: {r[i].tolist()} (the ends are radii of the tube, >= 0)")
     zero = np.linalg.norm(d, axis=1) == 0
     if zero.any():
         raise ValueError(f"direction of case {int(np.flatnonzero(zero)[0])} is zero")

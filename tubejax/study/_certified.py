@@ -593,7 +593,7 @@ def count_cases(origin, direction, control, control_radius, exact: Backend | str
     """Certified counts for M (ray, sub-segment) cases: a list of `CaseCount`."""
     from ._cases import check_cases
 
-    o, d, c, r = check_cases(origin, direction, control, control_radius)
+    o, d, c, r = check_cases(origin, direction, control, control_radius, tube=False)
     h, g = hg(o, d, c, r)
     bk = exact if isinstance(exact, Backend) else get_backend(exact)
     return [count_polys(h[i], g[i], bk) for i in range(len(h))]

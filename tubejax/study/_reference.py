@@ -88,7 +88,7 @@ def kernel_errors(cases: Cases, iterations: int = 10, tol: float = 1e-4) -> dict
     `error` (|difference| / scale, inf on a hit/miss disagreement) and `wrong` (error > tol).
     """
     require_x64()
-    o, d, c, r = check_cases(cases.origin, cases.direction, cases.control, cases.control_radius)
+    o, d, c, r = check_cases(cases.origin, cases.direction, cases.control, cases.control_radius, tube=False)
     hit = _kernel(int(iterations))(o, d, c, r)
     k_hit, k_dist = np.asarray(hit.hit), np.asarray(hit.distance)
     offset, scale = (np.asarray(x) for x in _frame()(o, d, c, r))
