@@ -129,12 +129,14 @@ TWINS = [
 
 
 def test_every_method_has_its_twins():
-    """Every method module (and every GLSL method file) appears in TWINS."""
+    """Every method module (and every GLSL method file) appears in TWINS. Not kernel twins:
+    `shade.glsl` (render.shade), `bvh.glsl` (the traversal, checked by its results in
+    test_gl_bvh.py), `lod.glsl` (the renderer's round-cone level of detail, GLSL only)."""
     from tubejax.methods import METHODS
 
     listed = {py for py, _, _ in TWINS}
     assert {f"tubejax/methods/{name}.py" for name in METHODS} <= listed
-    glsl = {g for _, g, _ in TWINS} | {"glsl/adaptive.glsl", "glsl/shade.glsl"}
+    glsl = {g for _, g, _ in TWINS} | {"glsl/adaptive.glsl", "glsl/shade.glsl", "glsl/bvh.glsl", "glsl/lod.glsl"}
     assert {f"glsl/{p.name}" for p in (ROOT / "glsl").glob("*.glsl")} <= glsl
 
 

@@ -2,7 +2,7 @@
 
 The same cases as tests/test_kernel_repair.py (every one has an interval closed at both ends
 where claim (a) or (c) fails), through `tubejax.gl.intersect_pairs` (float32): `bisection`
-(glsl/intersect.glsl) on the quadratic pieces and `cubic` (glsl/cubic.glsl) on the same
+(glsl/intersect.glsl) on the quadratic pieces and `cubic` (glsl/intersect.glsl, CONTROL_POINTS 4) on the same
 geometry as cubic Bezier segments. Both are checked against the independent float64
 reference (`tubejax.reference`), with the float32 tolerance of that file (5e-5 of the piece's
 size at the renderer's 10 halvings; the paper's scheme alone is off by 4e-4 and 1.5e-2 on the
@@ -39,7 +39,7 @@ def test_glsl_finds_every_counterexample_hit(gl, method):
 
 
 def test_glsl_cubic_finds_the_truly_cubic_hits(gl):
-    """glsl/cubic.glsl at the default 8 halvings on truly cubic segments where the paper's
+    """glsl/intersect.glsl (cubic pieces) at the default 8 halvings on truly cubic segments where the paper's
     scheme alone misses (tests/data/root_claims_cubic_miss.npz)."""
     from test_kernel_repair import cubic_cases
 

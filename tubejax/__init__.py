@@ -6,9 +6,15 @@ Public API:
 - `split`, `SubSegments`: Hermite segments -> two quadratic Bezier sub-segments.
 - `intersect`, `Hit`: one ray against one tube piece, quadratic or cubic (vmappable kernel);
   its stages, strategies and root finders are public in `tubejax.kernel`.
-- `trace`, `TraceResult`: nearest hit of many rays over a whole tube set.
+- `trace`, `TraceResult`: nearest hit of many rays over a whole tube set (through a BVH).
+- `tube_bvh`, `BVH`, `build_bvh`: the bounding volume hierarchy `trace` and the GLSL
+  compute paths traverse (build once, pass as `accel=`).
 - `obb`, `OBB`: oriented bounding box of a sub-segment.
-- `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`).
+- `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`:
+  `.trk` / `.tck` in the input's space, `.csv`, `.bezdat`, meshes `.ply` / `.obj` / `.vtp`).
+- `Polylines`, `Header`: raw polylines with named per-point scalars (what fitting takes) and
+  the spatial header of a streamline file.
+- `mesh`: closed triangle meshes of the tube surface for a chord error (`tessellate`).
 - `datasets`: procedural helix, furball, bundle.
 - `testing`: cases and a method harness for tests and experiments.
 """
@@ -19,8 +25,12 @@ from ._intersect import Hit as Hit, intersect as intersect
 from ._model import Tubes as Tubes, catmull_rom_tangents as catmull_rom_tangents, validate as validate
 from ._obb import OBB as OBB, obb as obb
 from ._split import SubSegments as SubSegments, split as split
-from ._trace import TraceResult as TraceResult, trace as trace
+from ._bvh import BVH as BVH, build_bvh as build_bvh
+from ._trace import TraceResult as TraceResult, trace as trace, tube_bvh as tube_bvh
 from .camera import Camera as Camera, orbit_camera as orbit_camera
 from .io import load as load, save as save
+from . import mesh as mesh
+from ._header import Header as Header
+from ._polylines import Polylines as Polylines
 
 __version__ = "0.1.0"

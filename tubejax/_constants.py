@@ -122,6 +122,40 @@ SPECULAR: float = 0.35
 SHININESS: float = 40.0
 
 
+#: The fragment shader of the billboard proxies (glsl/tubes.frag, PIECES) casts a pixel's
+#: ray only where it enters the piece's box, widened by this fraction of the box's largest
+#: extent so that float32 rounding of the slab test cannot cut off a hit on the box's face.
+PROXY_BOX_TOLERANCE: float = 1e-4
+
+#: Level of detail of the billboard renderer (glsl/lod.glsl): a piece whose polyline of at
+#: most this many chords stays within the requested fraction of a pixel of the curve is drawn
+#: as that many round cones (closed form) instead of being intersected exactly.
+LOD_MAX_CONES: int = 4
+
+# Bounding volume hierarchy (tubejax._bvh, tubejax._trace, glsl/bvh.glsl).
+#: Children per BVH node: 4 boxes are tested per node visit (one gather in JAX, one loop in
+#: GLSL), which halves the depth of a binary tree.
+BVH_WIDTH: int = 4
+#: Bins per axis of the binned surface-area heuristic (Wald 2007 uses 8 to 32).
+BVH_BINS: int = 16
+#: Nodes of at most this many pieces are split at Morton bits instead of by SAH: below it the
+#: SAH's binning costs more (per level, bins x nodes) than its better splits save.
+BVH_SAH_MIN: int = 32
+#: Pieces per node whose bins the SAH counts (evenly spaced in the node's order): the
+#: split planes chosen from a sample are about as good, and the build of the 787,327-segment
+#: furball takes a fraction of the time.
+BVH_SAH_SAMPLES: int = 1024
+#: Bounding spheres of pieces are enlarged by this fraction of their radius in every test
+#: (brute-force culling, BVH candidates, "the ray starts inside"), plus 64 float32 ulps of
+#: the squared distance: the margin covers float32 cancellation in |w|^2 - (w.d)^2.
+SPHERE_MARGIN: float = 1e-3
+#: Direction components smaller than this are replaced by it (with their sign) before the
+#: slab test divides by them: the products stay finite (no inf * 0).
+SLAB_FLOOR: float = 1e-20
+#: Child code of an empty slot (pieces are -1 - piece, inner nodes >= 0).
+BVH_EMPTY: int = -(2**31)
+
+
 def glsl_defines() -> str:
     """The constants above as GLSL `#define` lines (floats with a decimal point)."""
     lines = [
@@ -143,12 +177,18 @@ def glsl_defines() -> str:
         f"#define POLISH_SLACK {POLISH_SLACK:d}",
         f"#define NEWTON_CONVERGED {NEWTON_CONVERGED:d}",
         f"#define EPS32 {EPS32:.9e}",
+        f"#define BVH_WIDTH {BVH_WIDTH:d}",
+        f"#define SPHERE_MARGIN {SPHERE_MARGIN:.9e}",
+        f"#define SLAB_FLOOR {SLAB_FLOOR:.9e}",
+        f"#define BVH_EMPTY ({BVH_EMPTY + 1:d} - 1)",  # -2^31 itself is no GLSL literal
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",
         f"#define LINEAR_EPS {LINEAR_EPS:.9e}",
         f"#define OBB_DEGENERATE {OBB_DEGENERATE:.9e}",
         f"#define FAR {FAR:.9e}",
         f"#define FRAME_HELPER_THRESHOLD {FRAME_HELPER_THRESHOLD:.9e}",
         f"#define OBB_LENGTH_FLOOR {OBB_LENGTH_FLOOR:.9e}",
+        f"#define PROXY_BOX_TOLERANCE {PROXY_BOX_TOLERANCE:.9e}",
+        f"#define LOD_MAX_CONES {LOD_MAX_CONES:d}",
         "#define BACKGROUND vec3({:.9e}, {:.9e}, {:.9e})".format(*BACKGROUND),
         f"#define DEFAULT_ALBEDO {DEFAULT_ALBEDO:.9e}",
         f"#define AMBIENT {AMBIENT:.9e}",

@@ -1,0 +1,246 @@
+"""Nearest hit of a chunk of rays through a BVH in JAX: a wavefront in two phases.
+
+A per-ray `while_loop` with a stack under `vmap` runs in lockstep (every lane pays for the
+longest ray, and the kernel would run masked on all lanes), so the chunk works on flat
+buffers of (ray, node) and (ray, piece) pairs instead:
+
+1. `collect_candidates`: a shared stack of (ray, node) pairs, processed `block` pairs at a
+   time: each pair's `width` child boxes are tested at once (one gather), hit inner
+   children are pushed, hit pieces are appended to a candidate buffer with their entry
+   distance. Memory is fixed by the capacities; an overflow is reported, never silently
+   truncated (the host then splits the chunk). On the host (`sort_candidates`, numpy, on
+   the candidates alone) those whose bounding sphere the ray misses are dropped.
+2. `nearest_candidates`: the candidates sorted by (ray, entry distance); in rounds, every
+   ray still open runs the kernel on its next `m` candidates (`m` grows as rays finish, so
+   each round fills one kernel batch), and a ray closes at the first candidate farther
+   than its best hit: nearest-first with early exit, the kernel only on compacted pairs.
+
+Per ray it keeps the nearest entry and the farthest exit (`update_records`); a hit counts
+as an exit when its normal points along the ray and the piece's box and sphere hold the
+ray's start (`holds_start`), the rule `tubejax.trace` uses with and without the BVH.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from ._constants import BVH_EMPTY, FAR, SLAB_FLOOR, SPHERE_MARGIN
+
+#: Records per ray: key (distance, or -distance for exits), piece id, t, normal, colour.
+Records = tuple
+
+
+def empty_records(r: int, dtype) -> Records:
+    """Records of `r` rays with nothing found yet."""
+    return (jnp.full(r, FAR, dtype), jnp.full(r, -1, jnp.int32), jnp.zeros(r, dtype), jnp.zeros((r, 3), dtype), jnp.zeros((r, 3), dtype))
+
+
+def update_records(rec: Records, ray_i, key, piece_i, h, nrays: int) -> Records:
+    """Keep, per ray, the candidate of smallest `key` (FAR = none) with its payload; among
+    equal keys the lowest piece id, so the answer does not depend on the order of batches."""
+    best = rec[0].at[ray_i].min(key)
+    tied = (key < FAR) & (key == best[ray_i])
+    big = jnp.iinfo(jnp.int32).max
+    old = jnp.where((rec[0] == best) & (rec[1] >= 0), rec[1], big)
+    ids = old.at[jnp.where(tied, ray_i, nrays)].min(piece_i, mode="drop")
+    win = tied & (piece_i == ids[ray_i])
+    tgt = jnp.where(win, ray_i, nrays)  # out of bounds: dropped
+    return (
+        best,
+        jnp.where(ids < big, ids, rec[1]),
+        rec[2].at[tgt].set(h.t, mode="drop"),
+        rec[3].at[tgt].set(h.normal, mode="drop"),
+        rec[4].at[tgt].set(h.color, mode="drop"),
+    )
+
+
+def record_hits(state, ray_i, piece_i, valid, holds, h, directions, nrays):
+    """Fold one kernel batch into the (entry, exit) records."""
+    entry, exit_ = state
+    ok = valid & h.hit
+    is_exit = holds & (jnp.sum(h.normal * directions[ray_i], -1) > 0)
+    entry = update_records(entry, ray_i, jnp.where(ok & ~is_exit, h.distance, FAR), piece_i, h, nrays)
+    exit_ = update_records(exit_, ray_i, jnp.where(ok & is_exit, -h.distance, FAR), piece_i, h, nrays)
+    return entry, exit_
+
+
+def safe_inverse(d: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
+    """1 / d with zeros replaced by a tiny number of the same sign (finite slab products)."""
+    tiny = jnp.asarray(SLAB_FLOOR, d.dtype)
+    return 1.0 / jnp.where(jnp.abs(d) < tiny, jnp.where(d < 0, -tiny, tiny), d)
+
+
+def ray_box(origin, inv_direction, lower, upper):
+    """Entry and exit ray parameters of the slabs of boxes (broadcast over leading axes)."""
+    t0 = (lower - origin) * inv_direction
+    t1 = (upper - origin) * inv_direction
+    return jnp.max(jnp.minimum(t0, t1), -1), jnp.min(jnp.maximum(t0, t1), -1)
+
+
+def sphere_entry(origin, direction, centre, radius, xp=jnp):
+    """Whether the ray's line meets the (slightly enlarged) sphere, its entry and exit
+    parameters; the margin covers float32 cancellation, as in the brute force. `xp`: the
+    array module (numpy on the host, `jax.numpy` in a kernel)."""
+    w = centre - origin
+    proj = xp.sum(w * direction, -1)
+    ww = xp.sum(w * w, -1)
+    reach = radius * (1.0 + SPHERE_MARGIN)
+    inside = reach * reach + 64 * xp.finfo(origin.dtype).eps * ww - (ww - proj * proj)
+    half = xp.sqrt(xp.maximum(inside, 0.0))
+    return inside >= 0, proj - half, proj + half
+
+
+def holds_start(start, lower, upper, centre, radius, xp=jnp):
+    """Whether the point `start` (the ray at `near`) lies in a piece's box and sphere: only
+    such a piece can report an exit (the ray starts inside it)."""
+    in_box = xp.all((start >= lower) & (start <= upper), -1)
+    reach = radius * (1.0 + SPHERE_MARGIN)
+    w = start - centre
+    return in_box & (xp.sum(w * w, -1) <= reach * reach * (1.0 + 1e-5))
+
+
+def collect_candidates(
+    origins: Float[Array, "R 3"],
+    directions: Float[Array, "R 3"],
+    near: Float[Array, " R"],
+    roots: Int[Array, " R"],
+    nroots,
+    lower: Float[Array, "N W 3"],
+    upper: Float[Array, "N W 3"],
+    child: Int[Array, "N W"],
+    *,
+    block: int,
+    stack_capacity: int,
+    capacity: int,
+):
+    """Phase 1: every (ray, piece) pair whose piece box the ray meets beyond `near`, for the
+    rays `roots[:nroots]` (those whose line meets the set's box). Returns (ray, piece, entry
+    distance) buffers of `capacity`, the count, and whether a buffer overflowed. The
+    body is kept to box tests, gathers and two compactions: it runs once per `block` pairs,
+    and the per-piece tests (bounding sphere, start inside) run afterwards on the
+    candidates alone (`sort_candidates`).
+
+    (Pruning by distance here, in windows widened for the rays not yet resolved, was
+    measured and dropped: on the furball the rays that cost most are those that hit
+    nothing, and they need every box along their line anyway.)"""
+    w = child.shape[1]
+    dtype = origins.dtype
+    inv = safe_inverse(directions)
+    stack_ray = jnp.zeros(stack_capacity, jnp.int32).at[: roots.shape[0]].set(roots)
+    stack_node = jnp.zeros(stack_capacity, jnp.int32)
+    cand = (jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, dtype))
+    lane = jnp.arange(block, dtype=jnp.int32)
+
+    def body(state):
+        top, sr, sn, (cr, cp, ct), nc, overflow = state
+        start = jnp.maximum(top - block, 0)
+        rays = jax.lax.dynamic_slice(sr, (start,), (block,))
+        nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
+        valid = start + lane < top
+        t_in, t_out = ray_box(origins[rays][:, None], inv[rays][:, None], lower[nodes], upper[nodes])
+        t_in = jnp.maximum(t_in, near[rays][:, None])
+        kid = child[nodes]
+        met = valid[:, None] & (t_in <= t_out)
+        inner = met & (kid >= 0)
+        leaf = met & (kid < 0) & (kid != BVH_EMPTY)
+        rr = jnp.broadcast_to(rays[:, None], (block, w)).ravel()
+        # Push the hit inner children over the popped block.
+        fi = inner.ravel()
+        dst = jnp.where(fi, start + jnp.cumsum(fi, dtype=jnp.int32) - 1, stack_capacity)
+        sr = sr.at[dst].set(rr, mode="drop")
+        sn = sn.at[dst].set(kid.ravel(), mode="drop")
+        # Append the candidate pieces.
+        fl = leaf.ravel()
+        dc = jnp.where(fl, nc + jnp.cumsum(fl, dtype=jnp.int32) - 1, capacity)
+        cr = cr.at[dc].set(rr, mode="drop")
+        cp = cp.at[dc].set(-1 - kid.ravel(), mode="drop")
+        ct = ct.at[dc].set(t_in.ravel(), mode="drop")
+        top = start + jnp.sum(fi, dtype=jnp.int32)
+        nc = nc + jnp.sum(fl, dtype=jnp.int32)
+        overflow = overflow | (top > stack_capacity) | (nc > capacity)
+        return top, sr, sn, (cr, cp, ct), nc, overflow
+
+    state = (jnp.asarray(nroots, jnp.int32), stack_ray, stack_node, cand, jnp.int32(0), jnp.asarray(False))
+    _, _, _, cand, nc, overflow = jax.lax.while_loop(lambda s: (s[0] > 0) & ~s[5], body, state)
+    return cand, jnp.minimum(nc, capacity), overflow
+
+
+def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, spheres, boxes):
+    """Host step between the phases, on the `ncand` candidates alone (numpy): drop those
+    whose bounding sphere the ray misses (`sphere_entry`'s test), enter each at the later
+    of box and sphere, flag those whose box and sphere hold the ray's start
+    (`holds_start`'s test), sort by (ray, entry distance), pad back to the capacity, and
+    give each ray's range [first, end). (XLA's CPU sort of a whole fixed-capacity buffer
+    costs more than the traversal.)"""
+    import numpy as np
+
+    cray, cpiece, ct = (np.asarray(a)[:ncand] for a in cand)
+    centre, radius = spheres
+    lo, hi = boxes
+    o, d, nr = origins[cray], directions[cray], near[cray]
+    met, s_in, s_out = sphere_entry(o, d, centre[cpiece], radius[cpiece], xp=np)
+    keep = np.flatnonzero(met & (s_out >= nr))
+    t = np.maximum(ct[keep], s_in[keep]).astype(ct.dtype)
+    start = o[keep] + nr[keep, None] * d[keep]
+    p = cpiece[keep]
+    holds = holds_start(start, lo[p], hi[p], centre[p], radius[p], xp=np)
+    order = np.lexsort((t, cray[keep]))
+    k = len(cand[0])
+    out = []
+    for a in (cray[keep][order], p[order], t[order], holds[order]):
+        b = np.zeros(k, a.dtype)
+        b[: len(a)] = a
+        out.append(b)
+    first = np.searchsorted(out[0][: len(keep)], np.arange(nrays), side="left").astype(np.int32)
+    end = np.searchsorted(out[0][: len(keep)], np.arange(nrays), side="right").astype(np.int32)
+    return tuple(out), first, end
+
+
+def nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, *, batch: int, max_per_ray: int):
+    """Phase 2: per ray the nearest entry and farthest exit over its candidates (sorted by
+    ray and entry distance, `sort_candidates`; ray `i`'s are [first[i], end[i])), nearest
+    first: a ray closes at the first candidate farther than its best entry (those holding
+    its start are always run: they may be exits). `kernel(o, d, control, radius, colour,
+    near)` is the vmapped intersection; `records`: the (entry, exit) records so far
+    (`empty_records`, or those of the ray's earlier windows)."""
+    r = origins.shape[0]
+    _, cpiece, ct, chold = cand
+    k = cpiece.shape[0]
+    lane = jnp.arange(batch, dtype=jnp.int32)
+
+    def open_rays(ptr, best):
+        q = jnp.minimum(ptr, k - 1)
+        return (ptr < end) & (chold[q] | (ct[q] <= best))
+
+    def round_(state):
+        ptr, records = state
+        best = records[0][0]
+        alive = open_rays(ptr, best)
+        n_alive = jnp.sum(alive, dtype=jnp.int32)
+        m = jnp.clip(batch // jnp.maximum(n_alive, 1), 1, max_per_ray)
+        (alive_list,) = jnp.nonzero(alive, size=r, fill_value=0)
+
+        def one_batch(carry):
+            j0, recs = carry
+            b = j0 + lane
+            which = b // m
+            ray = alive_list[jnp.minimum(which, r - 1)]
+            q = ptr[ray] + b % m
+            qc = jnp.minimum(q, k - 1)
+            ok = (which < n_alive) & (q < end[ray]) & (chold[qc] | (ct[qc] <= best[ray]))
+            piece = cpiece[qc]
+            h = kernel(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece], pieces.control_color[piece], near[ray])
+            return j0 + batch, record_hits(recs, ray, piece, ok, chold[qc], h, directions, r)
+
+        _, records = jax.lax.while_loop(lambda c: c[0] < n_alive * m, one_batch, (jnp.int32(0), records))
+        ptr = jnp.where(alive, jnp.minimum(ptr + m, end), ptr)
+        return ptr, records
+
+    def more(state):
+        ptr, records = state
+        return jnp.any(open_rays(ptr, records[0][0]))
+
+    _, records = jax.lax.while_loop(more, round_, (first, records))
+    return records
