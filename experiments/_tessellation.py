@@ -216,7 +216,7 @@ class GLTessellation:
     bytes (position float32, normal and colour as bytes)."""
 
     def __init__(self, tubes, ring_vertices: int, intervals: int, ctx=None, chunk: int = 20_000):
-        from tubejax._constants import DEFAULT_ALBEDO
+        from tubejax.constants import DEFAULT_ALBEDO
         from tubejax.gl import compile_program, default_context
         from tubejax.gl._shaders import shader_dirs
         from tubejax.reference import Segments, hermite
@@ -266,7 +266,7 @@ class GLTessellation:
     def draw(self, camera):
         import moderngl
 
-        from tubejax._constants import BACKGROUND
+        from tubejax.constants import BACKGROUND
 
         fbo = self._target(camera.width, camera.height)
         fbo.use()

@@ -19,9 +19,9 @@ Why vmap saves nothing, and the fix: the kernels loop with `fori_loop(0, iterati
 under `vmap` with a per-pair count that becomes one `while_loop` that runs until the
 *largest* count in the batch, every lane computing and then masking (`select`) its carry.
 A batch of a frame's candidates nearly always holds a pair that needs the maximum, so the
-adaptive render costs the maximum, plus the masking. `evaluate_grouped` is the fix: the
-pairs of each count run in batches of their own with that count as a scalar loop bound, so
-the loop trips are the sum of the counts. On a GPU the GLSL twin loops per fragment;
+adaptive render costs the maximum, plus the masking. `evaluate_grouped` is the fix
+(`tubejax.methods.group_by_count`): the pairs of each count run in batches of their own
+with that count as a scalar loop bound, so the loop trips are the sum of the counts. On a GPU the GLSL twin loops per fragment;
 fragments of one box share a warp and have nearly the same count, so the per-fragment
 loop saves work there without sorting.
 
@@ -50,7 +50,7 @@ VIEWS = ("far", "close", "close-1080p")
 
 def pieces(tubes, control_points):
     """Sub-segments of the split (3 control points) or whole cubic segments (4)."""
-    from tubejax._constants import SPLIT_CONSTANT
+    from tubejax.constants import SPLIT_CONSTANT
     from tubejax._split import split
     from tubejax.methods.cubic import segment_pieces
 
@@ -160,18 +160,20 @@ def evaluate(method, o, d, subs, near, ri, si, iterations, pairs=None, repeat=1)
 
 
 def evaluate_grouped(method, o, d, subs, near, ri, si, counts, repeat=1):
-    """The fix for vmap: the pairs of each count in batches of their own, each with that
-    count as a scalar loop bound, so the work is the sum of the counts (plus padding)."""
-    res = [np.empty((ri.size,), bool), np.empty((ri.size,), o.dtype), np.empty((ri.size, 3), o.dtype), np.empty((ri.size, 3), o.dtype)]
-    seconds, trips = 0.0, 0
-    for c in np.unique(counts):
-        sel = np.flatnonzero(counts == c)
-        part, sec, tr = evaluate(method, o, d, subs, near, ri, si, int(c), pairs=sel, repeat=repeat)
-        for buf, val in zip(res, part):
-            buf[sel] = val
-        seconds += sec
-        trips += tr
-    return tuple(res), seconds, trips
+    """The fix for vmap (`tubejax.methods.group_by_count`): the pairs of each count in
+    batches of their own, each with that count as a scalar loop bound, so the work is the
+    sum of the counts (plus padding). Seconds and trips summed over the counts."""
+    from tubejax.methods import group_by_count
+
+    cost = []
+
+    def run(count, pairs):
+        part, sec, tr = evaluate(method, o, d, subs, near, ri, si, count, pairs=pairs, repeat=repeat)
+        cost.append((sec, tr))
+        return part
+
+    res = group_by_count(counts, run)
+    return res, sum(c[0] for c in cost), sum(c[1] for c in cost)
 
 
 def image(nrays, ri, si, res, d, color_on):

@@ -63,7 +63,7 @@ SETTINGS = (("float64_iterations_40", jnp.float64, 40, 1e-6), ("float32_default_
 
 
 def halvings(it, cubic):
-    from tubejax._constants import CUBIC_ITERATIONS, ITERATIONS
+    from tubejax.constants import CUBIC_ITERATIONS, ITERATIONS
 
     return it if it is not None else (CUBIC_ITERATIONS if cubic else ITERATIONS)
 KERNELS = ("before", "paper", "kernel")

@@ -1,5 +1,6 @@
 """Stability where methods fail: every method on a catalogue of hard cases, in float32.
 
+The catalogue and the harness are `tubejax.testing.stability_catalogue` and `run_case`.
 Each case is one Hermite segment (rounded to float32, the rendering precision) and a fan
 of rays. Each method is compared with the float64 reference of *its own* geometry: the
 cubic tube for `cubic`, the two quadratic halves (split constant 0.25, nearest over the
@@ -25,130 +26,20 @@ from experiments._common import FIGS, OUT, metadata, parser, save_figure, write_
 ITERATIONS = {"bisection": 10, "newton": 6, "itp": 8, "quartic": 10, "cubic": 10, "sphere_tracing": 64}
 
 
-def _seg(p0, m0, p1, m1, r0, dr0, r1, dr1):
-    from tubejax.reference import Segments
-
-    f32 = lambda a: np.asarray(np.asarray(a, np.float32), np.float64)  # noqa: E731
-    return Segments(*(f32(a) for a in (p0, m0, p1, m1, r0, dr0, r1, dr1)))
-
-
-def _fan(target, forward, n, spread, back=4.0, rng=None):
-    """Rays from `back` before `target` along `forward`, aimed within `spread` of target."""
-    rng = rng or np.random.default_rng(0)
-    f = forward / np.linalg.norm(forward)
-    tgt = target + rng.normal(0, spread, (n, 3))
-    o = target - back * f + rng.normal(0, spread * 0.01, (n, 3))
-    d = tgt - o
-    return o, d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
-def catalogue(n: int = 64, seed: int = 0) -> dict:
-    """name -> (segment repeated per ray, origins, directions, near)."""
-    rng = np.random.default_rng(seed)
-    cases = {}
-
-    def add(name, s, o, d, near=0.0):
-        k = o.shape[0]
-        cases[name] = (s.take(np.zeros(k, int)), np.asarray(o, np.float32).astype(np.float64), np.asarray(d, np.float32).astype(np.float64), near)
-
-    bent = _seg([[0, 0, 0]], [[1.0, 0.6, 0]], [[1, 0, 0]], [[1.0, -0.6, 0]], [0.1], [0], [0.1], [0])
-    # Grazing: tangent to the silhouette at mid segment, offsets -1e-2..1e-2 r across it.
-    mid = bent.position(np.array([[0.5]]))[0, 0]
-    eps = np.concatenate([-np.logspace(-5, -1, n // 2), np.logspace(-5, -1, n - n // 2)])
-    top = mid + np.array([0, 0, 0.1]) * (1 + eps)[:, None]
-    d = np.tile([[0.0, 1.0, 0.0]], (n, 1))
-    add("grazing", bent, top - 3 * d, d)
-    # Along the axis: from before the start, along the start tangent, small offsets.
-    t0 = np.array([1.0, 0.6, 0]) / np.linalg.norm([1.0, 0.6, 0])
-    o = -2 * t0 + rng.normal(0, 0.03, (n, 3))
-    add("along axis", bent, o, np.tile(t0, (n, 1)))
-    # Zero-length segment: a sphere.
-    sph = _seg([[0.3, 0.2, 0.1]], [[0, 0, 0]], [[0.3, 0.2, 0.1]], [[0, 0, 0]], [0.2], [0], [0.2], [0])
-    add("zero length", sph, *_fan(np.array([0.3, 0.2, 0.1]), np.array([0.3, -1, 0.2]), n, 0.15, rng=rng))
-    # Tangents collinear with the chord: a straight capsule-like cone.
-    straight = _seg([[0, 0, 0]], [[1, 0, 0]], [[1, 0, 0]], [[1, 0, 0]], [0.1], [0.05], [0.15], [0.05])
-    add("collinear tangent", straight, *_fan(np.array([0.5, 0, 0]), np.array([0.2, 1, 0.4]), n, 0.2, rng=rng))
-    # Radius larger than the curvature radius: a tight hook, swept circles would bulge.
-    hook = _seg([[0, 0, 0]], [[2.0, 2.0, 0]], [[0.2, 0, 0]], [[-2.0, 2.0, 0]], [0.35], [0], [0.35], [0])
-    add("radius > curvature radius", hook, *_fan(np.array([0.1, 0.4, 0]), np.array([0.3, -0.2, 1.0]), n, 0.4, rng=rng))
-    # Radius going to zero at the end (a cone to a point).
-    taper = _seg([[0, 0, 0]], [[1.0, 0.4, 0]], [[1, 0, 0]], [[1.0, -0.4, 0]], [0.15], [-0.1], [0.0], [-0.1])
-    add("radius to zero", taper, *_fan(np.array([0.8, 0.05, 0]), np.array([0.1, -0.3, 1.0]), n, 0.12, rng=rng))
-    # Strongly varying radius.
-    bulb = _seg([[0, 0, 0]], [[1.0, 0.3, 0]], [[1, 0, 0]], [[1.0, -0.3, 0]], [0.03], [0.8], [0.4], [-0.5])
-    add("strongly varying radius", bulb, *_fan(np.array([0.6, 0, 0]), np.array([0.2, 0.3, 1.0]), n, 0.3, rng=rng))
-    # Ray origin inside the tube (at mid segment, random directions).
-    o = np.tile(mid, (n, 1)) + rng.normal(0, 0.03, (n, 3))
-    dd = rng.normal(0, 1, (n, 3))
-    add("origin inside", bent, o, dd / np.linalg.norm(dd, axis=1, keepdims=True))
-    # Far camera: the segment is 1e-4 of the view distance.
-    far = 1e4
-    add("far camera (1e4)", bent, *_fan(mid, np.array([0.2, 0.1, -1.0]), n, 0.12, back=far, rng=rng))
-    # Large offset: everything 1e4 from the origin, camera nearby.
-    off = np.array([1e4, -1e4, 1e4])
-    shifted = _seg(bent.p0 + off, bent.m0, bent.p1 + off, bent.m1, bent.r0, bent.dr0, bent.r1, bent.dr1)
-    add("offset 1e4", shifted, *_fan(mid + off, np.array([0.2, 0.1, -1.0]), n, 0.12, back=3.0, rng=rng))
-    return cases
-
-
-def split_halves(seg, c=0.25):
-    """The two quadratic halves of each segment as exact Hermite cubics (for the reference)."""
-    from tubejax.testing import bezier_pieces
-    from tubejax.reference import Segments
-
-    ctrl, rad, _, _ = bezier_pieces(seg, 3, c)
-    out = []
-    for k in range(2):
-        b, rb = ctrl[:, k], rad[:, k]
-        out.append(Segments(b[:, 0], 2 * (b[:, 1] - b[:, 0]), b[:, 2], 2 * (b[:, 2] - b[:, 1]), rb[:, 0], 2 * (rb[:, 1] - rb[:, 0]), rb[:, 2], 2 * (rb[:, 2] - rb[:, 1])))
-    return out
-
-
-def reference_for(seg, o, d, near, control_points):
-    """Reference of the method's own geometry: the cubic, or nearest over the two halves."""
-    from tubejax import reference
-
-    if control_points == 4:
-        r = reference.intersect_pairs(o, d, seg, near=near)
-        return r, seg.radius(r["t"][:, None])[:, 0]
-    parts = [reference.intersect_pairs(o, d, h, near=near) for h in split_halves(seg)]
-    k = np.argmin(np.stack([p["distance"] for p in parts]), axis=0)
-    r = {key: np.choose(k, [p[key] for p in parts]) if parts[0][key].ndim == 1 else np.where(k[:, None] == 0, parts[0][key], parts[1][key]) for key in ("distance", "t", "hit")}
-    r["normal"] = np.where(k[:, None] == 0, parts[0]["normal"], parts[1]["normal"])
-    r["t"] = 0.5 * (k + r["t"])
-    r["hit"] = np.isfinite(r["distance"])
-    return r, seg.radius(r["t"][:, None])[:, 0]
-
-
-def run_case(name, case, method, iterations, dtype=np.float32, fast=False):
-    """Outcome of one method on one case: dict of counts and the largest error / radius
-    (`fast`: `tubejax.testing`'s quicker compiles, for tests)."""
-    from tubejax.methods import get_method
-    from tubejax.testing import bezier_pieces, errors, nearest_over_pieces
-
-    seg, o, d, near = case
-    m = get_method(method)
-    ref, r = reference_for(seg, o, d, near, m.control_points)
-    ctrl, rad, t0, dt = bezier_pieces(seg, m.control_points)
-    res = nearest_over_pieces(method, o, d, ctrl, rad, t0, dt, iterations, near=near, dtype=dtype, fast=fast)
-    e = errors(ref, *res, r)
-    e["ok"] = e["rays"] - e["missed"] - e["false_hits"]
-    return e
-
-
 def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
     from tubejax.methods import METHODS
+    from tubejax.testing import run_case, stability_catalogue
 
-    cases = catalogue(24 if quick else 64, seed)
+    cases = stability_catalogue(24 if quick else 64, seed)
     result = metadata({"dtype": "float32", "iterations": ITERATIONS, "rays_per_case": 24 if quick else 64, "split_constant": 0.25}, seed)
     result["table"] = {}
     for name, case in cases.items():
         result["table"][name] = {}
         for method in METHODS:
-            result["table"][name][method] = run_case(name, case, method, ITERATIONS[method])
+            result["table"][name][method] = run_case(case, method, ITERATIONS[method])
         print(name, {m: (v["ok"], v["missed"], v["false_hits"], v["nan"], f"{v['distance_rel_max']:.1e}") for m, v in result["table"][name].items()}, flush=True)
     path = write_json("stability", result, out)
     md = markdown(result)

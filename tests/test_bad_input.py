@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from tubejax import Tubes, datasets, io, orbit_camera, save, trace
-from tubejax._constants import CUBIC_ITERATIONS
+from tubejax.constants import CUBIC_ITERATIONS
 from tubejax.cli import main
 
 

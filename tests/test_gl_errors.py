@@ -48,7 +48,7 @@ def test_compile_error_names_file_and_line(ctx, tmp_path):
 
 
 def test_sources_start_with_version_and_constants():
-    from tubejax._constants import glsl_defines
+    from tubejax.constants import glsl_defines
     from tubejax.gl import load_source
 
     src = load_source("tubes.frag")

@@ -40,7 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from tubejax._constants import ITP_N0
+from tubejax.constants import ITP_N0
 from tubejax.methods import GLSL_METHODS, METHODS, get_method
 from tubejax.testing import monomial, sphere_speed as speed, tangency
 
@@ -118,7 +118,7 @@ def bracket(name):
 def sphere_tracing_bound(radius_max, normal, direction):
     """Bound on |d_gl - d_jax| for sphere-tracing hits: 2 tol / |n.d| (world units), with
     tol = SPHERE_TRACING_TOLERANCE * the largest radius; |n.d| floored at 1e-3."""
-    from tubejax._constants import SPHERE_TRACING_TOLERANCE
+    from tubejax.constants import SPHERE_TRACING_TOLERANCE
 
     cos = np.maximum(np.abs(np.sum(np.asarray(normal, np.float64) * direction, -1)), 1e-3)
     return 2.0 * SPHERE_TRACING_TOLERANCE * radius_max / cos
@@ -192,7 +192,7 @@ def test_glsl_method_agrees_with_jax(gl, name):
 
 def test_glsl_sphere_tracing_agrees_with_jax(gl):
     """Sphere tracing, GLSL against JAX on the pairs (bounds in the module docstring)."""
-    from tubejax._constants import SPHERE_TRACING_TOLERANCE
+    from tubejax.constants import SPHERE_TRACING_TOLERANCE
 
     name = "sphere_tracing"
     p = data(3)

@@ -15,7 +15,7 @@ import pytest
 
 from _gl_pairs import sphere_speed
 from tubejax import ITERATIONS, Tubes, datasets, orbit_camera, split
-from tubejax._constants import BACKGROUND, DEFAULT_ALBEDO
+from tubejax.constants import BACKGROUND, DEFAULT_ALBEDO
 from tubejax.render import render_raster
 
 pytestmark = pytest.mark.gl

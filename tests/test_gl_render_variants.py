@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from tubejax import datasets, orbit_camera
-from tubejax._constants import CUBIC_ITERATIONS
+from tubejax.constants import CUBIC_ITERATIONS
 
 pytestmark = pytest.mark.gl
 

@@ -174,3 +174,21 @@ def test_adaptive_method_is_the_count_then_the_base(adaptive_case):
     want = nearest_over_pieces("cubic", o, d, ctrl, rad, t0, dt, n)
     for x, y in zip(got, want):
         np.testing.assert_array_equal(x, y)
+
+
+def test_group_by_count_runs_each_count_once_and_keeps_pair_order():
+    """`group_by_count` hands `run` each distinct count once, with the pairs that have it, and
+    puts the rows back in pair order (what lets adaptive counts run with scalar loop bounds)."""
+    from tubejax.methods import group_by_count
+
+    counts = np.array([7, 5, 7, 6, 5, 7])
+    calls = []
+
+    def run(count, pairs):
+        calls.append((count, pairs.tolist()))
+        return np.full(pairs.size, count), np.stack([pairs, pairs * count], 1)
+
+    got_count, got_rows = group_by_count(counts, run)
+    assert calls == [(5, [1, 4]), (6, [3]), (7, [0, 2, 5])]
+    np.testing.assert_array_equal(got_count, counts)
+    np.testing.assert_array_equal(got_rows, np.stack([np.arange(6), np.arange(6) * counts], 1))

@@ -1,17 +1,12 @@
 """The stability table's default-method row: the paper's bisection (the default, 10 halvings,
 float32) on every hard case, against the float64 reference of its own geometry."""
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments.stability import catalogue, run_case  # noqa: E402
+from tubejax.methods import DEFAULT_METHOD
+from tubejax.testing import run_case, stability_catalogue
 
-from tubejax.methods import DEFAULT_METHOD  # noqa: E402
-
-CASES = catalogue(24, seed=0)
+CASES = stability_catalogue(24, seed=0)
 
 # Largest distance error / radius allowed per case: float32 keeps ~1e-6 r near the origin;
 # at 1e4 from it the ray's own rounding (ulp(1e4) ~ 1e-3 = 1e-2 r here) dominates.
@@ -24,7 +19,7 @@ MISSES = {"grazing": 1}
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_default_method_row(name):
-    e = run_case(name, CASES[name], DEFAULT_METHOD, 10, fast=True)  # same arithmetic, half the compile time
+    e = run_case(CASES[name], DEFAULT_METHOD, 10, fast=True)  # same arithmetic, half the compile time
     assert e["nan"] == 0 and e["false_hits"] == 0, e
     assert e["missed"] <= MISSES.get(name, 0), e
     assert e["distance_rel_max"] < BOUND.get(name, 1e-4), e

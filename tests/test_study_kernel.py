@@ -130,7 +130,7 @@ def test_float32_floor_in_float64_misses_the_hit(monkeypatch):
     import jax.numpy as jnp
 
     import tubejax._paper_scheme as paper
-    from tubejax._constants import G_FLOOR, G_FLOOR_FLOAT64
+    from tubejax.constants import G_FLOOR, G_FLOOR_FLOAT64
     from tubejax.kernel import paper_extremes
 
     assert paper.g_floor(jnp.float64) == G_FLOOR_FLOAT64 and paper.g_floor(jnp.float32) == G_FLOOR

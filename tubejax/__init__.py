@@ -17,6 +17,7 @@ Public API:
 - `mesh`: closed triangle meshes of the tube surface for a chord error (`tessellate`).
 - `datasets`: procedural helix, furball, bundle.
 - `testing`: cases and a method harness for tests and experiments.
+- `constants`: the numerical constants (also the source of the GLSL `#define`s).
 """
 
 from . import datasets as datasets

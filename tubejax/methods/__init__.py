@@ -27,7 +27,7 @@ from typing import Callable
 
 from .._constants import CUBIC_ITERATIONS, DEFAULT_METHOD as DEFAULT_METHOD, ITERATIONS, METHOD_NAMES
 from . import bisection, cubic, itp, newton, quartic, sphere_tracing
-from ._adaptive import AdaptiveCount as AdaptiveCount, adaptive as adaptive, adaptive_iterations as adaptive_iterations, min_iterations_for as min_iterations_for
+from ._adaptive import AdaptiveCount as AdaptiveCount, adaptive as adaptive, adaptive_iterations as adaptive_iterations, group_by_count as group_by_count, min_iterations_for as min_iterations_for
 
 
 @dataclass(frozen=True)

@@ -20,8 +20,10 @@ radius), for images whose shading must match too. Measured on rendered images in
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 import jax.numpy as jnp
+import numpy as np
 
 from .._constants import ADAPTIVE_DEPTH_FLOOR, SCALE_FLOOR
 
@@ -88,8 +90,8 @@ def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: 
     that runs to the batch's largest count with every lane masked, so the batch costs its
     maximum (plus the masking): the image gets the adaptive accuracy, not the saving. To
     save the work, run the pairs of each count as a batch of their own with a scalar count
-    (`experiments/adaptive_iterations.py`, `evaluate_grouped`); per-fragment loops (GLSL)
-    save it directly."""
+    (`group_by_count`, measured in `experiments/adaptive_iterations.py`); per-fragment loops
+    (GLSL) save it directly."""
     from . import Method, get_method
 
     base = get_method(method)
@@ -104,3 +106,24 @@ def adaptive(method, pixel_angle: float, fraction: float = 0.5, min_iterations: 
     name = f"{base.name}+adaptive({fraction:g}px)"
     count = AdaptiveCount(float(pixel_angle), float(fraction), int(min_iterations), normal_tolerance)
     return Method(name, intersect, base.control_points, base.iterations, base.summary + ", adaptive count", base=base.name, adaptive=count)
+
+
+def group_by_count(counts, run: Callable) -> tuple:
+    """Per-pair results of `run`, computed one iteration count at a time.
+
+    Under `vmap` a per-pair count makes each search loop a `while_loop` that runs every lane
+    to the batch's largest count (masked), so a batch of mixed counts costs its maximum.
+    Here `run(count: int, pairs: int array (n,))` is called once per distinct count with the
+    indices of the pairs that have it, so it can run them with `count` as a scalar loop bound
+    and the work is the sum of the counts; it returns a tuple of arrays with one row per
+    given pair, which come back in pair order (host side, numpy)."""
+    counts = np.asarray(counts)
+    out = None
+    for count in np.unique(counts):
+        pairs = np.flatnonzero(counts == count)
+        part = [np.asarray(x) for x in run(int(count), pairs)]
+        if out is None:
+            out = [np.empty((counts.size,) + x.shape[1:], x.dtype) for x in part]
+        for buf, x in zip(out, part):
+            buf[pairs] = x
+    return tuple(out) if out is not None else ()

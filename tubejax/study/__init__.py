@@ -12,6 +12,7 @@ at scale:
 - `DISTRIBUTIONS`, `sample`: case distributions that look for trouble;
 - `adversarial_search`: optimistix maximisation of a smooth root-count surrogate;
 - `StudyConfig`, `run_study`: the chunked, resumable, sharded large run and its report;
+  `counterexample_cases`: the cases a report certifies as counterexamples;
 - `kernel_errors`: does `tubejax.intersect` find the true nearest hit (dense reference)?
   `reference_case`: that dense reference for one case in JAX (vmappable, the large run's);
 - `Cases`, `load_cases`, `save_cases`: (ray, quadratic sub-segment) case files.
@@ -23,6 +24,6 @@ from ._checker import check_case as check_case, check_cases as check_cases
 from ._distributions import DISTRIBUTIONS as DISTRIBUTIONS, sample as sample
 from ._adversarial import adversarial_search as adversarial_search
 from ._reference import kernel_errors as kernel_errors, reference_case as reference_case
-from ._runner import StudyConfig as StudyConfig, deterministic as deterministic
+from ._runner import StudyConfig as StudyConfig, counterexample_cases as counterexample_cases, deterministic as deterministic
 from ._runner import run as run_study  # noqa: F401  (re-exported under this name)
 from ._files import count_case_file as count_case_file, provenance as provenance
