@@ -35,7 +35,7 @@ FIGURE = ROOT / "paper_figs" / "fit_reduction.png"
 def datasets(seed: int, quick: bool) -> dict:
     """Name -> (polylines, tolerances, unit)."""
     from tubejax import flows
-    from tubejax._polylines import Polylines
+    from tubejax import Polylines
 
     s = np.linspace(0, 2 * np.pi * 4, 500 if quick else 2000)
     helix = Polylines((np.stack([np.cos(s), np.sin(s), 0.15 * s], axis=1),), (0.05 * (1 + 0.3 * np.sin(s / 2)),))

@@ -127,7 +127,7 @@ def noise_case(data: Path, repeat: int = 2) -> dict:
 
     from tubejax import flows
     from tubejax.fit import NoiseWarning
-    from tubejax.fit._stream import fit_file
+    from tubejax.fit import fit_file
     from tubejax.io import save_polylines
 
     cases = {"clean": (0.0, False), "noisy": (0.05, False), "noisy --smooth": (0.05, True)}

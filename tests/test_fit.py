@@ -11,9 +11,8 @@ import warnings
 import numpy as np
 import pytest
 
-from tubejax import cli, flows, io
+from tubejax import Polylines, cli, flows, io
 from tubejax import fit as F
-from tubejax._polylines import Polylines
 from tubejax._split import hermite_eval
 
 SAMPLES = 2000  # per segment, for the independent check

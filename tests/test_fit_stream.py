@@ -8,9 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
-from tubejax import cli, flows, io
+from tubejax import Polylines, cli, flows, io
 from tubejax import fit as F
-from tubejax._polylines import Polylines
 from tubejax.fit import _stream
 
 from test_fit import assert_within, honest_chains

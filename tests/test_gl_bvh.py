@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tubejax import datasets, orbit_camera, trace
-from tubejax._bvh import BVH_EMPTY
+from tubejax.constants import BVH_EMPTY
 
 pytestmark = pytest.mark.gl
 

@@ -31,8 +31,7 @@ import numpy as np
 import pytest
 
 from _gl_pairs import bezier, grazing_pairs, random_pairs, ray_scale, sphere_speed, tangency
-from tubejax import ITERATIONS, intersect, split
-from tubejax._obb import obb
+from tubejax import ITERATIONS, intersect, obb, split
 from tubejax.datasets import default_scene, helix
 
 pytestmark = pytest.mark.gl
