@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from helpers import clearance, quadratic_tube_entry, random_quadratics, rays_at
+from helpers import bezier2, clearance, quadratic_tube_entry, random_quadratics, rays_at
 from tubejax import intersect
 
 N = 300
@@ -83,3 +83,32 @@ def test_vmap_over_rays_and_segments_shapes():
     flat = run(o[ri], d[ri], ctrl[si], rad[si], jnp.float64, 10)
     np.testing.assert_array_equal(np.asarray(flat.hit)[:35].reshape(7, 5), np.asarray(h.hit))
     np.testing.assert_allclose(np.asarray(flat.distance)[:35].reshape(7, 5), np.asarray(h.distance), rtol=1e-12)
+
+
+def test_end_hits_and_exits_keep_their_contract(cases):
+    """What a wrapper of `Method.intersect` may rely on (gradients do): a hit on an end sphere
+    has t exactly 0.0 or 1.0, and a ray that starts inside gets the exit, with its normal
+    along the ray (normal . direction > 0)."""
+    _, _, ctrl, rad, _, _ = cases
+    rng = np.random.default_rng(11)
+    end = np.arange(N) % 2
+    centre = np.where(end[:, None] == 0, ctrl[:, 0], ctrl[:, 2])
+    out = np.where(end[:, None] == 0, ctrl[:, 0] - ctrl[:, 1], ctrl[:, 2] - ctrl[:, 1])
+    out /= np.linalg.norm(out, axis=1, keepdims=True)
+    # From outside, along the end tangent at the end sphere's centre (slightly off it).
+    o = centre + 6.0 * out + rng.normal(0, 0.02, (N, 3))
+    d = centre - o
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ref_t = np.array([quadratic_tube_entry(o[i], d[i], ctrl[i], rad[i])[1] for i in range(N)])
+    on_end = ref_t == end
+    assert on_end.sum() > N // 2
+    h = run(o, d, ctrl, rad, jnp.float64, 16)
+    assert np.all(np.asarray(h.hit)[on_end])
+    assert np.all(np.asarray(h.t)[on_end] == end[on_end])
+    # From the centre of the sphere at t = 1/2, in random directions: every ray exits.
+    o = np.stack([bezier2(ctrl[i], np.array([0.5]))[0] for i in range(N)])
+    d = rng.normal(0, 1, (N, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    h = run(o, d, ctrl, rad, jnp.float64, 16)
+    assert np.all(np.asarray(h.hit)) and np.all(np.asarray(h.distance) > 0)
+    assert np.all(np.sum(np.asarray(h.normal) * d, axis=1) > 0)
