@@ -14,8 +14,7 @@ import numpy as np
 
 import tubejax
 from tubejax import fit as F
-from tubejax import flows
-from tubejax._split import hermite_eval
+from tubejax import flows, hermite_eval
 
 lines = flows.tractography(n_streamlines=20, n_points=1000, seed=0)
 print(len(lines), "streamlines,", lines.num_points, "points")

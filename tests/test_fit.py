@@ -1,7 +1,7 @@
 """Fitting Hermite tubes to polylines (tubejax.fit): accuracy against independent references.
 
 The independent check (`dense_errors`) samples every returned segment densely with
-`tubejax._split.hermite_eval` in float64 numpy, never the fitter's projection or measure:
+`tubejax.hermite_eval` in float64 numpy, never the fitter's projection or measure:
 the distance of a point to the nearest sample exceeds its true distance to the curve by at
 most half the largest gap between neighbouring samples, which is the slack allowed.
 """
@@ -11,9 +11,8 @@ import warnings
 import numpy as np
 import pytest
 
-from tubejax import Polylines, cli, flows, io
+from tubejax import Polylines, cli, flows, hermite_eval, io
 from tubejax import fit as F
-from tubejax._split import hermite_eval
 
 SAMPLES = 2000  # per segment, for the independent check
 

@@ -89,7 +89,7 @@ def test_block_thomas_matches_dense_solve():
 def test_fit_chains_reproduces_exact_hermite_chain():
     # Points sampled from a 3-node chain at the node set's own spans: the fit reaches the
     # chain (every point within 1e-4 of the curve) in a few Gauss-Newton steps.
-    from tubejax._split import hermite_eval
+    from tubejax import hermite_eval
 
     p = np.array([[0, 0, 0], [1.0, 0.6, 0.2], [2.2, 0.1, -0.3]])
     d = np.array([[1.0, 1.2, 0.0], [1.1, -0.5, -0.2], [0.9, -0.4, 0.5]])

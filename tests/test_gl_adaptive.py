@@ -78,7 +78,7 @@ def test_glsl_counts_equal_jax(gl, name):
 
 def _normals(tubes, cam, img):
     """Unit surface normals at the hits of `img`: (x - p(t)) / |x - p(t)| on the Hermite curve."""
-    from tubejax._split import hermite_eval
+    from tubejax import hermite_eval
 
     o, d = cam.rays(np.float64)
     hit = img.hit.ravel()

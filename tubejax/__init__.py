@@ -3,7 +3,8 @@
 Public API:
 
 - `Tubes`, `validate`: the tube model (node buffer + segment index buffer).
-- `split`, `SubSegments`: Hermite segments -> two quadratic Bezier sub-segments.
+- `split`, `SubSegments`: Hermite segments -> two quadratic Bezier sub-segments;
+  `hermite_eval`: the cubic Hermite curve itself at t.
 - `intersect`, `Hit`: one ray against one tube piece, quadratic or cubic (vmappable kernel);
   its stages, strategies and root finders are public in `tubejax.kernel`.
 - `trace`, `TraceResult`: nearest hit of many rays over a whole tube set (through a BVH).
@@ -25,7 +26,7 @@ from ._constants import ITERATIONS as ITERATIONS, SPLIT_CONSTANT as SPLIT_CONSTA
 from ._intersect import Hit as Hit, intersect as intersect
 from ._model import Tubes as Tubes, catmull_rom_tangents as catmull_rom_tangents, validate as validate
 from ._obb import OBB as OBB, obb as obb
-from ._split import SubSegments as SubSegments, split as split
+from ._split import SubSegments as SubSegments, hermite_eval as hermite_eval, split as split
 from ._bvh import BVH as BVH, build_bvh as build_bvh
 from ._trace import TraceResult as TraceResult, trace as trace, tube_bvh as tube_bvh
 from .camera import Camera as Camera, orbit_camera as orbit_camera
