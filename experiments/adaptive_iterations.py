@@ -50,8 +50,7 @@ VIEWS = ("far", "close", "close-1080p")
 
 def pieces(tubes, control_points):
     """Sub-segments of the split (3 control points) or whole cubic segments (4)."""
-    from tubejax.constants import SPLIT_CONSTANT
-    from tubejax._split import split
+    from tubejax import SPLIT_CONSTANT, split
     from tubejax.methods.cubic import segment_pieces
 
     return split(tubes, SPLIT_CONSTANT) if control_points == 3 else segment_pieces(tubes)
