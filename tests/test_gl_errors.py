@@ -110,7 +110,8 @@ def _glsl_functions(path: Path):
 #: Every JAX module of the intersection with its GLSL twin. `rename` maps a JAX function to its
 #: GLSL name, None where it has no GLSL counterpart: a method's `intersect` is intersect.glsl's
 #: (one body, `#define METHOD`), `_pick` is JAX's gather-free indexing, the adaptive method
-#: wrappers run on the host, `hermite_to_bezier` / `segment_pieces` are the geometry stage's.
+#: wrappers and `group_by_count` run on the host, `hermite_to_bezier` / `segment_pieces` are
+#: the geometry stage's.
 TWINS = [
     ("tubejax/_poly.py", "glsl/poly.glsl", {}),
     ("tubejax/_roots.py", "glsl/roots.glsl", {}),
@@ -124,7 +125,7 @@ TWINS = [
     ("tubejax/methods/quartic.py", "glsl/quartic.glsl", {"intersect": None}),
     ("tubejax/methods/cubic.py", "glsl/intersect.glsl", {"hermite_to_bezier": None, "segment_pieces": None}),
     ("tubejax/methods/sphere_tracing.py", "glsl/sphere_tracing.glsl", {}),
-    ("tubejax/methods/_adaptive.py", "glsl/adaptive.glsl", {"min_iterations_for": None, "adaptive": None}),
+    ("tubejax/methods/_adaptive.py", "glsl/adaptive.glsl", {"min_iterations_for": None, "adaptive": None, "group_by_count": None}),
 ]
 
 
