@@ -107,6 +107,24 @@ DIFFUSE: float = 0.75
 SPECULAR: float = 0.35
 SHININESS: float = 40.0
 
+# Image options (`tubejax.Style`, tubejax/_post.py; the host finishes every backend's
+# buffers, so these never reach a shader).
+#: Sample positions of 4x MSAA within a pixel, (x, y) from its top-left corner: the
+#: standard rotated grid (Direct3D's, which Mesa and NVIDIA use; GL reports them bottom-up
+#: as (0.375, 0.125), (0.875, 0.375), (0.125, 0.625), (0.625, 0.875)), listed by the 2 x 2
+#: cell of the pixel each lies in (top-left, top-right, bottom-left, bottom-right).
+#: `tests/test_images.py` checks the driver's against them.
+MSAA4_OFFSETS: tuple = ((0.125, 0.375), (0.625, 0.125), (0.375, 0.875), (0.875, 0.625))
+#: Depth darkening (unsharp masking of the depth buffer, Luft et al. 2006): a sample whose
+#: depth lies behind the Gaussian-weighted mean depth of the hits around it (sigma
+#: `darkening_radius` pixels) by the kernel's own world size (sigma x pixel size at that
+#: depth) times DARKENING_SCALE gets the full darkening; less, proportionally less.
+DARKENING_SCALE: float = 1.0
+#: Silhouette outlines: a hit sample whose neighbour within the line width is a miss, or a
+#: different segment farther away by more than OUTLINE_GAP pixel sizes (at the sample's
+#: depth), is drawn in the outline colour (so a tube that merely turns away gets none).
+OUTLINE_GAP: float = 4.0
+
 
 #: The fragment shader of the billboard proxies (glsl/tubes.frag, PIECES) casts a pixel's
 #: ray only where it enters the piece's box, widened by this fraction of the box's largest

@@ -4,6 +4,10 @@
 - `render_raster`: the GL pipeline emulated (boxes -> covered pixels -> fragments -> depth
   test), the JAX reference for `tubejax.gl.render_gl` that scales beyond toy sizes.
 - `shade`: Blinn-Phong with a headlight (twin of glsl/shade.glsl); constants in `_constants`.
+
+Both renderers take a `tubejax.Style` (anti-aliasing, darkening, outlines, background,
+alpha, footprint): they draw its sample image and `tubejax._post.finish` makes the picture,
+as the GL renderer does.
 """
 
 from __future__ import annotations
@@ -15,9 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ._constants import AMBIENT, BACKGROUND, DEFAULT_ALBEDO, DEFAULT_METHOD, DIFFUSE, FAR, SHININESS, SPECULAR, SPLIT_CONSTANT
+from ._constants import AMBIENT, DEFAULT_ALBEDO, DEFAULT_METHOD, DIFFUSE, FAR, SHININESS, SPECULAR, SPLIT_CONSTANT
+from ._footprint import min_footprint
 from ._model import Tubes
+from ._post import finish
 from ._recentre import scene_offset, shift_camera, shift_tubes
+from ._style import Style
 from ._trace import trace
 from .camera import Camera
 from .io import save_image
@@ -26,17 +33,26 @@ from .io import save_image
 
 @dataclass
 class Image:
-    """Render buffers, row 0 at the top: `color (H,W,3)` in [0,1], `depth (H,W)` (ray distance,
-    inf on misses), `t (H,W)` (curve parameter), `segment (H,W)` (-1 on misses)."""
+    """Render buffers, row 0 at the top: `color (H,W,3)` in [0,1] (over the style's
+    background, or straight colour for a transparent style), `depth (H,W)` (ray distance,
+    inf on misses), `t (H,W)` (curve parameter), `segment (H,W)` (-1 on misses), `alpha
+    (H,W)` (coverage: the share of the pixel's samples that hit; None: `hit`)."""
 
     color: np.ndarray
     depth: np.ndarray
     t: np.ndarray
     segment: np.ndarray
+    alpha: np.ndarray | None = None
 
     @property
     def hit(self) -> np.ndarray:
         return self.segment >= 0
+
+    @property
+    def rgba(self) -> np.ndarray:
+        """`(H,W,4)`: colour and alpha (what a transparent PNG stores)."""
+        alpha = self.hit.astype(np.float32) if self.alpha is None else self.alpha
+        return np.concatenate([self.color, alpha[..., None].astype(self.color.dtype)], -1)
 
 
 def shade(albedo, normal, view_dir):
@@ -49,21 +65,37 @@ def shade(albedo, normal, view_dir):
     return np.clip(albedo * (AMBIENT + DIFFUSE * diff) + SPECULAR * spec, 0, 1)
 
 
-def render_trace(tubes: Tubes, camera: Camera, *, iterations=None, split_constant=SPLIT_CONSTANT, method=DEFAULT_METHOD, progress=False) -> Image:
-    """Render by tracing every pixel's ray against every segment (brute force, exact order)."""
+def sample_rays(camera: Camera, style: Style, dtype):
+    """The rays of `style`'s sample image (row-major over k x the camera's size): the
+    supersampling grid as the GL renderer draws it (`camera.scaled(k)`), or MSAA's positions."""
+    if style.aa == "msaa4":
+        return camera.sample_rays(style.samples, dtype)
+    return camera.scaled(style.factor).rays(dtype)
+
+
+def styled_image(color, hit, depth, t, segment, camera: Camera, style: Style) -> Image:
+    """An `Image` from a sample image's flat buffers (shaded colour, where `hit`)."""
+    k = style.factor
+    shape = (camera.height * k, camera.width * k)
+    hit = np.asarray(hit).reshape(shape)
+    color = np.where(hit[..., None], np.asarray(color, np.float64).reshape(*shape, 3), 0.0)
+    segment = np.where(hit, np.asarray(segment).reshape(shape), -1)
+    depth = np.asarray(depth).reshape(shape)
+    col, alpha, depth, t, seg = finish(color, hit.astype(np.float64), depth, np.asarray(t).reshape(shape), segment, style, camera.pixel_angle())
+    return Image(color=col, depth=depth, t=t, segment=seg, alpha=alpha)
+
+
+def render_trace(tubes: Tubes, camera: Camera, *, iterations=None, split_constant=SPLIT_CONSTANT, method=DEFAULT_METHOD, progress=False, style: Style = Style()) -> Image:
+    """Render by tracing every pixel's ray against every segment (brute force, exact order);
+    `style`: `tubejax.Style` (every sample is a ray)."""
     offset = scene_offset(tubes)  # float64 re-centring before any float32 work
     tubes, camera = shift_tubes(tubes, offset), shift_camera(camera, offset)
-    o, d = camera.rays(np.dtype(tubes.position.dtype))
+    tubes = min_footprint(tubes, camera, style.footprint)
+    o, d = sample_rays(camera, style, np.dtype(tubes.position.dtype))
     res = trace(o, d, tubes, iterations=iterations, split_constant=split_constant, near=camera.near, method=method, progress=progress)
-    h, w = camera.height, camera.width
     albedo = np.asarray(res.color) if tubes.color is not None else np.full((len(d), 3), DEFAULT_ALBEDO)
-    col = np.where(res.hit[:, None], shade(albedo, np.asarray(res.normal, np.float64), d.astype(np.float64)), BACKGROUND)
-    return Image(
-        color=col.reshape(h, w, 3).astype(np.float32),
-        depth=np.where(res.hit, res.distance, np.inf).reshape(h, w),
-        t=res.t.reshape(h, w),
-        segment=res.segment.reshape(h, w),
-    )
+    col = shade(albedo, np.asarray(res.normal, np.float64), d.astype(np.float64))
+    return styled_image(col, res.hit, np.where(res.hit, res.distance, np.inf), res.t, res.segment, camera, style)
 
 
 def save_png(path, color) -> Path:
@@ -203,6 +235,7 @@ def render_raster(
     chunk: int = 1 << 13,
     progress=False,
     stats: dict | None = None,
+    style: Style = Style(),
 ) -> Image:
     """JAX reference renderer that emulates the GL pipeline, so it scales like a rasterizer.
 
@@ -213,7 +246,8 @@ def render_raster(
     segments as in `render_trace`. Same `Image` buffers as `render_trace` and
     `tubejax.gl.render_gl`. `stats`, if given, receives the fragment count. `method` names
     the kernel (`tubejax.methods.METHODS`); `cubic` boxes and intersects whole segments
-    (`tubejax._obb.obb_cubic`), the others the split's sub-segments.
+    (`tubejax._obb.obb_cubic`), the others the split's sub-segments. `style`:
+    `tubejax.Style` (its sample image is drawn as the image of `camera.scaled(k)`).
     """
     import jax
     import jax.numpy as jnp
@@ -225,17 +259,19 @@ def render_raster(
     validate(tubes)
     offset = scene_offset(tubes)  # float64 re-centring before any float32 work
     tubes, camera = shift_tubes(tubes, offset), shift_camera(camera, offset)
+    tubes = min_footprint(tubes, camera, style.footprint)
     kernel = get_method(method)
     iterations = kernel.default_iterations if iterations is None else iterations
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     dtype = np.dtype(tubes.position.dtype)
-    w, h = camera.width, camera.height
-    o, d = camera.rays(dtype)
+    grid = camera.scaled(style.factor)  # the sample image's pixel grid
+    w, h = grid.width, grid.height
+    o, d = sample_rays(camera, style, dtype)
     whole = kernel.control_points == 4
     subs, boxes = _split_and_box(tubes, jnp.asarray(split_constant, dtype), whole)
     lower, upper, axes = (np.asarray(a, np.float64) for a in (boxes.lower, boxes.upper, boxes.axes))
-    bounds = fragment_bounds(camera, lower, upper, axes)
+    bounds = fragment_bounds(grid, lower, upper, axes)
     ctrl, rad, col = (np.asarray(a) for a in (subs.control, subs.control_radius, subs.control_color))
 
     npix = w * h
@@ -275,10 +311,5 @@ def render_raster(
         seg = np.where(hit, sub // 2, -1).astype(np.int32)
         t = np.where(hit, 0.5 * (sub % 2 + tloc), 0.0).astype(dtype)
     albedo = color if tubes.color is not None else np.full((npix, 3), DEFAULT_ALBEDO)
-    shaded = np.where(hit[:, None], shade(albedo, normal.astype(np.float64), d.astype(np.float64)), BACKGROUND)
-    return Image(
-        color=shaded.reshape(h, w, 3).astype(np.float32),
-        depth=np.where(hit, dist, np.inf).reshape(h, w),
-        t=t.reshape(h, w),
-        segment=seg.reshape(h, w),
-    )
+    shaded = shade(albedo, normal.astype(np.float64), d.astype(np.float64))
+    return styled_image(shaded, hit, np.where(hit, dist, np.inf), t, seg, camera, style)
