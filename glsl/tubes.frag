@@ -1,6 +1,8 @@
 // Fragment shader: cast the pixel's ray against the box's sub-segment (the same `intersect`
 // as tubejax/_intersect.py, or the METHOD's: see intersect.glsl), discard misses, write
 // depth, shaded colour and the hit data. METHOD_CUBIC: whole cubic pieces (cubic.glsl).
+// MSAA: one ray per sample. The colour is premultiplied (alpha 1 on hits, the target is
+// cleared to 0), so averaging samples gives colour and coverage (tubejax/_post.py).
 #ifdef PIECES
 // Where the driver has it (Mesa), the depth this pixel holds so far (early rejection).
 #extension GL_ARM_shader_framebuffer_fetch_depth_stencil : enable
@@ -86,7 +88,14 @@ float box_entry(vec3 axes[3], vec3 lower, vec3 upper, vec3 o, vec3 d) {
 #endif
 
 void main() {
+#ifdef MSAA
+    // Multisampling: the ray through this sample. Reading gl_SamplePosition makes the
+    // driver run the shader once per covered sample, each with its own depth and colour
+    // (a ray-cast surface has no triangle edges for plain MSAA to smooth).
+    vec2 ndc = (floor(gl_FragCoord.xy) + gl_SamplePosition) / u_viewport * 2.0 - 1.0;
+#else
     vec2 ndc = gl_FragCoord.xy / u_viewport * 2.0 - 1.0;
+#endif
     vec3 d = u_forward + (ndc.x * u_tan_half * u_aspect) * u_right + (ndc.y * u_tan_half) * u_up;
     d = d / length(d);
 #ifdef PIECES

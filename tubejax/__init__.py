@@ -9,6 +9,12 @@ Public API:
 - `obb`, `OBB`: oriented bounding box of a sub-segment.
 - `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`).
 - `datasets`: procedural helix, furball, bundle.
+- `Camera`, `orbit_camera`, `frame_camera`, `standard_camera`, `look_at_camera`: cameras
+  framed on a set (both axes of the view), standard and radiological views, explicit eyes.
+- `Style`: image options of every renderer (anti-aliasing, depth darkening, outlines,
+  background, alpha, minimum footprint: `min_footprint`).
+- `color_by`, `direction_colors`, `colorbar`: colour by a per-node scalar through a
+  matplotlib colour map, direction-encoded colour, the colour bar.
 """
 
 from . import datasets as datasets
@@ -18,7 +24,10 @@ from ._model import Tubes as Tubes, catmull_rom_tangents as catmull_rom_tangents
 from ._obb import OBB as OBB, obb as obb
 from ._split import SubSegments as SubSegments, split as split
 from ._trace import TraceResult as TraceResult, trace as trace
-from .camera import Camera as Camera, orbit_camera as orbit_camera
+from ._colors import color_by as color_by, colorbar as colorbar, direction_colors as direction_colors
+from ._footprint import min_footprint as min_footprint
+from ._style import Style as Style
+from .camera import Camera as Camera, frame_camera as frame_camera, look_at_camera as look_at_camera, orbit_camera as orbit_camera, standard_camera as standard_camera
 from .io import load as load, save as save
 
 __version__ = "0.1.0"

@@ -120,9 +120,10 @@ MSAA4_OFFSETS: tuple = ((0.125, 0.375), (0.625, 0.125), (0.375, 0.875), (0.875, 
 #: `darkening_radius` pixels) by the kernel's own world size (sigma x pixel size at that
 #: depth) times DARKENING_SCALE gets the full darkening; less, proportionally less.
 DARKENING_SCALE: float = 1.0
-#: Silhouette outlines: a hit sample whose neighbour within the line width is a miss, or a
-#: different segment farther away by more than OUTLINE_GAP pixel sizes (at the sample's
-#: depth), is drawn in the outline colour (so a tube that merely turns away gets none).
+#: Silhouette outlines: a sample with a hit of another segment within the line width that
+#: lies nearer by more than OUTLINE_GAP pixel sizes (at that hit's depth) is drawn in the
+#: outline colour (so the line lies behind the silhouette, and a tube bending away from
+#: itself within a segment, or touching its neighbour segment, gets none).
 OUTLINE_GAP: float = 4.0
 
 

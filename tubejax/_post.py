@@ -5,7 +5,7 @@ every renderer (numpy and scipy.ndimage on the read-back buffers).
    Deussen, "Image enhancement by unsharp masking the depth buffer", SIGGRAPH 2006), with
    the Gaussian mean taken over hit samples only (normalised convolution), so the
    background neither darkens nor lightens the tubes beside it;
-2. `outlines`: silhouette lines on the near side of depth discontinuities;
+2. `outlines`: lines on the far side of depth discontinuities (around every tube);
 3. `resolve`: k x k samples -> one pixel (mean premultiplied colour, coverage, and the data
    of the nearest hit sample);
 4. `composite`: over the background, or straight colour with alpha.
@@ -48,18 +48,22 @@ def darken(color, hit, depth, strength: float, sigma: float, pixel_angle: float)
 
 
 def outlines(hit, depth, segment, width: int, pixel_angle: float) -> np.ndarray:
-    """Mask `(H,W)` of hit samples with, within `width` samples along a row or column, a miss
-    or another segment farther by more than OUTLINE_GAP pixel sizes (`pixel_angle` x depth
-    per pixel at the sample's depth)."""
+    """Mask `(H,W)` of the samples just behind a silhouette: those with, within `width`
+    samples along a row or column, a hit of another segment nearer by more than OUTLINE_GAP
+    pixel sizes (`pixel_angle` x depth per pixel, at the nearer depth); misses count as
+    infinitely far. So the lines fall on the background and on the tubes behind, around
+    each tube, as the halos of line drawings (Everts et al. 2009), and a tube thinner than
+    the line keeps its colour."""
     z = np.where(hit, depth, np.inf)
-    gap = OUTLINE_GAP * pixel_angle * np.where(hit, depth, 0.0)
     mask = np.zeros(hit.shape, bool)
     for step in range(1, width + 1):
         for dy, dx in ((step, 0), (-step, 0), (0, step), (0, -step)):
-            zq = _shift(z, dy, dx, -np.inf)  # beyond the frame: never a discontinuity
-            sq = _shift(segment, dy, dx, -2)
-            mask |= (zq == np.inf) | ((sq != segment) & (zq - z > gap))
-    return mask & hit
+            zq = _shift(z, dy, dx, np.inf)  # beyond the frame: nothing in front
+            sq = _shift(segment, dy, dx, -1)
+            gap = OUTLINE_GAP * pixel_angle * np.where(np.isfinite(zq), zq, 0.0)
+            with np.errstate(invalid="ignore"):  # inf - inf between two misses
+                mask |= np.isfinite(zq) & (sq != segment) & (z - zq > gap)
+    return mask
 
 
 def resolve(color, alpha, depth, t, segment, k: int):
@@ -102,7 +106,8 @@ def finish(color, alpha, depth, t, segment, style: Style, pixel_angle: float):
         color = darken(color, hit, depth, style.darkening, style.darkening_radius * k, sample_angle)
     if style.outline > 0:
         line = outlines(hit, depth, segment, max(1, int(round(style.outline * k))), pixel_angle)
-        color = np.where(line[..., None], np.asarray(style.outline_color) * alpha[..., None], color)
+        color = np.where(line[..., None], np.asarray(style.outline_color), color)
+        alpha = np.where(line, 1.0, alpha)  # a line covers what it is drawn on
     dtype = np.result_type(depth.dtype, np.float32)
     color, alpha, depth, t, segment = resolve(color, np.asarray(alpha, np.float64), depth, t, segment, k)
     color = composite(color, alpha, style.background, style.transparent)

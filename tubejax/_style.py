@@ -33,8 +33,9 @@ class Style(eqx.Module):
       pixel's samples, and `depth`, `t`, `segment` are those of its nearest hit sample.
     - `darkening` (0: off, up to 1): depth darkening, the strength by which a sample lying
       behind the hits around it is darkened, over a Gaussian of `darkening_radius` pixels.
-    - `outline` (pixels, 0: off): silhouette lines of that width, in `outline_color`, on the
-      near side of depth discontinuities (see `_constants.OUTLINE_GAP`).
+    - `outline` (pixels, 0: off): silhouette lines of that width, in `outline_color`, just
+      behind every depth discontinuity (on the background and on the tubes behind; see
+      `_constants.OUTLINE_GAP`); they count as covered in `alpha`.
     - `background`: RGB in [0, 1] behind the tubes; `transparent`: no background, the image
       is straight (unassociated) colour with alpha = coverage (`Image.rgba`).
     - `footprint` (pixels, 0: off): a display option; every tube is drawn at least this wide
