@@ -63,8 +63,9 @@ def test_viewer_draws_reads_back_and_takes_keys(display, scene, tmp_path):
     from tubejax.commands.view import OrbitState
     from tubejax.gl import render_gl
 
-    plain, boxed = tmp_path / "plain.png", tmp_path / "boxed.png"
-    res = view(display, str(scene), "--size", "160", "120", "--frames", "4", "--snapshot", str(plain), "--keys", ">i")
+    plain, boxed, styled = tmp_path / "plain.png", tmp_path / "boxed.png", tmp_path / "styled.png"
+    exact = ("--aa", "none", "--darkening", "0", "--footprint", "0")  # nothing to finish: drawn into the window
+    res = view(display, str(scene), "--size", "160", "120", "--frames", "4", "--snapshot", str(plain), "--keys", ">i", *exact)
     assert res.returncode == 0, res.stderr
     assert "8 iterations, boxes off" in res.stdout  # the default method's (cubic: CUBIC_ITERATIONS)
     img = np.asarray(Image.open(plain)).astype(np.float64) / 255
@@ -78,11 +79,23 @@ def test_viewer_draws_reads_back_and_takes_keys(display, scene, tmp_path):
     assert ref.hit.mean() > 0.1
     assert np.mean(np.abs(img - ref.color).max(-1) > 3 / 255) < 0.005
     # Keys: boxes on, two iterations fewer; the wireframe shows.
-    res = view(display, str(scene), "--size", "160", "120", "--frames", "2", "--snapshot", str(boxed), "--keys", ">ib--")
+    res = view(display, str(scene), "--size", "160", "120", "--frames", "2", "--snapshot", str(boxed), "--keys", ">ib--", *exact)
     assert res.returncode == 0, res.stderr
     assert "6 iterations, boxes on" in res.stdout
     b = np.asarray(Image.open(boxed)).astype(np.float64) / 255
     assert np.mean(np.abs(img - b).max(-1) > 0.08) > 0.02
+    # The default image options (tubejax._style.DISPLAY) and a standard view: the window
+    # shows the offscreen renderer's finished image.
+    from tubejax._style import DISPLAY
+
+    res = view(display, str(scene), "--size", "160", "120", "--frames", "2", "--snapshot", str(styled), "--standard-view", "front", "--keys", "i")
+    assert res.returncode == 0, res.stderr
+    s = np.asarray(Image.open(styled)).astype(np.float64) / 255
+    state = OrbitState(tubes, direction=(0.0, 1.0, 0.0))
+    state.scroll(1)
+    ref = render_gl(tubes, state.camera(160, 120), style=DISPLAY)
+    assert np.mean(np.abs(s - ref.color).max(-1) > 3 / 255) < 0.005
+    assert np.mean(np.abs(s - img).max(-1) > 0.08) > 0.02  # another view
 
 
 def test_viewer_without_display_is_one_line(scene):
@@ -95,4 +108,4 @@ def test_viewer_without_display_is_one_line(scene):
 
 def test_viewer_bad_keys(display, scene):
     res = view(display, str(scene), "--keys", "bz")
-    assert res.returncode == 1 and "unknown key" in res.stderr and "Traceback" not in res.stderr
+    assert res.returncode == 2 and "unknown key" in res.stderr and "Traceback" not in res.stderr  # a wrong command line

@@ -120,9 +120,11 @@ def colorbar(cmap: str, vmin: float, vmax: float, height: int, label: str = "", 
     fig.patch.set_alpha(0.0)
     ax = fig.add_axes([font * 0.8 / width, 0.06, font * 1.2 / width, 0.88])
     cb = ColorbarBase(ax, cmap=colormap(cmap), norm=Normalize(vmin, vmax if vmax > vmin else vmin + 1), orientation="vertical")
-    cb.ax.tick_params(labelsize=font)
+    ink = "white" if np.dot(background, (0.2126, 0.7152, 0.0722)) < 0.5 else "black"  # readable on the background
+    cb.ax.tick_params(labelsize=font, colors=ink)
+    cb.outline.set_edgecolor(ink)
     if label:
-        cb.set_label(label, fontsize=font)
+        cb.set_label(label, fontsize=font, color=ink)
     canvas = FigureCanvasAgg(fig)
     canvas.draw()
     rgba = np.asarray(canvas.buffer_rgba(), np.float64) / 255.0

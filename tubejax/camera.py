@@ -9,7 +9,8 @@
 - `orbit_camera`: `frame_camera` on an orbit (angle, elevation about +z).
 - `standard_camera` and `STANDARD_VIEWS`: front/back/left/right/top/bottom and the
   radiological axial/coronal/sagittal views of a RAS+ tractogram.
-- `look_at_camera`: an explicit eye, target and up, near and far planes from the set.
+- `look_at_camera`: an explicit eye, target and up (`check_look_at`), near and far planes
+  from the set.
 """
 
 from __future__ import annotations
@@ -195,21 +196,31 @@ def standard_camera(tubes: Tubes, name: str, view: str = "far", width=512, heigh
     return frame_camera(tubes, direction, up, view=view, width=width, height=height, fov_y=fov_y)
 
 
-def look_at_camera(tubes: Tubes, eye, target=None, up=(0.0, 0.0, 1.0), width=512, height=512, fov_y=45.0) -> Camera:
-    """Camera at `eye` looking at `target` (default: the set's centre); near and far planes
-    from the eye's distance to the bounding sphere. ValueError for an eye on the target or an
-    up along the view direction."""
-    c, rad = bounding_sphere(tubes)
-    eye = np.asarray(eye, np.float64)
-    target = c if target is None else np.asarray(target, np.float64)
-    up = np.asarray(up, np.float64)
+def check_look_at(eye, target=None, up=(0.0, 0.0, 1.0)) -> None:
+    """ValueError for an eye, target (None: not known yet) or up that make no view: not 3
+    finite numbers, eye on the target, up zero or along the view direction."""
     for name, v in (("eye", eye), ("target", target), ("up", up)):
-        if v.shape != (3,) or not np.all(np.isfinite(v)):
+        if v is not None and (np.shape(v) != (3,) or not np.all(np.isfinite(np.asarray(v, np.float64)))):
             raise ValueError(f"{name} must be 3 finite numbers, got {np.asarray(v).tolist()}")
-    fwd = target - eye
+    up = np.asarray(up, np.float64)
+    if np.linalg.norm(up) == 0:
+        raise ValueError("up is the zero vector")
+    if target is None:
+        return
+    fwd = np.asarray(target, np.float64) - np.asarray(eye, np.float64)
     if np.linalg.norm(fwd) == 0:
         raise ValueError("eye and target coincide")
-    if np.linalg.norm(up) == 0 or np.linalg.norm(np.cross(fwd / np.linalg.norm(fwd), up / np.linalg.norm(up))) < 1e-6:
-        raise ValueError(f"up {up.tolist()} is zero or parallel to the view direction {fwd.tolist()}")
+    if np.linalg.norm(np.cross(fwd / np.linalg.norm(fwd), up / np.linalg.norm(up))) < 1e-6:
+        raise ValueError(f"up {up.tolist()} is parallel to the view direction {fwd.tolist()}")
+
+
+def look_at_camera(tubes: Tubes, eye, target=None, up=(0.0, 0.0, 1.0), width=512, height=512, fov_y=45.0) -> Camera:
+    """Camera at `eye` looking at `target` (default: the set's centre); near and far planes
+    from the eye's distance to the bounding sphere. ValueError (`check_look_at`) for an eye on
+    the target or an up along the view direction."""
+    c, rad = bounding_sphere(tubes)
+    target = c if target is None else target
+    check_look_at(eye, target, up)
+    eye, target, up = (np.asarray(v, np.float64) for v in (eye, target, up))
     reach = np.linalg.norm(eye - c) + rad  # the farthest point of the set
     return Camera(eye=tuple(eye), target=tuple(target), up=tuple(up), fov_y=fov_y, width=width, height=height, near=reach * 1e-4, far=reach * 2)

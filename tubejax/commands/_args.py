@@ -337,17 +337,19 @@ def gl_size_limit() -> tuple[int, str]:
     return int(limits[name]), name
 
 
-def check_image_size(width: int, height: int, backend: str, name: str = "--size") -> None:
+def check_image_size(width: int, height: int, backend: str, name: str = "--size", factor: int = 1, aa: str = "") -> None:
     """`UsageError` when a `width x height` frame cannot be made by `backend`: beyond the GL
-    driver's limits (glsl), beyond int32 pixel indices, or needing more memory than is free."""
-    if width * height + 1 > INT32_MAX:
-        raise UsageError(f"argument {name}: {width}x{height} has more than 2^31 pixels")
+    driver's limits (glsl), beyond int32 pixel indices, or needing more memory than is free.
+    `factor`: the frame is drawn at `factor` x the size (anti-aliasing `aa`'s sample image)."""
+    kw, kh = factor * width, factor * height
+    drawn = f" ({kw}x{kh} samples with --aa {aa})" if factor > 1 else ""
+    if kw * kh + 1 > INT32_MAX:
+        raise UsageError(f"argument {name}: {width}x{height}{drawn} has more than 2^31 pixels")
     if backend == "glsl":
         side, limit = gl_size_limit()
-        if max(width, height) > side:
-            raise UsageError(f"argument {name}: {width}x{height} exceeds the GL driver's {limit} of {side} pixels per side")
-    need = width * height * BYTES_PER_PIXEL[backend]
+        if max(kw, kh) > side:
+            raise UsageError(f"argument {name}: {width}x{height}{drawn} exceeds the GL driver's {limit} of {side} pixels per side")
+    need = kw * kh * BYTES_PER_PIXEL[backend]
     have = available_memory()
     if need > have:
-        raise UsageError(f"argument {name}: {width}x{height} needs about {need / 2**30:.1f} GiB with backend {backend}; {have / 2**30:.1f} GiB are available")
-
+        raise UsageError(f"argument {name}: {width}x{height}{drawn} needs about {need / 2**30:.1f} GiB with backend {backend}; {have / 2**30:.1f} GiB are available")

@@ -8,13 +8,21 @@ pipeline: boxes -> fragments -> depth test), `jax-trace` (every pixel against ev
 segment; small scenes only). --buffers also writes the depth (ray distance, inf on misses),
 t, segment (-1 on misses) and colour buffers; the image and the buffers are written
 together or not at all.
+
+The camera orbits the set (--angle, --elevation), looks from a standard side
+(--standard-view), or stands at --eye. The image options are the same for every backend
+(tubejax.Style): anti-aliasing (default 4x multisampling), depth darkening, outlines,
+background or transparency, a minimum footprint for sub-pixel tubes (default 1 pixel; 0
+for an exact render); colour by direction or by a per-node scalar through a colour map,
+with a colour bar. `--aa none --darkening 0 --footprint 0` is the exact, plain render.
 """
 
 from __future__ import annotations
 
 import time
 
-from ._args import ELEVATION, FINITE, FOV, POSITIVE, UsageError, add_common, add_input, add_output, check_image_size, number, progress_enabled, use_compilation_cache
+from ._args import POSITIVE, UsageError, add_common, add_input, add_output, check_image_size, number, progress_enabled, use_compilation_cache
+from ._image import add_camera_options, add_style_options, camera_from_args, check_options, color_tubes, style_from_args, with_colorbar
 from ._method import add_method_options, method_and_iterations
 
 BACKENDS = ("glsl", "jax", "jax-trace")
@@ -30,11 +38,9 @@ def register(sub) -> None:
     add_output(p, "--out", default=DEFAULT_OUT, formats=IMAGE_FORMATS, what="image", scratch=True, help="output image, format from the extension; an existing file is kept unless --force (the default file is replaced)")
     add_output(p, "--buffers", metavar="NPZ", formats=(".npz",), what="buffer file", help="also write the depth, t, segment and colour buffers here")
     p.add_argument("--size", type=number(1, 1 << 20, integer=True), nargs=2, default=(512, 512), metavar=("W", "H"), help="image size in pixels (default: 512 512)")
-    p.add_argument("--view", choices=("far", "close"), default="far", help="orbit distance (the paper's far / close)")
-    p.add_argument("--angle", type=FINITE, default=30.0, help="orbit angle in degrees")
-    p.add_argument("--elevation", type=ELEVATION, default=20.0, help="orbit elevation in degrees")
-    p.add_argument("--fov", type=FOV, default=45.0, help="vertical field of view in degrees, in [0.01, 180)")
     p.add_argument("--backend", choices=BACKENDS, default="glsl", help="renderer")
+    add_camera_options(p)
+    add_style_options(p)
     add_method_options(p)
     p.add_argument("--adaptive", type=POSITIVE, default=None, metavar="FRACTION",
                    help="adaptive iteration count (tubejax.methods.adaptive): halvings per fragment so the parameter error stays below FRACTION of a pixel; --iterations is then the upper limit (default 30)")
@@ -46,7 +52,8 @@ def check(args) -> None:
     method, _ = method_and_iterations(args, glsl=args.backend == "glsl")
     if args.adaptive is not None:
         _adaptive(method, 1.0, args.adaptive)
-    check_image_size(*args.size, args.backend)
+    check_options(args, out=args.out)
+    check_image_size(*args.size, args.backend, factor=style_from_args(args).factor, aa=args.aa)
 
 
 def _adaptive(method, pixel_angle, fraction):
@@ -62,7 +69,6 @@ def run(args) -> int:
     import numpy as np
 
     from .. import datasets, load
-    from ..camera import orbit_camera
     from ..io import atomic_group, save_image, save_npz
     from ..methods import get_method
     from ..render import render_raster, render_trace
@@ -70,7 +76,9 @@ def run(args) -> int:
     method, iterations = method_and_iterations(args, glsl=args.backend == "glsl", adaptive_limit=30 if args.adaptive is not None else None)
     w, h = args.size
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
-    cam = orbit_camera(tubes, angle=args.angle, view=args.view, elevation=args.elevation, width=w, height=h, fov_y=args.fov)
+    tubes, bar = color_tubes(args, tubes)
+    cam = camera_from_args(args, tubes, w, h)
+    style = style_from_args(args)
     if args.adaptive is not None:
         method = _adaptive(method, 2 * np.tan(np.radians(cam.fov_y) / 2) / h, args.adaptive)
     if args.backend != "glsl":
@@ -82,17 +90,18 @@ def run(args) -> int:
         if args.backend == "glsl":
             from ..gl import render_gl
 
-            img = render_gl(tubes, cam, iterations=iterations, method=method)
+            img = render_gl(tubes, cam, iterations=iterations, method=method, style=style)
         elif args.backend == "jax":
-            img = render_raster(tubes, cam, iterations=iterations, method=method)
+            img = render_raster(tubes, cam, iterations=iterations, method=method, style=style)
         else:
-            img = render_trace(tubes, cam, iterations=iterations, method=method)
+            img = render_trace(tubes, cam, iterations=iterations, method=method, style=style)
     dt = time.perf_counter() - t0
+    picture = with_colorbar(img.rgba if style.transparent else img.color, bar, style)
     with atomic_group():
-        path = save_image(args.out, img.color)
+        path = save_image(args.out, picture)
         if args.buffers:
             save_npz(args.buffers, {"color": img.color, "depth": img.depth, "t": img.t, "segment": img.segment})
     name = "embedded default scene" if args.tubes is None else args.tubes
     extra = f" and {args.buffers}" if args.buffers else ""
-    print(f"wrote {path.resolve()}{extra} ({name}: {w}x{h}, {tubes.num_segments} segments, {np.mean(img.hit):.1%} pixels hit, {dt:.2f} s, backend {args.backend}, method {get_method(method).name})")
+    print(f"wrote {path.resolve()}{extra} ({name}: {w}x{h}, {tubes.num_segments} segments, {np.mean(img.hit):.1%} pixels hit, {dt:.2f} s, backend {args.backend}, method {get_method(method).name}, aa {style.aa})")
     return 0

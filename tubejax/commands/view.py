@@ -6,6 +6,11 @@ cubic; marching steps for sphere_tracing), arrow keys orbit, I / O zoom in / out
 the view, Esc or Q quits. Needs a display (X11 or Wayland) and an OpenGL 4.3 driver;
 without one it exits with a one-line message. `--keys` presses keys before the first frame
 (scripted views, tests): characters b + - r i o and < > ^ v for the arrows.
+
+The camera and image options are `tubejax render`'s: the view starts on the orbit, standard
+view or eye they give and orbits about its up direction; the image options (defaults: 4x
+multisampling, depth darkening, 1-pixel footprint) are drawn offscreen and shown in the
+window (`--aa none --darkening 0 --footprint 0` draws straight into the window, fastest).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import os
 import time
 
 from ._args import COUNT, UsageError, add_common, add_input, add_output, number
+from ._image import add_camera_options, add_style_options, check_options, color_tubes, style_from_args, with_colorbar
 from ._method import add_method_options, method_and_iterations
 
 
@@ -29,6 +35,8 @@ def register(sub) -> None:
     add_output(p, "--snapshot", metavar="IMAGE", formats=IMAGE_FORMATS, what="image", help="write the last frame to this image on exit (needs --frames)")
     p.add_argument("--boxes", action="store_true", help="start with the box wireframe on")
     p.add_argument("--keys", default="", help="keys to press before the first frame: b + - r i o < > ^ v")
+    add_camera_options(p, orbit_help="starting orbit")
+    add_style_options(p)
     add_common(p, jax=False, progress=False)
     p.set_defaults(func=run, check=check)
 
@@ -49,20 +57,53 @@ ACTIONS = {
 
 
 class OrbitState:
-    """Orbit camera state: angles in degrees, `zoom` scales the paper's far distance."""
+    """Orbit camera state: `angle` about `up` and `elevation` above the orbit plane (degrees,
+    in the frame of `tubejax.camera.orbit_direction` when up is +z), `zoom` scales the start
+    distance (the far fit of `tubejax.camera.fit_distance`, 1/3 of it for close, or the
+    given eye's)."""
 
-    def __init__(self, tubes, fov_y=45.0):
+    def __init__(self, tubes, fov_y=45.0, *, direction=None, up=(0.0, 0.0, 1.0), target=None, distance=None, close=False):
         import numpy as np
 
-        from ..camera import bounding_sphere
+        from ..camera import bounding_sphere, orbit_direction
 
         self.centre, self.radius = bounding_sphere(tubes)
+        if target is not None:
+            self.centre = np.asarray(target, np.float64)
         self.fov_y = fov_y
-        self.far_distance = self.radius / np.sin(np.radians(fov_y) / 2)
+        self.up = np.asarray(up, np.float64) / np.linalg.norm(up)
+        e1 = np.array([1.0, 0.0, 0.0]) if abs(self.up[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        e1 -= self.up * (e1 @ self.up)
+        self.e1 = e1 / np.linalg.norm(e1)
+        self.e2 = np.cross(self.up, self.e1)
+        d = orbit_direction(30.0, 20.0) if direction is None else np.asarray(direction, np.float64) / np.linalg.norm(direction)
+        self.distance = distance
+        self.scale = 1 / 3 if close else 1.0
+        self.start = (float(np.degrees(np.arctan2(d @ self.e2, d @ self.e1))), float(np.degrees(np.arcsin(np.clip(d @ self.up, -1, 1)))))
         self.reset()
 
+    @classmethod
+    def from_args(cls, args, tubes):
+        """The start of `tubejax view`'s camera options (as `render` frames them)."""
+        import numpy as np
+
+        from ..camera import STANDARD_VIEWS, orbit_direction
+        from ._image import ANGLE, ELEVATION_DEFAULT
+
+        close = args.view == "close"
+        if args.eye is not None:
+            state = cls(tubes, args.fov, up=args.up or (0.0, 0.0, 1.0), target=args.target)
+            d = np.asarray(args.eye, np.float64) - state.centre
+            return cls(tubes, args.fov, direction=d, up=state.up, target=state.centre, distance=float(np.linalg.norm(d)))
+        if args.standard_view is not None:
+            direction, up = STANDARD_VIEWS[args.standard_view]
+            return cls(tubes, args.fov, direction=direction, up=up, close=close)
+        angle = ANGLE if args.angle is None else args.angle
+        elevation = ELEVATION_DEFAULT if args.elevation is None else args.elevation
+        return cls(tubes, args.fov, direction=orbit_direction(angle, elevation), close=close)
+
     def reset(self):
-        self.angle, self.elevation, self.zoom = 30.0, 20.0, 1.0
+        (self.angle, self.elevation), self.zoom = self.start, 1.0
 
     def rotate(self, dx, dy):
         self.angle -= 0.4 * dx
@@ -74,12 +115,14 @@ class OrbitState:
     def camera(self, width, height):
         import numpy as np
 
-        from ..camera import Camera
+        from ..camera import Camera, fit_distance
 
-        dist = self.far_distance * self.zoom
+        base = self.distance if self.distance is not None else fit_distance(self.radius, self.fov_y, width, height) * self.scale
+        dist = base * self.zoom
         a, e = np.radians(self.angle), np.radians(self.elevation)
-        eye = self.centre + dist * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-        return Camera(eye=tuple(eye), target=tuple(self.centre), fov_y=self.fov_y, width=width, height=height, near=dist * 1e-3, far=dist * 4 + self.radius)
+        direction = np.cos(e) * (np.cos(a) * self.e1 + np.sin(a) * self.e2) + np.sin(e) * self.up
+        eye = self.centre + dist * direction
+        return Camera(eye=tuple(eye), target=tuple(self.centre), up=tuple(self.up), fov_y=self.fov_y, width=width, height=height, near=dist * 1e-3, far=dist * 4 + self.radius)
 
 
 def _open_window(width, height, title):
@@ -111,21 +154,44 @@ def check(args) -> None:
     method_and_iterations(args, glsl=True)
     if args.snapshot and args.frames is None:
         raise UsageError("argument --snapshot: needs --frames (the frame to save is the last one)")
+    check_options(args, out=args.snapshot)
     bad = sorted(set(args.keys) - set(ACTIONS))
     if bad:
         raise UsageError(f"argument --keys: unknown key(s) {''.join(bad)!r}; known: {' '.join(ACTIONS)}")
+
+
+def _show(ctx, color, cache):
+    """Copy an `(H, W, 3)` image into the window's framebuffer (a texture, then a blit)."""
+    import numpy as np
+
+    h, w = color.shape[:2]
+    if cache.get("size") != (w, h):
+        for k in ("fbo", "tex"):
+            if k in cache:
+                cache[k].release()
+        cache["tex"] = ctx.texture((w, h), 4)
+        cache["fbo"] = ctx.framebuffer(color_attachments=[cache["tex"]])
+        cache["size"] = (w, h)
+    rgba = np.concatenate([color, np.ones_like(color[..., :1])], -1)[::-1]
+    cache["tex"].write(np.ascontiguousarray((np.clip(rgba, 0, 1) * 255 + 0.5).astype(np.uint8)).tobytes())
+    ctx.copy_framebuffer(ctx.screen, cache["fbo"])
+    ctx.screen.use()
+    ctx.viewport = (0, 0, w, h)
 
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .. import datasets, load
-    from .._constants import BACKGROUND
+    from .._style import Style
     from ..io import save_image
 
     method, iterations = method_and_iterations(args, glsl=True)
     w, h = args.size
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
+    tubes, bar = color_tubes(args, tubes)
+    style = style_from_args(args)
+    direct = style == Style(background=style.background)  # nothing to finish: draw into the window
     glfw, window = _open_window(w, h, "tubejax view")
     try:
         import moderngl
@@ -133,8 +199,12 @@ def run(args: argparse.Namespace) -> int:
         from ..gl import TubeRenderer
 
         ctx = moderngl.create_context(require=430)
-        renderer = TubeRenderer(tubes, ctx=ctx, method=method)
-        state = OrbitState(tubes)
+        side = ctx.info["GL_MAX_TEXTURE_SIZE"]  # (an EGL context for the check would break GLX here)
+        if style.factor * max(w, h) > side:
+            raise UsageError(f"argument --size: {w}x{h} with --aa {style.aa} is drawn at {style.factor}x, beyond the GL driver's GL_MAX_TEXTURE_SIZE of {side}")
+        renderer = TubeRenderer(tubes, ctx=ctx, method=method, style=style)
+        state = OrbitState.from_args(args, tubes)
+        shown_image = {}
         ui = {"boxes": bool(args.boxes), "iterations": iterations, "drag": None}
 
         keymap = {
@@ -173,14 +243,23 @@ def run(args: argparse.Namespace) -> int:
             fw, fh = glfw.get_framebuffer_size(window)
             if fw > 0 and fh > 0:
                 cam = state.camera(fw, fh)
-                ctx.screen.use()
-                ctx.viewport = (0, 0, fw, fh)
-                ctx.clear(*BACKGROUND, 1.0, depth=1.0)
-                renderer.draw(cam, iterations=ui["iterations"], boxes=ui["boxes"], size=(fw, fh), box_color=(0.45, 0.45, 0.5))
-                if args.snapshot and args.frames is not None and frames == args.frames - 1:
+                last = args.snapshot and args.frames is not None and frames == args.frames - 1
+                if direct:
+                    ctx.screen.use()
+                    ctx.viewport = (0, 0, fw, fh)
+                    ctx.clear(*style.background, 1.0, depth=1.0)
+                    renderer.draw(cam, iterations=ui["iterations"], boxes=ui["boxes"], size=(fw, fh), box_color=(0.45, 0.45, 0.5))
+                else:
+                    image = renderer.render(cam, iterations=ui["iterations"])
+                    _show(ctx, image.color, shown_image)
+                    if ui["boxes"]:
+                        renderer.draw_boxes(cam, size=(fw, fh), box_color=(0.45, 0.45, 0.5))
+                if last:
                     ctx.finish()
-                    img = np.frombuffer(ctx.screen.read(viewport=(0, 0, fw, fh), components=3), np.uint8).reshape(fh, fw, 3)[::-1]
-                    save_image(args.snapshot, img / 255.0)
+                    screen = np.frombuffer(ctx.screen.read(viewport=(0, 0, fw, fh), components=3), np.uint8).reshape(fh, fw, 3)[::-1] / 255.0
+                    if style.transparent and not ui["boxes"]:
+                        screen = image.rgba
+                    save_image(args.snapshot, with_colorbar(screen, bar, style))
                 glfw.swap_buffers(window)
             glfw.poll_events()
             frames += 1

@@ -307,11 +307,21 @@ class TubeRenderer:
             ctx.memory_barrier()
             self.last_stats["fragments"] = read_array(self._counters, np.uint32, (4,)).tolist()
         if boxes:
-            ctx.disable(mgl.DEPTH_TEST | mgl.CULL_FACE)
-            ctx.wireframe = True
-            _set(self.programs["box"], {**uni, "u_box_color": tuple(box_color)})
-            self.vaos["box"].render(mgl.LINES)
-            ctx.wireframe = False
+            self.draw_boxes(camera, size=(w, h), box_color=box_color, shifted=True)
+
+    def draw_boxes(self, camera: Camera, *, size=None, box_color=(0.1, 0.1, 0.1), shifted: bool = False):
+        """Draw the boxes' wireframe over the framebuffer in use (no depth test); `shifted`:
+        the camera is re-centred already."""
+        ctx, mgl = self.ctx, self._mgl
+        w, h = size or (camera.width, camera.height)
+        camera = camera if shifted else shift_camera(camera, self.offset)
+        uni = camera_uniforms(camera, w, h)
+        uni.update(u_split_constant=self.split_constant)
+        ctx.disable(mgl.DEPTH_TEST | mgl.CULL_FACE)
+        ctx.wireframe = True
+        _set(self.programs["box"], {**uni, "u_box_color": tuple(box_color)})
+        self.vaos["box"].render(mgl.LINES)
+        ctx.wireframe = False
 
     def _draw_billboards(self, camera, uni, mode, size, framebuffer, prog=None, vao=None):
         """Cull chunks, sort them, and draw them in rounds (see the module docstring); `prog`,
