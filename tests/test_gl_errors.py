@@ -132,7 +132,7 @@ def test_glsl_functions_are_the_jax_functions_in_order(py, glsl, rename):
 def test_glsl_never_spells_the_constants():
     from tubejax import _constants
 
-    values = {k: v for k, v in vars(_constants).items() if k.isupper() and isinstance(v, float) and v not in (0.0, 1.0)}
+    values = {k: v for k, v in vars(_constants).items() if k.isupper() and isinstance(v, float) and v not in (0.0, 1.0) and k not in _constants.HOST_ONLY}
     values.update({f"BACKGROUND{i}": v for i, v in enumerate(_constants.BACKGROUND) if v not in (0.0, 1.0)})
     for path in sorted((ROOT / "glsl").iterdir()):
         if path.suffix not in (".glsl", ".vert", ".geom", ".frag", ".comp"):

@@ -108,7 +108,7 @@ SPECULAR: float = 0.35
 SHININESS: float = 40.0
 
 # Image options (`tubejax.Style`, tubejax/_post.py; the host finishes every backend's
-# buffers, so these never reach a shader).
+# buffers, so these never reach a shader: HOST_ONLY).
 #: Sample positions of 4x MSAA within a pixel, (x, y) from its top-left corner: the
 #: standard rotated grid (Direct3D's, which Mesa and NVIDIA use; GL reports them bottom-up
 #: as (0.375, 0.125), (0.875, 0.375), (0.125, 0.625), (0.625, 0.875)), listed by the 2 x 2
@@ -125,6 +125,8 @@ DARKENING_SCALE: float = 1.0
 #: outline colour (so the line lies behind the silhouette, and a tube bending away from
 #: itself within a segment, or touching its neighbour segment, gets none).
 OUTLINE_GAP: float = 4.0
+#: Constants no shader uses (the test that no GLSL file spells a constant skips them).
+HOST_ONLY: tuple = ("MSAA4_OFFSETS", "DARKENING_SCALE", "OUTLINE_GAP")
 
 
 #: The fragment shader of the billboard proxies (glsl/tubes.frag, PIECES) casts a pixel's
