@@ -97,7 +97,7 @@ CASES = [
     ("elevation-100", "render --backend jax --elevation 100", 2, "argument --elevation: must be a number in [-90, 90]"),
     ("size-0", "render --backend jax --size 0 10", 2, "argument --size"),
     ("size-huge-jax", "render --backend jax --size 100000 100000", 2, "argument --size: 100000x100000"),
-    ("size-memory-jax", "render --backend jax --size 40000 40000", 2, "GiB are available"),
+    ("size-memory-jax", "render --backend jax --size 40000 40000 --aa none", 2, "GiB are available"),
     ("iterations-0", "render --backend jax --iterations 0", 2, "argument --iterations: must be an integer in [1, 1000]"),
     ("adaptive-0", "render --backend jax --adaptive 0", 2, "argument --adaptive: must be a number > 0"),
     ("adaptive-newton", "render --backend jax --adaptive 0.5 --method newton", 2, "argument --adaptive"),

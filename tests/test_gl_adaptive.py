@@ -150,7 +150,7 @@ def test_cli_render_adaptive(gl, tmp_path, capsys):
     from tubejax.cli import main
     from tubejax.methods import adaptive
 
-    args = ["render", "--size", "48", "36", "--view", "close", "--out", str(tmp_path / "a.png")]
+    args = ["render", "--size", "48", "36", "--view", "close", "--aa", "none", "--footprint", "0", "--out", str(tmp_path / "a.png")]  # the exact buffers
     assert main(args + ["--adaptive", "0.25", "--buffers", str(tmp_path / "a.npz")]) == 0
     assert "cubic+adaptive(0.25px)" in capsys.readouterr().out
     tubes = datasets.default_scene()

@@ -368,7 +368,7 @@ def test_split_method_image_glsl_matches_jax(gl, name, tmp_path):
     cam = orbit_camera(tubes, width=64, height=48, view="close", angle=120.0, elevation=-10.0)
     it = STEPS[name]
     assert main(["render", "--size", "64", "48", "--view", "close", "--angle", "120", "--elevation", "-10", "--method", name,
-                 "--iterations", str(it), "--out", str(tmp_path / "r.png"), "--buffers", str(tmp_path / "r.npz")]) == 0
+                 "--iterations", str(it), "--aa", "none", "--footprint", "0", "--out", str(tmp_path / "r.png"), "--buffers", str(tmp_path / "r.npz")]) == 0
     g = gl.render_gl(tubes, cam, iterations=it, method=name)
     with np.load(tmp_path / "r.npz") as f:  # the CLI draws the same image
         np.testing.assert_array_equal(np.isfinite(f["depth"]), g.hit)

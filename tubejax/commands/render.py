@@ -36,7 +36,8 @@ def register(sub) -> None:
     p = sub.add_parser("render", help="render tubes to an image (default: the embedded scene, GLSL)", description=__doc__)
     add_input(p, "tubes", nargs="?", metavar="TUBES", formats=LOADERS, what="tube file", help="tube file (default: the embedded default scene)")
     add_output(p, "--out", default=DEFAULT_OUT, formats=IMAGE_FORMATS, what="image", scratch=True, help="output image, format from the extension; an existing file is kept unless --force (the default file is replaced)")
-    add_output(p, "--buffers", metavar="NPZ", formats=(".npz",), what="buffer file", help="also write the depth, t, segment and colour buffers here")
+    add_output(p, "--buffers", metavar="NPZ", formats=(".npz",), what="buffer file",
+               help="also write the image's depth, t, segment and colour buffers here (with --aa those of each pixel's nearest sample, with --footprint of the raised radii: --aa none --footprint 0 for the exact render's)")
     p.add_argument("--size", type=number(1, 1 << 20, integer=True), nargs=2, default=(512, 512), metavar=("W", "H"), help="image size in pixels (default: 512 512)")
     p.add_argument("--backend", choices=BACKENDS, default="glsl", help="renderer")
     add_camera_options(p)
