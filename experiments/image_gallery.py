@@ -14,6 +14,7 @@ the comparison is left out and the JSON says so.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import time
@@ -29,7 +30,7 @@ import numpy as np  # noqa: E402
 from _common import metadata, parser, save_figure, write_json  # noqa: E402
 
 IMG = ROOT / "docs" / "img"
-ROUNDS = 3
+ROUNDS = 5
 
 
 def fitted_tractogram(seed: int, quick: bool):
@@ -139,6 +140,16 @@ def panels(images, titles, path, crop, scale=3):
     return save_figure(fig, path, dpi=100)
 
 
+def busiest(mask, h, w):
+    """The h x w window (r0, r1, c0, c1) holding most of `mask (H, W)` (any pixel of any channel)."""
+    from scipy.ndimage import uniform_filter
+
+    m = uniform_filter(mask.any(-1).astype(float), (h, w), mode="constant")
+    r, c = np.unravel_index(np.argmax(m), m.shape)
+    r0, c0 = int(np.clip(r - h // 2, 0, mask.shape[0] - h)), int(np.clip(c - w // 2, 0, mask.shape[1] - w))
+    return r0, r0 + h, c0, c0 + w
+
+
 def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     from tubejax import Style, datasets, direction_colors, orbit_camera, standard_camera
     from tubejax._style import DISPLAY
@@ -162,12 +173,12 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     fur = datasets.furball(seed=seed) if not quick else datasets.furball(64, 64 * 128, seed=seed)
     cam = orbit_camera(fur, angle=30.0, view="close", width=side, height=side)
     t0 = time.perf_counter()
-    save_image(IMG / "furball.png", render_gl(fur, cam, style=Style(aa="msaa4", darkening=0.6, footprint=1.0)).color)
+    save_image(IMG / "furball.png", render_gl(fur, cam, style=DISPLAY).color)
     res["furball"] = {"segments": fur.num_segments, "seconds": time.perf_counter() - t0}
 
     # What each image option costs (GLSL renderer, this machine).
-    styles = {"none": Style(), "msaa4": Style(aa="msaa4"), "ssaa2": Style(aa="ssaa2"), "ssaa4": Style(aa="ssaa4"), "default (msaa4, darkening, footprint)": DISPLAY,
-              "default + outline 1": Style(aa="msaa4", darkening=0.5, footprint=1.0, outline=1.0)}
+    styles = {"none": Style(), "msaa4": Style(aa="msaa4"), "ssaa2": Style(aa="ssaa2"), "ssaa4": Style(aa="ssaa4"), "darkening 0.5": Style(darkening=0.5),
+              "outline 1": Style(outline=1.0), "footprint 1": Style(footprint=1.0), f"default ({DISPLAY.aa}, darkening 0.5, footprint 1)": DISPLAY}
     res["cost"] = {}
     for name, tubes in (("default scene", datasets.default_scene()), (f"furball {fur.num_segments} segments", fur)):
         c = orbit_camera(tubes, angle=30.0, width=512, height=512)
@@ -175,15 +186,15 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
         res["cost"][name] = {"seconds": best, "ratio_to_none": {k: v / best["none"] for k, v in best.items()}}
         print(name, {k: f"{v:.3f} s ({v / best['none']:.2f}x)" for k, v in best.items()})
 
-    # Side by side with pyvista on one camera: the tractogram seen obliquely, close.
-    cam = orbit_camera(tract, angle=-120.0, elevation=25.0, width=side, height=side, view="close")
+    # Side by side with pyvista on one camera: the tractogram seen obliquely.
+    cam = orbit_camera(tract, angle=-120.0, elevation=25.0, width=side, height=side)
     shots = {}
-    for name, style in (("plain", Style()), ("default", DISPLAY), ("outline", Style(aa="msaa4", darkening=0.5, footprint=1.0, outline=1.0))):
+    for name, style in (("plain", Style()), ("default", DISPLAY), ("outline", dataclasses.replace(DISPLAY, outline=1.0))):
         t0 = time.perf_counter()
         shots[name] = render_gl(tract, cam, style=style).color
         res.setdefault("compare", {})[f"{name}_seconds"] = time.perf_counter() - t0
     images = [shots["plain"], shots["default"], shots["outline"]]
-    titles = ["tubejax, exact (no AA, headlight)", "tubejax defaults: MSAA 4x,\ndepth darkening, 1-px footprint", "tubejax defaults + --outline 1"]
+    titles = ["tubejax, exact (no AA, headlight)", "tubejax defaults: 2x2 supersampling,\ndepth darkening, 1-px footprint", "tubejax defaults + --outline 1"]
     try:
         pv_img, built, frame, tris, aa = pyvista_image(tract, cam)
         images.append(pv_img)
@@ -191,8 +202,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
         res["pyvista"] = {"triangles": tris, "tube_seconds": built, "frame_seconds": frame, "theme_anti_aliasing": aa}
     except ImportError as exc:
         res["pyvista"] = {"skipped": f"pyvista is not installed ({exc})"}
-    q = side // 8
-    panels(images, titles, IMG / "compare.png", crop=(3 * q, 3 * q + side // 6, 2 * q, 2 * q + side // 3))
+    panels(images, titles, IMG / "compare.png", crop=busiest(shots["plain"] < 0.99, side // 6, side // 3))
     res["load_average_end"] = os.getloadavg()
     print("wrote", write_json("image_gallery", res, out))
     return res

@@ -82,6 +82,23 @@ def test_anti_aliasing_changes_edges_only_and_follows_the_true_coverage(gl):
 
 
 @gl_only
+def test_frame_then_read_image(gl):
+    """`frame` draws the style's sample image; `read_image` finishes it (darkening and outlines
+    need the camera's pixel size; without it they are left out)."""
+    tubes = datasets.default_scene()
+    cam = orbit_camera(tubes, width=40, height=30)
+    r = gl.TubeRenderer(tubes, style=Style(aa="ssaa2", darkening=0.5))
+    full = r.render(cam)
+    fbo = r.frame(cam)
+    assert fbo.size == (80, 60)
+    np.testing.assert_array_equal(r.read_image(cam).color, full.color)
+    no_camera = r.read_image()
+    np.testing.assert_array_equal(no_camera.color, r.read_image(cam, style=Style(aa="ssaa2")).color)
+    with pytest.raises(ValueError, match="2x2 samples per pixel"):
+        r.read_image(cam, style=Style())
+
+
+@gl_only
 def test_msaa_sample_positions_are_the_driver_s(gl):
     from tubejax.gl._render import msaa_cells, msaa_positions
 
@@ -418,7 +435,7 @@ def test_render_command_with_image_options(gl, tmp_path, capsys):
         ("render --eye 0 0 5 --target 0 0 5", "argument --eye: eye and target coincide"),
         ("render --eye 0 0 5 --target 0 0 0", "argument --eye: up [0.0, 0.0, 1.0] is parallel"),
         ("render --transparent --out {f}/x.jpg", "argument --transparent: {f}/x.jpg is JPEG"),
-        ("render --backend jax --size 40000 40000", "(80000x80000 samples with --aa msaa4)"),
+        ("render --backend jax --size 40000 40000 --aa msaa4", "(80000x80000 samples with --aa msaa4)"),
         ("view --aa nope", "argument --aa: invalid choice"),
         ("view --eye 1 2 3 --view close", "argument --view: not allowed with --eye"),
     ],

@@ -86,6 +86,8 @@ class Style(eqx.Module):
         return self != Style(background=self.background)
 
 
-#: The command line's defaults (`tubejax render`, `tubejax view`): 4x MSAA, mild depth
-#: darkening, every tube at least one pixel wide.
-DISPLAY = Style(aa="msaa4", darkening=0.5, footprint=1.0)
+#: The command line's defaults (`tubejax render`, `tubejax view`): 2x2 supersampling, mild
+#: depth darkening, every tube at least one pixel wide. (On llvmpipe 2x2 supersampling costs
+#: 2.4 to 3.6x a frame without, 4x MSAA 4.1 to 4.5x, for the same four rays per pixel:
+#: experiments/image_gallery.py, docs/images.md.)
+DISPLAY = Style(aa="ssaa2", darkening=0.5, footprint=1.0)

@@ -11,7 +11,7 @@ together or not at all.
 
 The camera orbits the set (--angle, --elevation), looks from a standard side
 (--standard-view), or stands at --eye. The image options are the same for every backend
-(tubejax.Style): anti-aliasing (default 4x multisampling), depth darkening, outlines,
+(tubejax.Style): anti-aliasing (default 2x2 supersampling), depth darkening, outlines,
 background or transparency, a minimum footprint for sub-pixel tubes (default 1 pixel; 0
 for an exact render); colour by direction or by a per-node scalar through a colour map,
 with a colour bar. `--aa none --darkening 0 --footprint 0` is the exact, plain render.

@@ -9,7 +9,7 @@ without one it exits with a one-line message. `--keys` presses keys before the f
 
 The camera and image options are `tubejax render`'s: the view starts on the orbit, standard
 view or eye they give and orbits about its up direction; the image options (defaults: 4x
-multisampling, depth darkening, 1-pixel footprint) are drawn offscreen and shown in the
+supersampling, depth darkening, 1-pixel footprint) are drawn offscreen and shown in the
 window (`--aa none --darkening 0 --footprint 0` draws straight into the window, fastest).
 """
 

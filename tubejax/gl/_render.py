@@ -23,9 +23,9 @@ Buffers are read back into a `tubejax.render.Image`; `docs/rendering.md` has the
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
-import equinox as eqx
 import numpy as np
 
 from .._constants import DEFAULT_METHOD, SPLIT_CONSTANT
@@ -415,7 +415,7 @@ class TubeRenderer:
         hit = data[..., 3] > 0.5
         segment = np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32)
         if camera is None:
-            style = eqx.tree_at(lambda s: (s.darkening, s.outline), style, (0.0, 0.0))
+            style = dataclasses.replace(style, darkening=0.0, outline=0.0)
         pixel_angle = 1.0 if camera is None else camera.pixel_angle()
         color, alpha, depth, t, segment = finish(col[..., :3], col[..., 3], np.where(hit, data[..., 0], np.inf), data[..., 1], segment, style, pixel_angle)
         return Image(color=color, depth=depth, t=t, segment=segment, alpha=alpha)
