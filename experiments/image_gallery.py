@@ -5,9 +5,9 @@ on the same camera.
     python experiments/image_gallery.py [--quick] [--seed 0] [--out experiments/out/image_gallery.json]
 
 Writes `docs/img/tractogram.png`, `docs/img/furball.png`, `docs/img/compare.png` and the
-JSON (config, seed, git revision, versions, load average, the seconds per frame of every
-anti-aliasing mode and of the command line's default style as ratios to no anti-aliasing:
-one process, interleaved rounds, best of `ROUNDS`; the pyvista comparison's times).
+JSON (config, seed, git revision, versions, load average; wall and CPU seconds per image
+of every option and of the command line's default style, and their ratios to the plain
+image: one process, interleaved rounds, best of `ROUNDS`; the pyvista comparison's times).
 pyvista renders offscreen through VTK's EGL window (Mesa llvmpipe here); without pyvista
 the comparison is left out and the JSON says so.
 """
@@ -43,21 +43,25 @@ def fitted_tractogram(seed: int, quick: bool):
 
 
 def timings(tubes, cam, styles: dict, rounds: int = ROUNDS) -> dict:
-    """Best-of-`rounds` seconds per rendered image (draw, read back, finish) for each style,
-    the styles interleaved within every round."""
+    """Best-of-`rounds` wall seconds and CPU seconds (this process, every llvmpipe thread:
+    what the image costs, less disturbed by other jobs on a shared machine) per rendered
+    image (draw, read back, finish) for each style, the styles interleaved in every round."""
     from tubejax.gl import TubeRenderer
 
     r = TubeRenderer(tubes)
     for s in styles.values():  # compile every variant first
         r.render(cam, style=s)
-    best = {k: np.inf for k in styles}
+    wall = {k: np.inf for k in styles}
+    cpu = dict(wall)
     for _ in range(rounds):
         for k, s in styles.items():
-            t0 = time.perf_counter()
+            r.render(cam, style=s)  # the same geometry (footprint) as the timed frame
+            t0, c0 = time.perf_counter(), time.process_time()
             r.render(cam, style=s)
-            best[k] = min(best[k], time.perf_counter() - t0)
+            wall[k] = min(wall[k], time.perf_counter() - t0)
+            cpu[k] = min(cpu[k], time.process_time() - c0)
     r.release()
-    return best
+    return {"wall": wall, "cpu": cpu}
 
 
 def chains(tubes, per_segment: int = 8):
@@ -140,6 +144,14 @@ def panels(images, titles, path, crop, scale=3):
     return save_figure(fig, path, dpi=100)
 
 
+def trim(image, margin: int = 8):
+    """`image` without the rows of pure background (white) above and below its content."""
+    rows = np.flatnonzero((image < 1).any(axis=(1, 2)))
+    if rows.size == 0:
+        return image
+    return image[max(0, rows[0] - margin) : rows[-1] + 1 + margin]
+
+
 def busiest(mask, h, w):
     """The h x w window (r0, r1, c0, c1) holding most of `mask (H, W)` (any pixel of any channel)."""
     from scipy.ndimage import uniform_filter
@@ -156,7 +168,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     from tubejax.gl import render_gl
     from tubejax.io import save_image
 
-    side = 256 if quick else 400
+    side = 256 if quick else 320
     res = metadata({"quick": quick, "side": side, "rounds": ROUNDS}, seed)
     res["load_average_start"] = os.getloadavg()
     IMG.mkdir(parents=True, exist_ok=True)
@@ -167,7 +179,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     res["tractogram"] = info
     views = [standard_camera(tract, "sagittal", width=side, height=side), orbit_camera(tract, angle=-120.0, elevation=25.0, width=side, height=side)]
     pics = [render_gl(tract, c, style=DISPLAY).color for c in views]
-    save_image(IMG / "tractogram.png", np.concatenate(pics, 1))
+    save_image(IMG / "tractogram.png", trim(np.concatenate(pics, 1)))
 
     # The furball (OnTubeVis's generator size: 256 walks of 256 nodes), close.
     fur = datasets.furball(seed=seed) if not quick else datasets.furball(64, 64 * 128, seed=seed)
@@ -182,9 +194,9 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     res["cost"] = {}
     for name, tubes in (("default scene", datasets.default_scene()), (f"furball {fur.num_segments} segments", fur)):
         c = orbit_camera(tubes, angle=30.0, width=512, height=512)
-        best = timings(tubes, c, styles)
-        res["cost"][name] = {"seconds": best, "ratio_to_none": {k: v / best["none"] for k, v in best.items()}}
-        print(name, {k: f"{v:.3f} s ({v / best['none']:.2f}x)" for k, v in best.items()})
+        t = timings(tubes, c, styles)
+        res["cost"][name] = {**t, "cpu_ratio_to_none": {k: v / t["cpu"]["none"] for k, v in t["cpu"].items()}, "wall_ratio_to_none": {k: v / t["wall"]["none"] for k, v in t["wall"].items()}}
+        print(name, {k: f"{t['wall'][k]:.3f} s, cpu {v:.3f} s ({v / t['cpu']['none']:.2f}x)" for k, v in t["cpu"].items()})
 
     # Side by side with pyvista on one camera: the tractogram seen obliquely.
     cam = orbit_camera(tract, angle=-120.0, elevation=25.0, width=side, height=side)
