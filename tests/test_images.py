@@ -239,6 +239,21 @@ def test_jax_renderer_has_the_gl_options(gl, style):
     np.testing.assert_array_equal(g.hit, j.hit)
 
 
+@pytest.mark.slow  # 15 to 25 s of compiling `trace` for its shapes; the code it shares with render_raster is tested above
+@gl_only
+def test_brute_force_renderer_has_the_options(gl):
+    """`render_trace` draws the same sample image as the GL renderer (every sample a ray)."""
+    from tubejax.render import render_trace
+
+    tubes = datasets.helix(n_segments=8, radius=0.08, turns=1)
+    cam = orbit_camera(tubes, width=16, height=12, angle=50)
+    style = Style(aa="msaa4", outline=1.0, transparent=True)
+    a, b = render_trace(tubes, cam, style=style), gl.render_gl(tubes, cam, style=style)
+    assert a.hit.mean() > 0.1 and ((a.alpha > 0) & (a.alpha < 1)).any()
+    np.testing.assert_array_equal(a.alpha, b.alpha)
+    np.testing.assert_allclose(a.color, b.color, atol=2e-3)
+
+
 # ---------------------------------------------------------------- colour
 
 

@@ -15,11 +15,12 @@ from __future__ import annotations
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
+from jaxtyping import Float
 
 from ._model import Tubes
 
 
-def node_tangents(tubes: Tubes, values) -> np.ndarray:
+def node_tangents(tubes: Tubes, values: Float[np.ndarray, "N ..."]) -> Float[np.ndarray, "N ..."]:
     """Per-node derivatives `(N, ...)` of node `values` along the segments: the mean of
     (value at the end - value at the start) over the segments at each node, i.e. central
     differences inside a chain, one-sided at its ends (`catmull_rom_tangents` for chains)."""
@@ -33,7 +34,7 @@ def node_tangents(tubes: Tubes, values) -> np.ndarray:
     return total / np.maximum(count, 1).reshape((-1,) + (1,) * (v.ndim - 1))
 
 
-def with_colors(tubes: Tubes, rgb) -> Tubes:
+def with_colors(tubes: Tubes, rgb: Float[np.ndarray, "N 3"]) -> Tubes:
     """`tubes` with the colour spline through node colours `rgb (N, 3)` (`node_tangents`)."""
     rgb = np.asarray(rgb, np.float64)
     if rgb.shape != (tubes.num_nodes, 3):
@@ -63,7 +64,7 @@ def colormap(name: str):
         raise ValueError(f"unknown colour map {name!r} (matplotlib's, e.g. viridis, magma, coolwarm, turbo)") from None
 
 
-def color_by(tubes: Tubes, values, cmap: str = "viridis", vmin=None, vmax=None) -> Tubes:
+def color_by(tubes: Tubes, values: Float[np.ndarray, " N"], cmap: str = "viridis", vmin=None, vmax=None) -> Tubes:
     """`tubes` coloured by one scalar per node `values (N,)` through the matplotlib map `cmap`
     over [vmin, vmax] (default: the values' range; values outside are clamped)."""
     v = np.asarray(values, np.float64)
@@ -93,7 +94,7 @@ def direction_colors(tubes: Tubes) -> Tubes:
 NODE_SCALARS = ("radius", "x", "y", "z")
 
 
-def node_scalar(tubes: Tubes, name: str) -> np.ndarray:
+def node_scalar(tubes: Tubes, name: str) -> Float[np.ndarray, " N"]:
     """A per-node scalar of the tubes themselves: one of `NODE_SCALARS`."""
     if name == "radius":
         return np.asarray(tubes.radius, np.float64)
@@ -102,13 +103,10 @@ def node_scalar(tubes: Tubes, name: str) -> np.ndarray:
     raise ValueError(f"unknown node scalar {name!r}; known: {', '.join(NODE_SCALARS)}")
 
 
-def colorbar(cmap: str, vmin: float, vmax: float, height: int, label: str = "", background=(1.0, 1.0, 1.0), transparent: bool = False) -> np.ndarray:
+def colorbar(cmap: str, vmin: float, vmax: float, height: int, label: str = "", background=(1.0, 1.0, 1.0), transparent: bool = False) -> Float[np.ndarray, "H w 4"]:
     """An RGBA image `(height, w, 4)` in [0, 1] of a vertical colour bar with ticks and
     `label`, drawn by matplotlib, to put beside a render of the same height (`beside`)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.backends.backend_agg import FigureCanvasAgg  # no pyplot: the user's backend is left alone
     from matplotlib.colorbar import ColorbarBase
     from matplotlib.colors import Normalize
     from matplotlib.figure import Figure

@@ -17,6 +17,7 @@ anti-aliased with the tubes' edges.
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Bool, Float, Int
 
 from ._constants import DARKENING_SCALE, OUTLINE_GAP
 from ._style import Style
@@ -30,7 +31,7 @@ def _shift(a: np.ndarray, dy: int, dx: int, fill) -> np.ndarray:
     return out
 
 
-def darken(color, hit, depth, strength: float, sigma: float, pixel_angle: float) -> np.ndarray:
+def darken(color: Float[np.ndarray, "H W 3"], hit: Bool[np.ndarray, "H W"], depth: Float[np.ndarray, "H W"], strength: float, sigma: float, pixel_angle: float) -> Float[np.ndarray, "H W 3"]:
     """`color (H,W,3)` darkened where a hit lies behind the Gaussian mean depth (sigma in
     samples) of the hits around it: factor 1 - strength * min(1, dD / (DARKENING_SCALE * w)),
     dD = depth - mean, w = sigma * pixel_angle * depth (the kernel's world size there)."""
@@ -47,7 +48,7 @@ def darken(color, hit, depth, strength: float, sigma: float, pixel_angle: float)
     return np.where(hit[..., None], color * factor[..., None], color)
 
 
-def outlines(hit, depth, segment, width: int, pixel_angle: float) -> np.ndarray:
+def outlines(hit: Bool[np.ndarray, "H W"], depth: Float[np.ndarray, "H W"], segment: Int[np.ndarray, "H W"], width: int, pixel_angle: float) -> Bool[np.ndarray, "H W"]:
     """Mask `(H,W)` of the samples just behind a silhouette: those with, within `width`
     samples along a row or column, a hit of another segment nearer by more than OUTLINE_GAP
     pixel sizes (`pixel_angle` x depth per pixel, at the nearer depth); misses count as
@@ -66,7 +67,7 @@ def outlines(hit, depth, segment, width: int, pixel_angle: float) -> np.ndarray:
     return mask
 
 
-def resolve(color, alpha, depth, t, segment, k: int):
+def resolve(color: Float[np.ndarray, "kH kW 3"], alpha: Float[np.ndarray, "kH kW"], depth: Float[np.ndarray, "kH kW"], t: Float[np.ndarray, "kH kW"], segment: Int[np.ndarray, "kH kW"], k: int):
     """Sample image (kH, kW) -> pixels (H, W): mean premultiplied colour and coverage; depth,
     t, segment of the nearest hit sample (inf, 0, -1 where none hits)."""
     hk, wk = alpha.shape
@@ -83,7 +84,7 @@ def resolve(color, alpha, depth, t, segment, k: int):
     return blocks(color).mean(2), blocks(alpha).mean(2), pick(depth), pick(t), pick(segment)
 
 
-def composite(color, alpha, background, transparent: bool):
+def composite(color: Float[np.ndarray, "H W 3"], alpha: Float[np.ndarray, "H W"], background, transparent: bool) -> Float[np.ndarray, "H W 3"]:
     """Premultiplied colour -> over `background`, or (transparent) straight colour, with the
     background colour where nothing is covered."""
     bg = np.asarray(background, np.float64)
@@ -93,7 +94,7 @@ def composite(color, alpha, background, transparent: bool):
     return color + (1.0 - alpha[..., None]) * bg
 
 
-def finish(color, alpha, depth, t, segment, style: Style, pixel_angle: float):
+def finish(color: Float[np.ndarray, "kH kW 3"], alpha: Float[np.ndarray, "kH kW"], depth: Float[np.ndarray, "kH kW"], t: Float[np.ndarray, "kH kW"], segment: Int[np.ndarray, "kH kW"], style: Style, pixel_angle: float):
     """The picture from a sample image of `style.factor` x the size: premultiplied `color
     (kH,kW,3)` (0 where missed), `alpha (kH,kW)` (sample coverage), `depth` (inf on misses),
     `t`, `segment` (-1); `pixel_angle`: a pixel's size per unit of depth (`Camera.pixel_angle`).

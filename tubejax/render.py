@@ -50,7 +50,8 @@ class Image:
 
     @property
     def rgba(self) -> np.ndarray:
-        """`(H,W,4)`: colour and alpha (what a transparent PNG stores)."""
+        """`(H,W,4)`: colour and alpha (what a transparent PNG stores; the colour is straight
+        only when the style was transparent, else already over the background)."""
         alpha = self.hit.astype(np.float32) if self.alpha is None else self.alpha
         return np.concatenate([self.color, alpha[..., None].astype(self.color.dtype)], -1)
 

@@ -183,7 +183,6 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from .. import datasets, load
-    from .._style import Style
     from ..io import save_image
 
     method, iterations = method_and_iterations(args, glsl=True)
@@ -191,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
     tubes = datasets.default_scene() if args.tubes is None else load(args.tubes)
     tubes, bar = color_tubes(args, tubes)
     style = style_from_args(args)
-    direct = style == Style(background=style.background)  # nothing to finish: draw into the window
+    direct = not style.post  # nothing to finish: draw into the window
     glfw, window = _open_window(w, h, "tubejax view")
     try:
         import moderngl
