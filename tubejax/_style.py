@@ -88,6 +88,6 @@ class Style(eqx.Module):
 
 #: The command line's defaults (`tubejax render`, `tubejax view`): 2x2 supersampling, mild
 #: depth darkening, every tube at least one pixel wide. (On llvmpipe 2x2 supersampling costs
-#: 2.4 to 3.6x a frame without, 4x MSAA 4.1 to 4.5x, for the same four rays per pixel:
-#: experiments/image_gallery.py, docs/images.md.)
+#: 3.5 to 3.7x the CPU time of a frame without, 4x MSAA 4.2 to 6.9x, for the same four rays
+#: per pixel: experiments/image_gallery.py, docs/images.md.)
 DISPLAY = Style(aa="ssaa2", darkening=0.5, footprint=1.0)
