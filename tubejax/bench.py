@@ -1,8 +1,13 @@
 """Benchmarks that print figures (never assert times): `tubejax bench intersect` (or
 `python -m tubejax.bench intersect`; one command line, `tubejax/commands/bench.py`).
 
-`fit`: fitting a tractography-sized polyline set (300 streamlines, 15,000 points) under a
-tolerance: time, node counts and errors of the fitter (cold and warm) and each baseline.
+`scale`: `tubejax.trace` through its BVH, the compute-shader BVH frame and Embree on the same
+furball scenes and cameras (1e3 to 1e5 segments at 512x512, and the 787,327-segment furball
+at 1920x1080), rays/s and ratios to Embree, BVH build time and memory.
+
+`fit`: fitting under a tolerance, the fitter and its baselines (DIPY's compress_streamlines,
+splprep, RDP, Catmull-Rom) on the fornix and a synthetic tractogram: time, points/s, node
+counts, errors, nodes over DIPY's points and over splprep's knots.
 
 `intersect`: ray / sub-segment tests per second of the JAX kernel on random pairs (rays
 aimed near random curved sub-segments, about half of them hitting), for float32 and
@@ -85,7 +90,8 @@ def bench_trace(n: int = 100_000, segments: int = 10_000, **_) -> dict:
     o, d = cam.rays()
     o, d = o[:n], d[:n]
     t0 = time.perf_counter()
-    res = trace(o[:4096], d[:4096], tubes)  # compile once (same chunk shapes)
+    step = max(1, n // 16384)  # compile once: a full chunk of rays spread over the image
+    res = trace(o[::step][:16384], d[::step][:16384], tubes)
     t1 = time.perf_counter()
     res = trace(o, d, tubes, progress=True)
     t2 = time.perf_counter()
@@ -168,35 +174,193 @@ def bench_render(n: int = 100_000, segments: int = 10_000, frames: int | None = 
     return rows
 
 
+def _embree():
+    """experiments/_embree.py of this checkout (Embree through the embreex wheel), or None."""
+    import importlib
+    import sys
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "experiments"
+    if not (folder / "_embree.py").exists():
+        return None
+    sys.path.insert(0, str(folder))
+    try:
+        mod = importlib.import_module("_embree")
+        mod._driver()  # compiles the C driver; fails without embreex or a C compiler
+        return mod
+    except Exception as exc:  # noqa: BLE001 - reported, the rest of the benchmark runs
+        print(f"Embree: not available ({type(exc).__name__}: {exc}); pip install embreex (the 'bench' extra)")
+        return None
+    finally:
+        sys.path.remove(str(folder))
+
+
+def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments: int = 787_327, frame_size=(1920, 1080), repeat: int = 3, no_jax: bool = False, builders: bool = True, brute: bool = False, **_) -> list[dict]:
+    """`tubejax.trace` (JAX, BVH), the compute-shader BVH frame (GLSL, `ComputeRenderer`) and
+    Embree (ROUND_HERMITE curves, C driver on 2 threads, experiments/_embree.py) on the same
+    scenes and rays, in one process: furball of each size in `sizes`, `side` x `side` orbit
+    cameras far and close; then one `frame_size` frame of a `frame_segments` furball, far
+    (0 skips it). Embree and the GLSL frame: best of `repeat`; JAX: one warm run. Prints
+    rays/s, ratios to Embree, hit-mask agreement with Embree, BVH build seconds and memory
+    (SAH and Morton builders; with `builders`, the GLSL frame through each). `brute`: also
+    the brute force (`trace(accel="none")`) against the BVH on 16,384 rays spread over the
+    image (the same compiled chunk shapes), with their ratio."""
+    import os
+
+    from . import datasets, orbit_camera, trace
+    from ._bvh import build_bvh, piece_bounds
+    from ._trace import tube_pieces
+    from .gl import ComputeRenderer, default_context
+
+    emb = _embree()
+    ctx = default_context()
+    print(f"GL: {ctx.info['GL_RENDERER']}; load average {os.getloadavg()[0]:.1f}; Embree: {'yes' if emb else 'no'}")
+    rows = []
+    hdr = f"{'segments':>9s} {'view':5s} {'path':14s} {'rays/s':>10s} {'ratio':>7s} {'hit=emb':>8s} {'build s':>8s} {'MiB':>6s}"
+    print(hdr)
+
+    def show(r):
+        ratio = f"{r['ratio_to_embree']:7.3g}" if r.get("ratio_to_embree") is not None else f"{'':7s}"
+        agree = f"{r['hit_agreement_embree']:8.5f}" if r.get("hit_agreement_embree") is not None else f"{'':8s}"
+        build = f"{r['build_s']:8.3f}" if r.get("build_s") is not None else f"{'':8s}"
+        mib = f"{r['bvh_mib']:6.1f}" if r.get("bvh_mib") is not None else f"{'':6s}"
+        print(f"{r['segments']:9d} {r['view']:5s} {r['path']:14s} {r['rays_per_s']:10.4g} {ratio} {agree} {build} {mib}", flush=True)
+        rows.append(r)
+
+    jobs = [(n, (side, side), ("far", "close")) for n in sizes]
+    if frame_segments:
+        jobs.append((frame_segments, tuple(frame_size), ("far",)))
+    for n, (w, h), views in jobs:
+        tubes = datasets.furball(*((10_000, frame_segments) if n == frame_segments else (max(1, n // 100), n)), seed=0)
+        pieces = tube_pieces(tubes)
+        ctrl, crad = np.asarray(pieces.control), np.asarray(pieces.control_radius)
+        bvhs = {}
+        for b in ("sah", "morton") if builders else ("sah",):
+            t0 = time.perf_counter()  # the host build: piece boxes + tree
+            bvhs[b] = build_bvh(*piece_bounds(ctrl, crad), builder=b)
+            bvhs[b, "s"] = time.perf_counter() - t0
+        for view in views:
+            cam = orbit_camera(tubes, view=view, width=w, height=h)
+            o, d = cam.rays()
+            base = dict(segments=tubes.num_segments, view=view, width=w, height=h, rays=len(o))
+            ref = None
+            if emb is not None:
+                loops = [emb.trace_scene(tubes, o, d, near=cam.near) for _ in range(repeat + 1)][1:]  # first: warm-up
+                ref = np.isfinite(loops[0]["distance"])
+                e_rate = len(o) / min(x["seconds"] for x in loops)
+                show({**base, "path": "embree", "rays_per_s": e_rate, "build_s": min(x["build_seconds"] for x in loops), "ratio_to_embree": 1.0})
+            for b in [k for k in bvhs if isinstance(k, str)]:
+                r = ComputeRenderer(tubes, ctx=ctx, accel=bvhs[b])
+                try:
+                    ms = r.time_frames([cam] * repeat)
+                    img = r.render(cam)
+                finally:
+                    r.release()
+                row = {**base, "path": f"glsl-frame-{b}", "rays_per_s": len(o) / ms.min(), "frame_ms": 1e3 * ms.min(), "build_s": bvhs[b, "s"], "bvh_mib": bvhs[b].nbytes / 2**20}
+                if ref is not None:
+                    row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(img.hit.ravel() == ref)))
+                show(row)
+            if not no_jax and n != frame_segments:
+                step = max(1, len(o) // 16384)  # compile on rays spread over the image (the same chunk shapes)
+                trace(o[::step][:16384], d[::step][:16384], tubes, near=cam.near, accel=bvhs["sah"])
+                st = {}
+                t0 = time.perf_counter()
+                res = trace(o, d, tubes, near=cam.near, accel=bvhs["sah"], stats=st)
+                sec = time.perf_counter() - t0
+                row = {**base, "path": "jax-trace-sah", "rays_per_s": len(o) / sec, "seconds": sec, "build_s": bvhs["sah", "s"], "bvh_mib": bvhs["sah"].nbytes / 2**20, **{k: v for k, v in st.items()}}
+                if ref is not None:
+                    row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(res.hit == ref)))
+                show(row)
+                print(f"{'':15s} jax stages: traverse {st['traverse_s']:.2f} s, sort {st['sort_s']:.2f} s, kernel {st['kernel_s']:.2f} s; {st['candidates'] / len(o):.2f} candidates per ray")
+                if brute:
+                    so, sd = o[::step][:16384], d[::step][:16384]
+                    trace(so[:1024], sd[:1024], tubes, near=cam.near, accel="none")  # compile
+                    t0 = time.perf_counter()
+                    slow = trace(so, sd, tubes, near=cam.near, accel="none")
+                    t1 = time.perf_counter()
+                    fast = trace(so, sd, tubes, near=cam.near, accel=bvhs["sah"])
+                    t2 = time.perf_counter()
+                    row = {**base, "rays": len(so), "path": "jax-brute", "rays_per_s": len(so) / (t1 - t0), "bvh_speedup": (t1 - t0) / (t2 - t1), "hit_agreement_bvh": float(np.mean(slow.hit == fast.hit))}
+                    show(row)
+                    print(f"{'':15s} brute force on {len(so)} of the rays: BVH {row['bvh_speedup']:.1f}x faster, hit masks equal on {row['hit_agreement_bvh']:.5f}")
+    return rows
+
+
 def _fit_row(r, seconds) -> dict:
     return {**r.row(), "seconds": seconds}
 
 
-def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
-    """Fitting a tractography-like set (`n // 50` streamlines, `n` points, `tubejax.flows`) under
-    an absolute tolerance `tol` (mm): the fitter cold (with compilation, unless the persistent
-    cache holds the kernels) and warm, and every baseline, in one process; ratio = time over the
-    warm fit's."""
-    from . import fit as F
-    from .flows import tractography
+def fornix():
+    """The fornix (300 streamlines, 14,576 points, DIPY's bundled `tracks300.trk`) as
+    polylines, or None without dipy."""
+    try:
+        from dipy.data import get_fnames
+    except ImportError:
+        return None
+    from .io import load_polylines
 
-    pl = tractography(max(1, n // 50), n, seed=seed)
+    return load_polylines(get_fnames(name="fornix"))
+
+
+def fit_methods():
+    """(label, function) of the fitter and every baseline, in table order (DIPY only when installed)."""
+    from . import fit as F
+
+    methods = [("fit", F.fit)]
+    try:
+        import dipy  # noqa: F401
+
+        methods.append(("DIPY compress_streamlines", F.dipy_compress))
+    except ImportError:
+        pass
+    return methods + [("scipy splprep", F.spline_fit), ("RDP + Catmull-Rom", F.catmull_rom_rdp), ("Catmull-Rom every m-th", F.catmull_rom_stride), ("Catmull-Rom all points", F.catmull_rom_all)]
+
+
+def bench_fit_set(name: str, polylines, tol: float) -> dict:
+    """Every method on one polyline set at `tol`, in this process: wall time (including each
+    method's own measurement of its result), points per second, counts, errors, and the
+    fitter's nodes over DIPY's points and over splprep's knots (a spline's knots: its
+    segments plus one per tube)."""
+    import warnings
+
     rows = {}
-    for label in ("fit (cold)", "fit (warm)"):
-        t0 = time.perf_counter()
-        r = F.fit(pl, tol)
-        rows[label] = _fit_row(r, time.perf_counter() - t0)
-    for fn in (F.catmull_rom_all, F.catmull_rom_rdp, F.spline_fit, F.catmull_rom_stride):
-        t0 = time.perf_counter()
-        r = fn(pl, tol)
-        rows[r.method] = _fit_row(r, time.perf_counter() - t0)
-    warm = rows["fit (warm)"]["seconds"]
-    print(f"fit: {len(pl)} streamlines, {pl.num_points} points, tolerance {tol} (distance to the centre curve and radius error per point)")
-    print(f"{'method':32s} {'seconds':>8s} {'ratio':>6s} {'nodes':>7s} {'segments':>8s} {'max dist':>9s} {'rms dist':>9s} {'above':>6s}")
+    for label, fn in fit_methods():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            t0 = time.perf_counter()
+            r = fn(polylines, tol)
+            sec = time.perf_counter() - t0
+        own = r.info.get("dipy_seconds", r.seconds) if label != "fit" else sec
+        rows[label] = {**_fit_row(r, sec), "own_seconds": own, "points_per_second": polylines.num_points / sec, "knots": r.num_segments + len(polylines)}
+    fit = rows["fit"]
+    out = dict(name=name, streamlines=len(polylines), points=polylines.num_points, tolerance=tol, rows=rows)
+    if "DIPY compress_streamlines" in rows:
+        out["nodes_over_dipy_points"] = fit["nodes"] / rows["DIPY compress_streamlines"]["nodes"]
+    out["nodes_over_splprep_knots"] = fit["nodes"] / rows["scipy splprep"]["knots"]
+    print(f"{name}: {len(polylines)} streamlines, {polylines.num_points} points, tolerance {tol} (distance to the centre curve and radius error per point)")
+    print(f"{'method':28s} {'seconds':>8s} {'own s':>8s} {'points/s':>9s} {'nodes':>7s} {'segments':>8s} {'max dist':>9s} {'rms dist':>9s} {'above':>6s}")
     for k, r in rows.items():
-        r["ratio_to_fit_warm"] = r["seconds"] / warm
-        print(f"{k:32s} {r['seconds']:8.2f} {r['ratio_to_fit_warm']:6.2f} {r['nodes']:7d} {r['segments']:8d} {r['max_distance']:9.4g} {r['rms_distance']:9.4g} {r['points_above']:6d}")
-    return rows
+        print(f"{k:28s} {r['seconds']:8.3f} {r['own_seconds']:8.3f} {r['points_per_second']:9.3g} {r['nodes']:7d} {r['segments']:8d} {r['max_distance']:9.4g} {r['rms_distance']:9.4g} {r['points_above']:6d}")
+    print("  (seconds: the call, with its measurement of the result; own s: the method alone, for the fitter everything)")
+    ratios = [f"fit nodes / splprep knots {out['nodes_over_splprep_knots']:.3f}"]
+    if "nodes_over_dipy_points" in out:
+        ratios.insert(0, f"fit nodes / DIPY points {out['nodes_over_dipy_points']:.3f} ({1 / out['nodes_over_dipy_points']:.2f}x fewer)")
+    print("  " + "; ".join(ratios))
+    return out
+
+
+def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
+    """Fitting at an absolute tolerance `tol` (mm), every method in one process, each result
+    measured by the same `tubejax.fit.measure` definitions: the fornix (DIPY's bundled
+    streamlines; without dipy the tractography-like set of `tubejax.flows`) and a synthetic
+    tractogram of about `n` points (`flows.tractogram_chunk`: 30-90 mm streamlines, 2 mm steps)."""
+    from . import flows
+
+    sets = {}
+    fx = fornix()
+    sets["fornix" if fx is not None else "tractography-like (flows)"] = fx if fx is not None else flows.tractography(seed=seed)
+    sets["synthetic tractogram"] = flows.tractogram_chunk(0, max(2, n // 32), seed=seed)
+    return {name: bench_fit_set(name, pl, tol) for name, pl in sets.items()}
 
 
 def bench_render_paper(quick: bool = False, frames: int | None = None) -> int:
@@ -237,6 +401,7 @@ BENCHES = {
     "trace": Benchmark(bench_trace, {"rays": "n", "segments": "segments"}),
     "render": Benchmark(bench_render, {"rays": "n", "segments": "segments", "frames": "frames", "jax_frames": "jax_frames", "method": "methods", "adaptive": "adaptive", "protocol": "protocol", "quick": "quick"}),
     "fit": Benchmark(bench_fit, {"points": "n", "tol": "tol"}),
+    "scale": Benchmark(bench_scale, {"sizes": "sizes", "frame_segments": "frame_segments", "no_jax": "no_jax", "brute": "brute"}),
 }
 
 

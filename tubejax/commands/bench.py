@@ -6,7 +6,7 @@ benchmark is an error. `python -m tubejax.bench NAME ...` is the same command li
 
 from __future__ import annotations
 
-from ._args import COUNT, COUNT0, POSITIVE, UsageError, add_common, comma_list, progress_enabled
+from ._args import COUNT, COUNT0, POSITIVE, UsageError, add_common, comma_list, count_list, progress_enabled
 
 #: The options of every benchmark, declared once: dest -> (flag, type, default, metavar, help).
 #: A benchmark names the ones it takes in `tubejax.bench.BENCHES`.
@@ -22,6 +22,10 @@ OPTIONS = {
     "adaptive": ("--adaptive", POSITIVE, None, "FRACTION", "also time each halving method with the adaptive count (pixel fraction)"),
     "protocol": ("--protocol", ("furball", "paper"), "furball", "NAME", "'paper': the paper's benchmark (experiments/render_bench.py: 1080p orbits, paper-sized sets, tessellation and Embree)"),
     "quick": ("--quick", "flag", None, None, "with --protocol paper: 1 frame per orbit"),
+    "sizes": ("--sizes", count_list, (1_000, 10_000, 100_000), "LIST", "furball sizes (segments), comma-separated"),
+    "frame_segments": ("--frame-segments", COUNT0, 787_327, "N", "segments of the 1920x1080 frame (0: skip it)"),
+    "no_jax": ("--no-jax", "flag", None, None, "skip the JAX trace"),
+    "brute": ("--brute", "flag", None, None, "also the JAX brute force on 16,384 rays per view"),
 }
 
 

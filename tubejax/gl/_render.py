@@ -23,7 +23,6 @@ Buffers are read back into a `tubejax.render.Image`; `docs/rendering.md` has the
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import numpy as np
@@ -31,13 +30,12 @@ import numpy as np
 from .._constants import DEFAULT_METHOD, SPLIT_CONSTANT
 from .._footprint import min_footprint
 from .._model import Tubes
-from .._post import finish
 from .._recentre import scene_offset, shift_camera, shift_tubes
 from .._style import Style
 from ..camera import Camera
 from ..render import Image
 from . import _culling
-from ._buffers import pack_nodes, pack_segments, read_array
+from ._buffers import pack_nodes, pack_segments, read_array, read_image
 from ._compute import LOCAL_SIZE, MAX_DISPATCH, _check_iterations, method_uniforms, program
 from ._context import default_context
 
@@ -409,16 +407,7 @@ class TubeRenderer:
         k = self._last_factor
         if style.factor != k:
             raise ValueError(f"the last frame was drawn with {k}x{k} samples per pixel; style {style.aa!r} needs {style.factor}x{style.factor}")
-        w, h = fbo.size
-        col = np.frombuffer(fbo.color_attachments[0].read(), np.float32).reshape(h, w, 4)[::-1]
-        data = np.frombuffer(fbo.color_attachments[1].read(), np.float32).reshape(h, w, 4)[::-1]
-        hit = data[..., 3] > 0.5
-        segment = np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32)
-        if camera is None:
-            style = dataclasses.replace(style, darkening=0.0, outline=0.0)
-        pixel_angle = 1.0 if camera is None else camera.pixel_angle()
-        color, alpha, depth, t, segment = finish(col[..., :3], col[..., 3], np.where(hit, data[..., 0], np.inf), data[..., 1], segment, style, pixel_angle)
-        return Image(color=color, depth=depth, t=t, segment=segment, alpha=alpha)
+        return read_image(*fbo.color_attachments[:2], *fbo.size, style, None if camera is None else camera.pixel_angle())
 
     def frame(self, camera: Camera, *, iterations: int | None = None, mode: str = "shade", style: Style | None = None):
         """Draw one frame offscreen without reading it back (for timing): the sample image of
