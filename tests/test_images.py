@@ -429,6 +429,32 @@ def test_render_command_with_image_options(gl, tmp_path, capsys):
     assert main(["render", "--size", "32", "24", "--aa", "none", "--color-by", "values", "--values", str(vals), "--standard-view", "top", "--out", str(tmp_path / "y.png")]) == 0
 
 
+@gl_only
+def test_color_by_a_scalar_of_the_file(gl, tmp_path):
+    """`--color-by NAME` colours by the tube file's per-node scalar `NAME` (`Tubes.values`),
+    as `color_by` with that column does; a name the file lacks is a usage error naming the
+    file's scalars."""
+    from tubejax import save
+
+    base = datasets.helix(n_segments=12, radius=0.08, turns=1)
+    n = base.num_nodes
+    fa = np.linspace(0.2, 0.9, n) ** 2
+    tubes = Tubes.from_arrays(base.position, base.radius, base.tangent, base.radius_tangent, base.segments, values={"fa": fa, "md": -fa})
+    path = tmp_path / "t.npz"
+    save(path, tubes)
+    out, bufs = tmp_path / "x.png", tmp_path / "x.npz"
+    argv = ["render", str(path), "--size", "40", "32", "--aa", "none", "--darkening", "0", "--footprint", "0", "--angle", "40"]
+    assert main(argv + ["--color-by", "fa", "--cmap", "magma", "--out", str(out), "--buffers", str(bufs)]) == 0
+    cam = frame_camera(tubes, orbit_direction(40.0, 20.0), width=40, height=32)
+    want = gl.render_gl(color_by(tubes, fa, "magma"), cam)
+    got = np.load(bufs)
+    assert want.hit.mean() > 0.05
+    np.testing.assert_array_equal(got["segment"], want.segment)
+    np.testing.assert_allclose(got["color"], want.color, atol=1e-6)
+    plain = gl.render_gl(tubes, cam)
+    assert np.abs(want.color - plain.color)[want.hit].max() > 0.2  # the map, not the default grey
+
+
 @pytest.mark.parametrize(
     "argv, needle",
     [
@@ -442,6 +468,8 @@ def test_render_command_with_image_options(gl, tmp_path, capsys):
         ("render --color-by values", "argument --values: needed by --color-by values"),
         ("render --vmin 1", "argument --vmin: needs a scalar colouring"),
         ("render --color-by x --vmin 2 --vmax 1", "vmin 2 > vmax 1"),
+        ("render --color-by fa", "argument --color-by: 'fa' is neither a colouring (file, direction, radius, x, y, z, values) nor a scalar of the tubes (they have: none)"),
+        ("render --color-by a,b", "argument --color-by: must be one of file, direction"),
         ("render --eye 1 2 3 --angle 10", "argument --angle: not allowed with --eye"),
         ("render --eye 1 2 3 --standard-view top", "argument --standard-view: not allowed with --eye"),
         ("render --standard-view top --elevation 10", "argument --elevation: not allowed with --standard-view"),

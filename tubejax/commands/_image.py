@@ -5,8 +5,9 @@
   `--standard-view NAME`, or `--eye X Y Z [--target X Y Z] [--up X Y Z]`; `--fov`.
 - image: `--aa`, `--darkening`, `--darkening-radius`, `--outline`, `--outline-color`,
   `--background`, `--transparent`, `--footprint` (defaults: `tubejax._style.DISPLAY`).
-- colour: `--color-by file|direction|radius|x|y|z|values` (`--values FILE`: one number per
-  node), `--cmap`, `--vmin`, `--vmax`, `--colorbar`.
+- colour: `--color-by file|direction|radius|x|y|z|values|NAME` (`--values FILE`: one
+  number per node; NAME: a per-node scalar the tube file carries, `Tubes.value_names`),
+  `--cmap`, `--vmin`, `--vmax`, `--colorbar`.
 
 Conflicting or incomplete combinations are refused by `check_options` before any work.
 """
@@ -20,6 +21,8 @@ from ._args import ELEVATION, FINITE, FOV, UsageError, add_input, number
 
 #: Orbit defaults (documented in the help; None marks "not given" for the conflict checks).
 ANGLE, ELEVATION_DEFAULT = 30.0, 20.0
+#: The built-in colourings; any other --color-by names a scalar of the tube file (these win
+#: over a file scalar of the same name).
 COLOR_BY = ("file", "direction", "radius", "x", "y", "z", "values")
 VALUE_FORMATS = (".npy", ".txt", ".csv")
 
@@ -48,6 +51,20 @@ def cmap_name(text: str) -> str:
         colormap(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def scalar_name(text: str) -> str:
+    """An argparse `type=`: a built-in colouring or a scalar name (checked against the tube
+    file once it is read, `color_tubes`)."""
+    from .._model import check_value_names
+
+    if text in COLOR_BY:
+        return text
+    try:
+        check_value_names((text,))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"must be one of {', '.join(COLOR_BY)} or a scalar name: {exc}") from None
     return text
 
 
@@ -80,8 +97,8 @@ def add_style_options(p) -> None:
     g.add_argument("--footprint", type=number(0, 1e4), default=DISPLAY.footprint, metavar="PX",
                    help="draw every tube at least this many pixels wide (radii raised where thinner; a display option, 0 for exact renders)")
     c = p.add_argument_group("colour")
-    c.add_argument("--color-by", choices=COLOR_BY, default="file",
-                   help="file: the file's colours (grey without); direction: |tangent| as RGB (x red, y green, z blue); radius, x, y, z: that per-node scalar; values: the numbers in --values, through --cmap")
+    c.add_argument("--color-by", type=scalar_name, default="file", metavar="|".join(COLOR_BY) + "|NAME",
+                   help="file: the file's colours (grey without); direction: |tangent| as RGB (x red, y green, z blue); radius, x, y, z: that per-node scalar; values: the numbers in --values; NAME: the file's per-node scalar of that name (e.g. a .trk scalar); scalars go through --cmap")
     add_input(c, "--values", metavar="FILE", formats=VALUE_FORMATS, what="values file", help="one number per node, for --color-by values")
     c.add_argument("--cmap", type=cmap_name, default=None, help="matplotlib colour map of a scalar colouring (default: viridis)")
     c.add_argument("--vmin", type=FINITE, default=None, help="scalar mapped to the colour map's low end (default: the smallest value)")
@@ -114,7 +131,7 @@ def check_options(args, *, out=None) -> None:
     if not scalar:
         for name in ("cmap", "vmin", "vmax", "colorbar"):
             if getattr(args, name) not in (None, False):
-                raise UsageError(f"argument --{name}: needs a scalar colouring (--color-by radius, x, y, z or values)")
+                raise UsageError(f"argument --{name}: needs a scalar colouring (--color-by radius, x, y, z, values or a scalar of the file)")
     if args.vmin is not None and args.vmax is not None and args.vmin > args.vmax:
         raise UsageError(f"arguments --vmin/--vmax: vmin {args.vmin:g} > vmax {args.vmax:g}")
     if args.transparent and out is not None and str(out).lower().endswith((".jpg", ".jpeg")):
@@ -178,7 +195,15 @@ def color_tubes(args, tubes):
         return tubes, None
     if args.color_by == "direction":
         return direction_colors(tubes), None
-    values = load_values(args.values, tubes.num_nodes) if args.color_by == "values" else node_scalar(tubes, args.color_by)
+    if args.color_by == "values":
+        values = load_values(args.values, tubes.num_nodes)
+    elif args.color_by in COLOR_BY:
+        values = node_scalar(tubes, args.color_by)
+    elif args.color_by in tubes.value_names:
+        values = tubes.value(args.color_by)
+    else:
+        known = ", ".join(tubes.value_names) or "none"
+        raise UsageError(f"argument --color-by: {args.color_by!r} is neither a colouring ({', '.join(COLOR_BY)}) nor a scalar of the tubes (they have: {known})")
     cmap = args.cmap or "viridis"
     lo, hi = color_range(values, args.vmin, args.vmax)
     label = Path(args.values).stem if args.color_by == "values" else args.color_by
