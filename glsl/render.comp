@@ -2,6 +2,10 @@
 // camera as tubejax.camera.Camera.rays builds it), finds the nearest hit through the BVH
 // (bvh.glsl) and writes what the raster path writes: shaded colour (shade.glsl) and
 // (distance, t of the segment, segment id + 1, 1); alpha 0 where nothing is hit.
+// Anti-aliasing: the targets hold the sample image (u_factor x the pixels, as
+// glsl/samples.frag lays out the raster path's samples): texel px casts the ray through its
+// pixel's sample u_cell_offset[cell] (from the pixel's bottom-left corner), cells row-major
+// from the top (tubejax/_style.py); the host finishes it (tubejax/_post.py).
 layout(local_size_x = 8, local_size_y = 8) in;
 
 uniform vec3 u_eye;
@@ -16,6 +20,8 @@ uniform float u_far;
 uniform int u_iterations;
 uniform float u_split_constant;
 uniform bool u_has_color;
+uniform int u_factor;
+uniform vec2 u_cell_offset[16];
 #ifdef ADAPTIVE
 uniform float u_pixel_angle;
 uniform float u_fraction;
@@ -32,9 +38,11 @@ layout(rgba32f, binding = 0) uniform writeonly image2D u_color;
 layout(rgba32f, binding = 1) uniform writeonly image2D u_data;
 
 void main() {
-    ivec2 px = ivec2(gl_GlobalInvocationID.xy);
-    if (px.x >= int(u_viewport.x) || px.y >= int(u_viewport.y)) return;
-    vec2 ndc = (vec2(px) + 0.5) / u_viewport * 2.0 - 1.0;  // gl_FragCoord of that pixel
+    ivec2 px = ivec2(gl_GlobalInvocationID.xy);  // a texel of the sample image
+    if (px.x >= int(u_viewport.x) * u_factor || px.y >= int(u_viewport.y) * u_factor) return;
+    int cell = (u_factor - 1 - px.y % u_factor) * u_factor + px.x % u_factor;
+    // The sample's position in the frame (gl_FragCoord of a pixel when u_factor is 1).
+    vec2 ndc = (vec2(px / u_factor) + u_cell_offset[cell]) / u_viewport * 2.0 - 1.0;
     vec3 d = u_forward + (ndc.x * u_tan_half * u_aspect) * u_right + (ndc.y * u_tan_half) * u_up;
     d = d / length(d);
     int piece;

@@ -239,6 +239,26 @@ def test_jax_renderer_has_the_gl_options(gl, style):
     np.testing.assert_array_equal(g.hit, j.hit)
 
 
+@pytest.mark.parametrize("style", [Style(aa="msaa4", darkening=0.5, outline=1.0, transparent=True), Style(aa="ssaa2", footprint=1.0, background=(0.1, 0.1, 0.1))], ids=["msaa4-dark-outline-alpha", "ssaa2-footprint"])
+def test_compute_renderer_has_the_gl_options(gl, style):
+    """The compute-shader frame (`render_compute`) casts the same sample image as the raster
+    path (MSAA at the driver's positions, supersampling, raised radii) and is finished alike."""
+    tubes = datasets.helix(n_segments=24, radius=0.03, turns=3)
+    cam = orbit_camera(tubes, width=48, height=40, angle=50)
+    g, c = gl.render_gl(tubes, cam, style=style), gl.render_compute(tubes, cam, style=style)
+    r = gl.ComputeRenderer(tubes, style=style)
+    try:
+        np.testing.assert_array_equal(r.render(cam).alpha, c.alpha)
+        plain = r.render(cam, style=Style())  # back to the tubes' own radii and BVH
+    finally:
+        r.release()
+    np.testing.assert_array_equal(plain.segment, gl.render_compute(tubes, cam).segment)
+    same = np.abs(g.alpha - c.alpha) < 1e-6
+    assert g.hit.mean() > 0.05 and same.mean() > 0.995 and np.mean(g.hit == c.hit) > 0.995
+    assert np.mean(np.abs(c.alpha - plain.hit) > 0.1) > 0.02  # the options changed the picture
+    np.testing.assert_allclose(c.color, g.color, atol=2e-2)  # test_gl_bvh: the same shading
+
+
 @pytest.mark.slow  # 15 to 25 s of compiling `trace` for its shapes; the code it shares with render_raster is tested above
 @gl_only
 def test_brute_force_renderer_has_the_options(gl):

@@ -4,7 +4,10 @@ The alternative to the rasterised proxies for large sets (the paper: the geometr
 dominate for very large data): its cost follows the pixels and the BVH's depth, not the
 segment count. glsl/render.comp casts the same pixel rays as tubes.frag, traverses
 glsl/bvh.glsl nearest first, shades with shade.glsl and writes the raster path's buffers,
-read back into the same `tubejax.render.Image`.
+read back into the same `tubejax.render.Image`. The image options (`tubejax.Style`) are
+the raster path's: the shader casts the style's sample image (4x MSAA at the driver's sample
+positions, which `TubeRenderer` measures; supersampling on the regular grid), the host
+finishes it; a minimum footprint rebuilds the nodes, pieces and BVH for each camera.
 """
 
 from __future__ import annotations
@@ -15,8 +18,10 @@ import numpy as np
 
 from .._bvh import BVH
 from .._constants import DEFAULT_METHOD, SPLIT_CONSTANT
+from .._footprint import min_footprint
 from .._model import Tubes
 from .._recentre import scene_offset, shift_camera, shift_tubes
+from .._style import Style
 from ..camera import Camera
 from ..render import Image
 from ._buffers import pack_nodes, pack_segments, read_image
@@ -26,6 +31,17 @@ from ._render import MAX_SEGMENTS, camera_uniforms
 
 #: Work group of glsl/render.comp (local_size_x, local_size_y).
 TILE = 8
+#: Length of glsl/render.comp's u_cell_offset (the largest k x k: 4x4 supersampling).
+MAX_CELLS = 16
+
+
+def cell_offsets(style: Style) -> np.ndarray:
+    """u_cell_offset for `style`: its sample positions as GL reads them, (x, y) from the
+    pixel's bottom-left corner, padded to `MAX_CELLS`, float32 `(MAX_CELLS, 2)`."""
+    s = style.samples
+    out = np.zeros((MAX_CELLS, 2), np.float32)
+    out[: len(s)] = np.stack([s[:, 0], 1.0 - s[:, 1]], 1)
+    return out
 
 
 class ComputeRenderer:
@@ -33,14 +49,19 @@ class ComputeRenderer:
     segments, BVH) and program on the GPU. Same `render` / `time_frames` / `release` as
     `TubeRenderer`. `accel`: "bvh" (built here) or a prebuilt float32 `BVH`
     (`tubejax.tube_bvh(tubes, method, split_constant, dtype=np.float32)`); `build_seconds`
-    is the time the build took here (0 for a prebuilt one)."""
+    is the time the build took here (0 for a prebuilt one). `style`: the `tubejax.Style` of
+    `render` when it is given none (a footprint rebuilds the BVH for each camera, here)."""
 
-    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, accel="bvh"):
+    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, accel="bvh", style: Style = Style()):
         from ..methods import get_method, glsl_method_defines
 
         if tubes.num_segments >= MAX_SEGMENTS:
             raise ValueError(f"at most {MAX_SEGMENTS - 1} segments can be rendered, got {tubes.num_segments}")
+        if not isinstance(style, Style):
+            raise ValueError(f"style must be a tubejax.Style, got {type(style).__name__}")
+        self.style = style
         defines = glsl_method_defines(method)  # ValueError before any GL work
+        self._defines = defines
         self.offset = scene_offset(tubes)  # float64 re-centring before any float32 work
         tubes = shift_tubes(tubes, self.offset)
         m = get_method(method)
@@ -54,11 +75,41 @@ class ComputeRenderer:
         t0 = time.perf_counter()
         self.bvh: BVH = gl_bvh(tubes, m, split_constant, accel)
         self.build_seconds = 0.0 if isinstance(accel, BVH) else time.perf_counter() - t0
-        self.shader = program(self.ctx, "render-compute", {**defines, **bvh_defines(self.bvh)}, compute_shader="render.comp")
+        self.tubes, self._method = tubes, m
         ctx = self.ctx
         spheres = pack_spheres(tubes, m, split_constant)
         self.buffers = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes()), None, None, ctx.buffer(pack_bvh(self.bvh).tobytes()), ctx.buffer(spheres.tobytes())]
+        self._own = self.buffers[:]  # the tubes' own geometry (a footprint replaces 0, 4, 5)
+        self._footprint_key = None
+        self._use_bvh(self.bvh)
         self._images = None
+
+    def _use_bvh(self, bvh):
+        self.shader = program(self.ctx, "render-compute", {**self._defines, **bvh_defines(bvh)}, compute_shader="render.comp")
+
+    def _geometry(self, camera: Camera, footprint: float):
+        """Nodes, pieces and BVH for a minimum `footprint` seen from `camera` (re-centred):
+        the tubes' own for 0, rebuilt for the raised radii otherwise (`tubejax.min_footprint`)."""
+        key = None if footprint == 0 else (camera, float(footprint))
+        if key == self._footprint_key:
+            return
+        self._release_footprint()
+        if key is not None:
+            tubes = min_footprint(self.tubes, camera, footprint)
+            bvh = gl_bvh(tubes, self._method, self.split_constant, "bvh")
+            ctx = self.ctx
+            raised = [ctx.buffer(pack_nodes(tubes).tobytes()), ctx.buffer(pack_bvh(bvh).tobytes()), ctx.buffer(pack_spheres(tubes, self._method, self.split_constant).tobytes())]
+            self.buffers[0], self.buffers[4], self.buffers[5] = raised
+            self._use_bvh(bvh)
+        self._footprint_key = key
+
+    def _release_footprint(self):
+        if self._footprint_key is not None:
+            for k in (0, 4, 5):
+                self.buffers[k].release()
+                self.buffers[k] = self._own[k]
+            self._use_bvh(self.bvh)
+            self._footprint_key = None
 
     def _targets(self, w, h):
         if self._images is None or self._images[0].size != (w, h):
@@ -72,40 +123,49 @@ class ComputeRenderer:
                 t.release()
             self._images = None
 
-    def draw(self, camera: Camera, *, iterations: int | None = None):
-        """Dispatch the frame into the renderer's colour and data images."""
+    def draw(self, camera: Camera, *, iterations: int | None = None, style: Style | None = None):
+        """Dispatch the frame into the renderer's colour and data images: the sample image of
+        `style` (default: the renderer's)."""
+        style = self.style if style is None else style
         iterations = _check_iterations(self.iterations if iterations is None else iterations)
-        w, h = camera.width, camera.height
+        w, h, k = camera.width, camera.height, style.factor
         camera = shift_camera(camera, self.offset)
-        color, data = self._targets(w, h)
-        for k, b in enumerate(self.buffers):
+        self._geometry(camera, style.footprint)
+        color, data = self._targets(k * w, k * h)
+        for binding, b in enumerate(self.buffers):
             if b is not None:
-                b.bind_to_storage_buffer(k)
+                b.bind_to_storage_buffer(binding)
         color.bind_to_image(0, read=False, write=True)
         data.bind_to_image(1, read=False, write=True)
         uni = camera_uniforms(camera, w, h)
-        uni.update(u_iterations=iterations, u_split_constant=self.split_constant, u_has_color=self.has_color, **self._method_uniforms)
-        _set_uniforms(self.shader, {k: v for k, v in uni.items() if k != "u_view_projection"})
-        self.shader.run(group_x=-(-w // TILE), group_y=-(-h // TILE))
+        uni.update(u_iterations=iterations, u_split_constant=self.split_constant, u_has_color=self.has_color, u_factor=k, **self._method_uniforms)
+        _set_uniforms(self.shader, {n: v for n, v in uni.items() if n != "u_view_projection"})
+        self.shader["u_cell_offset"].write(cell_offsets(style).tobytes())
+        self.shader.run(group_x=-(-k * w // TILE), group_y=-(-k * h // TILE))
 
-    def render(self, camera: Camera, *, iterations: int | None = None) -> Image:
-        """Colour, depth (ray distance, inf on misses), t, segment id (-1) of one frame."""
-        self.draw(camera, iterations=iterations)
-        return read_image(*self._images, camera.width, camera.height)
+    def render(self, camera: Camera, *, iterations: int | None = None, style: Style | None = None) -> Image:
+        """Colour, depth (ray distance, inf on misses), t, segment id (-1), alpha of one
+        frame, finished as `style` (default: the renderer's) says."""
+        style = self.style if style is None else style
+        self.draw(camera, iterations=iterations, style=style)
+        w, h = self._images[0].size
+        return read_image(*self._images, w, h, style, camera.pixel_angle())
 
-    def time_frames(self, cameras, *, iterations: int | None = None) -> np.ndarray:
-        """Seconds per frame (dispatch + glFinish) for each camera; one warm-up frame first."""
+    def time_frames(self, cameras, *, iterations: int | None = None, style: Style | None = None) -> np.ndarray:
+        """Seconds per frame (dispatch + glFinish, the sample image of `style`, default the
+        renderer's; no read-back) for each camera; one warm-up frame first."""
         cameras = list(cameras)
         times = []
         for k, cam in enumerate([cameras[0]] + cameras):
             t0 = time.perf_counter()
-            self.draw(cam, iterations=iterations)
+            self.draw(cam, iterations=iterations, style=style)
             self.ctx.finish()
             if k:
                 times.append(time.perf_counter() - t0)
         return np.asarray(times)
 
     def release(self):
+        self._release_footprint()
         for b in self.buffers:
             if b is not None:
                 b.release()
@@ -113,10 +173,12 @@ class ComputeRenderer:
         self._release_images()
 
 
-def render_compute(tubes: Tubes, camera: Camera, *, iterations: int | None = None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, accel="bvh", ctx=None) -> Image:
+def render_compute(
+    tubes: Tubes, camera: Camera, *, iterations: int | None = None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, accel="bvh", ctx=None, style: Style = Style()
+) -> Image:
     """Render `tubes` seen by `camera` with the compute-shader BVH ray caster into an `Image`
-    (the same buffers as `render_gl`)."""
-    r = ComputeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method, accel=accel)
+    (the same buffers as `render_gl`, and its image options: `style`)."""
+    r = ComputeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method, accel=accel, style=style)
     try:
         return r.render(camera, iterations=iterations)
     finally:
