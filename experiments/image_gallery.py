@@ -42,13 +42,14 @@ def fitted_tractogram(seed: int, quick: bool):
     return red.tubes, {"streamlines": len(lines), "points": lines.num_points, "segments": red.num_segments, "tolerance_mm": 0.25, "fit_seconds": red.seconds}
 
 
-def timings(tubes, cam, styles: dict, rounds: int = ROUNDS) -> dict:
+def timings(tubes, cam, styles: dict, rounds: int = ROUNDS, renderer=None) -> dict:
     """Best-of-`rounds` wall seconds and CPU seconds (this process, every llvmpipe thread:
     what the image costs, less disturbed by other jobs on a shared machine) per rendered
-    image (draw, read back, finish) for each style, the styles interleaved in every round."""
+    image (draw, read back, finish) for each style, the styles interleaved in every round.
+    `renderer`: the renderer class (default `tubejax.gl.TubeRenderer`)."""
     from tubejax.gl import TubeRenderer
 
-    r = TubeRenderer(tubes)
+    r = (renderer or TubeRenderer)(tubes)
     for s in styles.values():  # compile every variant first
         r.render(cam, style=s)
     wall = {k: np.inf for k in styles}
