@@ -15,6 +15,12 @@ Public API:
   the spatial header of a streamline file.
 - `mesh`: closed triangle meshes of the tube surface for a chord error (`tessellate`).
 - `datasets`: procedural helix, furball, bundle.
+- `Camera`, `orbit_camera`, `frame_camera`, `standard_camera`, `look_at_camera`: cameras
+  framed on a set (both axes of the view), standard and radiological views, explicit eyes.
+- `Style`: image options of every renderer (anti-aliasing, depth darkening, outlines,
+  background, alpha, minimum footprint: `min_footprint`).
+- `color_by`, `direction_colors`, `colorbar`: colour by a per-node scalar through a
+  matplotlib colour map, direction-encoded colour, the colour bar.
 """
 
 from . import datasets as datasets
@@ -25,7 +31,10 @@ from ._obb import OBB as OBB, obb as obb
 from ._split import SubSegments as SubSegments, split as split
 from ._bvh import BVH as BVH, build_bvh as build_bvh
 from ._trace import TraceResult as TraceResult, trace as trace, tube_bvh as tube_bvh
-from .camera import Camera as Camera, orbit_camera as orbit_camera
+from ._colors import color_by as color_by, colorbar as colorbar, direction_colors as direction_colors
+from ._footprint import min_footprint as min_footprint
+from ._style import Style as Style
+from .camera import Camera as Camera, frame_camera as frame_camera, look_at_camera as look_at_camera, orbit_camera as orbit_camera, standard_camera as standard_camera
 from .io import load as load, save as save
 from . import mesh as mesh
 from ._header import Header as Header

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .._model import Tubes, validate
+from .._post import finish
+from .._style import Style
+from ..render import Image
 
 
 def pack_nodes(tubes: Tubes) -> np.ndarray:
@@ -33,18 +38,22 @@ def read_array(buffer, dtype, shape) -> np.ndarray:
     return np.frombuffer(buffer.read(), dtype=dtype).reshape(shape).copy()
 
 
-def read_image(color_texture, data_texture, width: int, height: int):
-    """A `tubejax.render.Image` from the two float targets both GL renderers write: colour,
-    and (distance, t, segment id + 1, 1) with alpha 0 where nothing was hit; rows flipped
-    once (GL's row 0 is the bottom)."""
-    from ..render import Image
-
+def read_image(color_texture, data_texture, width: int, height: int, style=None, pixel_angle: float | None = None):
+    """A `tubejax.render.Image` from the two float targets both GL renderers write: colour
+    (alpha 1 on hits, 0 elsewhere), and (distance, t, segment id + 1, 1) with alpha 0 where
+    nothing was hit; rows flipped once (GL's row 0 is the bottom). The targets hold the
+    sample image of `style` (a `tubejax.Style`, default the exact render), finished on the
+    host (`tubejax._post.finish`); `pixel_angle` (`Camera.pixel_angle`) is what darkening
+    and outlines need: without it those two are left out."""
+    style = Style() if style is None else style
+    if pixel_angle is None:
+        style = dataclasses.replace(style, darkening=0.0, outline=0.0)
     col = np.frombuffer(color_texture.read(), np.float32).reshape(height, width, 4)[::-1]
     data = np.frombuffer(data_texture.read(), np.float32).reshape(height, width, 4)[::-1]
     hit = data[..., 3] > 0.5
-    return Image(
-        color=np.ascontiguousarray(col[..., :3]),
-        depth=np.where(hit, data[..., 0], np.inf).astype(np.float32),
-        t=np.where(hit, data[..., 1], 0.0).astype(np.float32),
-        segment=np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32),
-    )
+    segment = np.where(hit, np.rint(data[..., 2]) - 1, -1).astype(np.int32)
+    # Premultiplied: a miss holds colour 0 whatever the shader left there.
+    alpha = np.where(hit, col[..., 3], 0.0)
+    color = col[..., :3] * alpha[..., None]
+    color, alpha, depth, t, segment = finish(color, alpha, np.where(hit, data[..., 0], np.inf), data[..., 1], segment, style, 1.0 if pixel_angle is None else pixel_angle)
+    return Image(color=color, depth=depth, t=t, segment=segment, alpha=alpha)
