@@ -97,6 +97,28 @@ FRAME_HELPER_THRESHOLD: float = 0.57
 #: Floor for lengths the box frame divides by (`_obb.obb_axes`), against division by zero.
 OBB_LENGTH_FLOOR: float = 1e-30
 
+# Derivatives (tubejax._diff, JAX only: the GLSL renderer is not differentiated).
+#: Safeguarded Newton steps on phi'(t) = 0 that polish the kernel's t* before the implicit
+#: function theorem is applied there (for the derivative only; forward values stay the
+#: kernel's): 8 halvings leave t* within ~2e-3, three quadratic steps reach float64 rounding.
+GRAD_NEWTON_STEPS: int = 4
+#: Floor of g (relative to the piece's scale squared) under the square root of the
+#: re-evaluation, float32 / float64. Below it (the ray within ~floor/2 radii of the silhouette,
+#: where the exact derivative of the distance is unbounded) the derivative is that of the
+#: floored g: finite, capped at ~1 / sqrt(floor).
+GRAD_G_FLOOR: float = 3.0e-13
+GRAD_G_FLOOR_FLOAT64: float = 3.0e-29
+#: Floor of phi''(t*) (relative to the piece's scale) in dt/dtheta = -phi'_theta / phi''; below it
+#: (two minima of phi merging, an inflection) t is held fixed: the distance keeps its exact
+#: envelope derivative, t, normal and colour lose the part through t.
+GRAD_CURVATURE_FLOOR: float = 3.0e-9
+#: Samples of the clearance min_t |u(t)| - r(t) before its Newton polish (tubejax._diff.clearance).
+CLEARANCE_SAMPLES: int = 16
+#: Dilation of the tubes for the coverage selection (tubejax.render_diff), in units of the
+#: largest half-width of the coverage ramp in the image: rays farther from every tube than
+#: that have coverage exactly 0.
+COVERAGE_MARGIN: float = 1.5
+
 # Shading (`tubejax.render.shade` and glsl/shade.glsl): Blinn-Phong with a headlight.
 #: Colour of pixels no tube covers.
 BACKGROUND: tuple = (1.0, 1.0, 1.0)
