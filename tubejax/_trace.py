@@ -221,9 +221,13 @@ def trace(
     defaults to the method's (`Method.default_iterations`: CUBIC_ITERATIONS for `cubic`,
     ITERATIONS for the others).
     """
+    from ._difftrace import trace_differentiable, traced
     from .methods import get_method
     from .methods.cubic import segment_pieces
 
+    if traced(origins, directions, tubes):  # inside grad / jit / vmap: the same search chooses, the recomputation differentiates
+        opts = dict(iterations=iterations, near=near, ray_chunk=ray_chunk, seg_chunk=seg_chunk, capacity=capacity, progress=progress)
+        return trace_differentiable(origins, directions, tubes, method=method, split_constant=split_constant, **opts)
     kernel = get_method(method)
     iterations = kernel.default_iterations if iterations is None else iterations
     validate(tubes)

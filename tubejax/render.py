@@ -39,13 +39,25 @@ class Image:
 
 
 def shade(albedo, normal, view_dir):
-    """Blinn-Phong with a headlight, two-sided; `view_dir` points from the eye into the scene."""
-    n = normal * np.where(np.sum(normal * view_dir, -1, keepdims=True) > 0, -1.0, 1.0)
+    """Blinn-Phong with a headlight, two-sided; `view_dir` points from the eye into the scene.
+    numpy, or jax.numpy (differentiable) when any input is a JAX array."""
+    xp = _array_module(albedo, normal, view_dir)
+    n = normal * xp.where(xp.sum(normal * view_dir, -1, keepdims=True) > 0, -1.0, 1.0)
     light = -view_dir
     half = light  # headlight: light and view coincide
-    diff = np.clip(np.sum(n * light, -1, keepdims=True), 0, 1)
-    spec = np.clip(np.sum(n * half, -1, keepdims=True), 0, 1) ** SHININESS
-    return np.clip(albedo * (AMBIENT + DIFFUSE * diff) + SPECULAR * spec, 0, 1)
+    diff = xp.clip(xp.sum(n * light, -1, keepdims=True), 0, 1)
+    spec = xp.clip(xp.sum(n * half, -1, keepdims=True), 0, 1) ** SHININESS
+    return xp.clip(albedo * (AMBIENT + DIFFUSE * diff) + SPECULAR * spec, 0, 1)
+
+
+def _array_module(*arrays):
+    import jax
+
+    if any(isinstance(a, jax.Array) for a in arrays):
+        import jax.numpy as jnp
+
+        return jnp
+    return np
 
 
 def render_trace(tubes: Tubes, camera: Camera, *, iterations=None, split_constant=SPLIT_CONSTANT, method=DEFAULT_METHOD, progress=False) -> Image:
@@ -221,10 +233,13 @@ def render_raster(
     import jax
     import jax.numpy as jnp
 
+    from ._difftrace import render_raster_differentiable, traced
     from ._model import validate
 
     from .methods import get_method
 
+    if traced(tubes):  # inside grad / jit: the same search chooses, the recomputation differentiates
+        return render_raster_differentiable(tubes, camera, iterations=iterations, split_constant=split_constant, method=method)
     validate(tubes)
     kernel = get_method(method)
     iterations = kernel.default_iterations if iterations is None else iterations
