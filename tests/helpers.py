@@ -65,3 +65,24 @@ def rays_at(rng, ctrl, rad, spread=0.4, dist=6.0):
     d = rng.normal(0, 1, (n, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     return target - dist * d, d
+
+
+def directional_differences(fn, args, k, v, h, smooth_tol=1e-2):
+    """Central difference of `fn(*args) (n, m)` along `v` in argument `k`, and which of the n
+    rows are smooth at the step h: their forward and backward differences agree to
+    `smooth_tol` of their size (a jump of the winner or a hit flipping within +-h fails it)."""
+    plus, minus = list(args), list(args)
+    plus[k], minus[k] = args[k] + h * v, args[k] - h * v
+    f0, fp, fm = (np.asarray(fn(*a), np.float64) for a in (args, plus, minus))
+    fwd, bwd = (fp - f0) / h, (f0 - fm) / h
+    central = (fp - fm) / (2 * h)
+    size = np.abs(central) + 1e-3 * np.median(np.abs(central)) + 1e-12
+    return central, np.all(np.abs(fwd - bwd) <= smooth_tol * size, axis=1)
+
+
+def relative_errors(a, b):
+    """Per row: |a - b| / max(|b|, 1e-3 median |b|) over the row's components (norms)."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    nb = np.linalg.norm(b, axis=1)
+    floor = 1e-3 * np.median(nb) + 1e-300
+    return np.linalg.norm(a - b, axis=1) / np.maximum(nb, floor)

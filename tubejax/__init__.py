@@ -5,7 +5,10 @@ Public API:
 - `Tubes`, `validate`: the tube model (node buffer + segment index buffer).
 - `split`, `SubSegments`: Hermite segments -> two quadratic Bezier sub-segments.
 - `intersect`, `Hit`: one ray against one quadratic sub-segment (vmappable kernel).
-- `trace`, `TraceResult`: nearest hit of many rays over a whole tube set.
+- `trace`, `TraceResult`: nearest hit of many rays over a whole tube set (differentiable
+  inside `jax.grad` / `jit`: the search chooses, `reevaluate` differentiates).
+- `differentiable`, `reevaluate`, `clearance`: derivatives of hits that bypass the search.
+- `render_diff`, `DiffImage`: differentiable render buffers with a soft silhouette coverage.
 - `obb`, `OBB`: oriented bounding box of a sub-segment.
 - `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`).
 - `datasets`: procedural helix, furball, bundle.
@@ -13,6 +16,8 @@ Public API:
 
 from . import datasets as datasets
 from ._constants import ITERATIONS as ITERATIONS, SPLIT_CONSTANT as SPLIT_CONSTANT
+from ._diff import bezier_jet as bezier_jet, clearance as clearance, differentiable as differentiable, reevaluate as reevaluate
+from ._difftrace import DiffImage as DiffImage, render_diff as render_diff
 from ._intersect import Hit as Hit, intersect as intersect
 from ._model import Tubes as Tubes, catmull_rom_tangents as catmull_rom_tangents, validate as validate
 from ._obb import OBB as OBB, obb as obb

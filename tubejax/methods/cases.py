@@ -4,7 +4,8 @@
 noise N(0, sigma) per component, tangents 0.75 * step along the averaged direction) and
 takes the middle segment of 4 walk nodes; `rays_at` aims rays from a few segment lengths
 away at points near the tube, so about half hit. `bezier_pieces` gives the inputs of the
-kernels: quadratic sub-segments (split constant c) or the cubic Bezier segment.
+kernels: quadratic sub-segments (split constant c) or the cubic Bezier segment. `catalogue`:
+the hard cases of the stability table (experiments/stability.py) and of the gradient tests.
 """
 
 from __future__ import annotations
@@ -67,6 +68,74 @@ def bezier_pieces(seg: Segments, control_points: int, c: float = 0.25):
         return np.stack([np.stack([n_i, a2, m], axis=1), np.stack([m, b2, n_j], axis=1)], axis=1)
 
     return halves(seg.p0, seg.m0, seg.p1, seg.m1), halves(seg.r0, seg.dr0, seg.r1, seg.dr1), np.array([0.0, 0.5]), 0.5
+
+
+# --- The stability catalogue: hard cases, one Hermite segment and a fan of rays each ---------
+
+
+def _seg(p0, m0, p1, m1, r0, dr0, r1, dr1):
+    f32 = lambda a: np.asarray(np.asarray(a, np.float32), np.float64)  # noqa: E731
+    return Segments(*(f32(a) for a in (p0, m0, p1, m1, r0, dr0, r1, dr1)))
+
+
+def _fan(target, forward, n, spread, back=4.0, rng=None):
+    """Rays from `back` before `target` along `forward`, aimed within `spread` of target."""
+    rng = rng or np.random.default_rng(0)
+    f = forward / np.linalg.norm(forward)
+    tgt = target + rng.normal(0, spread, (n, 3))
+    o = target - back * f + rng.normal(0, spread * 0.01, (n, 3))
+    d = tgt - o
+    return o, d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def catalogue(n: int = 64, seed: int = 0) -> dict:
+    """The hard cases of the stability table: name -> (segment repeated per ray, origins,
+    directions, near), every number rounded to float32 (the rendering precision)."""
+    rng = np.random.default_rng(seed)
+    cases = {}
+
+    def add(name, s, o, d, near=0.0):
+        k = o.shape[0]
+        cases[name] = (s.take(np.zeros(k, int)), np.asarray(o, np.float32).astype(np.float64), np.asarray(d, np.float32).astype(np.float64), near)
+
+    bent = _seg([[0, 0, 0]], [[1.0, 0.6, 0]], [[1, 0, 0]], [[1.0, -0.6, 0]], [0.1], [0], [0.1], [0])
+    # Grazing: tangent to the silhouette at mid segment, offsets -1e-2..1e-2 r across it.
+    mid = bent.position(np.array([[0.5]]))[0, 0]
+    eps = np.concatenate([-np.logspace(-5, -1, n // 2), np.logspace(-5, -1, n - n // 2)])
+    top = mid + np.array([0, 0, 0.1]) * (1 + eps)[:, None]
+    d = np.tile([[0.0, 1.0, 0.0]], (n, 1))
+    add("grazing", bent, top - 3 * d, d)
+    # Along the axis: from before the start, along the start tangent, small offsets.
+    t0 = np.array([1.0, 0.6, 0]) / np.linalg.norm([1.0, 0.6, 0])
+    o = -2 * t0 + rng.normal(0, 0.03, (n, 3))
+    add("along axis", bent, o, np.tile(t0, (n, 1)))
+    # Zero-length segment: a sphere.
+    sph = _seg([[0.3, 0.2, 0.1]], [[0, 0, 0]], [[0.3, 0.2, 0.1]], [[0, 0, 0]], [0.2], [0], [0.2], [0])
+    add("zero length", sph, *_fan(np.array([0.3, 0.2, 0.1]), np.array([0.3, -1, 0.2]), n, 0.15, rng=rng))
+    # Tangents collinear with the chord: a straight capsule-like cone.
+    straight = _seg([[0, 0, 0]], [[1, 0, 0]], [[1, 0, 0]], [[1, 0, 0]], [0.1], [0.05], [0.15], [0.05])
+    add("collinear tangent", straight, *_fan(np.array([0.5, 0, 0]), np.array([0.2, 1, 0.4]), n, 0.2, rng=rng))
+    # Radius larger than the curvature radius: a tight hook, swept circles would bulge.
+    hook = _seg([[0, 0, 0]], [[2.0, 2.0, 0]], [[0.2, 0, 0]], [[-2.0, 2.0, 0]], [0.35], [0], [0.35], [0])
+    add("radius > curvature radius", hook, *_fan(np.array([0.1, 0.4, 0]), np.array([0.3, -0.2, 1.0]), n, 0.4, rng=rng))
+    # Radius going to zero at the end (a cone to a point).
+    taper = _seg([[0, 0, 0]], [[1.0, 0.4, 0]], [[1, 0, 0]], [[1.0, -0.4, 0]], [0.15], [-0.1], [0.0], [-0.1])
+    add("radius to zero", taper, *_fan(np.array([0.8, 0.05, 0]), np.array([0.1, -0.3, 1.0]), n, 0.12, rng=rng))
+    # Strongly varying radius.
+    bulb = _seg([[0, 0, 0]], [[1.0, 0.3, 0]], [[1, 0, 0]], [[1.0, -0.3, 0]], [0.03], [0.8], [0.4], [-0.5])
+    add("strongly varying radius", bulb, *_fan(np.array([0.6, 0, 0]), np.array([0.2, 0.3, 1.0]), n, 0.3, rng=rng))
+    # Ray origin inside the tube (at mid segment, random directions).
+    o = np.tile(mid, (n, 1)) + rng.normal(0, 0.03, (n, 3))
+    dd = rng.normal(0, 1, (n, 3))
+    add("origin inside", bent, o, dd / np.linalg.norm(dd, axis=1, keepdims=True))
+    # Far camera: the segment is 1e-4 of the view distance.
+    far = 1e4
+    add("far camera (1e4)", bent, *_fan(mid, np.array([0.2, 0.1, -1.0]), n, 0.12, back=far, rng=rng))
+    # Large offset: everything 1e4 from the origin, camera nearby.
+    off = np.array([1e4, -1e4, 1e4])
+    shifted = _seg(bent.p0 + off, bent.m0, bent.p1 + off, bent.m1, bent.r0, bent.dr0, bent.r1, bent.dr1)
+    add("offset 1e4", shifted, *_fan(mid + off, np.array([0.2, 0.1, -1.0]), n, 0.12, back=3.0, rng=rng))
+    return cases
 
 
 _CHUNK = 512
