@@ -112,8 +112,10 @@ GRAD_G_FLOOR_FLOAT64: float = 3.0e-29
 #: (two minima of phi merging, an inflection) t is held fixed: the distance keeps its exact
 #: envelope derivative, t, normal and colour lose the part through t.
 GRAD_CURVATURE_FLOOR: float = 3.0e-9
-#: Samples of the clearance min_t |u(t)| - r(t) before its Newton polish (tubejax._diff.clearance).
+#: The clearance min_t |u(t)| - |r(t)| (tubejax._diff.clearance): samples, then golden-section
+#: steps in the best sample's two cells (2/16 x 0.618^40 ~ 5e-10 in t).
 CLEARANCE_SAMPLES: int = 16
+CLEARANCE_GOLDEN: int = 40
 #: Dilation of the tubes for the coverage selection (tubejax.render_diff), in units of the
 #: largest half-width of the coverage ramp in the image: rays farther from every tube than
 #: that have coverage exactly 0.

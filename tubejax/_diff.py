@@ -47,6 +47,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ._constants import (
+    CLEARANCE_GOLDEN,
     CLEARANCE_SAMPLES,
     GRAD_CURVATURE_FLOOR,
     GRAD_G_FLOOR,
@@ -228,10 +229,11 @@ def clearance(
     """Signed distance of the ray's line to the piece's tube: `(c, t_c, depth)`.
 
     c = min over t in [0, 1] of |u(t)| - |r(t)|, the distance from the line to the union of
-    the balls (exact outside; inside, minus the deepest penetration, 1-Lipschitz in the ray).
-    t_c is found without derivatives (CLEARANCE_SAMPLES + 1 samples, then safeguarded Newton
-    on psi' in the best sample's cells); c = psi(t_c) then has the envelope theorem's
-    derivative. `depth` is the ray parameter of the foot of p(t_c) (the closest approach).
+    the balls (exact outside; inside, minus the deepest penetration; 1-Lipschitz in the ray).
+    t_c is found without derivatives: the best of CLEARANCE_SAMPLES + 1 samples, then
+    CLEARANCE_GOLDEN golden-section steps in its two cells (|u| has a kink where the line
+    crosses the curve, so no Newton). c = psi(t_c) then carries the envelope theorem's
+    derivative. `depth`: the ray parameter of the foot of p(t_c) (the closest approach).
     """
     dtype = jnp.result_type(origin, direction, control, control_radius)
     origin, direction = origin.astype(dtype), direction.astype(dtype)
@@ -240,32 +242,29 @@ def clearance(
     floor = _g_floor(dtype, sg(scale))
 
     def psi(o, d, control, control_radius, t):
-        p, p1, p2 = bezier_jet(control, t)
-        r, r1, r2 = bezier_jet(control_radius, t)
+        """|u(t)| - |r(t)| and the foot b(t)."""
+        p = bezier_jet(control, t)[0]
         w = p - o
-        b, b1, b2 = jnp.dot(d, w), jnp.dot(d, p1), jnp.dot(d, p2)
-        u, u1, u2 = w - b * d, p1 - b1 * d, p2 - b2 * d
-        n = _norm(u, floor)
-        rs = jnp.where(r >= 0, 1.0, -1.0)  # the tube's radius is |r|
-        du = jnp.dot(u, u1) / n
-        return n - rs * r, du - rs * r1, (jnp.dot(u1, u1) + jnp.dot(u, u2) - du * du) / n - rs * r2, b
+        b = jnp.dot(d, w)
+        return _norm(w - b * d, floor) - jnp.abs(bezier_jet(control_radius, t)[0]), b
 
     args = (sg(o), sg(d), sg(control), sg(control_radius))
     n = CLEARANCE_SAMPLES
     ts = jnp.arange(n + 1, dtype=dtype) / n
-    vals = jax.vmap(lambda t: psi(*args, t)[0])(ts)
-    k = jnp.argmin(vals)
+    k = jnp.argmin(jax.vmap(lambda t: psi(*args, t)[0])(ts))
     lo, hi = ts[jnp.maximum(k - 1, 0)], ts[jnp.minimum(k + 1, n)]
+    ratio = (jnp.sqrt(5.0) - 1.0) / 2.0
 
-    def step(_, t):
-        v, p1, p2, _ = psi(*args, t)
-        ok = p2 > 0
-        tn = jnp.clip(t - p1 / jnp.where(ok, p2, 1.0), lo, hi)
-        return jnp.where(ok & (psi(*args, tn)[0] < v), tn, t)
+    def step(_, bracket):
+        a, b = bracket
+        x1, x2 = b - ratio * (b - a), a + ratio * (b - a)
+        left = psi(*args, x1)[0] < psi(*args, x2)[0]
+        return jnp.where(left, a, x1), jnp.where(left, x2, b)
 
-    t_c = jax.lax.fori_loop(0, GRAD_NEWTON_STEPS, step, ts[k])
-    c, _, _, b = psi(o, d, control, control_radius, t_c)
-    return c, t_c, l0 + b
+    a, b = jax.lax.fori_loop(0, CLEARANCE_GOLDEN, step, (lo, hi))
+    t_c = sg(0.5 * (a + b))
+    c, foot = psi(o, d, control, control_radius, t_c)
+    return c, t_c, l0 + foot
 
 
 __all__ = ["bezier_jet", "clearance", "differentiable", "keep", "recompute", "reevaluate"]

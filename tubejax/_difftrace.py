@@ -14,11 +14,11 @@ chunks of numpy). Called on traced inputs (inside `jax.grad`, `jax.jit`, `eqx.fi
 
 So forward values are exactly those of the host call, and derivatives flow to every `Tubes`
 field and to the rays. `render_diff` adds a soft coverage for silhouettes: per ray the
-`clearance` c of the piece it hits, or, for a miss, of the piece it passes closest to (chosen
-by a second search on tubes dilated by the coverage ramp's half-width), and
-coverage = clip(1/2 - c / (width * |grad_pixel c|_1), 0, 1): the box-filtered coverage of a
-straight edge through the pixel (exact for edges along a pixel axis), so its derivative is
-that of the pixel-averaged image where the image's edges are straight across a pixel.
+`clearance` c of the piece it hits, or, for a miss, of the piece it passes near (chosen by a
+second search on tubes dilated by the filter's reach), linearised across the pixel with its
+pixel gradient (taken without derivative), and the exact area of the pixel inside that straight
+edge (`box_coverage`). That is the pixel-averaged image wherever the silhouette is straight
+across a pixel, so the coverage's derivative is the pixel average's.
 """
 
 from __future__ import annotations
@@ -71,7 +71,9 @@ def _host(fn, treedef):
     """A numpy function of the rays and the tubes' leaves, for `pure_callback`."""
 
     def call(o, d, *leaves):
-        tubes = jax.tree_util.tree_unflatten(treedef, [np.asarray(x) for x in leaves])
+        # JAX arrays, as `Tubes.from_arrays` makes them: numpy fields would round the split's
+        # arithmetic differently (numpy divides, XLA multiplies by reciprocals).
+        tubes = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves])
         return fn(np.asarray(o), np.asarray(d), tubes)
 
     return call
@@ -178,17 +180,30 @@ def _pixel_steps(camera: Camera, d):
     return steps
 
 
+def box_coverage(s, nx, ny):
+    """Area of the unit pixel on the inside (n . x < -s) of a straight edge with unit normal
+    (nx, ny) at signed distance s (pixels) from the pixel's centre: the pixel-averaged image of
+    the edge. n . x is the sum of two uniform variables of widths |nx|, |ny|, so the area is
+    their trapezoidal distribution function at -s (quadratic at the corners, linear between)."""
+    a, b = jnp.minimum(jnp.abs(nx), jnp.abs(ny)), jnp.maximum(jnp.abs(nx), jnp.abs(ny))
+    w = -s + 0.5 * (a + b)
+    two_ab = jnp.maximum(2.0 * a * b, jnp.finfo(w.dtype).tiny)
+    inner = jnp.where(w < a, w * w / two_ab, jnp.where(w < b, (w - 0.5 * a) / b, 1.0 - (a + b - w) ** 2 / two_ab))
+    return jnp.where(w <= 0, 0.0, jnp.where(w >= a + b, 1.0, inner))
+
+
 def _coverage(o, d, steps, control, radius, has, width):
-    """Soft coverage per ray from the clearance c of its candidate piece (`has`): the linear
-    ramp clip(1/2 - c / (width W), 0, 1), W = |dc/dcol| + |dc/drow| (no derivative)."""
+    """Soft coverage per ray from the clearance c of its candidate piece (`has`): the box
+    filter of a `width`-pixel pixel over the straight edge c = 0, with c's pixel gradient
+    (dc/dcol, dc/drow) taken without derivative (`box_coverage`)."""
 
     def one(o, d, sx, sy, c, r):
         cval = lambda dd: clearance(o, dd, c, r)[0]  # noqa: E731
         _, cx = jax.jvp(cval, (sg(d),), (sx,))
         _, cy = jax.jvp(cval, (sg(d),), (sy,))
-        w = sg(jnp.abs(cx) + jnp.abs(cy))
-        cc = cval(d)
-        return jnp.clip(0.5 - cc / (width * jnp.where(w > 0, w, 1.0)), 0.0, 1.0)
+        norm = sg(jnp.sqrt(cx * cx + cy * cy))
+        safe = jnp.where(norm > 0, norm, 1.0)
+        return jnp.where(norm > 0, box_coverage(cval(d) / (width * safe), cx / safe, cy / safe), 0.0)
 
     alpha = jax.vmap(one)(o, d, steps[0], steps[1], control, radius)
     return jnp.where(has, alpha, 0.0)
@@ -208,10 +223,11 @@ def render_diff(
 
     `selection`: the search that chooses each pixel's hit, `"trace"` (`tubejax.trace`) or
     `"raster"` (`tubejax.render.render_raster`, the GL pipeline's work); the forward values
-    are that search's. `coverage_width` (pixels; None skips it): width of the coverage ramp,
-    1 = the box filter of one pixel (the pixel-averaged image of straight edges); wider ramps
-    give silhouette gradients farther from the edges (coarse-to-fine fitting).
-    The coverage sees one layer: edges of a tube in front of another tube carry none.
+    are that search's. `coverage_width` (pixels; None skips it): side of the box filter, 1 =
+    the pixel itself (the pixel-averaged silhouette); wider boxes give silhouette gradients
+    farther from the edges (coarse-to-fine fitting). The coverage is that of one piece per
+    pixel (the hit one, or the near-miss one): where a tube's edge lies in front of another
+    tube it reports the front tube's partial coverage, and such edges carry no gradient.
     """
     from .methods import get_method
     from .render import render_raster, shade
@@ -230,8 +246,9 @@ def render_diff(
     opts = dict(iterations=iterations, split_constant=split_constant, method=method)
 
     def margin(tb):
-        """COVERAGE_MARGIN times the widest half-ramp in world units: |dc/dcol| + |dc/drow| <=
-        sqrt(2) x (pixel size at the farthest point of the tubes), c being 1-Lipschitz."""
+        """COVERAGE_MARGIN times the filter's widest reach in world units: the coverage is 0
+        beyond c = width (|dc/dcol| + |dc/drow|) / 2 <= width sqrt(2) / 2 x (the pixel's size
+        at the farthest point of the tubes), c being 1-Lipschitz in the ray."""
         from .camera import bounding_sphere
 
         c, rad = bounding_sphere(tb)
