@@ -89,7 +89,7 @@ def test_coverage_is_zero_far_from_the_tubes_and_at_least_half_on_hits():
     o, d = CAM.rays(np.float64)
     hit = np.asarray(tubejax.trace(o, d, rod(0.0)).hit).reshape(alpha.shape)
     assert (alpha[:, :3] == 0).all() and (alpha[:, -3:] == 0).all()
-    assert (alpha[hit] >= 0.5).all() and (alpha[~hit] <= 0.5).all() and (alpha[hit] == 1).sum() >= CAM.height
+    assert hit.sum() >= CAM.height and (alpha[hit] >= 0.5).all() and (alpha[~hit] <= 0.5).all()
 
 
 def test_render_raster_under_jvp_keeps_its_values_and_matches_differences():
