@@ -3,6 +3,8 @@
 `fit`: fitting a tractography-sized polyline set (300 streamlines, 15,000 points) under a
 tolerance: time, node counts and errors of the fitter (cold and warm) and each baseline.
 
+`grad`: gradient / forward time of `tubejax.trace` (`bench_grad`).
+
 `intersect`: ray / sub-segment tests per second of the JAX kernel on random pairs (rays
 aimed near random curved sub-segments, about half of them hitting), for float32 and
 float64 and a few iteration counts; the ratio is against float32 at the default count,
@@ -192,7 +194,49 @@ def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
     return rows
 
 
-BENCHES = {"intersect": bench_intersect, "trace": bench_trace, "render": bench_render, "fit": bench_fit}
+def bench_grad(n: int = 100_000, segments: int = 10_000, methods=("cubic",), repeat: int = 3, **_) -> list[dict]:
+    """Gradient / forward time of `tubejax.trace`: `n` camera rays (float32, the paper's close
+    view, about 60% hitting) against a furball of `segments` segments (10 per tube). Forward: the host `trace`. Gradient: `eqx.filter_jit` of
+    `eqx.filter_grad` of a loss of every output (distance, t, normal, colour) with respect to
+    the whole `Tubes` and the rays (the same search inside, then the re-evaluation and its
+    reverse pass). Compiled first, then timed alternately, best of `repeat`."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from . import datasets, orbit_camera, trace
+
+    tubes = datasets.furball(n_tubes=max(1, segments // 10), n_segments=segments, seed=0)
+    side = int(np.ceil(np.sqrt(n)))
+    o, d = orbit_camera(tubes, width=side, height=side, view="close").rays()
+    o, d = jnp.asarray(o[:n]), jnp.asarray(d[:n])
+    rows = []
+    print(f"grad: {n} rays, furball of {tubes.num_segments} segments, float32, best of {repeat} alternating runs")
+    print(f"{'method':10s} {'forward s':>10s} {'gradient s':>11s} {'ratio':>6s} {'hit':>6s}")
+    for method in methods:
+        def loss(args, method=method):
+            tb, oo, dd = args
+            r = trace(oo, dd, tb, method=method)
+            return jnp.sum(jnp.where(r.hit, r.distance, 0.0)) + jnp.sum(r.t) + jnp.sum(r.normal) + jnp.sum(r.color)
+
+        grad = eqx.filter_jit(eqx.filter_grad(loss))
+        jax_block = lambda x: jnp.asarray(x.position).block_until_ready()  # noqa: E731
+        res = trace(o, d, tubes, method=method)
+        jax_block(grad((tubes, o, d))[0])
+        fwd, bwd = np.inf, np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            trace(o, d, tubes, method=method)
+            t1 = time.perf_counter()
+            jax_block(grad((tubes, o, d))[0])
+            t2 = time.perf_counter()
+            fwd, bwd = min(fwd, t1 - t0), min(bwd, t2 - t1)
+        row = {"method": method, "rays": n, "segments": tubes.num_segments, "forward_s": fwd, "gradient_s": bwd, "ratio": bwd / fwd, "hit_fraction": float(np.mean(res.hit))}
+        print(f"{method:10s} {fwd:10.3f} {bwd:11.3f} {row['ratio']:6.2f} {row['hit_fraction']:6.2f}")
+        rows.append(row)
+    return rows
+
+
+BENCHES = {"intersect": bench_intersect, "trace": bench_trace, "render": bench_render, "fit": bench_fit, "grad": bench_grad}
 
 
 def main(argv=None) -> int:
