@@ -199,8 +199,10 @@ def _catalogue_rows(control_points):
     return (o, d, c, r, c), np.array(names)
 
 
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-@pytest.mark.parametrize("name", ["bisection", "cubic"])
+@pytest.mark.parametrize(
+    "name, dtype",
+    [("cubic", np.float32), ("cubic", np.float64), ("bisection", np.float32), pytest.param("bisection", np.float64, marks=pytest.mark.slow)],
+)
 def test_no_nan_on_the_stability_catalogue(name, dtype):
     """Every hard case (grazing, along the axis, zero length, collinear, radius > curvature
     radius, radius to zero, strongly varying radius, origin inside, far camera, offset 1e4),

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import tubejax
+from tubejax.methods.cases import FAST_COMPILE_OPTIONS
 from tubejax.render import render_raster
 
 CAM = tubejax.Camera(eye=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0), width=16, height=8)
@@ -51,7 +52,7 @@ def _moved(tubes, p):
     return eqx.tree_at(lambda tb: (tb.position, tb.radius), tubes, (tubes.position.at[:, 0].add(p[0]), tubes.radius + p[1]))
 
 
-_COVERAGE = jax.jit(lambda tubes, p, v: jax.jvp(lambda x: tubejax.render_diff(_moved(tubes, x), CAM).coverage, (p,), (v,)))
+_COVERAGE = jax.jit(lambda tubes, p, v: jax.jvp(lambda x: tubejax.render_diff(_moved(tubes, x), CAM).coverage, (p,), (v,)), compiler_options=FAST_COMPILE_OPTIONS)
 
 
 def test_coverage_is_the_pixel_average_and_moves_like_it():
@@ -93,7 +94,7 @@ def test_coverage_is_zero_far_from_the_tubes_and_at_least_half_on_hits():
 
 
 def test_render_raster_under_jvp_keeps_its_values_and_matches_differences():
-    """`render_raster` on traced tubes: the same Image values as the host call; the depth's
+    """`render_raster` on traced tubes: the host call's Image (to rounding); the depth's
     derivative (moving every node) matches central differences of render_raster at 50 halvings."""
     tubes = tubejax.datasets.helix(n_segments=6, turns=1.0, radius=0.2, dtype=np.float64)
     cam = tubejax.orbit_camera(tubes, width=24, height=16)
@@ -103,10 +104,10 @@ def test_render_raster_under_jvp_keeps_its_values_and_matches_differences():
         img = render_raster(eqx.tree_at(lambda tb: tb.position, tubes, x), cam)
         return jnp.where(jnp.isfinite(img.depth), img.depth, 0.0), img.color
 
-    (dep, col), (ddep, _) = jax.jit(lambda x, v: jax.jvp(depth, (x,), (v,)))(tubes.position, jnp.asarray(v))
+    (dep, col), (ddep, _) = jax.jit(lambda x, v: jax.jvp(depth, (x,), (v,)), compiler_options=FAST_COMPILE_OPTIONS)(tubes.position, jnp.asarray(v))
     host = render_raster(tubes, cam)
-    np.testing.assert_array_equal(np.asarray(dep), np.where(np.isfinite(host.depth), host.depth, 0.0))
-    np.testing.assert_array_equal(np.asarray(col), host.color)
+    np.testing.assert_allclose(np.asarray(dep), np.where(np.isfinite(host.depth), host.depth, 0.0), rtol=1e-12)
+    np.testing.assert_allclose(np.asarray(col), host.color, atol=1e-6)
     h = 1e-6
     plus = render_raster(eqx.tree_at(lambda tb: tb.position, tubes, tubes.position + h * v), cam, iterations=50).depth
     minus = render_raster(eqx.tree_at(lambda tb: tb.position, tubes, tubes.position - h * v), cam, iterations=50).depth
@@ -117,8 +118,6 @@ def test_render_raster_under_jvp_keeps_its_values_and_matches_differences():
     assert np.median(rel) <= 1e-6 and np.mean(rel > 1e-3) <= 0.05, (np.median(rel), np.sort(rel)[-5:])
 
 
-def test_bad_selection_and_width():
-    with pytest.raises(ValueError, match="selection"):
-        tubejax.render_diff(rod(0.0), CAM, selection="nope")
+def test_bad_width():
     with pytest.raises(ValueError, match="coverage_width"):
         tubejax.render_diff(rod(0.0), CAM, coverage_width=0.0)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import tubejax
-from tubejax.methods import get_method
+from tubejax.methods.cases import FAST_COMPILE_OPTIONS
 
 from helpers import directional_differences, relative_errors
 
@@ -55,7 +55,8 @@ def rays_at_tubes(tubes, seed=1):
 
 
 def _flat(res):
-    return jnp.concatenate([res.distance[:, None], res.t[:, None], res.normal, res.color], axis=1)
+    """distance, t, normal, colour and (last, no derivative) the segment, per ray."""
+    return jnp.concatenate([res.distance[:, None], res.t[:, None], res.normal, res.color, res.segment[:, None].astype(res.distance.dtype)], axis=1)
 
 
 def _with(tubes, **fields):
@@ -66,22 +67,26 @@ _JVP = {}
 
 
 def _jvp_fn(method):
-    """jit of the jvp of trace's outputs in every float field and the rays (one compile)."""
+    """jit of `eqx.filter_jvp` of trace's outputs along a tangent `Tubes` and ray tangents
+    (one compile per method): `(tubes, tangent, o, d, do, dd) -> (values, derivatives)`."""
     if method not in _JVP:
-
-        def out(tubes, values):
-            o, d = values[-2:]
-            return _flat(tubejax.trace(o, d, _with(tubes, **dict(zip(FIELDS, values[:-2]))), method=method))
-
-        _JVP[method] = jax.jit(lambda tubes, values, tangents: jax.jvp(lambda *v: out(tubes, v), values, tangents))
+        out = lambda tb, o, d: _flat(tubejax.trace(o, d, tb, method=method))  # noqa: E731
+        _JVP[method] = jax.jit(lambda tb, tan, o, d, do, dd: eqx.filter_jvp(out, (tb, o, d), (tan, do, dd)), compiler_options=FAST_COMPILE_OPTIONS)
     return _JVP[method]
+
+
+def _tangent(tubes, **fields):
+    """A tangent `Tubes`: the given fields, zeros elsewhere, no tangent for the indices."""
+    zeros = {k: jnp.zeros_like(getattr(tubes, k)) for k in FIELDS}
+    return tubejax.Tubes(segments=None, **{**zeros, **{k: jnp.asarray(v) for k, v in fields.items()}})
 
 
 def _host(tubes, o, d, method, **fields):
     return np.asarray(_flat(tubejax.trace(o, d, _with(tubes, **fields), method=method, iterations=50)))
 
 
-@pytest.fixture(scope="module", params=["cubic", "bisection"])
+# The trace-level sweep runs the default `cubic`; `bisection` (the split's halves) with -m slow.
+@pytest.fixture(scope="module", params=["cubic", pytest.param("bisection", marks=pytest.mark.slow)])
 def case(request):
     tubes = bent_tubes()
     o, d = rays_at_tubes(tubes)
@@ -89,11 +94,14 @@ def case(request):
 
 
 def test_forward_values_are_the_host_traces(case):
+    """The in-program search finds what the host `trace` finds: the same segments, the same
+    values up to the rounding of a differently compiled program."""
     method, tubes, o, d = case
-    values = tuple(getattr(tubes, k) for k in FIELDS) + (jnp.asarray(o), jnp.asarray(d))
-    val, _ = _jvp_fn(method)(tubes, values, tuple(jnp.zeros_like(v) for v in values))
-    host = tubejax.trace(o, d, tubes, method=method)
-    np.testing.assert_array_equal(np.asarray(val), np.asarray(_flat(host)))
+    zero = jnp.zeros((R, 3))
+    val, _ = _jvp_fn(method)(tubes, _tangent(tubes), jnp.asarray(o), jnp.asarray(d), zero, zero)
+    host = np.asarray(_flat(tubejax.trace(o, d, tubes, method=method)))
+    np.testing.assert_array_equal(np.asarray(val)[:, -1], host[:, -1])
+    np.testing.assert_allclose(np.asarray(val), host, rtol=1e-12, atol=1e-12)
 
 
 def test_derivatives_match_central_differences_of_trace(case):
@@ -111,8 +119,9 @@ def test_derivatives_match_central_differences_of_trace(case):
 
     for k, name in enumerate(names):
         v = rng.normal(0, 1, values[k].shape)
-        tangents = tuple(v if j == k else np.zeros_like(x) for j, x in enumerate(values))
-        _, jv = _jvp_fn(method)(tubes, tuple(jnp.asarray(x) for x in values), tuple(jnp.asarray(x) for x in tangents))
+        tan = _tangent(tubes, **({name: v} if name in FIELDS else {}))
+        do, dd = (jnp.asarray(v) if name == r else jnp.zeros((R, 3)) for r in RAYS)
+        _, jv = _jvp_fn(method)(tubes, tan, jnp.asarray(o), jnp.asarray(d), do, dd)
         fd, smooth = directional_differences(host, values, k, v, H)
         ok = hit & smooth
         assert ok.sum() >= 0.95 * hit.sum(), (name, int(hit.sum() - ok.sum()))
@@ -124,47 +133,60 @@ def test_derivatives_match_central_differences_of_trace(case):
 
 def test_filter_grad_returns_tubes_and_agrees_with_jvp():
     """`eqx.filter_grad` of a loss of `trace` gives a `Tubes` of gradients (and the rays'),
-    jitted, and grad . v equals the jvp along a tangent `Tubes` for every field."""
+    jitted, and grad . v equals the jvp along a tangent `Tubes` and the rays."""
     tubes = bent_tubes()
-    o, d = rays_at_tubes(tubes)
-    w = jnp.arange(1.0, 9.0)
+    o, d = (jnp.asarray(a) for a in rays_at_tubes(tubes))
+    w = jnp.concatenate([jnp.arange(1.0, 9.0), jnp.zeros(1)])
 
-    def loss(tb, o, d):
+    def loss(args):
+        tb, o, d = args
         return jnp.sum(_flat(tubejax.trace(o, d, tb)) * w)
 
-    g_tubes, g_o, g_d = eqx.filter_jit(eqx.filter_grad(lambda args: loss(*args)))((tubes, jnp.asarray(o), jnp.asarray(d)))
+    g_tubes, g_o, g_d = jax.jit(lambda args: eqx.filter_grad(loss)(args), compiler_options=FAST_COMPILE_OPTIONS)((tubes, o, d))
     assert isinstance(g_tubes, tubejax.Tubes)
     rng = np.random.default_rng(2)
     vs = {k: rng.normal(0, 1, np.shape(getattr(tubes, k))) for k in FIELDS}
-    tangent = tubejax.Tubes(segments=None, **{k: jnp.asarray(v) for k, v in vs.items()})  # no tangent for the indices
-    _, jv = eqx.filter_jvp(lambda tb: loss(tb, o, d), (tubes,), (tangent,))
-    lhs = sum(float(jnp.sum(getattr(g_tubes, k) * vs[k])) for k in FIELDS)
-    np.testing.assert_allclose(lhs, float(jv), rtol=1e-9)
-    assert np.isfinite(np.asarray(g_o)).all() and np.isfinite(np.asarray(g_d)).all()
+    vo, vd = rng.normal(0, 1, (R, 3)), rng.normal(0, 1, (R, 3))
+    _, jv = _jvp_fn("cubic")(tubes, _tangent(tubes, **vs), o, d, jnp.asarray(vo), jnp.asarray(vd))
+    lhs = sum(float(jnp.sum(getattr(g_tubes, k) * vs[k])) for k in FIELDS) + float(jnp.sum(g_o * vo) + jnp.sum(g_d * vd))
+    np.testing.assert_allclose(lhs, float(jnp.sum(jv * w)), rtol=1e-9)
 
 
-def test_vmap_over_ray_batches_and_float32():
-    """vmap of trace over two ray batches equals two host traces; float32 runs, grads finite."""
-    tubes = bent_tubes()
-    o, d = rays_at_tubes(tubes)
-    ob, db = np.stack([o, o + 0.05]), np.stack([d, d[::-1]])
-    dist = jax.jit(jax.vmap(lambda o, d: tubejax.trace(o, d, tubes).distance))(ob, db)
-    for k in range(2):
-        np.testing.assert_array_equal(np.asarray(dist[k]), np.asarray(tubejax.trace(ob[k], db[k], tubes).distance))
+@pytest.mark.slow  # a vmapped search compiles for a minute; the kernels' vmap is in the default suite
+def test_vmap_over_ray_batches_in_float32():
+    """vmap of the float32 value and gradient over two ray batches: the values are the host
+    traces' (to float32 rounding), the gradients finite and float32."""
     t32 = bent_tubes(dtype=np.float32)
-    g = eqx.filter_jit(eqx.filter_grad(lambda tb: jnp.sum(_flat(tubejax.trace(o, d, tb)))))(t32)
+    o, d = rays_at_tubes(t32)
+    ob, db = np.stack([o, o + 0.05]).astype(np.float32), np.stack([d, d[::-1]]).astype(np.float32)
+    def value_and_grad(o, d):
+        def loss(tb):
+            res = tubejax.trace(o, d, tb)
+            return jnp.sum(jnp.where(res.hit, res.distance, 0.0)) + jnp.sum(res.t) + jnp.sum(res.normal), res.distance
+
+        grads, dist = eqx.filter_grad(loss, has_aux=True)(t32)
+        return dist, grads
+
+    f = jax.jit(jax.vmap(value_and_grad), compiler_options=FAST_COMPILE_OPTIONS)
+    dist, grads = f(jnp.asarray(ob), jnp.asarray(db))
+    for k in range(2):
+        host = np.asarray(tubejax.trace(ob[k], db[k], t32).distance)
+        np.testing.assert_allclose(np.asarray(dist[k]), host, rtol=1e-5)
     for k in FIELDS:
-        x = np.asarray(getattr(g, k))
-        assert x.dtype == np.float32 and np.isfinite(x).all()
+        x = np.asarray(getattr(grads, k))
+        assert x.dtype == np.float32 and x.shape[0] == 2 and np.isfinite(x).all()
 
 
 def test_bad_input_under_jit():
+    """Shapes: `ValueError` while tracing. Values: equinox's runtime error naming the problem."""
     tubes = bent_tubes()
-    o, d = rays_at_tubes(tubes)
+    o, d = (jnp.asarray(a) for a in rays_at_tubes(tubes))
+    zero = jnp.zeros((R, 3))
     with pytest.raises(ValueError, match=r"shape \(R, 3\)"):
-        eqx.filter_grad(lambda tb: jnp.sum(tubejax.trace(o[:, :2], d[:, :2], tb).distance))(tubes)
-    bad = _with(tubes, position=np.asarray(tubes.position).copy())
-    bad = eqx.tree_at(lambda tb: tb.position, bad, bad.position.at[4, 1].set(jnp.nan))
-    with pytest.raises(Exception, match="position of node 4 is not finite"):
-        jax.block_until_ready(eqx.filter_jit(eqx.filter_grad(lambda tb: jnp.sum(tubejax.trace(o, d, tb).distance)))(bad))
-    assert get_method("cubic").control_points == 4
+        _jvp_fn("cubic")(tubes, _tangent(tubes), o[:, :2], d[:, :2], zero[:, :2], zero[:, :2])
+    bad = eqx.tree_at(lambda tb: tb.position, tubes, tubes.position.at[4, 1].set(jnp.nan))
+    with pytest.raises(Exception, match="position of a node is not finite"):
+        jax.block_until_ready(_jvp_fn("cubic")(bad, _tangent(tubes), o, d, zero, zero))
+    neg = eqx.tree_at(lambda tb: tb.radius, tubes, tubes.radius.at[2].set(-0.1))
+    with pytest.raises(Exception, match="radius is negative"):
+        jax.block_until_ready(_jvp_fn("cubic")(neg, _tangent(tubes), o, d, zero, zero))

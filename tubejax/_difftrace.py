@@ -5,20 +5,23 @@
 chunks of numpy). Called on traced inputs (inside `jax.grad`, `jax.jit`, `eqx.filter_grad`,
 `jax.jvp`, `jax.vmap`) they come here instead:
 
-1. `select`: the host search itself, run by `jax.pure_callback` on stop-gradient inputs; it
-   chooses per ray the segment, its parameter t*, the hit distance (and so the branch) and
-   returns the kernel's values. No derivative passes through it.
-2. `recompute`: the chosen pieces are rebuilt from the traced `Tubes` (`split` or
+1. `select`: the same search written in JAX with static shapes (the kernel batches of
+   `tubejax._trace`, Morton-ordered pieces, `lax.map` over ray chunks, a `while_loop` for the
+   exits of rays that start inside), on stop-gradient inputs; it chooses per ray the segment,
+   its parameter t* and the distance (hence the branch). No derivative passes through it. (Not
+   a host callback: JAX called back from inside a running JAX program can deadlock on CPU.)
+2. `recompute_hits`: the chosen pieces are rebuilt from the traced `Tubes` (`split` or
    `segment_pieces`, differentiable), and `tubejax.reevaluate` puts the derivatives of the
    exact hit on the kernel's values.
 
-So forward values are exactly those of the host call, and derivatives flow to every `Tubes`
-field and to the rays. `render_diff` adds a soft coverage for silhouettes: per ray the
-`clearance` c of the piece it hits, or, for a miss, of the piece it passes near (chosen by a
-second search on tubes dilated by the filter's reach), linearised across the pixel with its
-pixel gradient (taken without derivative), and the exact area of the pixel inside that straight
-edge (`box_coverage`). That is the pixel-averaged image wherever the silhouette is straight
-across a pixel, so the coverage's derivative is the pixel average's.
+So forward values are the kernel's for the pairs the search chose (the host `trace`'s, up to
+the rounding of a differently compiled program), and derivatives flow to every `Tubes` field
+and to the rays. `render_diff` adds a soft coverage for silhouettes: per ray the `clearance` c
+of the piece it hits, or, for a miss, of the piece it passes near (chosen by a second search on
+tubes dilated by the filter's reach), linearised across the pixel with its pixel gradient
+(taken without derivative), and the exact area of the pixel inside that straight edge
+(`box_coverage`). That is the pixel-averaged image wherever the silhouette is straight across
+a pixel, so the coverage's derivative is the pixel average's.
 """
 
 from __future__ import annotations
@@ -57,6 +60,22 @@ def check_shapes(origins, directions, tubes: Tubes) -> None:
         raise ValueError(f"segments must have shape (M, 2) with M >= 1, got {np.shape(tubes.segments)}")
 
 
+def check_values(origins, tubes: Tubes, directions):
+    """`origins`, guarded by `eqx.error_if` checks of the values that `validate` and
+    `check_rays` check on the host (under jit they raise when the program runs)."""
+    n = tubes.position.shape[0]
+    fields = ["position", "radius", "tangent", "radius_tangent"] + (["color", "color_tangent"] if tubes.color is not None else [])
+    bad = [~jnp.all(jnp.isfinite(getattr(tubes, k))) for k in fields]
+    msgs = [f"{k} of a node is not finite (NaN or inf); tubejax.validate(tubes) names it" for k in fields]
+    seg = tubes.segments
+    bad += [jnp.any(tubes.radius < 0), jnp.any((seg < 0) | (seg >= n)), jnp.any(seg[:, 0] == seg[:, 1])]
+    msgs += ["a node radius is negative", f"a segment has a node index out of range [0, {n})", "a segment goes from a node to itself"]
+    bad += [~jnp.all(jnp.isfinite(origins)), ~jnp.all(jnp.isfinite(directions)), jnp.any(jnp.all(directions == 0, axis=-1))]
+    msgs += ["an origin of a ray is not finite", "a direction of a ray is not finite", "a direction of a ray is zero"]
+    bad = jnp.stack([sg(b) for b in bad])
+    return eqx.branched_error_if(origins, jnp.any(bad), jnp.argmax(bad), msgs)
+
+
 def _pieces(tubes: Tubes, control_points: int, split_constant):
     """`(control, radius, color)` of every piece, differentiable in `tubes`: 2 quadratic halves
     per segment (`split`) or 1 cubic Bezier segment (`segment_pieces`)."""
@@ -67,44 +86,87 @@ def _pieces(tubes: Tubes, control_points: int, split_constant):
     return subs.control, subs.control_radius, subs.control_color
 
 
-def _host(fn, treedef):
-    """A numpy function of the rays and the tubes' leaves, for `pure_callback`."""
-
-    def call(o, d, *leaves):
-        # JAX arrays, as `Tubes.from_arrays` makes them: numpy fields would round the split's
-        # arithmetic differently (numpy divides, XLA multiplies by reciprocals).
-        tubes = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(x) for x in leaves])
-        return fn(np.asarray(o), np.asarray(d), tubes)
-
-    return call
+def _spread_bits(v):
+    """The 10 low bits of `v` (uint32) spread to every third bit (Morton interleaving)."""
+    v = v & 0x3FF
+    for shift, mask in ((16, 0x030000FF), (8, 0x0300F00F), (4, 0x030C30C3), (2, 0x09249249)):
+        v = (v | (v << shift)) & mask
+    return v
 
 
-def _callback(fn, shapes, o, d, tubes):
-    leaves, treedef = jax.tree_util.tree_flatten(tubes)
-    return jax.pure_callback(_host(fn, treedef), shapes, sg(o), sg(d), *(sg(x) for x in leaves), vmap_method="sequential")
+def _morton_order(points):
+    """Permutation sorting `points (S, 3)` along a Z-order curve of their bounding box (jax.numpy)."""
+    lo, hi = jnp.min(points, 0), jnp.max(points, 0)
+    q = ((points - lo) / jnp.maximum(hi - lo, 1e-30) * 1023).astype(jnp.uint32)
+    code = _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << 1) | (_spread_bits(q[:, 2]) << 2)
+    return jnp.argsort(code, stable=True)
 
 
-def select(origins, directions, tubes: Tubes, **options) -> TraceResult:
-    """`tubejax.trace`'s answer (the host search on stop-gradient inputs), usable under
-    `jit` / `grad` / `vmap`; no derivatives."""
-    from ._trace import trace
+def select(origins, directions, tubes: Tubes, *, method=DEFAULT_METHOD, iterations=None, split_constant=SPLIT_CONSTANT, near=0.0, ray_chunk=1024, seg_chunk=256, capacity=8192, **_) -> TraceResult:
+    """`tubejax.trace`'s search in JAX itself, on stop-gradient inputs: jit-able, vmappable,
+    no derivatives. The same steps as the host `trace` (Morton-ordered pieces in chunks culled
+    by bounding spheres, candidate pairs compacted into batches of `capacity` for the kernel,
+    rays that start inside followed exit by exit), with static shapes: the rays run in chunks
+    of `ray_chunk` (`lax.map`), the exits in a `while_loop`. A search inside the traced program,
+    not a host callback: JAX code called back from a running JAX program can deadlock."""
+    from ._constants import FAR
+    from ._split import split
+    from ._trace import _pad, _trace_chunk
+    from .methods import get_method
+    from .methods.cubic import segment_pieces
 
+    m = get_method(method)
+    it = jnp.int32(m.default_iterations if iterations is None else iterations)
+    tubes = jax.tree_util.tree_map(sg, tubes)
     dtype = jnp.result_type(tubes.position)
-    r = np.shape(origins)[0]
-    shapes = TraceResult(
-        hit=jax.ShapeDtypeStruct((r,), jnp.bool_),
-        distance=jax.ShapeDtypeStruct((r,), dtype),
-        segment=jax.ShapeDtypeStruct((r,), jnp.int32),
-        t=jax.ShapeDtypeStruct((r,), dtype),
-        normal=jax.ShapeDtypeStruct((r, 3), dtype),
-        color=jax.ShapeDtypeStruct((r, 3), dtype),
+    o = sg(jnp.asarray(origins, dtype))
+    d = sg(jnp.asarray(directions, dtype))
+    d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+    subs = split(tubes, jnp.asarray(split_constant, dtype)) if m.control_points == 3 else segment_pieces(tubes)
+    subs = jax.tree_util.tree_map(lambda a: a[_morton_order(jnp.mean(subs.control, axis=1))], subs)
+    nsub = subs.control.shape[0]
+    seg_chunk = int(min(seg_chunk, nsub))
+    subs = jax.tree_util.tree_map(lambda a: _pad(a, -(-nsub // seg_chunk) * seg_chunk), subs)
+    r = o.shape[0]
+    size = int(min(ray_chunk, r))
+    chunks = -(-r // size)
+
+    def run(near_r):
+        """(entry, exit) records of every ray, exit distances positive (FAR: none)."""
+        cut = lambda a: _pad(a, chunks * size).reshape((chunks, size) + a.shape[1:])  # noqa: E731
+        one = lambda x: _trace_chunk(*x, subs, nsub, it, seg_chunk, capacity, m.intersect)  # noqa: E731
+        entry, exit_ = jax.lax.map(one, (cut(o), cut(d), cut(near_r)))
+        entry, exit_ = (tuple(a.reshape((chunks * size,) + a.shape[2:])[:r] for a in rec) for rec in (entry, exit_))
+        return entry, (jnp.where(exit_[0] < FAR, -exit_[0], FAR),) + exit_[1:]
+
+    def pick(mask, a, b):
+        return tuple(jnp.where(mask.reshape(mask.shape + (1,) * (x.ndim - 1)), y, x) for x, y in zip(a, b))
+
+    entry, exit_ = run(jnp.full(r, near, dtype))
+    inside = exit_[0] < FAR
+    result = pick(inside, entry, exit_)
+    eps = 64 * jnp.finfo(dtype).eps
+
+    def follow(state):
+        """One more exit for the rays still inside (the host loop of `trace`)."""
+        k, inside, result = state
+        cur = result[0]
+        _, more = run(jnp.where(inside, cur + jnp.maximum(jnp.abs(cur), 1.0) * eps, FAR))
+        go = inside & (more[0] < FAR) & (more[0] > cur)
+        return k + 1, go, pick(go, result, more)
+
+    _, _, (dist, sub, tloc, normal, color) = jax.lax.while_loop(lambda st: (st[0] < 64) & jnp.any(st[1]), follow, (0, inside, result))
+    hit = dist < FAR
+    s = jnp.maximum(sub, 0)
+    pieces = 2 if m.control_points == 3 else 1
+    return TraceResult(
+        hit=hit,
+        distance=dist,
+        segment=jnp.where(hit, subs.segment[s], -1).astype(jnp.int32),
+        t=jnp.where(hit, (subs.half[s].astype(dtype) + tloc) / pieces, 0.0).astype(dtype),
+        normal=normal,
+        color=color,
     )
-
-    def run(o, d, tb):
-        res = trace(o, d, tb, **options)
-        return jax.tree_util.tree_map(lambda a, s: np.asarray(a, s.dtype), res, shapes)
-
-    return _callback(run, shapes, origins, directions, tubes)
 
 
 def _local(segment, t, pieces):
@@ -119,10 +181,9 @@ def _local(segment, t, pieces):
     return 2 * s + half, 2.0 * t - half.astype(t.dtype)
 
 
-def recompute_hits(origins, directions, tubes: Tubes, found: TraceResult, *, method=DEFAULT_METHOD, split_constant=SPLIT_CONSTANT, keep_normal=True):
+def recompute_hits(origins, directions, tubes: Tubes, found: TraceResult, *, method=DEFAULT_METHOD, split_constant=SPLIT_CONSTANT):
     """`found` (a trace's answer) with the derivatives of the exact hits, in the traced
-    `tubes` and rays. `keep_normal=False`: the normal's value is recomputed (for selections
-    that report none)."""
+    `tubes` and rays."""
     from .methods import get_method
 
     m = get_method(method)
@@ -140,14 +201,17 @@ def recompute_hits(origins, directions, tubes: Tubes, found: TraceResult, *, met
         distance=keep(found.distance, dist, h),
         segment=found.segment,
         t=keep(found.t, (half + tl) / pieces, h),
-        normal=keep(found.normal, normal, h) if keep_normal else jnp.where(h[:, None], normal, 0.0),
+        normal=keep(found.normal, normal, h),
         color=keep(found.color, col, h),
     )
 
 
-def trace_differentiable(origins, directions, tubes: Tubes, *, method=DEFAULT_METHOD, split_constant=SPLIT_CONSTANT, **options) -> TraceResult:
-    """`tubejax.trace` on traced inputs: `select` then `recompute_hits` (module docstring)."""
+def trace_differentiable(origins, directions, tubes: Tubes, *, method=DEFAULT_METHOD, split_constant=SPLIT_CONSTANT, progress=False, **options) -> TraceResult:
+    """`tubejax.trace` on traced inputs: `select` then `recompute_hits` (module docstring).
+    Shape errors raise `ValueError` while tracing; bad values (`check_values`) raise
+    equinox's runtime error naming the kind of problem."""
     check_shapes(origins, directions, tubes)
+    origins = check_values(jnp.asarray(origins, jnp.result_type(tubes.position)), tubes, directions)
     found = select(origins, directions, tubes, method=method, split_constant=split_constant, **options)
     return recompute_hits(origins, directions, tubes, found, method=method, split_constant=split_constant)
 
@@ -216,24 +280,21 @@ def render_diff(
     method=DEFAULT_METHOD,
     iterations: int | None = None,
     split_constant: float = SPLIT_CONSTANT,
-    selection: str = "trace",
     coverage_width: float | None = 1.0,
 ) -> DiffImage:
     """Render buffers of `tubes` seen by `camera`, differentiable in `tubes` (jit-able).
 
-    `selection`: the search that chooses each pixel's hit, `"trace"` (`tubejax.trace`) or
-    `"raster"` (`tubejax.render.render_raster`, the GL pipeline's work); the forward values
-    are that search's. `coverage_width` (pixels; None skips it): side of the box filter, 1 =
-    the pixel itself (the pixel-averaged silhouette); wider boxes give silhouette gradients
-    farther from the edges (coarse-to-fine fitting). The coverage is that of one piece per
-    pixel (the hit one, or the near-miss one): where a tube's edge lies in front of another
-    tube it reports the front tube's partial coverage, and such edges carry no gradient.
+    Each pixel's hit is chosen by `select` (the search of `tubejax.trace`, in the program),
+    its values are the kernel's and carry `reevaluate`'s derivatives. `coverage_width`
+    (pixels; None skips it): side of the box filter of the silhouette coverage, 1 = the pixel
+    itself (the pixel-averaged silhouette); wider boxes give silhouette gradients farther from
+    the edges (coarse-to-fine fitting). The coverage is that of one piece per pixel (the hit
+    one, or the one passed near): where a tube's edge lies in front of another tube it reports
+    the front tube's partial coverage, and such edges carry no gradient.
     """
     from .methods import get_method
-    from .render import render_raster, shade
+    from .render import shade
 
-    if selection not in ("trace", "raster"):
-        raise ValueError(f"selection must be 'trace' or 'raster', got {selection!r}")
     if coverage_width is not None and not coverage_width > 0:
         raise ValueError(f"coverage_width must be > 0 pixels (or None), got {coverage_width}")
     m = get_method(method)
@@ -242,73 +303,43 @@ def render_diff(
     check_shapes(o_np, d_np, tubes)
     h, w = camera.height, camera.width
     r = h * w
-    pieces = 2 if m.control_points == 3 else 1
-    opts = dict(iterations=iterations, split_constant=split_constant, method=method)
-
-    def margin(tb):
-        """COVERAGE_MARGIN times the filter's widest reach in world units: the coverage is 0
-        beyond c = width (|dc/dcol| + |dc/drow|) / 2 <= width sqrt(2) / 2 x (the pixel's size
-        at the farthest point of the tubes), c being 1-Lipschitz in the ray."""
-        from .camera import bounding_sphere
-
-        c, rad = bounding_sphere(tb)
-        reach = np.linalg.norm(c - np.asarray(camera.eye, np.float64)) + rad
-        pixel = 2 * np.tan(np.radians(camera.fov_y) / 2) / camera.height
-        return COVERAGE_MARGIN * 0.5 * coverage_width * np.sqrt(2.0) * pixel * reach
-
-    def search(o, d, tb):
-        if selection == "trace":
-            from ._trace import trace
-
-            res = trace(o, d, tb, near=camera.near, **opts)
-            return res.hit, res.distance, res.segment, res.t, np.asarray(res.normal)
-        img = render_raster(tb, camera, **opts)
-        hit = img.segment.ravel() >= 0
-        # No normals from the rasterizer: its shaded colour rides in their place.
-        return hit, np.where(hit, img.depth.ravel(), 0.0), img.segment.ravel(), img.t.ravel(), img.color.reshape(r, 3)
-
-    def run(o, d, tb):
-        hit, dist, seg, t, normal = search(o, d, tb)
-        out = [hit, dist, seg, t, normal]
-        if coverage_width is not None:
-            wide = eqx.tree_at(lambda x: x.radius, tb, tb.radius + np.asarray(margin(tb), tb.radius.dtype))
-            out.append(np.where(hit, seg, search(o, d, wide)[2]))
-        return tuple(np.asarray(a, s.dtype) for a, s in zip(out, shapes))
-
-    shapes = [jax.ShapeDtypeStruct((r,), jnp.bool_), jax.ShapeDtypeStruct((r,), dtype), jax.ShapeDtypeStruct((r,), jnp.int32), jax.ShapeDtypeStruct((r,), dtype), jax.ShapeDtypeStruct((r, 3), dtype)]
-    if coverage_width is not None:
-        shapes.append(jax.ShapeDtypeStruct((r,), jnp.int32))
-    sel = _callback(run, tuple(shapes), o_np, d_np, tubes)
-    hit, dist, seg, t, normal = sel[:5]
-    found = TraceResult(hit=hit, distance=dist, segment=seg, t=t, normal=normal, color=jnp.zeros((r, 3), dtype))
-    res = recompute_hits(o_np, d_np, tubes, found, method=method, split_constant=split_constant, keep_normal=selection == "trace")
+    opts = dict(method=method, iterations=iterations, split_constant=split_constant, near=camera.near)
+    o, d = jnp.asarray(o_np), jnp.asarray(d_np)
+    found = select(o, d, tubes, **opts)
+    res = recompute_hits(o, d, tubes, found, method=method, split_constant=split_constant)
+    hit = found.hit
     albedo = res.color if tubes.color is not None else jnp.full((r, 3), DEFAULT_ALBEDO, dtype)
-    color = jnp.where(hit[:, None], shade(albedo, res.normal, jnp.asarray(d_np)), jnp.asarray(BACKGROUND, dtype))
-    if selection == "raster":  # the rasterizer's colour, with the recomputation's derivative
-        color = keep(normal, color, jnp.ones(r, bool))
+    color = jnp.where(hit[:, None], shade(albedo, res.normal, d), jnp.asarray(BACKGROUND, dtype))
     coverage = None
     if coverage_width is not None:
-        near_seg = sel[5]
+        # Rays within the filter's reach of a tube hit the tubes dilated by COVERAGE_MARGIN
+        # times that reach: width sqrt(2)/2 pixels at the farthest point of the tubes (c is
+        # 1-Lipschitz, so |dc/dcol| + |dc/drow| <= sqrt(2) x the pixel's size there).
+        p, rad = sg(tubes.position), sg(jnp.abs(tubes.radius))
+        centre = 0.5 * (jnp.min(p - rad[:, None], 0) + jnp.max(p + rad[:, None], 0))
+        reach = jnp.linalg.norm(centre - jnp.asarray(camera.eye, dtype)) + jnp.max(jnp.linalg.norm(p - centre, axis=1) + rad)
+        pixel = 2 * np.tan(np.radians(camera.fov_y) / 2) / camera.height
+        wide = eqx.tree_at(lambda x: x.radius, tubes, sg(tubes.radius) + COVERAGE_MARGIN * 0.5 * coverage_width * np.sqrt(2.0) * pixel * reach)
+        near_seg = jnp.where(hit, found.segment, select(o, d, wide, **opts).segment)
         control, radius, _ = _pieces(tubes, m.control_points, jnp.asarray(split_constant, dtype))
-        # The candidate's piece: the hit one, else the halves of the segment passed closest
-        # (both halves for the split: the dilated search reports a segment parameter).
-        steps = [jnp.asarray(s, dtype) for s in _pixel_steps(camera, d_np.astype(np.float64))]
-        idx, _ = _local(near_seg, jnp.where(hit, t, 0.0), pieces)
+        steps = [jnp.asarray(x, dtype) for x in _pixel_steps(camera, d_np.astype(np.float64))]
         has = near_seg >= 0
-        o, d = jnp.asarray(o_np), jnp.asarray(d_np)
-        coverage = _coverage(o, d, steps, control[idx], radius[idx], has, coverage_width)
-        if pieces == 2:
-            other = jnp.where(idx % 2 == 0, idx + 1, idx - 1)
-            coverage = jnp.maximum(coverage, _coverage(o, d, steps, control[other], radius[other], has, coverage_width))
+        if m.control_points == 3:  # both halves of the segment (the union's clearance)
+            first = 2 * jnp.maximum(near_seg, 0)
+            coverage = jnp.maximum(*(_coverage(o, d, steps, control[k], radius[k], has, coverage_width) for k in (first, first + 1)))
+        else:
+            k = jnp.maximum(near_seg, 0)
+            coverage = _coverage(o, d, steps, control[k], radius[k], has, coverage_width)
         coverage = coverage.reshape(h, w)
     depth = jnp.where(hit, res.distance, jnp.inf)
     grid = lambda a: a.reshape((h, w) + a.shape[1:])  # noqa: E731
-    return DiffImage(hit=grid(hit), depth=grid(depth), t=grid(res.t), segment=grid(seg), normal=grid(res.normal), color=grid(color), coverage=coverage)
+    return DiffImage(hit=grid(hit), depth=grid(depth), t=grid(res.t), segment=grid(found.segment), normal=grid(res.normal), color=grid(color), coverage=coverage)
 
 
 def render_raster_differentiable(tubes: Tubes, camera: Camera, *, iterations=None, split_constant=SPLIT_CONSTANT, method=DEFAULT_METHOD):
-    """`render_raster` on traced tubes: its `Image` (same values), with derivatives."""
+    """`render_raster` on traced tubes: the same `Image` buffers, each pixel's hit chosen by
+    `select` (the nearest hit, as the rasterizer's depth test keeps it), with derivatives."""
     from .render import Image
 
-    img = render_diff(tubes, camera, method=method, iterations=iterations, split_constant=split_constant, selection="raster", coverage_width=None)
+    img = render_diff(tubes, camera, method=method, iterations=iterations, split_constant=split_constant, coverage_width=None)
     return Image(color=img.color.astype(jnp.float32), depth=img.depth, t=img.t, segment=img.segment)
