@@ -9,7 +9,8 @@ images through the differentiable JAX renderer (`tubejax.render_diff`).
    scaled by 0.8 or 1.2.
 4. Fit (optimistix Levenberg-Marquardt, float64; unknowns the node positions and the logs of
    the radii, so radii stay positive) of the residuals per view: depth difference
-   on pixels both images hit (in units of the mean radius) and coverage - mask, the coverage
+   on pixels where both images see the same segment (in units of the mean radius) and
+   coverage - mask, the coverage
    being `render_diff`'s box filter of the silhouette, coarse to fine: a 4-pixel box, then the
    pixel, then depth alone (the hard target mask and the soft coverage differ at the edge
    pixels even at the truth; depth residuals vanish there).
@@ -72,27 +73,28 @@ def tubes_from_nodes(position, radius, chains, dtype=None):
 
 
 def targets(tubes32, cameras):
-    """GLSL depth (0 on misses) and hit mask per view."""
+    """GLSL depth (0 on misses), hit mask and segment id per view."""
     from tubejax.gl import render_gl
 
     out = []
     for cam in cameras:
         img = render_gl(tubes32, cam)
         hit = img.segment >= 0
-        out.append((np.where(hit, img.depth, 0.0), hit.astype(np.float64)))
+        out.append((np.where(hit, img.depth, 0.0), hit.astype(np.float64), img.segment))
     return out
 
 
 def residuals(tubes, cameras, target, scale, width, silhouette=True):
-    """Depth difference on pixels hit in both (over `scale`) and coverage - mask, all views."""
+    """Depth difference (over `scale`) on pixels where both images see the same segment (a
+    pixel showing another tube is no depth residual), and coverage - mask, all views."""
     import jax.numpy as jnp
 
     import tubejax
 
     out = []
-    for cam, (depth, mask) in zip(cameras, target):
+    for cam, (depth, mask, segment) in zip(cameras, target):
         img = tubejax.render_diff(tubes, cam, coverage_width=width if silhouette else None)
-        both = img.hit & (mask > 0)
+        both = img.hit & (img.segment == segment)
         out.append(jnp.where(both, img.depth - depth, 0.0).ravel() / scale)
         if silhouette:
             out.append((img.coverage - mask).ravel())
@@ -152,7 +154,7 @@ def nodes_example(quick):
     t0 = time.perf_counter()
     y, rows = fit_phases(y0, make, cameras, target, scale, phases, error)
     total = time.perf_counter() - t0
-    images = {"target": [np.where(m > 0, d, np.nan) for d, m in target], "start": depth_images(make(y0), cameras), "recovered": depth_images(make(y), cameras)}
+    images = {"target": [np.where(m > 0, d, np.nan) for d, m, _ in target], "start": depth_images(make(y0), cameras), "recovered": depth_images(make(y), cameras)}
     config = {"image": size, "views": [list(v) for v in views], "nodes": len(RADII), "perturbation": f"{PERTURBATION:.0%} of the node spacing ({spacing:.3f}) per node, radii x (1 +- {PERTURBATION})", "mean_radius": scale}
     return {"config": config, "phases": rows, "seconds": total, "accepted": rows[-1]["position_error_max"] < 0.01 and rows[-1]["radius_error_max"] < 0.01}, images
 
@@ -190,7 +192,7 @@ def tractography_example(quick):
     t1 = time.perf_counter()
     y, rows = fit_phases(y0, make, cameras, target, base, phases, error)
     total = time.perf_counter() - t1
-    images = {"target": [np.where(m > 0, d, np.nan) for d, m in target[:1]], "start": depth_images(make(y0), cameras[:1]), "recovered": depth_images(make(y), cameras[:1])}
+    images = {"target": [np.where(m > 0, d, np.nan) for d, m, _ in target[:1]], "start": depth_images(make(y0), cameras[:1]), "recovered": depth_images(make(y), cameras[:1])}
     config = {"streamlines": n, "points": pl.num_points, "fit_tolerance_mm": 0.25, "nodes": nodes, "segments": fitted.num_segments, "image": size, "start_radius": base}
     return {"config": config, "fit_seconds": fit_seconds, "phases": rows, "seconds": total, "true_radius": true_r.tolist(), "recovered_radius": np.exp(np.asarray(y)).tolist()}, images
 

@@ -59,3 +59,29 @@ plt.figure(figsize=(4, 4))
 plt.imshow(img.color)
 plt.axis("off")
 print("pixels hit:", img.hit.mean())
+
+# %% [markdown]
+# ## Derivatives of the hit
+#
+# Autodiff straight through the kernel differentiates the bisection loop: t gets no
+# derivative and the normal a wrong one. `tubejax.differentiable` runs the same kernel
+# without derivatives and puts back those of the exact hit (implicit function theorem at t*,
+# `docs/gradients.md`). Moving the middle control point, against central differences of the
+# kernel at 40 halvings:
+
+# %%
+def outputs(kernel, c1, **kw):
+    h = kernel(origin, direction, control.at[1].set(c1), radius, **kw)
+    return jnp.concatenate([h.distance[None], h.t[None], h.normal])
+
+
+def exact(c1):
+    return outputs(tubejax.intersect, c1, iterations=40)
+
+
+eps = 1e-6
+fd = jnp.stack([(exact(control[1] + eps * e) - exact(control[1] - eps * e)) / (2 * eps) for e in jnp.eye(3)], axis=1)
+naive = jax.jacfwd(lambda c1: outputs(tubejax.intersect, c1))(control[1])
+exact_grad = jax.jacfwd(lambda c1: outputs(tubejax.differentiable("bisection"), c1))(control[1])
+for name, row in (("distance", 0), ("t", 1), ("normal y", 3)):
+    print(f"{name:9s} through the loop {np.asarray(naive[row]).round(4)}   differentiable {np.asarray(exact_grad[row]).round(4)}   differences {np.asarray(fd[row]).round(4)}")
