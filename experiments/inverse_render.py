@@ -174,9 +174,9 @@ def tractography_example(quick):
     fit_seconds = time.perf_counter() - t0
     rng = np.random.default_rng(1)
     nodes = fitted.num_nodes
-    base = 0.6  # mm
+    base = 1.0  # mm
     true_r = base * rng.uniform(0.8, 1.2, nodes)  # target: +-20% per node
-    size = 48 if quick else 80
+    size = 64 if quick else 128  # the whole set in view: tubes 1 (quick) to 2 pixels wide
     truth = eqx_radius(fitted, true_r)
     cameras = [tubejax.orbit_camera(truth, angle=a, elevation=e, width=size, height=size) for a, e in ((30, 20), (120, 10), (250, 60))]
     target = targets(eqx_radius(fitted, true_r, np.float32), cameras)
