@@ -131,18 +131,33 @@ def test_derivatives_match_central_differences_of_trace(case):
             assert rel.max() <= 1e-3, (method, name, out, rel.max())
 
 
+_W = jnp.concatenate([jnp.arange(1.0, 9.0), jnp.zeros(1)])
+
+
+def _loss(args, stats=None):
+    """A weighted sum of every output of every ray that hits (misses have distance inf)."""
+    tb, o, d = args
+    res = tubejax.trace(o, d, tb, stats=stats)
+    return jnp.sum(jnp.where(res.hit[:, None], _flat(res), 0.0) * _W)
+
+
+_GRAD = {}
+
+
+def _jit_grad(args):
+    """The jitted `eqx.filter_grad` of `_loss` (one compile for the module)."""
+    if "f" not in _GRAD:
+        _GRAD["f"] = jax.jit(lambda args: eqx.filter_grad(_loss)(args), compiler_options=FAST_COMPILE_OPTIONS)
+    return _GRAD["f"](args)
+
+
 def test_filter_grad_returns_tubes_and_agrees_with_jvp():
     """`eqx.filter_grad` of a loss of `trace` gives a `Tubes` of gradients (and the rays'),
     jitted, and grad . v equals the jvp along a tangent `Tubes` and the rays."""
     tubes = bent_tubes()
     o, d = (jnp.asarray(a) for a in rays_at_tubes(tubes))
-    w = jnp.concatenate([jnp.arange(1.0, 9.0), jnp.zeros(1)])
-
-    def loss(args):
-        tb, o, d = args
-        return jnp.sum(_flat(tubejax.trace(o, d, tb)) * w)
-
-    g_tubes, g_o, g_d = jax.jit(lambda args: eqx.filter_grad(loss)(args), compiler_options=FAST_COMPILE_OPTIONS)((tubes, o, d))
+    w = _W
+    g_tubes, g_o, g_d = _jit_grad((tubes, o, d))
     assert isinstance(g_tubes, tubejax.Tubes)
     rng = np.random.default_rng(2)
     vs = {k: rng.normal(0, 1, np.shape(getattr(tubes, k))) for k in FIELDS}
@@ -150,6 +165,25 @@ def test_filter_grad_returns_tubes_and_agrees_with_jvp():
     _, jv = _jvp_fn("cubic")(tubes, _tangent(tubes, **vs), o, d, jnp.asarray(vo), jnp.asarray(vd))
     lhs = sum(float(jnp.sum(getattr(g_tubes, k) * vs[k])) for k in FIELDS) + float(jnp.sum(g_o * vo) + jnp.sum(g_d * vd))
     np.testing.assert_allclose(lhs, float(jnp.sum(jv * w)), rtol=1e-9)
+
+
+def test_eager_grad_searches_through_the_bvh():
+    """Outside `jit` the values are known, so the host `trace` searches (through its BVH: it
+    reports its candidates in `stats`); the gradients are those of the in-program search
+    under `jit`, and finite on the misses (distance inf) among the rays."""
+    tubes = bent_tubes()
+    o, d = rays_at_tubes(tubes)
+    o[:4] += 50.0  # four rays that miss everything
+    o, d = jnp.asarray(o), jnp.asarray(d)
+    stats = {}
+    eager = eqx.filter_grad(lambda args: _loss(args, stats))((tubes, o, d))
+    assert stats["candidates"] > 0
+    assert not np.asarray(tubejax.trace(o, d, tubes).hit[:4]).any()
+    jitted = _jit_grad((tubes, o, d))
+    for a, b in zip(jax.tree_util.tree_leaves(eager), jax.tree_util.tree_leaves(jitted)):
+        assert np.isfinite(np.asarray(a)).all()
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(np.asarray(eager[1][:4]), 0.0)
 
 
 @pytest.mark.slow  # a vmapped search compiles for a minute; the kernels' vmap is in the default suite

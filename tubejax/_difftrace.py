@@ -1,15 +1,19 @@
 """`trace` and images under `jax.grad` / `jit` / `vmap`: a search without derivatives chooses,
 `tubejax.reevaluate` differentiates.
 
-`tubejax.trace` and `render_raster` are host-side searches (validation, Morton order, culling,
+`tubejax.trace` and `render_raster` are host-side searches (validation, re-centring, BVH,
 chunks of numpy). Called on traced inputs (inside `jax.grad`, `jax.jit`, `eqx.filter_grad`,
 `jax.jvp`, `jax.vmap`) they come here instead:
 
-1. `select`: the same search written in JAX with static shapes (the kernel batches of
-   `tubejax._trace`, Morton-ordered pieces, `lax.map` over ray chunks, a `while_loop` for the
-   exits of rays that start inside), on stop-gradient inputs; it chooses per ray the segment,
-   its parameter t* and the distance (hence the branch). No derivative passes through it. (Not
-   a host callback: JAX called back from inside a running JAX program can deadlock on CPU.)
+1. `find` chooses, per ray, the segment, its parameter t* and the distance (hence the branch),
+   on stop-gradient inputs, so no derivative passes through it. Where those values are known
+   (eager `grad` / `jvp` / `vjp`: the primal values are concrete) it runs the host
+   `tubejax.trace` on them, BVH included. Inside `jit` or `vmap` they are abstract, and it
+   runs `select`: the brute-force search of `tubejax._trace` written in JAX with static shapes
+   (Morton-ordered pieces in chunks culled by bounding spheres, candidate pairs compacted into
+   kernel batches, `lax.map` over ray chunks, a `while_loop` for the exits of rays that start
+   inside). (Not a host callback: JAX called back from inside a running JAX program can
+   deadlock on CPU.)
 2. `recompute_hits`: the chosen pieces are rebuilt from the traced `Tubes` (`split` or
    `segment_pieces`, differentiable), and `tubejax.reevaluate` puts the derivatives of the
    exact hit on the kernel's values.
@@ -123,18 +127,23 @@ def select(origins, directions, tubes: Tubes, *, method=DEFAULT_METHOD, iteratio
     d = sg(jnp.asarray(directions, dtype))
     d = d / jnp.linalg.norm(d, axis=-1, keepdims=True)
     subs = split(tubes, jnp.asarray(split_constant, dtype)) if m.control_points == 3 else segment_pieces(tubes)
-    subs = jax.tree_util.tree_map(lambda a: a[_morton_order(jnp.mean(subs.control, axis=1))], subs)
     nsub = subs.control.shape[0]
+    # Boxes of the control hulls widened by the largest radius (the host uses tight boxes;
+    # both hold the tube, which is all `holds_start` needs) and the pieces' own ids.
+    reach = jnp.max(jnp.abs(subs.control_radius), axis=1)[:, None]
+    bounds = (jnp.min(subs.control, axis=1) - reach, jnp.max(subs.control, axis=1) + reach, jnp.arange(nsub, dtype=jnp.int32))
+    order = _morton_order(jnp.mean(subs.control, axis=1))
+    subs, bounds = jax.tree_util.tree_map(lambda a: a[order], (subs, bounds))
     seg_chunk = int(min(seg_chunk, nsub))
-    subs = jax.tree_util.tree_map(lambda a: _pad(a, -(-nsub // seg_chunk) * seg_chunk), subs)
+    subs, bounds = jax.tree_util.tree_map(lambda a: _pad(a, -(-nsub // seg_chunk) * seg_chunk), (subs, bounds))
     r = o.shape[0]
-    size = int(min(ray_chunk, r))
+    size = int(min(ray_chunk or 1024, r))
     chunks = -(-r // size)
 
     def run(near_r):
         """(entry, exit) records of every ray, exit distances positive (FAR: none)."""
         cut = lambda a: _pad(a, chunks * size).reshape((chunks, size) + a.shape[1:])  # noqa: E731
-        one = lambda x: _trace_chunk(*x, subs, nsub, it, seg_chunk, capacity, m.intersect)  # noqa: E731
+        one = lambda x: _trace_chunk(*x, subs, bounds, nsub, it, seg_chunk, capacity, m.intersect)  # noqa: E731
         entry, exit_ = jax.lax.map(one, (cut(o), cut(d), cut(near_r)))
         entry, exit_ = (tuple(a.reshape((chunks * size,) + a.shape[2:])[:r] for a in rec) for rec in (entry, exit_))
         return entry, (jnp.where(exit_[0] < FAR, -exit_[0], FAR),) + exit_[1:]
@@ -157,13 +166,13 @@ def select(origins, directions, tubes: Tubes, *, method=DEFAULT_METHOD, iteratio
 
     _, _, (dist, sub, tloc, normal, color) = jax.lax.while_loop(lambda st: (st[0] < 64) & jnp.any(st[1]), follow, (0, inside, result))
     hit = dist < FAR
-    s = jnp.maximum(sub, 0)
     pieces = 2 if m.control_points == 3 else 1
+    s = jnp.maximum(sub, 0)  # the piece id: pieces * segment + half (`tube_pieces`' order)
     return TraceResult(
         hit=hit,
-        distance=dist,
-        segment=jnp.where(hit, subs.segment[s], -1).astype(jnp.int32),
-        t=jnp.where(hit, (subs.half[s].astype(dtype) + tloc) / pieces, 0.0).astype(dtype),
+        distance=jnp.where(hit, dist, jnp.inf),
+        segment=jnp.where(hit, s // pieces, -1).astype(jnp.int32),
+        t=jnp.where(hit, (s % pieces + tloc) / pieces, 0.0).astype(dtype),
         normal=normal,
         color=color,
     )
@@ -206,14 +215,33 @@ def recompute_hits(origins, directions, tubes: Tubes, found: TraceResult, *, met
     )
 
 
-def trace_differentiable(origins, directions, tubes: Tubes, *, method=DEFAULT_METHOD, split_constant=SPLIT_CONSTANT, progress=False, **options) -> TraceResult:
-    """`tubejax.trace` on traced inputs: `select` then `recompute_hits` (module docstring).
-    Shape errors raise `ValueError` while tracing; bad values (`check_values`) raise
-    equinox's runtime error naming the kind of problem."""
-    check_shapes(origins, directions, tubes)
-    origins = check_values(jnp.asarray(origins, jnp.result_type(tubes.position)), tubes, directions)
-    found = select(origins, directions, tubes, method=method, split_constant=split_constant, **options)
-    return recompute_hits(origins, directions, tubes, found, method=method, split_constant=split_constant)
+#: `recompute_hits` compiled once per shape (eager `grad` would otherwise run it op by op).
+_recompute_hits = eqx.filter_jit(recompute_hits)
+
+
+def find(origins, directions, tubes: Tubes, *, accel="bvh", stats=None, progress=False, **options) -> TraceResult:
+    """The search, on stop-gradient inputs. Where their values are known (eager `jax.grad`,
+    `jax.vjp`, `jax.jvp`, `eqx.filter_grad` outside `jit`) it is the host `tubejax.trace`
+    itself, through `accel` (the BVH by default; `ValueError` naming bad input); inside `jit`
+    or `vmap` it is `select`, the brute-force search in the program (a BVH is built on the
+    host, so `accel` and `stats` do not apply there). Both give the same hits."""
+    from ._trace import trace
+
+    o, d, tb = jax.tree_util.tree_map(sg, (origins, directions, tubes))
+    if traced(o, d, tb):
+        check_shapes(origins, directions, tubes)
+        o = check_values(jnp.asarray(o, jnp.result_type(tb.position)), tb, d)
+        return select(o, d, tb, **options)
+    found = trace(o, d, tb, accel=accel, stats=stats, progress=progress, **options)
+    return jax.tree_util.tree_map(jnp.asarray, found)
+
+
+def trace_differentiable(origins, directions, tubes: Tubes, *, method=DEFAULT_METHOD, split_constant=SPLIT_CONSTANT, **options) -> TraceResult:
+    """`tubejax.trace` on traced inputs: `find` then `recompute_hits` (module docstring).
+    Shape errors and (outside `jit`) bad values raise `ValueError`; inside `jit`, bad values
+    (`check_values`) raise equinox's runtime error naming the kind of problem."""
+    found = find(origins, directions, tubes, method=method, split_constant=split_constant, **options)
+    return _recompute_hits(origins, directions, tubes, found, method=method, split_constant=split_constant)
 
 
 class DiffImage(eqx.Module):
@@ -284,7 +312,7 @@ def render_diff(
 ) -> DiffImage:
     """Render buffers of `tubes` seen by `camera`, differentiable in `tubes` (jit-able).
 
-    Each pixel's hit is chosen by `select` (the search of `tubejax.trace`, in the program),
+    Each pixel's hit is chosen by `find` (the search of `tubejax.trace`, without derivatives),
     its values are the kernel's and carry `reevaluate`'s derivatives. `coverage_width`
     (pixels; None skips it): side of the box filter of the silhouette coverage, 1 = the pixel
     itself (the pixel-averaged silhouette); wider boxes give silhouette gradients farther from
@@ -305,8 +333,8 @@ def render_diff(
     r = h * w
     opts = dict(method=method, iterations=iterations, split_constant=split_constant, near=camera.near)
     o, d = jnp.asarray(o_np), jnp.asarray(d_np)
-    found = select(o, d, tubes, **opts)
-    res = recompute_hits(o, d, tubes, found, method=method, split_constant=split_constant)
+    found = find(o, d, tubes, **opts)
+    res = _recompute_hits(o, d, tubes, found, method=method, split_constant=split_constant)
     hit = found.hit
     albedo = res.color if tubes.color is not None else jnp.full((r, 3), DEFAULT_ALBEDO, dtype)
     color = jnp.where(hit[:, None], shade(albedo, res.normal, d), jnp.asarray(BACKGROUND, dtype))
@@ -320,7 +348,7 @@ def render_diff(
         reach = jnp.linalg.norm(centre - jnp.asarray(camera.eye, dtype)) + jnp.max(jnp.linalg.norm(p - centre, axis=1) + rad)
         pixel = 2 * np.tan(np.radians(camera.fov_y) / 2) / camera.height
         wide = eqx.tree_at(lambda x: x.radius, tubes, sg(tubes.radius) + COVERAGE_MARGIN * 0.5 * coverage_width * np.sqrt(2.0) * pixel * reach)
-        near_seg = jnp.where(hit, found.segment, select(o, d, wide, **opts).segment)
+        near_seg = jnp.where(hit, found.segment, find(o, d, wide, **opts).segment)
         control, radius, _ = _pieces(tubes, m.control_points, jnp.asarray(split_constant, dtype))
         steps = [jnp.asarray(x, dtype) for x in _pixel_steps(camera, d_np.astype(np.float64))]
         has = near_seg >= 0
@@ -338,7 +366,7 @@ def render_diff(
 
 def render_raster_differentiable(tubes: Tubes, camera: Camera, *, iterations=None, split_constant=SPLIT_CONSTANT, method=DEFAULT_METHOD):
     """`render_raster` on traced tubes: the same `Image` buffers, each pixel's hit chosen by
-    `select` (the nearest hit, as the rasterizer's depth test keeps it), with derivatives."""
+    `find` (the nearest hit, as the rasterizer's depth test keeps it), with derivatives."""
     from .render import Image
 
     img = render_diff(tubes, camera, method=method, iterations=iterations, split_constant=split_constant, coverage_width=None)

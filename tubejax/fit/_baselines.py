@@ -9,6 +9,10 @@ baseline never returns a result above tolerance either):
 - `catmull_rom_stride`: Catmull-Rom through every m-th point (and the last), largest m.
 - `catmull_rom_rdp`: Ramer-Douglas-Peucker decimation with `eps = f * tau_min`, then
   Catmull-Rom through the kept points, f from `RDP_FACTORS` (0 keeps every point).
+- `dipy_compress`: DIPY's `compress_streamlines` (linear compression: every point within
+  the tolerance of the kept points' polyline), with no limit on the segment length (DIPY's
+  default 10 mm limit keeps more points), kept points joined by straight segments (Hermite
+  segments with zero tangents: exactly the chords, one shared node per kept point).
 - `spline_fit`: `scipy.interpolate.splprep` (cubic, on x, y, z and radius) with smoothing
   `s = K (f * tau_min)^2`, f from `SPLINE_FACTORS` (0 interpolates). A cubic B-spline is
   one Hermite cubic per knot span, converted exactly; its tangents differ on the two sides
@@ -22,13 +26,12 @@ from __future__ import annotations
 
 import time
 
-import jax.numpy as jnp
 import numpy as np
 
 from .._model import Tubes, catmull_rom_tangents
 from .._polylines import Polylines
-from ._batch import measure_many
-from ._reduce import frame, tolerances
+from ._measure import measure_many
+from ._reduce import tolerances
 from ._result import Reduction
 
 RDP_FACTORS = (8.0, 5.6, 4.0, 2.8, 2.0, 1.4, 1.0, 0.7, 0.5, 0.35, 0.25, 0.125, 0.0)
@@ -71,20 +74,9 @@ def _cr_segments(points, radii) -> dict:
 
 
 def _measure_segments(segs: list[dict], polylines: Polylines, radii: tuple) -> list[dict]:
-    """Measure world-space segment sets, each in its polyline's frame; errors in world units."""
-    probs, scales = [], []
-    for seg, p, r in zip(segs, polylines.points, radii):
-        c, s = frame(p)
-        probs.append(
-            dict(
-                segments=dict(position=(seg["position"] - c) / s, tangent=seg["tangent"] / s, radius=seg["radius"] / s, radius_tangent=seg["radius_tangent"] / s),
-                points=(p - c) / s,
-                radii=r / s,
-            )
-        )
-        scales.append(s)
-    out = measure_many(probs, jnp.zeros(()).dtype)
-    return [dict(distance=m["distance"] * s, radius_error=m["radius_error"] * s) for m, s in zip(out, scales)]
+    """Measure world-space segment sets against their polylines (`_measure`)."""
+    out = measure_many([dict(segments=seg, points=p, radii=r) for seg, p, r in zip(segs, polylines.points, radii)])
+    return [dict(distance=m["distance"], radius_error=m["radius_error"]) for m in out]
 
 
 def _ok(m, tau) -> bool:
@@ -119,17 +111,7 @@ def _tubes_from_segments(segs: list[dict], shared: bool, dtype) -> tuple[Tubes, 
 
 def _result(method, segs, meas, taus, shared, seconds, dtype, info=None) -> Reduction:
     tubes, nodes = _tubes_from_segments(segs, shared, dtype)
-    return Reduction(
-        tubes=tubes,
-        segments_per_tube=np.array([len(s["position"]) for s in segs]),
-        nodes_per_tube=nodes,
-        distance=tuple(m["distance"] for m in meas),
-        radius_error=tuple(m["radius_error"] for m in meas),
-        tolerance=tuple(taus),
-        method=method,
-        seconds=seconds,
-        info=info or {},
-    )
+    return Reduction.measured(tubes, [len(s["position"]) for s in segs], nodes, meas, taus, method=method, seconds=seconds, info=info)
 
 
 def _choose(polylines, radii, taus, candidates):
@@ -194,6 +176,41 @@ def catmull_rom_rdp(polylines: Polylines, tol: float, *, relative: bool = False,
     chosen = _choose(polylines, radii, taus, cands)
     seconds = time.perf_counter() - t0
     return _result("RDP + catmull-rom", [c for c, _ in chosen], [m for _, m in chosen], taus, True, seconds, dtype)
+
+
+def _linear_segments(points, radii) -> dict:
+    """Straight segments between consecutive points as Hermite segments with zero tangents:
+    the curve is the chord itself (traversed with a smoothstep speed), so a kept point is one
+    shared node whatever the angle between its segments; the radius likewise runs
+    monotonically between the kept points' radii."""
+    i = np.arange(len(points) - 1)
+    pair = lambda a: np.stack([a[i], a[i + 1]], axis=1)  # noqa: E731
+    zero = np.zeros((len(i), 2))
+    return dict(position=pair(points), tangent=np.zeros((len(i), 2, 3)), radius=pair(radii), radius_tangent=zero)
+
+
+def dipy_compress(polylines: Polylines, tol: float, *, relative: bool = False, dtype=np.float32) -> Reduction:
+    """DIPY's `compress_streamlines` at the tolerance (per polyline its smallest tolerance
+    when `relative`); needs `dipy` (`pip install tubejax[bench]`)."""
+    try:
+        from dipy.tracking.streamlinespeed import compress_streamlines
+    except ImportError as exc:
+        raise ImportError("the DIPY baseline needs dipy: pip install 'tubejax[bench]'") from exc
+    t0 = time.perf_counter()
+    radii, taus = polylines.radii(), tolerances(polylines, tol, relative)
+    kept = []
+    if relative:
+        comp = [compress_streamlines(p, tol_error=float(tau.min()), max_segment_length=np.inf) for p, tau in zip(polylines.points, taus)]
+    else:
+        comp = compress_streamlines(list(polylines.points), tol_error=float(tol), max_segment_length=np.inf)
+    seconds = time.perf_counter() - t0
+    for p, c in zip(polylines.points, comp):
+        # compress_streamlines returns the kept points themselves: find their indices.
+        idx = np.flatnonzero((p[:, None, :] == np.asarray(c)[None, :, :]).all(-1).any(1))
+        kept.append(idx)
+    segs = [_linear_segments(p[i], r[i]) for p, r, i in zip(polylines.points, radii, kept)]
+    meas = _measure_segments(segs, polylines, radii)
+    return _result("DIPY compress_streamlines (linear)", segs, meas, taus, True, seconds, dtype, info=dict(dipy_seconds=seconds))
 
 
 def _spline_segments(p, r, s):
