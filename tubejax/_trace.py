@@ -358,8 +358,12 @@ def trace(
     the number of candidates, the seconds in each stage (`traverse_s`, `sort_s`, `kernel_s`)
     and, where the BVH is built here, `build_seconds`.
     """
+    from ._difftrace import trace_differentiable, traced
     from .methods import get_method
 
+    if traced(origins, directions, tubes):  # inside grad / jit / vmap: the same search chooses, the recomputation differentiates
+        opts = dict(iterations=iterations, near=near, accel=accel, ray_chunk=ray_chunk, seg_chunk=seg_chunk, capacity=capacity, progress=progress, stats=stats)
+        return trace_differentiable(origins, directions, tubes, method=method, split_constant=split_constant, **opts)
     kernel = get_method(method)
     iterations = kernel.default_iterations if iterations is None else iterations
     validate(tubes)
