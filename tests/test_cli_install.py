@@ -90,7 +90,7 @@ def test_system_python_gets_a_project_venv(sandbox):
     p = _run(root, env, "test.sh", "-x")
     assert p.returncode == 0, p.stderr
     calls = _calls(log)
-    assert not any("-m venv" in c for c in calls) and f"{venv}/bin/python -m pytest -x" in calls, calls
+    assert not any("-m venv" in c for c in calls) and f"{venv}/bin/python -m pytest -n auto --dist loadfile -x" in calls, calls
 
 
 def test_missing_venv_support_is_installed_with_apt(sandbox):
