@@ -16,7 +16,7 @@ from scipy import ndimage
 
 from tubejax import Style, Tubes, color_by, colorbar, datasets, direction_colors, frame_camera, look_at_camera, min_footprint, orbit_camera, standard_camera
 from tubejax._colors import node_tangents
-from tubejax._constants import MSAA4_OFFSETS
+from tubejax.constants import MSAA4_OFFSETS
 from tubejax.camera import STANDARD_VIEWS, bounding_sphere, check_look_at, fit_distance, orbit_direction
 from tubejax.cli import main
 from tubejax.reference import hermite
