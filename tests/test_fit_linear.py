@@ -1,9 +1,9 @@
 """The fitter's linear algebra (tubejax.fit._linear) against dense float64 references.
 
-The normal equations are assembled per span by batched products and solved by block Thomas
-elimination across many tubes at once; here both are compared with the textbook route
-(an explicit design matrix, `numpy.linalg.solve` on the dense normal matrix) on random
-chains, with stated tolerances.
+The normal equations are assembled per span (one `np.add.reduceat` over the points) into one
+banded matrix for many tubes at once and solved by banded Cholesky; here both are compared
+with the textbook route (an explicit design matrix, `numpy.linalg.solve` on the dense normal
+matrix) on random chains, with stated tolerances.
 """
 
 import numpy as np
@@ -30,7 +30,7 @@ def dense_normal(lay, t, w2, q, data):
     """Dense normal matrix and right-hand side of one tube set: unknowns per node (value xyz,
     tangent xyz), residual rows N_k (x_k - H(t_k)) with N_k^T N_k = w^2 I - q q^T."""
     g = len(lay.node_point)
-    h = L.basis(t)
+    h = L.basis(t).T
     rows, rhs = [], []
     for k in range(len(t)):
         s = lay.span[k]
@@ -43,47 +43,65 @@ def dense_normal(lay, t, w2, q, data):
     return sum(rows), sum(rhs)
 
 
-def test_blocks_match_dense_assembly():
+def band_to_dense(band):
+    """Symmetric matrix from LAPACK lower band storage (band[i - j, j] = A[i, j])."""
+    n = band.shape[1]
+    out = np.zeros((n, n))
+    for d in range(band.shape[0]):
+        j = np.arange(n - d)
+        out[j + d, j] = band[d, : n - d]
+        out[j, j + d] = band[d, : n - d]
+    return out
+
+
+def test_banded_normal_equations_match_dense_assembly_and_solve():
     rng = np.random.default_rng(0)
-    x, start, node = random_batch(rng, [13, 9])
+    x, start, node = random_batch(rng, [13, 9, 4])
     lay = L.Layout(x, start, node)
     t = rng.uniform(0, 1, len(x))
     w2 = rng.uniform(0.5, 2.0, len(x))
     q = rng.normal(size=(len(x), 3)) * 0.3
+    g = len(lay.node_point)
+    mu = rng.uniform(0.1, 1.0, g)
+    prior = rng.normal(size=(g, 6, 1))
     for qq in (None, q):
-        A, B, R = L._blocks(lay, L.basis(t), w2, qq, x[:, :3], len(lay.node_point))
-        dense, rhs = dense_normal(lay, t, w2, qq, x[:, :3])
-        g = len(lay.node_point)
-        for i in range(g):
-            np.testing.assert_allclose(A[i], dense[6 * i : 6 * i + 6, 6 * i : 6 * i + 6], rtol=1e-12, atol=1e-12)
-            np.testing.assert_allclose(R[i, :, 0], rhs[6 * i : 6 * i + 6], rtol=1e-12, atol=1e-12)
-            if i + 1 < g and not lay.is_last_node[i]:
-                np.testing.assert_allclose(B[i], dense[6 * i : 6 * i + 6, 6 * i + 6 : 6 * i + 12], rtol=1e-12, atol=1e-12)
+        h = L.basis(t)
+        qt = None if qq is None else qq.T
+        band = L._banded_normal(lay.span, h, L._metric(w2, qt), 3, g)
+        mx = w2 * x[:, :3].T - (0 if qt is None else qt * (qt * x[:, :3].T).sum(0))
+        rhs = L._banded_rhs(lay.span, h, mx[:, None], g)
+        dense, ref_rhs = dense_normal(lay, t, w2, qq, x[:, :3])
+        # Tubes do not couple: the dense matrix is block diagonal by tube, which the band holds too.
+        np.testing.assert_allclose(band_to_dense(band), dense, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(rhs.reshape(-1), ref_rhs, rtol=1e-12, atol=1e-12)
+        sol = L._solve(band.copy(), rhs, prior, mu)
+        ridge = np.repeat(mu, 6)
+        ref = np.linalg.solve(dense + np.diag(ridge), ref_rhs + ridge * prior.reshape(-1))
+        np.testing.assert_allclose(sol.reshape(-1), ref, rtol=1e-9, atol=1e-10)
 
 
-def test_block_thomas_matches_dense_solve():
+def test_scalar_attribute_fit_in_any_span_order_matches_dense_least_squares():
+    # Radius and colours: one banded matrix, several columns; points need not be in span order.
     rng = np.random.default_rng(1)
-    counts = np.array([5, 1, 3, 7])  # nodes per tube, in any order
-    starts = np.r_[0, np.cumsum(counts)[:-1]]
-    g, b = int(counts.sum()), 6
-    A = np.zeros((g, b, b))
-    B = np.zeros((g, b, b))
-    R = rng.normal(size=(g, b, 2))
-    dense = np.zeros((g * b, g * b))
-    for s, n in zip(starts, counts):
-        for i in range(s, s + n):
-            m = rng.normal(size=(b, b))
-            A[i] = m @ m.T + b * np.eye(b)
-            dense[i * b : i * b + b, i * b : i * b + b] = A[i]
-            if i + 1 < s + n:
-                B[i] = 0.5 * rng.normal(size=(b, b))
-                dense[i * b : i * b + b, (i + 1) * b : (i + 2) * b] = B[i]
-                dense[(i + 1) * b : (i + 2) * b, i * b : i * b + b] = B[i].T
-        if n:
-            B[s + n - 1] = rng.normal(size=(b, b))  # a tube's last coupling is ignored
-    x = L.solve_block_tridiagonal(A, B, R, starts, counts)
-    ref = np.linalg.solve(dense, R.reshape(g * b, 2)).reshape(g, b, 2)
-    np.testing.assert_allclose(x, ref, rtol=1e-10, atol=1e-10)
+    x, start, node = random_batch(rng, [11, 7])
+    lay = L.Layout(x, start, node)
+    t = rng.uniform(0, 1, len(x))
+    data = rng.normal(size=(len(x), 2))
+    w2 = rng.uniform(0.5, 2.0, len(x))
+    order = rng.permutation(len(x))
+    shuffled = type("Lay", (), dict(span=lay.span[order], tube=lay.tube[order], node_tube=lay.node_tube))
+    g = len(lay.node_point)
+    zero = np.zeros((g, 2))
+    value, tangent = L.fit_attribute(shuffled, t[order], data[order], w2[order], zero, zero, ridge=1e-3)
+    # Reference: explicit design matrix, unknowns (value, tangent) per node, ridge towards 0.
+    h = L.basis(t).T
+    design = np.zeros((len(x), 2 * g))
+    for k, s in enumerate(lay.span):
+        design[k, [2 * s, 2 * s + 1, 2 * s + 2, 2 * s + 3]] = h[k]
+    mean_w2 = np.bincount(lay.tube, weights=w2) / np.bincount(lay.tube)
+    ridge = np.repeat(1e-6 * mean_w2[lay.node_tube], 2)
+    ref = np.linalg.solve(design.T @ (w2[:, None] * design) + np.diag(ridge), design.T @ (w2[:, None] * data))
+    np.testing.assert_allclose(np.stack([value, tangent], axis=1).reshape(2 * g, 2), ref, rtol=1e-9, atol=1e-10)
 
 
 def test_fit_chains_reproduces_exact_hermite_chain():

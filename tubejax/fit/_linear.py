@@ -31,14 +31,17 @@ determined.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 
 def basis(t: np.ndarray) -> np.ndarray:
-    """Hermite basis (h00, h10, h01, h11) at `t (P,)` -> `(P, 4)`."""
+    """Hermite basis (h00, h10, h01, h11) at `t (P,)` -> `(4, P)` (per-point arrays are
+    coordinate-major here, so every elementwise step runs over P contiguous values)."""
     t2 = t * t
     t3 = t2 * t
-    return np.stack([2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2], axis=1)
+    return np.stack([2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t, -2 * t3 + 3 * t2, t3 - t2])
 
 
 class Layout:
@@ -100,171 +103,126 @@ def chord_tangents(x: np.ndarray, lay: Layout) -> np.ndarray:
     return tan
 
 
-def _span_groups(span: np.ndarray, n_spans: int):
-    """Points grouped by span for batched products: yields (spans, rows, slot) per group of
-    spans whose point counts round up to the same power of two; `rows` are the points of those
-    spans and `slot` their (span in group, position in span) in a padded (spans, length) array."""
-    count = np.bincount(span, minlength=n_spans)
-    first = np.r_[0, np.cumsum(count)[:-1]]
-    length = 1 << np.ceil(np.log2(np.maximum(count, 1))).astype(int)
-    if np.all(span[1:] >= span[:-1]):
-        pos = np.arange(len(span)) - first[span]
-    else:  # points in any order (e.g. measured segments): rank within each span
+def _pairs(n: int) -> np.ndarray:
+    """Index of the unordered pair (a, b) among the n (n + 1) / 2 pairs a <= b (in
+    `np.triu_indices` order), as an (n, n) table."""
+    out = np.zeros((n, n), int)
+    i, j = np.triu_indices(n)
+    out[i, j] = out[j, i] = np.arange(len(i))
+    return out
+
+
+@lru_cache(maxsize=None)
+def _band_gather(m: int):
+    """Where the lower band of a span's normal matrix lies in its pair sums, for an m-dimensional
+    metric: unknowns per span (slot a, coordinate i) -> a m + i, b = 2 m per node. Returns
+    flat indices into the (10 x m(m+1)/2) pair sums and validity masks of (2b, b) arrays:
+    `own[d, c]` is span entry (c + d, c) (columns of the span's left node), `next[d, c]` entry
+    (b + c + d, b + c) (its right node's columns)."""
+    b = 2 * m
+    slots, coords = _pairs(4), _pairs(m)
+    n_coord = m * (m + 1) // 2
+    d, c = np.meshgrid(np.arange(2 * b), np.arange(b), indexing="ij")
+
+    def flat(row, col):
+        ok = row < 2 * b
+        row, col = np.minimum(row, 2 * b - 1), np.minimum(col, 2 * b - 1)
+        return slots[row // m, col // m] * n_coord + coords[row % m, col % m], ok
+
+    return flat(c + d, c), flat(b + c + d, b + c)
+
+
+def _span_sum(span: np.ndarray, values: np.ndarray, n_nodes: int) -> np.ndarray:
+    """Per span (by its left node; zero where no point): sums of `values (K, P)` over its
+    points, `(n_nodes, K)`; one `np.add.reduceat` over the points in span order."""
+    if len(span) > 1 and np.any(span[1:] < span[:-1]):  # e.g. measured segments: any order
         order = np.argsort(span, kind="stable")
-        pos = np.empty(len(span), np.int64)
-        pos[order] = np.arange(len(span)) - first[span[order]]
-    for n in np.unique(length[count > 0]):
-        spans = np.flatnonzero((length == n) & (count > 0))
-        local = np.full(n_spans, -1)
-        local[spans] = np.arange(len(spans))
-        rows = np.flatnonzero(local[span] >= 0)
-        yield spans, rows, (local[span[rows]], pos[rows]), int(n)
+        span, values = span[order], values[:, order]
+    out = np.zeros((n_nodes, len(values)))
+    if len(span):
+        first = np.flatnonzero(np.r_[True, span[1:] != span[:-1]])
+        out[span[first]] = np.add.reduceat(values, first, axis=1).T
+    return out
 
 
-def _blocks(lay: Layout, h: np.ndarray, w2: np.ndarray, q: np.ndarray | None, data: np.ndarray, n_nodes: int):
-    """Normal-equation blocks of sum_k (x_k - H(t_k))^T M_k (x_k - H(t_k)), M_k = w_k^2 I - q_k q_k^T,
-    for 3-d data with unknowns ordered per node as (value xyz, tangent xyz): A (G,6,6),
-    B (G,6,6) (node g to g+1), R (G,6,1). `q (P,3)` or None (point distance).
-
-    Per span, the sums over its points are products of padded (points x 4) and (points x 12)
-    arrays (`_span_groups`): hw = w h gives sum w^2 h h^T, g = h (x) q gives sum (h h^T) (x) (q q^T)."""
-    P = len(h)
-    w = np.sqrt(w2)
-    hw = h * w[:, None]
-    xw = data * w[:, None]
-    M = np.zeros((n_nodes, 12, 12))  # per span (by its left node): the 4 slots x xyz
-    r = np.zeros((n_nodes, 12))
-    g = None
-    if q is not None:
-        g = (h[:, :, None] * q[:, None, :]).reshape(P, 12)
-        qx = np.einsum("pi,pi->p", q, data)
-    eye = np.eye(3)
-    for spans, rows, (si, pi), n in _span_groups(lay.span, n_nodes):
-        H = np.zeros((len(spans), n, 4))
-        H[si, pi] = hw[rows]
-        X = np.zeros((len(spans), n, 3))
-        X[si, pi] = xw[rows]
-        gram = np.swapaxes(H, 1, 2) @ H  # (s, 4, 4)
-        M[spans] = np.einsum("sab,ij->saibj", gram, eye).reshape(len(spans), 12, 12)
-        r[spans] = (np.swapaxes(H, 1, 2) @ X).reshape(len(spans), 12)
-        if g is not None:
-            Q = np.zeros((len(spans), n, 12))
-            Q[si, pi] = g[rows]
-            M[spans] -= np.swapaxes(Q, 1, 2) @ Q
-            QX = np.zeros((len(spans), n))
-            QX[si, pi] = qx[rows]
-            r[spans] -= np.einsum("sni,sn->si", Q, QX)
-    A = M[:, :6, :6].copy()
-    A[1:] += M[:-1, 6:, 6:]
-    B = M[:, :6, 6:].copy()
-    R = r[:, :6].copy()
-    R[1:] += r[:-1, 6:]
-    return A, B, R[:, :, None]
+def _banded_normal(span: np.ndarray, h: np.ndarray, metric: np.ndarray, m: int, n_nodes: int) -> np.ndarray:
+    """Lower band `(2b, G b)` (LAPACK storage, b = 2 m unknowns per node: value, tangent) of
+    sum_k (H_k p)^T M_k (H_k p), H_k = h_k^T (x) I_m, the metric M_k given by its unique entries
+    `metric (m(m+1)/2, P)` (i <= j) and `h (4, P)`. Per span the matrix is (h h^T) (x) M summed
+    over its points (10 x m(m+1)/2 pair sums); the spans of a tube overlap in their shared
+    node's block."""
+    b = 2 * m
+    i, j = np.triu_indices(4)
+    hh = h[i] * h[j]  # (10, P), the order of `_pairs(4)`
+    sums = _span_sum(span, (hh[:, None, :] * metric[None]).reshape(-1, len(span)), n_nodes)
+    (own, own_ok), (nxt, nxt_ok) = _band_gather(m)
+    band = np.where(own_ok, sums[:, own], 0.0)  # (G, 2b, b)
+    band[1:] += np.where(nxt_ok, sums[:-1, nxt], 0.0)  # a tube's last node has no span: zero sums
+    return np.ascontiguousarray(band.transpose(1, 0, 2)).reshape(2 * b, n_nodes * b)
 
 
-def _blocks_scalar(lay: Layout, h: np.ndarray, w2: np.ndarray, data: np.ndarray, n_nodes: int):
-    """`_blocks` for independent columns (radius, colour channels) with the point metric
-    w^2 I: A, B (G,2,2), R (G,2,C)."""
-    w = np.sqrt(w2)
-    hw = h * w[:, None]
-    xw = data * w[:, None]
-    M = np.zeros((n_nodes, 4, 4))
-    r = np.zeros((n_nodes, 4, data.shape[1]))
-    for spans, rows, (si, pi), n in _span_groups(lay.span, n_nodes):
-        H = np.zeros((len(spans), n, 4))
-        H[si, pi] = hw[rows]
-        X = np.zeros((len(spans), n, data.shape[1]))
-        X[si, pi] = xw[rows]
-        M[spans] = np.swapaxes(H, 1, 2) @ H
-        r[spans] = np.swapaxes(H, 1, 2) @ X
-    A = M[:, :2, :2].copy()
-    A[1:] += M[:-1, 2:, 2:]
-    R = r[:, :2].copy()
-    R[1:] += r[:-1, 2:]
-    return A, M[:, :2, 2:].copy(), R
+def _banded_rhs(span: np.ndarray, h: np.ndarray, mx: np.ndarray, n_nodes: int) -> np.ndarray:
+    """Right-hand side `(G, 2 m, C)` of the normal equations: per span sum_k h_k (x) (M_k x_k),
+    `mx (m, C, P)` the points' metric times data; the shared node's rows add up."""
+    m, n_col = mx.shape[0], mx.shape[1]
+    r = _span_sum(span, (h[:, None, None, :] * mx[None]).reshape(-1, len(span)), n_nodes).reshape(n_nodes, 4 * m, n_col)
+    out = r[:, : 2 * m].copy()
+    out[1:] += r[:-1, 2 * m :]
+    return out
 
 
-def solve_block_tridiagonal(A, B, R, node_start, node_count) -> np.ndarray:
-    """Solve the block-tridiagonal systems of all tubes (diagonal `A`, upper `B`, lower
-    `B^T` of the previous node; B of a tube's last node is ignored) by block Thomas
-    elimination, one node index at a time across all tubes. Returns `(G, b, C)`."""
-    order = np.argsort(-node_count, kind="stable")
-    starts, counts = node_start[order], node_count[order]
-    neg = -counts
-    b = A.shape[1]
-    Cp = np.zeros_like(B)
-    Rp = np.zeros_like(R)
-    n_max = int(counts[0]) if len(counts) else 0
-    for i in range(n_max):
-        g = starts[: np.searchsorted(neg, -i, side="left")] + i
-        m, r = A[g], R[g]
-        if i > 0:
-            bt = np.swapaxes(B[g - 1], 1, 2)
-            m = m - bt @ Cp[g - 1]
-            r = r - bt @ Rp[g - 1]
-        sol = np.linalg.solve(m, np.concatenate([B[g], r], axis=2))
-        Cp[g], Rp[g] = sol[:, :, :b], sol[:, :, b:]
-    out = np.zeros((len(R) + 1,) + R.shape[1:])
-    for i in range(n_max - 1, -1, -1):
-        sel = counts > i
-        g = starts[sel] + i
-        nxt = np.where(counts[sel] - 1 == i, len(R), g + 1)  # row len(R) stays zero
-        out[g] = Rp[g] - Cp[g] @ out[nxt]
-    return out[:-1]
+def _solve(band: np.ndarray, rhs: np.ndarray, prior: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """Add the ridge `mu (G,)` towards `prior` (the shape of `rhs`, `(G, b, C)`) and solve the
+    banded system by Cholesky (LAPACK `pbsv` via `scipy.linalg.solveh_banded`; the normal
+    matrix is symmetric, and positive definite by the ridge). Returns `(G, b, C)`."""
+    from scipy.linalg import solveh_banded
+
+    n, b = rhs.shape[0], rhs.shape[1]
+    band[0] += np.repeat(mu, b)
+    rhs = rhs + mu[:, None, None] * prior
+    return solveh_banded(band, rhs.reshape(n * b, -1), lower=True, check_finite=False).reshape(rhs.shape)
 
 
-def point_coefficients(values, tangents, span) -> np.ndarray:
-    """Power-basis coefficients `(P, 4, C)` of each point's span: C(t) = c0 + c1 t + c2 t^2 + c3 t^3."""
-    p0, d0 = values[:-1], tangents[:-1]
-    p1, d1 = values[1:], tangents[1:]
-    coef = np.stack([p0, d0, 3 * (p1 - p0) - 2 * d0 - d1, 2 * (p0 - p1) + d0 + d1], axis=1)
-    return coef[span]
+def coefficients(values: np.ndarray, tangents: np.ndarray, span: np.ndarray) -> np.ndarray:
+    """Power-basis coefficients `(4, C, P)` of each point's span, C(t) = c0 + c1 t + c2 t^2 + c3 t^3,
+    from node `values`, `tangents` `(G, C)`."""
+    p0, d0 = values[:-1].T, tangents[:-1].T
+    p1, d1 = values[1:].T, tangents[1:].T
+    coef = np.stack([p0, d0, 3 * (p1 - p0) - 2 * d0 - d1, 2 * (p0 - p1) + d0 + d1])  # (4, C, G - 1)
+    return coef[:, :, span]
 
 
 def horner(c: np.ndarray, t: np.ndarray, derivatives: bool = False):
-    """Curve (and, if asked, its first two derivatives) from `point_coefficients` at `t`."""
-    tt = t[:, None]
-    a0, a1, a2, a3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
-    val = a0 + tt * (a1 + tt * (a2 + tt * a3))
+    """Curve `(C, P)` (and, if asked, its first two derivatives) from `coefficients` at `t`."""
+    a0, a1, a2, a3 = c
+    val = a0 + t * (a1 + t * (a2 + t * a3))
     if not derivatives:
         return val
-    return val, a1 + tt * (2 * a2 + 3 * tt * a3), 2 * a2 + 6 * tt * a3
+    return val, a1 + t * (2 * a2 + 3 * t * a3), 2 * a2 + 6 * t * a3
 
 
 def project(values, tangents, lay: Layout, x, t, steps: int) -> tuple[np.ndarray, np.ndarray]:
     """`steps` Newton steps on |x_k - C(t)|^2 / 2 within each point's own span (clamped to
-    [0, 1]; Gauss-Newton where the second derivative does not make it convex). Returns the
-    parameters and the curve derivative there."""
-    c = point_coefficients(values[:, :3], tangents[:, :3], lay.span)
+    [0, 1]; Gauss-Newton where the second derivative does not make it convex), `x (3, P)`.
+    Returns the parameters and the curve derivative `(3, P)` there."""
+    c = coefficients(values[:, :3], tangents[:, :3], lay.span)
     for _ in range(steps):
         val, dc, ddc = horner(c, t, derivatives=True)
-        r = x[:, :3] - val
-        g = -np.einsum("ij,ij->i", r, dc)
-        gn = np.einsum("ij,ij->i", dc, dc)
-        h = gn - np.einsum("ij,ij->i", r, ddc)
+        r = x - val
+        g = -(r * dc).sum(0)
+        gn = (dc * dc).sum(0)
+        h = gn - (r * ddc).sum(0)
         h = np.where(h > 1e-3 * gn, h, gn)
         t = np.clip(t - np.where(h > 0, g / np.where(h > 0, h, 1.0), 0.0), 0.0, 1.0)
     return t, horner(c, t, derivatives=True)[1]
 
 
 def _tangent_q(dc: np.ndarray, t: np.ndarray, w2: np.ndarray, beta: float) -> np.ndarray:
-    """`q` with w^2 N^T N = w^2 I - q q^T, N = I - (1 - beta) T T^T at inner points (the
+    """`q (3, P)` with w^2 N^T N = w^2 I - q q^T, N = I - (1 - beta) T T^T at inner points (the
     tangent-distance residual); q = 0 at span ends (a point projected onto an end lies
     beyond it and keeps the full residual)."""
-    tang = dc / np.maximum(np.linalg.norm(dc, axis=1, keepdims=True), 1e-300)
     c = np.where((t > 0) & (t < 1), 1.0 - beta * beta, 0.0)
-    return tang * np.sqrt(w2 * c)[:, None]
-
-
-def _solve(lay, blocks, prior, mu):
-    """Add the ridge towards `prior (G, b)` and solve; returns (values, tangents)."""
-    A, B, R = blocks
-    b = A.shape[1]
-    idx = np.arange(b)
-    A[:, idx, idx] += mu[:, None]
-    R += mu[:, None, None] * prior.reshape(R.shape)
-    sol = solve_block_tridiagonal(A, B, R, lay.node_start, lay.node_count)
-    return sol.reshape(len(sol), 2, -1)[:, 0], sol.reshape(len(sol), 2, -1)[:, 1]
+    return dc * (np.sqrt(w2 * c) / np.maximum(np.sqrt((dc * dc).sum(0)), 1e-300))
 
 
 def _ridge(lay: Layout, w2: np.ndarray, ridge: float) -> np.ndarray:
@@ -275,11 +233,25 @@ def _ridge(lay: Layout, w2: np.ndarray, ridge: float) -> np.ndarray:
 
 def fit_attribute(lay, t: np.ndarray, data: np.ndarray, w2: np.ndarray, prior_value, prior_tangent, ridge: float = 1e-3):
     """Least-squares Hermite attribute `(G, C)` values and tangents through `data (P, C)` at
-    the points' parameters `t` (linear), with the ridge towards the priors. `lay`: a
-    `Layout`, or any object with its `span`, `tube`, `node_tube`, `node_start`, `node_count`."""
+    the points' parameters `t` (linear; the columns independent, one banded matrix), with the
+    ridge towards the priors. `lay`: a `Layout`, or any object with its `span`, `tube` and
+    `node_tube` (points in any span order)."""
     n_nodes = len(lay.node_tube)
-    prior = np.stack([prior_value, prior_tangent], axis=1)  # (G, 2, C)
-    return _solve(lay, _blocks_scalar(lay, basis(t), w2, data, n_nodes), prior, _ridge(lay, w2, ridge))
+    h = basis(t)
+    band = _banded_normal(lay.span, h, w2[None], 1, n_nodes)
+    rhs = _banded_rhs(lay.span, h, (w2 * data.T)[None], n_nodes)
+    sol = _solve(band, rhs, np.stack([prior_value, prior_tangent], axis=1), _ridge(lay, w2, ridge))
+    return sol[:, 0], sol[:, 1]
+
+
+def _metric(w2: np.ndarray, q: np.ndarray | None) -> np.ndarray:
+    """Unique entries (i <= j, `np.triu_indices` order) of each point's metric w^2 I - q q^T, `(6, P)`."""
+    i, j = np.triu_indices(3)
+    out = np.zeros((6, len(w2)))
+    out[i == j] = w2
+    if q is not None:
+        out -= q[i] * q[j]
+    return out
 
 
 def fit_chains(x, weight, lay: Layout, *, iterations: int = 3, project_steps: int = 2, ridge: float = 1e-3, beta=0.03, warm=None):
@@ -292,21 +264,26 @@ def fit_chains(x, weight, lay: Layout, *, iterations: int = 3, project_steps: in
     """
     n_nodes = len(lay.node_point)
     w2 = weight * weight
+    p = np.ascontiguousarray(x[:, :3].T)  # (3, P)
     betas = beta if isinstance(beta, tuple) else (beta,)
     q = None  # the first step: point distance at chord-length parameters
     if warm is None:
         values, tangents, t = x[lay.node_point].copy(), chord_tangents(x, lay), lay.t0
     else:
         values, tangents, t = (np.array(a, np.float64) for a in warm)
-        dc = horner(point_coefficients(values[:, :3], tangents[:, :3], lay.span), t, derivatives=True)[1]
+        dc = horner(coefficients(values[:, :3], tangents[:, :3], lay.span), t, derivatives=True)[1]
         q = _tangent_q(dc, t, w2, betas[-1])
         betas = betas[-1:]
     mu = _ridge(lay, w2, ridge)
     for it in range(iterations):
-        prior = np.concatenate([values[:, :3], tangents[:, :3]], axis=1)
-        pos, tan = _solve(lay, _blocks(lay, basis(t), w2, q, x[:, :3], n_nodes), prior, mu)
-        values[:, :3], tangents[:, :3] = pos, tan
-        t, dc = project(values, tangents, lay, x, t, project_steps)
+        h = basis(t)
+        mx = w2 * p if q is None else w2 * p - q * (q * p).sum(0)
+        band = _banded_normal(lay.span, h, _metric(w2, q), 3, n_nodes)
+        rhs = _banded_rhs(lay.span, h, mx[:, None], n_nodes)
+        prior = np.concatenate([values[:, :3], tangents[:, :3]], axis=1)[:, :, None]
+        sol = _solve(band, rhs, prior, mu)[:, :, 0]
+        values[:, :3], tangents[:, :3] = sol[:, :3], sol[:, 3:]
+        t, dc = project(values, tangents, lay, p, t, project_steps)
         q = _tangent_q(dc, t, w2, betas[min(it, len(betas) - 1)])
     r, dr = fit_attribute(lay, t, x[:, 3:4], w2, values[:, 3:4], tangents[:, 3:4], ridge)
     values[:, 3], tangents[:, 3] = r[:, 0], dr[:, 0]
@@ -316,5 +293,6 @@ def fit_chains(x, weight, lay: Layout, *, iterations: int = 3, project_steps: in
 def errors(values, tangents, lay: Layout, x, t) -> tuple[np.ndarray, np.ndarray]:
     """Per point: distance to the curve point at its parameter (an upper bound of its
     distance to the curve) and radius error there."""
-    c = horner(point_coefficients(values, tangents, lay.span), t)
-    return np.linalg.norm(x[:, :3] - c[:, :3], axis=1), np.abs(x[:, 3] - c[:, 3])
+    c = horner(coefficients(values, tangents, lay.span), t)  # (C, P)
+    d = x[:, :3].T - c[:3]
+    return np.sqrt((d * d).sum(0)), np.abs(x[:, 3] - c[3])

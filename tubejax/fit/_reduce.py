@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import replace
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -39,7 +40,7 @@ from ._measure import chain_segments, measure_many
 from ._noise import NOISE_FACTOR, noise_sigma
 from ._noise import smooth as smooth_polylines
 from ._result import Reduction
-from ._select import Batch, FitConfig, State, merge, top_down
+from ._select import Batch, FitConfig, State, balance, top_down
 
 #: Weights use tolerances no smaller than this fraction of the tube's median tolerance
 #: (a zero radius with a relative tolerance must not give an infinite weight).
@@ -170,12 +171,11 @@ def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConf
     state = State(batch)
     trivial = (batch.counts <= 2) | np.array([not np.any(t > 0) for t in taus])  # exact, or only exact will do
     todo = np.flatnonzero(~trivial)
-    failed, rounds = top_down(batch, state, todo, config)
+    left, rounds = balance(batch, state, todo, config, prune)
+    failed, more = top_down(batch, state, left, replace(config, max_rounds=config.max_rounds - rounds))
+    rounds += more
     fallback = trivial.copy()
-    fallback[todo[failed]] = True
-    merge_rounds = removed = 0
-    if prune:
-        merge_rounds, removed = merge(batch, state, np.flatnonzero(~fallback), config)
+    fallback[left[failed]] = True
     chains = _chains(batch, state, fallback)
     seconds = time.perf_counter() - t_start
     meas = measure_chains(polylines, radii, chains, dtype)
@@ -199,7 +199,7 @@ def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConf
         for k, m in zip(np.flatnonzero(bad), fixed):
             meas[k] = m
     result = _assemble(polylines, radii, chains, meas, taus, dtype, "fit", seconds, value_range)
-    result.info.update(rounds=rounds, prune_rounds=merge_rounds, prune_removed=removed, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
+    result.info.update(rounds=rounds, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
     return result
 
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import _linear
+from . import _density, _linear
 
 
 @dataclass(frozen=True)
@@ -43,13 +43,16 @@ class FitConfig:
     ridge: float = 1e-3  # ridge towards the start, relative to the mean data weight
     project_steps: int = 2  # Newton steps of the parameter projection per fit step
     margin: float = 0.98  # accept a span when its errors are below this many tolerances
-    merge_below: float = 0.7  # merge candidates: both spans below this many tolerances
-    merge_rounds: int = 3
     max_rounds: int = 24  # fitting rounds before a tube is given up
     early_iterations: int = 2  # steps after which a fresh fit far above tolerance is split at once
     early_split: float = 64.0  # "far above": worst ratio above this after the early steps (lower splits exact inputs too soon)
     continue_below: float = 2.0  # a fit this close (worst ratio) and still improving is continued, not split
     max_continue: int = 3
+    density_tree: float = 1.0  # the density guess cuts free cubics above this many tolerances (`_density.leaves`)
+    density_target: float = 3.0  # spans per tube: the density's count for spans of this free-cubic ratio (the chain fits better)
+    down_target: float = 0.9  # a tube within tolerance is tried with the spans its worst ratio predicts for this ratio
+    up_target: float = 0.8  # and a tube above with those for this ratio (at least one more span)
+    down_below: float = 0.5  # a tube within tolerance with its worst ratio below this is tried with one span fewer at least
 
 
 #: A continued fit must at least halve the worst error each time.
@@ -62,6 +65,7 @@ class Batch:
 
     def __init__(self, x, weight, tau, start):
         self.x, self.weight, self.tau, self.start = x, weight, tau, np.asarray(start)
+        self.arc = _density.arc_length(x, self.start)
 
     @property
     def counts(self) -> np.ndarray:
@@ -113,21 +117,27 @@ class _Fit:
     """One `_linear.fit_chains` fit of some tubes (`tubes`, batch ids in order) for a node set."""
 
     def __init__(self, batch: Batch, tubes: np.ndarray, node: np.ndarray, config: FitConfig, warm=None):
-        """`warm`: None (start from chord lengths), or a `State` / (value, tangent, t) per
-        batch point to continue from (node values where `node`)."""
+        """`warm`: None (start from chord lengths); a `State` (value, tangent, t per batch
+        point, node values where `node`); or `_Fit.part` of an earlier fit of these tubes for
+        the same node set (in its own order) to continue from."""
         sub, self.rows = batch.subset(tubes)
         self.tubes = tubes
         self.lay = lay = _linear.Layout(sub.x, sub.start, node[self.rows])
         if isinstance(warm, State):
-            warm = (warm.value, warm.tangent, warm.t)
-        start = None if warm is None else (warm[0][self.rows[lay.node_point]], warm[1][self.rows[lay.node_point]], warm[2][self.rows])
+            warm = (warm.value[self.rows[lay.node_point]], warm.tangent[self.rows[lay.node_point]], warm.t[self.rows])
         self.value, self.tangent, self.t = _linear.fit_chains(
-            sub.x, sub.weight, lay, iterations=config.iterations, project_steps=config.project_steps, ridge=config.ridge, beta=config.beta, warm=start
+            sub.x, sub.weight, lay, iterations=config.iterations, project_steps=config.project_steps, ridge=config.ridge, beta=config.beta, warm=warm
         )
         dist, rerr = _linear.errors(self.value, self.tangent, lay, sub.x, self.t)
         self.ratio = _ratio(np.maximum(dist, rerr), sub.tau)
         self.span = span_max(lay, self.ratio)
         self.margin = config.margin
+
+    def part(self, which: np.ndarray) -> tuple:
+        """(values, tangents, t) of the fitted tubes flagged in `which`: a warm start for them."""
+        sel = which[self.lay.tube]
+        nsel = sel[self.lay.node_point]
+        return self.value[nsel], self.tangent[nsel], self.t[sel]
 
     def bad_spans(self) -> np.ndarray:
         return np.flatnonzero(self.span > self.margin)
@@ -159,6 +169,101 @@ class _Fit:
         state.ratio[rows[sel]] = self.ratio[sel]
 
 
+def _fresh(batch: Batch, tubes: np.ndarray, node: np.ndarray, config: FitConfig) -> list:
+    """Fresh fits of `tubes` for the node set `node`, with the early decision: after
+    `early_iterations` steps a tube within tolerance, or more than `early_split` tolerances
+    above it, is decided; the others get the remaining steps (warm). Returns
+    [(fit, flags of its tubes decided by it)]."""
+    fit = _Fit(batch, tubes, node, replace(config, iterations=config.early_iterations))
+    worst = fit.worst()
+    mid = (worst > config.margin) & (worst <= config.early_split)
+    fits = [(fit, ~mid)]
+    if mid.any():
+        rest = replace(config, iterations=config.iterations - config.early_iterations)
+        fits.append((_Fit(batch, tubes[mid], node, rest, warm=fit.part(mid)), np.ones(int(mid.sum()), bool)))
+    return fits
+
+
+def _span_count(n: np.ndarray, worst: np.ndarray, target: float) -> np.ndarray:
+    """Spans for a worst ratio of about `target`, from a fit with `n` spans and worst span
+    ratio `worst` (a cubic's error grows as the fourth power of its length)."""
+    with np.errstate(divide="ignore"):
+        return np.ceil(n * (worst / target) ** 0.25 - 1e-9).astype(int)
+
+
+def balance(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig, prune: bool = True) -> tuple[np.ndarray, int]:
+    """Span counts per tube, nodes placed by the density guess (`_density`).
+
+    The first count is the density's (or the tree's own leaves, where they are fewer);
+    every round fits the active tubes fresh for their placed nodes (`_fresh`) or continues
+    a fit that is close and improving (as `top_down` does). A tube within tolerance is
+    stored; with `prune` it is tried again with the count its worst ratio predicts for
+    `down_target` tolerances, when that is fewer spans and more than a count known to fail.
+    A tube above tolerance is tried with the count its worst ratio predicts for
+    `up_target` (at least one more), below any count known to pass. At most `max_rounds`
+    rounds. Returns (the tubes never within tolerance, their last node sets in `state.node`;
+    rounds)."""
+    tubes = np.asarray(tubes)
+    if not len(tubes):
+        return tubes, 0
+    leaf = _density.leaves(batch.x, batch.tau, batch.start, batch.arc, config.density_tree, tubes)
+    owner = np.searchsorted(batch.start, leaf[0], side="right") - 1
+    need = np.bincount(owner, weights=leaf[2], minlength=len(batch.counts))
+    limit = batch.counts - 1  # spans a tube can have
+    n = np.clip(np.ceil(need / config.density_target**0.25), 1, limit).astype(int)
+    # Where the tree's own leaves are no more spans than the density asks for, they are the
+    # first node set (exact input, e.g.: the leaves end at its knots).
+    n_leaves = np.bincount(owner, minlength=len(n))
+    by_leaves = np.zeros(len(n), bool)
+    by_leaves[tubes] = n_leaves[tubes] <= n[tubes]
+    n[by_leaves] = n_leaves[by_leaves]
+    fails = np.zeros(len(n), int)  # the largest count known to fail
+    passes = limit + 1  # the smallest count known to pass
+    last = np.full(len(n), np.inf)  # worst ratio of the previous fit of the same node set
+    continued = np.zeros(len(n), int)
+    trial = state.node.copy()
+    trial[batch.rows(tubes)] = False
+    trial[leaf[0][by_leaves[owner]]] = True
+    trial[batch.start[tubes]] = trial[batch.start[tubes + 1] - 1] = True
+    placed = np.asarray(tubes)[~by_leaves[tubes]]
+    fresh, warm, warm_start, rounds = np.asarray(tubes), np.zeros(0, int), None, 0
+    while (len(fresh) or len(warm)) and rounds < config.max_rounds:
+        rounds += 1
+        if len(placed):
+            trial[batch.rows(placed)] = False
+            trial[batch.start[placed]] = trial[batch.start[placed + 1] - 1] = True
+            trial[_density.place(batch.start, batch.arc, leaf, n[placed], placed)] = True
+        fits = _fresh(batch, fresh, trial, config) if len(fresh) else []
+        if len(warm):
+            fits.append((_Fit(batch, warm, trial, config, warm=warm_start), np.ones(len(warm), bool)))
+        next_fresh, next_warm, parts = [], [], []
+        for fit, mine in fits:
+            ids, worst, ok = fit.tubes, fit.worst(), fit.tube_ok()
+            good, bad = mine & ok, mine & ~ok
+            fit.store(state, good)
+            passes[ids[good]] = n[ids[good]]
+            fails[ids[bad]] = np.maximum(fails[ids[bad]], n[ids[bad]])
+            go_on = bad & (worst < config.continue_below) & (worst < CONTINUE_GAIN * last[ids]) & (continued[ids] < config.max_continue)
+            last[ids[mine]] = np.where(go_on, worst, np.inf)[mine]
+            continued[ids[mine]] = np.where(go_on, continued[ids] + 1, 0)[mine]
+            next_warm.append(ids[go_on])
+            parts.append(fit.part(go_on))
+            down = np.minimum(_span_count(n[ids], worst, config.down_target), n[ids] - (worst < config.down_below)) if prune else n[ids]
+            up = np.maximum(n[ids] + 1, _span_count(n[ids], worst, config.up_target))
+            new = np.where(good, np.maximum(down, fails[ids] + 1), np.minimum(up, passes[ids] - 1))
+            new = np.minimum(new, limit[ids])
+            move = (good & (new < n[ids])) | (bad & ~go_on & (new > n[ids]))
+            n[ids[move]] = new[move]
+            next_fresh.append(ids[move])
+        fresh, warm = np.concatenate(next_fresh), np.concatenate(next_warm)
+        warm_start = tuple(np.concatenate(v) for v in zip(*parts)) if len(warm) else None
+        placed = fresh
+    left = np.asarray(tubes)[passes[tubes] > limit[tubes]]
+    rows = batch.rows(left)
+    state.node[rows] = trial[rows]
+    return left, rounds
+
+
 def top_down(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig) -> tuple[np.ndarray, int]:
     """Split spans above tolerance until every span of `tubes` is within (see the module
     docstring). Returns (failed flags, one per tube of `tubes`; rounds)."""
@@ -168,23 +273,13 @@ def top_down(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig) -
     continued = np.zeros(n_tubes, int)
     fresh, warm = np.asarray(tubes), np.zeros(0, int)
     rounds = 0
-    early = replace(config, iterations=config.early_iterations)
-    rest = replace(config, iterations=config.iterations - config.early_iterations)
     while (len(fresh) or len(warm)) and rounds < config.max_rounds:
         rounds += 1
         fits = []  # (fit, flags of the fitted tubes decided by it)
         if len(fresh):
-            # A few steps first: tubes already within tolerance, or far above it (they will
-            # be split whatever the remaining steps do), are decided; the others go on.
-            fit = _Fit(batch, fresh, state.node, early)
-            fit.store(state)
-            worst = fit.worst()
-            mid = (worst > config.margin) & (worst <= config.early_split)
-            fits.append((fit, ~mid))
-            if mid.any():
-                fit2 = _Fit(batch, fresh[mid], state.node, rest, warm=state)
-                fit2.store(state)
-                fits.append((fit2, np.ones(int(mid.sum()), bool)))
+            for fit, mine in _fresh(batch, fresh, state.node, config):
+                fit.store(state)
+                fits.append((fit, mine))
         if len(warm):
             fit = _Fit(batch, warm, state.node, config, warm=state)
             fit.store(state)
@@ -215,81 +310,3 @@ def top_down(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig) -
     failed[fresh] = True  # out of rounds
     failed[warm] = True
     return failed[tubes], rounds
-
-
-def _alternate(cand: np.ndarray) -> np.ndarray:
-    """Every second element of each run of consecutive True values (the first, third, ...)."""
-    idx = np.arange(len(cand))
-    run_start = cand & ~np.r_[False, cand[:-1]]
-    first = np.maximum.accumulate(np.where(run_start, idx, 0))
-    return cand & ((idx - first) % 2 == 0)
-
-
-def merge(batch: Batch, state: State, tubes: np.ndarray, config: FitConfig) -> tuple[int, int]:
-    """Remove nodes whose spans are well within tolerance (module docstring). Returns
-    (rounds, nodes removed)."""
-    tried = np.zeros(len(batch.x), bool)
-    active = np.asarray(tubes)
-    removed = rounds = 0
-    while len(active) and rounds < config.merge_rounds:
-        rows = batch.rows(active)
-        lay = _linear.Layout(batch.x[rows], np.r_[0, np.cumsum(batch.counts[active])], state.node[rows])
-        sm = span_max(lay, state.ratio[rows])
-        interior = ~lay.is_last_node
-        interior[lay.node_start] = False
-        local = np.zeros(len(sm))
-        local[1:] = np.maximum(sm[:-1], sm[1:])
-        cand = interior & (local < config.merge_below) & ~tried[rows[lay.node_point]]
-        pick = rows[lay.node_point[_alternate(cand)]]
-        if not len(pick):
-            break
-        rounds += 1
-        tried[pick] = True
-        owner = np.searchsorted(batch.start, pick, side="right") - 1
-        touched = np.unique(owner)
-        trial = state.node.copy()
-        trial[pick] = False
-        fit = _Fit(batch, touched, trial, config, warm=_merged_start(state, lay, rows, _alternate(cand)))
-        # Undo the removals whose merged span fails; refit the tubes that had one.
-        merged_span = fit.lay.span[np.searchsorted(fit.rows, pick)]
-        undo = fit.span[merged_span] > config.margin
-        trial[pick[undo]] = True
-        redo = np.unique(owner[undo])
-        ok = fit.tube_ok() & ~np.isin(touched, redo)
-        fit.store(state, ok)
-        accepted = touched[ok]
-        if len(redo):
-            fit2 = _Fit(batch, redo, trial, config, warm=_merged_start(state, lay, rows, _alternate(cand) & ~trial[rows[lay.node_point]]))
-            ok2 = fit2.tube_ok()
-            fit2.store(state, ok2)
-            accepted = np.r_[accepted, redo[ok2]]
-        removed += int(np.sum(np.isin(owner, accepted) & ~state.node[pick]))
-        active = accepted
-    return rounds, removed
-
-
-def _merged_start(state: State, lay: _linear.Layout, rows: np.ndarray, removed: np.ndarray):
-    """Warm start for a chain without the nodes flagged in `removed` (over `lay`'s nodes; never
-    two neighbours, never a tube's end): the kept nodes' values, their tangents scaled to the
-    merged spans (x2 across both spans of a removed node, exact where the finer chain had
-    subdivided a span at its middle; x1.5 for a node that keeps one unmerged span, whose
-    tangent it shares), and the points' parameters mapped onto the merged spans."""
-    value, tangent, t = state.value.copy(), state.tangent.copy(), state.t.copy()
-    g = np.flatnonzero(removed)
-    merged_sides = np.zeros(len(removed), int)
-    np.add.at(merged_sides, g - 1, 1)
-    np.add.at(merged_sides, g + 1, 1)
-    end = lay.is_last_node.copy()
-    end[lay.node_start] = True
-    scale = np.where(end, np.where(merged_sides > 0, 2.0, 1.0), 1.0 + 0.5 * merged_sides)
-    nodes = rows[lay.node_point]
-    tangent[nodes] *= scale[:, None]
-    # Points of the span left of a removed node take the first half of the merged span.
-    left = np.isin(lay.span, g - 1)
-    right = np.isin(lay.span, g)
-    pt = t[rows]
-    pt = np.where(left, 0.5 * pt, np.where(right, 0.5 + 0.5 * pt, pt))
-    # A removed node's own point sits at the middle of the merged span.
-    pt[lay.node_point[g]] = 0.5
-    t[rows] = pt
-    return value, tangent, t
