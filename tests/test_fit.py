@@ -262,3 +262,34 @@ def test_flow_datasets_sizes():
     room = flows.hotroom()
     assert len(room) == 722 and int((room.counts - 1).sum()) == 30_948
     assert room.radius is not None and room.value is not None
+
+
+def test_measure_on_random_chains_with_corners_matches_dense_sampling():
+    # Random chains (tangents as long as the chords: bends, no loops tighter than the 32
+    # samples per segment resolve) and random points near them and at their nodes, plus a
+    # polyline of straight segments (zero tangents: corners at the nodes, as DIPY's baseline
+    # stores them): the measure is the distance to an actual curve point (never below the
+    # dense 2000-sample distance minus its slack) and refines at least as far as that sampling.
+    from tubejax import Tubes
+
+    rng = np.random.default_rng(7)
+    chains, polys = [], []
+    for k in range(12):
+        n = int(rng.integers(2, 7))
+        pos = np.cumsum(rng.normal(size=(n, 3)), axis=0)
+        tan = np.zeros((n, 3)) if k == 0 else rng.normal(size=(n, 3)) * 1.0
+        chains.append((pos, tan))
+        t = rng.uniform(0, 1, 40)
+        seg = rng.integers(0, n - 1, 40)
+        pts = np.stack([hermite_eval(pos[s], tan[s], pos[s + 1], tan[s + 1], tt) for s, tt in zip(seg, t)])
+        pts = np.concatenate([pts + rng.normal(size=pts.shape) * 0.3, pos])  # nodes too: corner cases
+        polys.append(pts)
+    pl = Polylines(polys, [np.full(len(p), 0.1) for p in polys])
+    counts = np.array([len(c[0]) for c in chains])
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    seg = np.concatenate([np.stack([s + np.arange(n - 1), s + np.arange(1, n)], 1) for s, n in zip(starts, counts)])
+    tubes = Tubes.from_arrays(np.concatenate([c[0] for c in chains]), np.full(counts.sum(), 0.1), np.concatenate([c[1] for c in chains]), np.zeros(counts.sum()), seg, dtype=np.float64)
+    m = F.measure(tubes, pl, 0.5)
+    for (d, e, slack, _), dm in zip(dense_errors(m, pl), m.distance):
+        assert np.all(dm <= d + 1e-9), float((dm - d).max())
+        assert np.all(dm >= d - slack - 1e-9)

@@ -4,11 +4,11 @@ Definitions (used by the fitter's acceptance test, the reports and the baselines
 
 - **distance** `d_k`: distance of input point `p_k` to the tube's centre curve,
   `min over all segments s and t in [0,1] of |p_k - C_s(t)|`. Measured by dense sampling
-  (`samples` per segment, ends included) and a golden-section search in the two sample
-  intervals beside the nearest sample (across a node where the sample is one; segments
-  of a tube are taken in chain order). The value returned is the distance to an actual
-  curve point, so it is never below the true distance (an upper bound, exact to the
-  search's precision).
+  (`samples` per segment, ends included) and Newton steps on the squared distance in the
+  two sample intervals beside the nearest sample (each within one segment; across a node
+  where the sample is one), each step clamped to its interval and the best point seen
+  kept. The value returned is the distance to an actual curve point, so it is never below
+  the true distance (an upper bound, exact to the Newton steps' precision).
 - **radius error** `e_k = |r_k - R_s(t)|` at that nearest curve point (the projected
   parameter).
 
@@ -16,20 +16,131 @@ A point is within tolerance `tau_k` when `d_k <= tau_k` and `e_k <= tau_k`. The 
 works on segments (two Hermite ends each), so it serves chains with shared nodes and
 baselines with per-segment tangents (B-splines) alike.
 
-Vectorised numpy in float64 over all points of many tubes at once (tubes grouped by their
-segment count, in blocks of bounded memory): no compilation, whatever the mix of sizes.
+Vectorised numpy in float64 over all points of many tubes at once (`measure_flat`; tubes
+grouped by their segment and point counts rounded up to powers of two, in blocks of
+bounded memory): no compilation, whatever the mix of sizes.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0
 #: Elements (points x curve samples) one block of the nearest-sample search may hold.
 BLOCK = 1 << 22
+#: Newton steps per sample interval (from within 1/32 of a segment: quadratic convergence).
+NEWTON_STEPS = 4
 KEYS = ("position", "tangent", "radius", "radius_tangent")
+
+
+def power(v0, d0, v1, d1) -> np.ndarray:
+    """Power-basis coefficients `(S, 4, ...)` (c0, c1, c2, c3) of Hermite segments."""
+    return np.stack([v0, d0, 3 * (v1 - v0) - 2 * d0 - d1, 2 * (v0 - v1) + d0 + d1], axis=1)
+
+
+def _nearest_sample(grid, seg_start, n_seg, pts, n_pts, samples):
+    """Per point: the nearest of the `samples + 1` samples per segment over all segments of
+    its tube (`grid (S, samples + 1, 3)`): (distance, global parameter segment + t)."""
+    m = samples + 1
+    sq = np.r_[(grid * grid).sum(-1).reshape(-1), np.inf]  # a padded sample is infinitely far
+    flat = np.r_[grid.reshape(-1, 3), np.zeros((1, 3))]
+    pad = len(flat) - 1
+    pt_start = np.r_[0, np.cumsum(n_pts)[:-1]]
+    best = np.full(len(pts), np.inf)
+    u0 = np.zeros(len(pts))
+    width = 1 << np.ceil(np.log2(np.maximum(n_seg, 1))).astype(int)
+    height = 1 << np.ceil(np.log2(np.maximum(n_pts, 1))).astype(int)
+    key = width * (1 << 40) + height
+    order = np.argsort(key, kind="stable")
+    bounds = np.flatnonzero(np.r_[True, key[order][1:] != key[order][:-1], True])
+    for lo_g, hi_g in zip(bounds[:-1], bounds[1:]):
+        group = order[lo_g:hi_g]
+        w, k = int(width[group[0]]), int(height[group[0]])
+        block = max(1, BLOCK // (w * m * k))
+        for lo in range(0, len(group), block):
+            tubes = group[lo : lo + block]
+            j = np.arange(w * m)
+            real_seg = (j // m)[None, :] < n_seg[tubes][:, None]
+            sidx = np.where(real_seg, (seg_start[tubes] * m)[:, None] + j[None, :], pad)  # (B, w m)
+            pidx = pt_start[tubes][:, None] + np.minimum(np.arange(k)[None, :], n_pts[tubes][:, None] - 1)
+            p = pts[pidx]  # (B, k, 3), padded by repeating the last point
+            d2 = sq[sidx][:, None, :] - 2.0 * (p @ np.swapaxes(flat[sidx], 1, 2))
+            jj = np.argmin(d2, axis=2)  # (B, k)
+            real = np.arange(k)[None, :] < n_pts[tubes][:, None]
+            rows, jj = pidx[real], jj[real]
+            near = flat[sidx[np.nonzero(real)[0], jj]]
+            best[rows] = np.sqrt(((near - pts[rows]) ** 2).sum(-1))
+            u0[rows] = jj // m + jj % m / samples
+    return best, u0
+
+
+def _newton(c: np.ndarray, p: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int):
+    """Minimise |p - C(t)|^2 over t in [lo, hi] for per-point cubics `c (4, 3, P)` (power
+    basis), Newton from the interval's middle, each step clamped to the interval: the best
+    (t, squared distance) seen, the interval's ends included."""
+
+    def sq(t):
+        r = p - (c[0] + t * (c[1] + t * (c[2] + t * c[3])))
+        return (r * r).sum(0)
+
+    t = 0.5 * (lo + hi)
+    best_t, best_f = lo, sq(lo)
+    f_hi = sq(hi)
+    best_t, best_f = np.where(f_hi < best_f, hi, best_t), np.minimum(f_hi, best_f)
+    for _ in range(steps):
+        r = p - (c[0] + t * (c[1] + t * (c[2] + t * c[3])))
+        d1 = c[1] + t * (2 * c[2] + 3 * t * c[3])
+        d2 = 2 * c[2] + 6 * t * c[3]
+        f = (r * r).sum(0)
+        better = f < best_f
+        best_t, best_f = np.where(better, t, best_t), np.where(better, f, best_f)
+        g = -(r * d1).sum(0)
+        h = (d1 * d1).sum(0) - (r * d2).sum(0)
+        step = np.where(h > 0, g / np.where(h > 0, h, 1.0), np.where(g > 0, np.inf, -np.inf))  # not convex: to the downhill end
+        t = np.clip(t - step, lo, hi)
+    f = sq(t)
+    better = f < best_f
+    return np.where(better, t, best_t), np.where(better, f, best_f)
+
+
+def _refine(cpos, first_seg, s, t0, pts, h, steps):
+    """`_newton` over [t0 - h, t0 + h] (clamped to the segment) in segment `first_seg + s` of
+    each point: (distance, t)."""
+    c = cpos[first_seg + s].transpose(1, 2, 0)  # (4, 3, P)
+    t, f = _newton(c, pts.T, np.clip(t0 - h, 0.0, 1.0), np.clip(t0 + h, 0.0, 1.0), steps)
+    return np.sqrt(f), t
+
+
+def measure_flat(cpos, crad, seg_start, n_seg, pts, rad, n_pts, samples: int = 32, steps: int = NEWTON_STEPS) -> dict:
+    """Measure many tubes given flat arrays: segment power coefficients `cpos (S, 4, 3)` and
+    `crad (S, 4)` (tube k owns segments `seg_start[k] : seg_start[k] + n_seg[k]`, in chain
+    order), points `pts (P, 3)` and radii `rad (P,)` (tube k owns `n_pts[k]` consecutive
+    rows). Returns flat `(P,)` arrays `distance`, `radius_error`, `segment` (within the
+    tube) and `t`."""
+    tube = np.repeat(np.arange(len(n_pts)), n_pts)
+    ts = np.linspace(0.0, 1.0, samples + 1)
+    tpow = np.stack([np.ones_like(ts), ts, ts * ts, ts**3], axis=1)  # (m, 4)
+    grid = np.einsum("mj,sjd->smd", tpow, cpos)  # (S, m, 3)
+    best, u0 = _nearest_sample(grid, seg_start, n_seg, pts, n_pts, samples)
+    # Newton over the sample intervals on both sides of the nearest sample, in its segment
+    # (the samples include the segment ends) and, where the sample is an inner node, in the
+    # segment before it as well.
+    top = n_seg[tube]
+    h = 1.0 / samples
+    s = np.clip(np.floor(u0 + 1e-9).astype(np.int64), 0, top - 1)
+    dist, t = _refine(cpos, seg_start[tube], s, u0 - s, pts, h, steps)
+    node = np.flatnonzero((np.abs(u0 - np.round(u0)) < 1e-9) & (u0 > 0.5) & (u0 < top - 0.5))
+    if len(node):
+        s_left = s[node] - 1
+        d_left, t_left = _refine(cpos, seg_start[tube[node]], s_left, u0[node] - s_left, pts[node], h, steps)
+        better = d_left < dist[node]
+        dist[node[better]], t[node[better]], s[node[better]] = d_left[better], t_left[better], s_left[better]
+    # The nearest sample itself where the refinement found nothing nearer (rounding).
+    keep = best < dist
+    s0 = np.clip(np.floor(u0).astype(np.int64), 0, top - 1)
+    s, t, dist = np.where(keep, s0, s), np.where(keep, u0 - s0, t), np.where(keep, best, dist)
+    cr = crad[seg_start[tube] + s]
+    rerr = np.abs(rad - (cr[:, 0] + t * (cr[:, 1] + t * (cr[:, 2] + t * cr[:, 3]))))
+    return dict(distance=dist, radius_error=rerr, segment=s, t=t)
 
 
 def chain_segments(position, tangent, radius, radius_tangent) -> dict:
@@ -40,88 +151,18 @@ def chain_segments(position, tangent, radius, radius_tangent) -> dict:
     return dict(position=pair(position), tangent=pair(tangent), radius=pair(radius), radius_tangent=pair(radius_tangent))
 
 
-def _power(v0, d0, v1, d1):
-    """Power-basis coefficients (c0, c1, c2, c3) of Hermite segments."""
-    return np.stack([v0, d0, 3 * (v1 - v0) - 2 * d0 - d1, 2 * (v0 - v1) + d0 + d1], axis=1)
-
-
-def _horner(c, t):
-    """c (n, 4, D) at t (n,) -> (n, D)."""
-    tt = t[:, None]
-    return c[:, 0] + tt * (c[:, 1] + tt * (c[:, 2] + tt * c[:, 3]))
-
-
-def measure_many(problems: list[dict], samples: int = 32, golden_steps: int = 30) -> list[dict]:
+def measure_many(problems: list[dict], samples: int = 32) -> list[dict]:
     """Measure many tubes. Each problem: `segments` (dict of arrays in the `chain_segments`
     layout, S rows, segments in chain order), `points (K,3)`, `radii (K,)`. Returns per
     problem a dict with `distance`, `radius_error`, `segment`, `t` (each `(K,)`)."""
     n_seg = np.array([len(p["segments"]["position"]) for p in problems])
     n_pts = np.array([len(p["points"]) for p in problems])
     seg = {k: np.concatenate([np.asarray(p["segments"][k], np.float64) for p in problems]) for k in KEYS}
-    cpos = _power(seg["position"][:, 0], seg["tangent"][:, 0], seg["position"][:, 1], seg["tangent"][:, 1])  # (S, 4, 3)
-    crad = _power(seg["radius"][:, 0], seg["radius_tangent"][:, 0], seg["radius"][:, 1], seg["radius_tangent"][:, 1])  # (S, 4)
-    seg_start = np.r_[0, np.cumsum(n_seg)[:-1]]
+    cpos = power(seg["position"][:, 0], seg["tangent"][:, 0], seg["position"][:, 1], seg["tangent"][:, 1])
+    crad = power(seg["radius"][:, 0], seg["radius_tangent"][:, 0], seg["radius"][:, 1], seg["radius_tangent"][:, 1])
     pts = np.concatenate([np.asarray(p["points"], np.float64) for p in problems])
     rad = np.concatenate([np.asarray(p["radii"], np.float64) for p in problems])
-    tube = np.repeat(np.arange(len(problems)), n_pts)
-    ts = np.linspace(0.0, 1.0, samples + 1)
-    tpow = np.stack([np.ones_like(ts), ts, ts * ts, ts**3], axis=1)  # (m, 4)
-    grid = np.einsum("mj,sjd->smd", tpow, cpos)  # (S, m, 3)
-    m = samples + 1
-    u0 = np.zeros(len(pts))
-    best = np.full(len(pts), np.inf)
-    # Nearest sample over all segments of the point's tube: tubes grouped by (segment,
-    # point) counts rounded up to powers of two, squared distances by batched products.
-    pt_start = np.r_[0, np.cumsum(n_pts)[:-1]]
-    width = 1 << np.ceil(np.log2(np.maximum(n_seg, 1))).astype(int)
-    height = 1 << np.ceil(np.log2(np.maximum(n_pts, 1))).astype(int)
-    for w, k in sorted(set(zip(width.tolist(), height.tolist()))):
-        group = np.flatnonzero((width == w) & (height == k))
-        block = max(1, BLOCK // (w * m * k))
-        for lo in range(0, len(group), block):
-            tubes = group[lo : lo + block]
-            sidx = seg_start[tubes][:, None] + np.minimum(np.arange(w)[None, :], n_seg[tubes][:, None] - 1)
-            table = grid[sidx].reshape(len(tubes), w * m, 3)
-            pidx = pt_start[tubes][:, None] + np.minimum(np.arange(k)[None, :], n_pts[tubes][:, None] - 1)
-            p = pts[pidx]  # (B, k, 3), padded by repeating the last point
-            d2 = (table * table).sum(-1)[:, None, :] - 2.0 * (p @ np.swapaxes(table, 1, 2))
-            d2 = np.where(np.repeat(np.arange(w) < n_seg[tubes][:, None], m, axis=1)[:, None, :], d2, np.inf)
-            j = np.argmin(d2, axis=2)  # (B, k)
-            real = np.arange(k)[None, :] < n_pts[tubes][:, None]
-            rows = pidx[real]
-            jj = j[real]
-            near = table[np.nonzero(real)[0], jj]
-            best[rows] = np.sqrt(((near - pts[rows]) ** 2).sum(-1))
-            u0[rows] = jj // m + ts[jj % m]
-    # Golden section over the sample intervals on both sides of the nearest sample.
-    top = n_seg[tube].astype(np.float64)
-    h = 1.0 / samples
-
-    def at(u):
-        s = np.clip(np.floor(u), 0, top - 1).astype(np.int64)
-        return s, u - s
-
-    def f(u):
-        s, t = at(u)
-        return ((_horner(cpos[seg_start[tube] + s], t) - pts) ** 2).sum(-1)
-
-    a, b = np.maximum(u0 - h, 0.0), np.minimum(u0 + h, top)
-    c, d = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-    fc, fd = f(c), f(d)
-    for _ in range(golden_steps):  # one new evaluation per step: the kept interior point is reused
-        left = fc < fd
-        a, b = np.where(left, a, c), np.where(left, d, b)
-        c_new, d_new = b - INV_PHI * (b - a), a + INV_PHI * (b - a)
-        u_new = np.where(left, c_new, d_new)
-        f_new = f(u_new)
-        c, d = np.where(left, c_new, d), np.where(left, c, d_new)
-        fc, fd = np.where(left, f_new, fd), np.where(left, fc, f_new)
-    ug = 0.5 * (a + b)
-    dg = np.sqrt(f(ug))
-    better = dg < best
-    u = np.where(better, ug, u0)
-    dist = np.where(better, dg, best)
-    s, t = at(u)
-    rerr = np.abs(rad - _horner(crad[seg_start[tube] + s][:, :, None], t)[:, 0])
+    out = measure_flat(cpos, crad, np.r_[0, np.cumsum(n_seg)[:-1]], n_seg, pts, rad, n_pts, samples)
     cut = np.cumsum(n_pts)[:-1]
-    return [dict(distance=d_, radius_error=e_, segment=s_, t=t_) for d_, e_, s_, t_ in zip(np.split(dist, cut), np.split(rerr, cut), np.split(s, cut), np.split(t, cut))]
+    split = {k: np.split(v, cut) for k, v in out.items()}
+    return [dict(zip(split, vals)) for vals in zip(*split.values())]

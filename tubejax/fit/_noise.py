@@ -51,17 +51,23 @@ def noise_sigma(polylines: Polylines) -> np.ndarray:
     r = -0.5 * x[c - 2] + 2 * x[c - 1] - 3 * x[c] + 2 * x[c + 1] - 0.5 * x[c + 2]
     vals = np.abs(r).reshape(-1)
     owner = np.repeat(tube[c], 3)
-    out = np.zeros(len(polylines))
-    if len(vals):
-        order = np.lexsort((vals, owner))
-        vals, owner = vals[order], owner[order]
-        first = np.searchsorted(owner, np.arange(len(polylines)), side="left")
-        count = np.searchsorted(owner, np.arange(len(polylines)), side="right") - first
-        has = count > 0
-        lo = first + (count - 1) // 2
-        hi = first + count // 2
-        med = 0.5 * (vals[np.minimum(lo, len(vals) - 1)] + vals[np.minimum(hi, len(vals) - 1)])
-        out[has] = MAD_TO_SIGMA * med[has] / FILTER_GAIN
+    return MAD_TO_SIGMA * grouped_median(vals, owner, len(polylines)) / FILTER_GAIN
+
+
+def grouped_median(values: np.ndarray, owner: np.ndarray, n_groups: int) -> np.ndarray:
+    """Median of `values` per group `owner` (ids in [0, n_groups)), 0 for an empty group:
+    one sort for all groups."""
+    out = np.zeros(n_groups)
+    if not len(values):
+        return out
+    order = np.lexsort((values, owner))
+    values, owner = values[order], owner[order]
+    first = np.searchsorted(owner, np.arange(n_groups), side="left")
+    count = np.searchsorted(owner, np.arange(n_groups), side="right") - first
+    has = count > 0
+    lo = np.minimum(first + (count - 1) // 2, len(values) - 1)
+    hi = np.minimum(first + count // 2, len(values) - 1)
+    out[has] = 0.5 * (values[lo] + values[hi])[has]
     return out
 
 

@@ -36,8 +36,8 @@ import numpy as np
 
 from .._model import Tubes, catmull_rom_tangents
 from .._polylines import Polylines
-from ._measure import chain_segments, measure_many
-from ._noise import NOISE_FACTOR, noise_sigma
+from ._measure import KEYS, measure_flat, power
+from ._noise import NOISE_FACTOR, grouped_median, noise_sigma
 from ._noise import smooth as smooth_polylines
 from ._result import Reduction
 from ._select import Batch, FitConfig, State, balance, top_down
@@ -92,7 +92,10 @@ def _batch(polylines: Polylines, radii, taus) -> Batch:
     x = np.concatenate([np.c_[p, r] for p, r in zip(polylines.points, radii)])
     tau = np.concatenate(taus)
     start = np.r_[0, np.cumsum(polylines.counts)]
-    med = np.array([float(np.median(t[t > 0])) if np.any(t > 0) else 1.0 for t in taus])
+    owner = np.repeat(np.arange(len(polylines)), polylines.counts)
+    positive = tau > 0
+    med = grouped_median(tau[positive], owner[positive], len(polylines))
+    med = np.where(np.bincount(owner[positive], minlength=len(polylines)) > 0, med, 1.0)
     floor = np.repeat(np.maximum(WEIGHT_FLOOR * med, 1e-12), polylines.counts)
     return Batch(x, 1.0 / np.maximum(tau, floor), tau, start)
 
@@ -114,62 +117,72 @@ def _chains(batch: Batch, state: State, fallback: np.ndarray) -> dict:
     return dict(position=v[:, :3], tangent=d[:, :3], radius=np.maximum(v[:, 3], 0.0), radius_tangent=d[:, 3], counts=counts)
 
 
-def measure_chains(polylines: Polylines, radii, chains: dict, dtype) -> list[dict]:
-    """Per tube: `distance`, `radius_error`, `segment`, `t` of every input point against the
-    chains as stored in `dtype` (`_measure`, float64)."""
-    stored = {k: np.asarray(chains[k], dtype).astype(np.float64) for k in ("position", "tangent", "radius", "radius_tangent")}
-    starts = np.r_[0, np.cumsum(chains["counts"])]
-    probs = []
-    for k, (p, r) in enumerate(zip(polylines.points, radii)):
-        sl = slice(starts[k], starts[k + 1])
-        probs.append(dict(segments=chain_segments(*(stored[key][sl] for key in ("position", "tangent", "radius", "radius_tangent"))), points=p, radii=r))
-    return measure_many(probs)
+def measure_chains(batch: Batch, chains: dict, dtype, tubes: np.ndarray) -> dict:
+    """`distance`, `radius_error`, `segment`, `t` (flat, the points of `tubes` in order) of
+    the batch's points against the chains as stored in `dtype` (`_measure`, float64)."""
+    stored = {k: np.asarray(chains[k], dtype).astype(np.float64) for k in KEYS}
+    counts = chains["counts"]
+    node_start = np.r_[0, np.cumsum(counts)[:-1]]
+    n_seg = counts[tubes] - 1
+    first = np.repeat(node_start[tubes] - np.r_[0, np.cumsum(n_seg)[:-1]], n_seg) + np.arange(int(n_seg.sum()))  # left node of each segment
+    ends = lambda k: (stored[k][first], stored[k][first + 1])  # noqa: E731
+    cpos = power(ends("position")[0], ends("tangent")[0], ends("position")[1], ends("tangent")[1])
+    crad = power(ends("radius")[0], ends("radius_tangent")[0], ends("radius")[1], ends("radius_tangent")[1])
+    rows = batch.rows(tubes)
+    return measure_flat(cpos, crad, np.r_[0, np.cumsum(n_seg)[:-1]], n_seg, batch.x[rows, :3], batch.x[rows, 3], batch.counts[tubes])
 
 
-def _colors(polylines: Polylines, counts: np.ndarray, meas: list[dict], value_range=None) -> np.ndarray | None:
+def _colors(polylines: Polylines, counts: np.ndarray, meas: dict, value_range=None) -> np.ndarray | None:
     """Least-squares Hermite colour `(nodes, 2, 3)` (value, tangent) of every chain at the
     points' measured parameters; values normalised over `value_range` (default: the
     polylines' own range)."""
-    cols = polylines.colors() if value_range is None else polylines.colors(vmin=value_range[0], vmax=value_range[1])
-    if cols is None:
+    if polylines.value is None:
         return None
+    # One colour-map call for all points (a polyline set of one line holding every value).
+    every = Polylines((np.zeros((polylines.num_points, 3)),), None, (np.concatenate(polylines.value),))
+    lo, hi = value_range if value_range is not None else (None, None)
+    cols = every.colors(vmin=lo, vmax=hi)[0]
     from types import SimpleNamespace
 
     from ._linear import fit_attribute
 
     node_start = np.r_[0, np.cumsum(counts)[:-1]]
     tube = np.repeat(np.arange(len(counts)), polylines.counts)
-    span = node_start[tube] + np.concatenate([m["segment"] for m in meas])
-    lay = SimpleNamespace(span=span, tube=tube, node_tube=np.repeat(np.arange(len(counts)), counts), node_start=node_start, node_count=counts)
+    lay = SimpleNamespace(span=node_start[tube] + meas["segment"], tube=tube, node_tube=np.repeat(np.arange(len(counts)), counts))
     n = int(counts.sum())
-    value, tangent = fit_attribute(lay, np.concatenate([m["t"] for m in meas]), np.concatenate(cols), np.ones(len(span)), np.zeros((n, 3)), np.zeros((n, 3)), ridge=1e-6)
+    value, tangent = fit_attribute(lay, meas["t"], cols, np.ones(len(tube)), np.zeros((n, 3)), np.zeros((n, 3)), ridge=1e-6)
     return np.stack([value, tangent], axis=1)
 
 
-def _assemble(polylines, radii, chains, meas, taus, dtype, method, seconds, value_range=None) -> Reduction:
+def _assemble(polylines, chains, meas, taus, dtype, method, seconds, value_range=None) -> Reduction:
     counts = chains["counts"]
-    starts = np.r_[0, np.cumsum(counts)[:-1]]
-    segs = np.concatenate([np.stack([s + np.arange(n - 1), s + np.arange(1, n)], axis=1) for s, n in zip(starts, counts)])
+    nodes = np.arange(int(counts.sum()))
+    is_last = np.zeros(len(nodes), bool)
+    is_last[np.cumsum(counts) - 1] = True
+    segs = np.stack([nodes[~is_last], nodes[~is_last] + 1], axis=1)
     colors = _colors(polylines, counts, meas, value_range)
     col = ctan = None
     if colors is not None:
         col, ctan = colors[:, 0], colors[:, 1]
     tubes = Tubes.from_arrays(chains["position"], chains["radius"], chains["tangent"], chains["radius_tangent"], segs, col, ctan, dtype=dtype)
-    return Reduction.measured(tubes, counts - 1, counts, meas, taus, method=method, seconds=seconds)
+    cut = np.cumsum(polylines.counts)[:-1]
+    return Reduction(tubes, counts - 1, counts, tuple(np.split(meas["distance"], cut)), tuple(np.split(meas["radius_error"], cut)), tuple(taus), method=method, seconds=seconds)
 
 
-def _above(meas, taus) -> np.ndarray:
-    return np.array([bool(((m["distance"] > t) | (m["radius_error"] > t)).any()) for m, t in zip(meas, taus)])
+def _above(batch: Batch, meas: dict) -> np.ndarray:
+    """Per point: above its tolerance by the measurement."""
+    return (meas["distance"] > batch.tau) | (meas["radius_error"] > batch.tau)
 
 
 def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConfig = FitConfig(), dtype=np.float32, value_range=None) -> Reduction:
     """`fit` of one chunk of polylines with given per-point tolerances `taus` (no noise
     check, no smoothing); colours from values over `value_range` (default: the chunk's)."""
     t_start = time.perf_counter()
-    radii = polylines.radii()
-    batch = _batch(polylines, radii, taus)
+    batch = _batch(polylines, polylines.radii(), taus)
     state = State(batch)
-    trivial = (batch.counts <= 2) | np.array([not np.any(t > 0) for t in taus])  # exact, or only exact will do
+    owner = np.repeat(np.arange(len(polylines)), batch.counts)
+    some_tolerance = np.bincount(owner, weights=batch.tau > 0, minlength=len(polylines)) > 0
+    trivial = (batch.counts <= 2) | ~some_tolerance  # exact, or only exact will do
     todo = np.flatnonzero(~trivial)
     left, rounds = balance(batch, state, todo, config, prune)
     failed, more = top_down(batch, state, left, replace(config, max_rounds=config.max_rounds - rounds))
@@ -178,27 +191,31 @@ def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConf
     fallback[left[failed]] = True
     chains = _chains(batch, state, fallback)
     seconds = time.perf_counter() - t_start
-    meas = measure_chains(polylines, radii, chains, dtype)
+    everything = np.arange(len(polylines))
+    meas = measure_chains(batch, chains, dtype, everything)
     # Repair: a tube above tolerance as measured (the fitter's own errors are taken in each
     # point's span only) gets its offending spans split and is refitted; after
     # `REPAIR_ROUNDS` it falls back to Catmull-Rom through every point.
     repaired = np.zeros(len(polylines), bool)
     for attempt in range(REPAIR_ROUNDS + 1):
-        bad = _above(meas, taus) & ~fallback
+        above = _above(batch, meas)
+        bad = (np.bincount(owner, weights=above, minlength=len(polylines)) > 0) & ~fallback
         if not bad.any():
             break
         repaired |= bad
+        tubes = np.flatnonzero(bad)
         if attempt < REPAIR_ROUNDS:
-            _split_measured(batch, state, meas, taus, np.flatnonzero(bad))
-            again, _ = top_down(batch, state, np.flatnonzero(bad), config)
-            fallback[np.flatnonzero(bad)[again]] = True
+            _split_measured(batch, state, above & bad[owner])
+            again, _ = top_down(batch, state, tubes, config)
+            fallback[tubes[again]] = True
         else:
             fallback |= bad
         chains = _chains(batch, state, fallback)
-        fixed = measure_chains(polylines.subset(np.flatnonzero(bad)), [radii[k] for k in np.flatnonzero(bad)], _subset_chains(chains, bad), dtype)
-        for k, m in zip(np.flatnonzero(bad), fixed):
-            meas[k] = m
-    result = _assemble(polylines, radii, chains, meas, taus, dtype, "fit", seconds, value_range)
+        fixed = measure_chains(batch, chains, dtype, tubes)
+        rows = batch.rows(tubes)
+        for key, value in fixed.items():
+            meas[key][rows] = value
+    result = _assemble(polylines, chains, meas, taus, dtype, "fit", seconds, value_range)
     result.info.update(rounds=rounds, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
     return result
 
@@ -207,25 +224,17 @@ def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConf
 REPAIR_ROUNDS = 2
 
 
-def _split_measured(batch: Batch, state: State, meas: list[dict], taus, tubes: np.ndarray) -> None:
-    """Add the middle point of every span holding a measured point above tolerance."""
-    for k in tubes:
-        rows = np.arange(batch.start[k], batch.start[k + 1])
-        above = (meas[k]["distance"] > taus[k]) | (meas[k]["radius_error"] > taus[k])
-        nodes = rows[state.node[rows]]
-        span = np.searchsorted(nodes, rows[above], side="right") - 1
-        span = np.unique(np.minimum(span, len(nodes) - 2))
-        a, b = nodes[span], nodes[span + 1]
-        ok = b - a >= 2
-        state.node[(a + b)[ok] // 2] = True
-
-
-def _subset_chains(chains: dict, which: np.ndarray) -> dict:
-    starts = np.r_[0, np.cumsum(chains["counts"])]
-    rows = np.concatenate([np.arange(starts[k], starts[k + 1]) for k in np.flatnonzero(which)])
-    out = {k: chains[k][rows] for k in ("position", "tangent", "radius", "radius_tangent")}
-    out["counts"] = chains["counts"][which]
-    return out
+def _split_measured(batch: Batch, state: State, above: np.ndarray) -> None:
+    """Add the middle point of every span holding a point flagged `above` (a tube's last
+    point belongs to its last span)."""
+    node_rows = np.flatnonzero(state.node)
+    rows = np.flatnonzero(above)
+    left = np.searchsorted(node_rows, rows, side="right") - 1
+    left -= np.isin(rows, batch.start[1:] - 1)  # a tube's last point: its last span
+    left = np.unique(left)
+    a, b = node_rows[left], node_rows[left + 1]
+    ok = b - a >= 2
+    state.node[(a + b)[ok] // 2] = True
 
 
 def chunks(polylines: Polylines, points: int = CHUNK_POINTS) -> Iterator[np.ndarray]:
