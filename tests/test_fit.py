@@ -181,9 +181,10 @@ def test_measure_matches_independent_check(tract):
 
 def test_never_above_tolerance_silently():
     pl = helix()
-    # Out of rounds before the tolerance is met: the tube falls back to Catmull-Rom through
-    # every point (exact at the points), and says so in `info`.
-    r = F.fit(pl, 1e-3, max_rounds=1)
+    # Out of rounds before the tolerance is met (here no fitting round at all; the first
+    # guess of the node count is often right, so one round can be enough): the tube falls
+    # back to Catmull-Rom through every point (exact at the points), and says so in `info`.
+    r = F.fit(pl, 1e-3, max_rounds=0)
     assert r.within_tolerance and r.info["fallback_tubes"] == 1 and r.num_nodes == 120
     assert_within(r, pl, F.tolerances(pl, 1e-3))
     # A tolerance below float32 storage precision cannot be met: a warning, the summary and

@@ -42,42 +42,24 @@ def _bernstein(t: np.ndarray) -> np.ndarray:
     return np.stack([s * s * s, 3 * t * s * s, 3 * t * t * s, t * t * t])  # (4, P)
 
 
-#: Bernstein to power basis: power coefficients = BERNSTEIN_TO_POWER @ Bernstein coefficients.
-BERNSTEIN_TO_POWER = np.array([[1.0, 0, 0, 0], [-3, 3, 0, 0], [3, -6, 3, 0], [-1, 3, -3, 1]])
-
-
-def cubic_ratio(x: np.ndarray, tau: np.ndarray, arc: np.ndarray, a: np.ndarray, b: np.ndarray, steps: int = 1) -> np.ndarray:
+def cubic_ratio(x: np.ndarray, tau: np.ndarray, arc: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Worst error / tolerance of the free least-squares cubic through points `a[i]..b[i]`
-    (inclusive rows of the flat `x (P, 4)`; distance in x, y, z and radius error, each
-    against `tau`), one per span: chord-length parameters, then `steps` rounds of moving
-    each point's parameter to its nearest curve point (one Newton step) and refitting.
-    Spans of up to 4 points are exact (0)."""
+    (inclusive rows of the flat `x (P, 4)`, chord-length parameters; distance in x, y, z
+    and radius error, each against `tau`), one per span. Spans of up to 4 points are exact (0)."""
     n = b - a + 1
     first = np.r_[0, np.cumsum(n)[:-1]]
     seg = np.repeat(np.arange(len(a)), n)
     rows = np.arange(int(n.sum())) - first[seg] + a[seg]
     length = arc[b] - arc[a]
     t = (arc[rows] - arc[a][seg]) / np.where(length > 0, length, 1.0)[seg]
-    pts = x[rows].T  # (4, P)
+    basis = _bernstein(t)
     i, j = np.triu_indices(4)
-    for step in range(steps + 1):
-        basis = _bernstein(t)
-        gram = np.zeros((len(a), 4, 4))
-        gram[:, i, j] = gram[:, j, i] = np.add.reduceat(basis[i] * basis[j], first, axis=1).T
-        gram += 1e-12 * np.eye(4)  # spans of fewer than 4 distinct points
-        rhs = np.add.reduceat(basis[:, None, :] * pts[None], first, axis=2).transpose(2, 0, 1)  # (S, 4, 4)
-        coef = np.linalg.solve(gram, rhs)  # (S, basis, column)
-        if step == steps:
-            break
-        c = np.einsum("kb,sbc->kcs", BERNSTEIN_TO_POWER, coef[:, :, :3])[:, :, seg]  # (4, 3, P) power basis
-        val = c[0] + t * (c[1] + t * (c[2] + t * c[3]))
-        d1 = c[1] + t * (2 * c[2] + 3 * t * c[3])
-        d2 = 2 * c[2] + 6 * t * c[3]
-        r = pts[:3] - val
-        g = (r * d1).sum(0)
-        h = (d1 * d1).sum(0) - (r * d2).sum(0)
-        h = np.where(h > 1e-3 * (d1 * d1).sum(0), h, (d1 * d1).sum(0))
-        t = np.clip(t + np.where(h > 0, g / np.where(h > 0, h, 1.0), 0.0), 0.0, 1.0)
+    gram = np.zeros((len(a), 4, 4))
+    gram[:, i, j] = gram[:, j, i] = np.add.reduceat(basis[i] * basis[j], first, axis=1).T
+    gram += 1e-12 * np.eye(4)  # spans of fewer than 4 distinct points
+    pts = x[rows].T  # (4, P)
+    rhs = np.add.reduceat(basis[:, None, :] * pts[None], first, axis=2).transpose(2, 0, 1)  # (S, 4, 4)
+    coef = np.linalg.solve(gram, rhs)  # (S, basis, column)
     res = pts - np.einsum("bp,bcp->cp", basis, coef[seg].transpose(1, 2, 0))
     err = np.maximum(np.sqrt((res[:3] * res[:3]).sum(0)), np.abs(res[3]))
     safe = np.where(tau[rows] > 0, tau[rows], 1.0)

@@ -266,25 +266,26 @@ def fit_chains(x, weight, lay: Layout, *, iterations: int = 3, project_steps: in
     w2 = weight * weight
     p = np.ascontiguousarray(x[:, :3].T)  # (3, P)
     betas = beta if isinstance(beta, tuple) else (beta,)
-    q = None  # the first step: point distance at chord-length parameters
     if warm is None:
+        # The chain through the nodes' points with chord tangents, at chord-length parameters:
+        # its tangent directions give the first step's tangent distances.
         values, tangents, t = x[lay.node_point].copy(), chord_tangents(x, lay), lay.t0
     else:
         values, tangents, t = (np.array(a, np.float64) for a in warm)
-        dc = horner(coefficients(values[:, :3], tangents[:, :3], lay.span), t, derivatives=True)[1]
-        q = _tangent_q(dc, t, w2, betas[-1])
         betas = betas[-1:]
+    dc = horner(coefficients(values[:, :3], tangents[:, :3], lay.span), t, derivatives=True)[1]
+    q = _tangent_q(dc, t, w2, betas[0])
     mu = _ridge(lay, w2, ridge)
     for it in range(iterations):
         h = basis(t)
-        mx = w2 * p if q is None else w2 * p - q * (q * p).sum(0)
+        mx = w2 * p - q * (q * p).sum(0)
         band = _banded_normal(lay.span, h, _metric(w2, q), 3, n_nodes)
         rhs = _banded_rhs(lay.span, h, mx[:, None], n_nodes)
         prior = np.concatenate([values[:, :3], tangents[:, :3]], axis=1)[:, :, None]
         sol = _solve(band, rhs, prior, mu)[:, :, 0]
         values[:, :3], tangents[:, :3] = sol[:, :3], sol[:, 3:]
         t, dc = project(values, tangents, lay, p, t, project_steps)
-        q = _tangent_q(dc, t, w2, betas[min(it, len(betas) - 1)])
+        q = _tangent_q(dc, t, w2, betas[min(it + 1, len(betas) - 1)])
     r, dr = fit_attribute(lay, t, x[:, 3:4], w2, values[:, 3:4], tangents[:, 3:4], ridge)
     values[:, 3], tangents[:, 3] = r[:, 0], dr[:, 0]
     return values, tangents, t

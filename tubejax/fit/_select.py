@@ -39,7 +39,7 @@ class FitConfig:
     """Settings of the node selection and the chain fit."""
 
     iterations: int = 5  # Gauss-Newton steps per chain fit
-    beta: tuple = (0.3, 0.1)  # tangential residual weight per step (the last repeats): stable early, tight late
+    beta: tuple = (0.1,)  # tangential residual weight per step (the last repeats)
     ridge: float = 1e-3  # ridge towards the start, relative to the mean data weight
     project_steps: int = 2  # Newton steps of the parameter projection per fit step
     margin: float = 0.98  # accept a span when its errors are below this many tolerances
