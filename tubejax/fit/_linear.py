@@ -35,6 +35,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from ._measure import DistancePolynomial
+
 
 def basis(t: np.ndarray) -> np.ndarray:
     """Hermite basis (h00, h10, h01, h11) at `t (P,)` -> `(4, P)` (per-point arrays are
@@ -202,19 +204,15 @@ def horner(c: np.ndarray, t: np.ndarray, derivatives: bool = False):
 
 
 def project(values, tangents, lay: Layout, x, t, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """`steps` Newton steps on |x_k - C(t)|^2 / 2 within each point's own span (clamped to
-    [0, 1]; Gauss-Newton where the second derivative does not make it convex), `x (3, P)`.
-    Returns the parameters and the curve derivative `(3, P)` there."""
+    """`steps` Newton steps on |x_k - C(t)|^2 within each point's own span (clamped to
+    [0, 1]; Gauss-Newton where the second derivative does not make it convex), `x (3, P)`,
+    on the squared distance as a polynomial in t (`_measure.DistancePolynomial`). Returns
+    the parameters and the curve derivative `(3, P)` there."""
     c = coefficients(values[:, :3], tangents[:, :3], lay.span)
+    poly = DistancePolynomial(c, x)
     for _ in range(steps):
-        val, dc, ddc = horner(c, t, derivatives=True)
-        r = x - val
-        g = -(r * dc).sum(0)
-        gn = (dc * dc).sum(0)
-        h = gn - (r * ddc).sum(0)
-        h = np.where(h > 1e-3 * gn, h, gn)
-        t = np.clip(t - np.where(h > 0, g / np.where(h > 0, h, 1.0), 0.0), 0.0, 1.0)
-    return t, horner(c, t, derivatives=True)[1]
+        t = np.clip(t - poly.newton_step(t), 0.0, 1.0)
+    return t, c[1] + t * (2 * c[2] + 3 * t * c[3])
 
 
 def _tangent_q(dc: np.ndarray, t: np.ndarray, w2: np.ndarray, beta: float) -> np.ndarray:

@@ -73,41 +73,62 @@ def _nearest_sample(grid, seg_start, n_seg, pts, n_pts, samples):
     return best, u0
 
 
-def _newton(c: np.ndarray, p: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int):
-    """Minimise |p - C(t)|^2 over t in [lo, hi] for per-point cubics `c (4, 3, P)` (power
-    basis), Newton from the interval's middle, each step clamped to the interval: the best
-    (t, squared distance) seen, the interval's ends included."""
+class DistancePolynomial:
+    """|p - C(t)|^2 = |d|^2 + e1 t + ... + e6 t^6 for per-point cubics `c (4, 3, P)` (power
+    basis) and points `p (3, P)`, d = p - c0: nine dot products once, then the squared
+    distance, its derivatives and |C'(t)|^2 by Horner's rule on `(P,)` arrays."""
 
-    def sq(t):
-        r = p - (c[0] + t * (c[1] + t * (c[2] + t * c[3])))
-        return (r * r).sum(0)
+    def __init__(self, c: np.ndarray, p: np.ndarray):
+        def dot(a, b):
+            return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
-    t = 0.5 * (lo + hi)
-    best_t, best_f = lo, sq(lo)
-    f_hi = sq(hi)
+        d = p - c[0]
+        c1, c2, c3 = c[1], c[2], c[3]
+        self.s11, self.s12, self.s13 = dot(c1, c1), dot(c1, c2), dot(c1, c3)
+        self.s22, self.s23, self.s33 = dot(c2, c2), dot(c2, c3), dot(c3, c3)
+        self.e = (-2 * dot(d, c1), self.s11 - 2 * dot(d, c2), 2 * (self.s12 - dot(d, c3)), self.s22 + 2 * self.s13, 2 * self.s23, self.s33)
+
+    def value(self, t):
+        """|p - C(t)|^2 - |d|^2."""
+        e1, e2, e3, e4, e5, e6 = self.e
+        return t * (e1 + t * (e2 + t * (e3 + t * (e4 + t * (e5 + t * e6)))))
+
+    def newton_step(self, t):
+        """f'(t) / f''(t), with f'' replaced by 2 |C'(t)|^2 (Gauss-Newton) where it is not
+        clearly positive; 0 where both vanish."""
+        e1, e2, e3, e4, e5, e6 = self.e
+        g = e1 + t * (2 * e2 + t * (3 * e3 + t * (4 * e4 + t * (5 * e5 + t * (6 * e6)))))
+        h = 2 * e2 + t * (6 * e3 + t * (12 * e4 + t * (20 * e5 + t * (30 * e6))))
+        gn = 2 * (self.s11 + t * (4 * self.s12 + t * (4 * self.s22 + 6 * self.s13 + t * (12 * self.s23 + t * (9 * self.s33)))))
+        h = np.where(h > 1e-3 * gn, h, gn)
+        return np.where(h > 0, g / np.where(h > 0, h, 1.0), 0.0)
+
+
+def _newton(c: np.ndarray, p: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int) -> np.ndarray:
+    """Parameter in [lo, hi] of the least |p - C(t)|^2 seen by Newton from the interval's
+    middle (each step clamped to the interval; the ends are candidates too), for per-point
+    cubics `c (4, 3, P)` (power basis) and points `p (3, P)`."""
+    poly = DistancePolynomial(c, p)
+    best_t, best_f = lo, poly.value(lo)
+    f_hi = poly.value(hi)
     best_t, best_f = np.where(f_hi < best_f, hi, best_t), np.minimum(f_hi, best_f)
-    for _ in range(steps):
-        r = p - (c[0] + t * (c[1] + t * (c[2] + t * c[3])))
-        d1 = c[1] + t * (2 * c[2] + 3 * t * c[3])
-        d2 = 2 * c[2] + 6 * t * c[3]
-        f = (r * r).sum(0)
+    t = 0.5 * (lo + hi)
+    for _ in range(steps + 1):
+        f = poly.value(t)
         better = f < best_f
         best_t, best_f = np.where(better, t, best_t), np.where(better, f, best_f)
-        g = -(r * d1).sum(0)
-        h = (d1 * d1).sum(0) - (r * d2).sum(0)
-        step = np.where(h > 0, g / np.where(h > 0, h, 1.0), np.where(g > 0, np.inf, -np.inf))  # not convex: to the downhill end
-        t = np.clip(t - step, lo, hi)
-    f = sq(t)
-    better = f < best_f
-    return np.where(better, t, best_t), np.where(better, f, best_f)
+        t = np.clip(t - poly.newton_step(t), lo, hi)
+    return best_t
 
 
 def _refine(cpos, first_seg, s, t0, pts, h, steps):
     """`_newton` over [t0 - h, t0 + h] (clamped to the segment) in segment `first_seg + s` of
     each point: (distance, t)."""
     c = cpos[first_seg + s].transpose(1, 2, 0)  # (4, 3, P)
-    t, f = _newton(c, pts.T, np.clip(t0 - h, 0.0, 1.0), np.clip(t0 + h, 0.0, 1.0), steps)
-    return np.sqrt(f), t
+    p = pts.T
+    t = _newton(c, p, np.clip(t0 - h, 0.0, 1.0), np.clip(t0 + h, 0.0, 1.0), steps)
+    r = p - (c[0] + t * (c[1] + t * (c[2] + t * c[3])))  # the distance itself, evaluated directly
+    return np.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]), t
 
 
 def measure_flat(cpos, crad, seg_start, n_seg, pts, rad, n_pts, samples: int = 32, steps: int = NEWTON_STEPS) -> dict:

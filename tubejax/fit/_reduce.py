@@ -68,8 +68,14 @@ class NoiseWarning(UserWarning):
 NOISY_FRACTION = 0.01
 
 
+def _median_tolerance(taus) -> np.ndarray:
+    """Median tolerance of each polyline (one sort for all)."""
+    counts = np.array([len(t) for t in taus])
+    return grouped_median(np.concatenate(taus), np.repeat(np.arange(len(taus)), counts), len(taus))
+
+
 def noise_message(noisy: np.ndarray, taus, sigma: np.ndarray) -> str:
-    med = np.array([float(np.median(t)) for t in taus])
+    med = _median_tolerance(taus)
     return (
         f"tolerance below {NOISE_FACTOR:g}x the estimated noise in {int(noisy.sum())} of {len(med)} polylines "
         f"(noise sigma median {float(np.median(sigma[noisy])):.3g}, tolerance median {float(np.median(med[noisy])):.3g}): "
@@ -81,7 +87,7 @@ def check_noise(taus, sigma: np.ndarray, smoothed: bool, warn: bool = True, stac
     """Polylines whose median tolerance is below `NOISE_FACTOR` times their noise estimate;
     warns (`NoiseWarning`) when they are at least `NOISY_FRACTION` of all, the input is not
     smoothed and `warn`."""
-    med = np.array([float(np.median(t)) for t in taus])
+    med = _median_tolerance(taus)
     noisy = (med > 0) & (med < NOISE_FACTOR * sigma)  # a zero tolerance asks for the points exactly, noise or not
     if noisy.mean() >= NOISY_FRACTION and not smoothed and warn:
         warnings.warn(noise_message(noisy, taus, sigma), NoiseWarning, stacklevel=stacklevel)
@@ -89,7 +95,7 @@ def check_noise(taus, sigma: np.ndarray, smoothed: bool, warn: bool = True, stac
 
 
 def _batch(polylines: Polylines, radii, taus) -> Batch:
-    x = np.concatenate([np.c_[p, r] for p, r in zip(polylines.points, radii)])
+    x = np.column_stack([np.concatenate(polylines.points), np.concatenate(radii)]).astype(np.float64)
     tau = np.concatenate(taus)
     start = np.r_[0, np.cumsum(polylines.counts)]
     owner = np.repeat(np.arange(len(polylines)), polylines.counts)
