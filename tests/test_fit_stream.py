@@ -76,10 +76,26 @@ def test_interrupted_run_resumes_and_refuses_other_settings(small_trk, tmp_path)
     np.testing.assert_array_equal(np.asarray(a.position), np.asarray(b.position))
 
 
+def test_parallel_workers_give_the_same_file_and_records(small_trk, tmp_path):
+    # Chunks fitted by two worker processes land in chunk order: the same output bytes and
+    # manifest records (but for the seconds) as one process.
+    path, _ = small_trk
+    outs, records = [], []
+    for w in (1, 2):
+        out, work = tmp_path / f"fit_{w}.npz", tmp_path / f"work_{w}"
+        totals = _stream.fit_file(path, out, 0.25, chunk=7, work=work, progress=False, keep_work=True, workers=w)
+        assert totals.within_tolerance and totals.chunks == 5 and totals.info["workers"] == w
+        outs.append(out.read_bytes())
+        man = json.loads((work / _stream.MANIFEST).read_text())
+        records.append({k: {f: v for f, v in row.items() if f != "seconds"} for k, row in man["chunks"].items()})
+    assert outs[0] == outs[1] and records[0] == records[1]
+    assert totals.info["peak_rss_mib_workers"] > 0  # the workers' own peaks are counted
+
+
 def test_cli_streams_trk_with_report(small_trk, tmp_path, capsys):
     path, n = small_trk
     out, rep = tmp_path / "o.npz", tmp_path / "r.json"
-    assert cli.main(["fit", str(path), "--tol", "0.25", "--out", str(out), "--report", str(rep), "--chunk", "10", "--no-cache", "--progress", "off"]) == 0
+    assert cli.main(["fit", str(path), "--tol", "0.25", "--out", str(out), "--report", str(rep), "--chunk", "10", "--workers", "1", "--no-cache", "--progress", "off"]) == 0
     line = capsys.readouterr().out
     assert "all points within tolerance" in line and "peak memory" in line and "points/s" in line
     r = json.loads(rep.read_text())

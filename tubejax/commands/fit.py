@@ -33,10 +33,11 @@ def register(sub) -> None:
     add_output(p, "--out", required=True, formats=SAVERS, what="tube file", help="output tube file")
     add_output(p, "--report", default=None, formats=(".json",), what="report", help="also write counts and errors as JSON here")
     p.add_argument("--smooth", action="store_true", help="smooth the polylines within their estimated noise before fitting (the tolerance then holds for the smoothed points)")
-    p.add_argument("--no-prune", action="store_true", help="skip the node-merging pass (faster, more nodes)")
+    p.add_argument("--no-prune", action="store_true", help="keep the first node count found within tolerance, without trying fewer (faster, more nodes)")
     p.add_argument("--chunk", type=COUNT, default=10_000, help="streamlines per chunk (memory and resume granularity)")
     p.add_argument("--work", default=None, help="work folder for the chunk files and manifest (default: OUT.parts)")
     p.add_argument("--keep-work", action="store_true", help="keep the work folder after the output is written")
+    p.add_argument("--workers", type=COUNT, default=None, help="processes fitting chunks in parallel (default: the CPUs available)")
     add_common(p)
     p.set_defaults(func=run)
 
@@ -45,13 +46,14 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from ..fit import NoiseWarning, fit_file
+    from ..fit._stream import default_workers
     from ..io import atomic_write
 
     use_compilation_cache(args)
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", NoiseWarning)
-        totals = fit_file(args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk, progress=progress_enabled(args), keep_work=args.keep_work)
+        totals = fit_file(args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk, progress=progress_enabled(args), keep_work=args.keep_work, workers=args.workers or default_workers())
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
     wall = time.perf_counter() - t0

@@ -34,7 +34,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from .._model import Tubes, catmull_rom_tangents
+from .._model import Tubes, catmull_rom_tangents, validate_arrays
 from .._polylines import Polylines
 from ._measure import KEYS, measure_flat, power
 from ._noise import NOISE_FACTOR, grouped_median, noise_sigma
@@ -170,9 +170,24 @@ def _assemble(polylines, chains, meas, taus, dtype, method, seconds, value_range
     col = ctan = None
     if colors is not None:
         col, ctan = colors[:, 0], colors[:, 1]
-    tubes = Tubes.from_arrays(chains["position"], chains["radius"], chains["tangent"], chains["radius_tangent"], segs, col, ctan, dtype=dtype)
+    tubes = device_tubes(chains["position"], chains["radius"], chains["tangent"], chains["radius_tangent"], segs, col, ctan, dtype=dtype)
     cut = np.cumsum(polylines.counts)[:-1]
     return Reduction(tubes, counts - 1, counts, tuple(np.split(meas["distance"], cut)), tuple(np.split(meas["radius_error"], cut)), tuple(taus), method=method, seconds=seconds)
+
+
+def device_tubes(position, radius, tangent, radius_tangent, segments, color=None, color_tangent=None, *, dtype) -> Tubes:
+    """`Tubes` of fitted node arrays, validated (`validate_arrays`) and placed with
+    `jax.device_put`. (`Tubes.from_arrays` converts with `jnp.asarray`, which compiles a
+    conversion for every new array shape, about 30 ms each on this machine: a cost every
+    chunk of a fit would pay seven times.)"""
+    import jax
+
+    def cast(a):
+        return None if a is None else np.asarray(a, dtype)
+
+    arrays = dict(position=cast(position), radius=cast(radius), tangent=cast(tangent), radius_tangent=cast(radius_tangent), segments=np.asarray(segments).astype(np.int32), color=cast(color), color_tangent=cast(color_tangent))
+    validate_arrays(**arrays)
+    return Tubes(**{k: None if v is None else jax.device_put(v) for k, v in arrays.items()})
 
 
 def _above(batch: Batch, meas: dict) -> np.ndarray:
@@ -265,7 +280,7 @@ def concatenate(parts: Iterable[Reduction], *, method: str, seconds: float) -> R
     offs = np.cumsum([0] + [t.num_nodes for t in tubes[:-1]])
     cat = lambda name: None if getattr(tubes[0], name) is None else np.concatenate([np.asarray(getattr(t, name)) for t in tubes])  # noqa: E731
     seg = np.concatenate([np.asarray(t.segments) + o for t, o in zip(tubes, offs)])
-    out = Tubes.from_arrays(cat("position"), cat("radius"), cat("tangent"), cat("radius_tangent"), seg, cat("color"), cat("color_tangent"), dtype=np.asarray(tubes[0].position).dtype)
+    out = device_tubes(cat("position"), cat("radius"), cat("tangent"), cat("radius_tangent"), seg, cat("color"), cat("color_tangent"), dtype=np.asarray(tubes[0].position).dtype)
     info = {}
     for p in parts:
         for k, v in p.info.items():

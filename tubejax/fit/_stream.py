@@ -266,9 +266,13 @@ def fit_file(
     progress: bool = True,
     keep_work: bool = False,
     max_chunks: int | None = None,
+    workers: int = 1,
 ) -> Totals:
     """Fit `input_path` chunk by chunk into `output_path` (module docstring). `max_chunks`
-    stops after that many new chunks (the run stays resumable; no output is written then)."""
+    stops after that many new chunks (the run stays resumable; no output is written then).
+    `workers`: processes fitting chunks in parallel (`spawn`ed, so a script calling this
+    with `workers > 1` needs the `if __name__ == "__main__":` guard); 1 (the default) fits
+    in this process. The output does not depend on it."""
     from ..io import SAVERS
 
     input_path, output_path = Path(input_path), Path(output_path)
@@ -278,6 +282,8 @@ def fit_file(
         raise ValueError(f"tolerance must be finite and >= 0, got {tol}")
     if chunk < 1:
         raise ValueError(f"chunk must be at least 1 streamline, got {chunk}")
+    if int(workers) < 1:
+        raise ValueError(f"workers must be at least 1, got {workers}")
     if not input_path.exists():
         raise FileNotFoundError(f"no such file: {input_path}")
     work = Path(work) if work is not None else output_path.with_name(output_path.name + ".parts")
@@ -286,14 +292,41 @@ def fit_file(
     fresh = not (work / MANIFEST).exists()
     done = _open_work(work, settings)
     try:
-        return _run(input_path, output_path, tol, work, done, total_points, relative=relative, smooth=smooth, prune=prune, chunk=chunk, config=config, progress=progress, keep_work=keep_work, max_chunks=max_chunks)
+        return _run(
+            input_path, output_path, tol, work, done, total_points,
+            relative=relative, smooth=smooth, prune=prune, chunk=chunk, config=config, progress=progress, keep_work=keep_work, max_chunks=max_chunks,
+            workers=int(workers),
+        )
     except BaseException:
         if fresh and not any(work.glob("chunk_*.npz")):  # nothing worth resuming
             shutil.rmtree(work, ignore_errors=True)
         raise
 
 
-def _run(input_path, output_path, tol, work, done, total_points, *, relative, smooth, prune, chunk, config, progress, keep_work, max_chunks) -> Totals:
+def fit_chunk_file(pl: Polylines, path: Path, *, tol, relative, smooth, prune, config, value_range) -> tuple[dict, str | None, float]:
+    """Fit one chunk and write it to `path` (atomic): its manifest row, the noise warning's
+    text (or None) and this process's peak memory (MiB). Runs in a worker process."""
+    t0 = time.perf_counter()
+    taus = tolerances(pl, tol, relative)
+    sigma = noise_sigma(pl)
+    noisy = check_noise(taus, sigma, smooth, warn=False)
+    message = noise_message(noisy, taus, sigma) if noisy.mean() >= NOISY_FRACTION and not smooth else None
+    fit_input = smooth_polylines(pl, sigma)[0] if smooth else pl
+    r = fit_chunk(fit_input, taus, prune=prune, config=config, value_range=value_range)
+    row = chunk_row(r, time.perf_counter() - t0, int(noisy.sum()))
+    _save_chunk(path, r)
+    return row, message, peak_rss_mib()
+
+
+def default_workers() -> int:
+    """Worker processes by default: the CPUs this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _run(input_path, output_path, tol, work, done, total_points, *, relative, smooth, prune, chunk, config, progress, keep_work, max_chunks, workers) -> Totals:
+    from collections import deque
+    from concurrent.futures import ProcessPoolExecutor
+
     from tqdm.auto import tqdm
 
     from ..io import save
@@ -307,43 +340,84 @@ def _run(input_path, output_path, tol, work, done, total_points, *, relative, sm
     n_chunks = 0
     stopped = warned = False
     radius = None
-    for i, pl in enumerate(read_chunks(input_path, chunk)):
-        n_chunks = i + 1
-        if pl.value is not None and value_range is None:
-            allv = np.concatenate(pl.value)
-            value_range = (float(allv.min()), float(allv.max()))
-        if pl.radius is None:  # one default radius for the whole file: the first chunk's
-            radius = pl.default_radius() if radius is None else radius
-            pl = Polylines(pl.points, tuple(np.full(len(p), radius) for p in pl.points), pl.value)
-        if i in done:
-            continue
-        if max_chunks is not None and new >= max_chunks:
-            stopped = True
-            break
-        t0 = time.perf_counter()
-        taus = tolerances(pl, tol, relative)
-        sigma = noise_sigma(pl)
-        noisy = check_noise(taus, sigma, smooth, warn=False)
-        if noisy.mean() >= NOISY_FRACTION and not smooth and not warned:
-            warnings.warn(f"{input_path} (chunk {i}): " + noise_message(noisy, taus, sigma), NoiseWarning, stacklevel=2)
+    pool = held = None
+    pending = deque()  # (chunk index, future), in chunk order
+    worker_peak = {}  # peak memory of each process that fitted chunks
+
+    def record(i: int, result) -> None:
+        nonlocal warned
+        row, message, peak = result
+        worker_peak[peak[1]] = max(worker_peak.get(peak[1], 0.0), peak[0])
+        if message is not None and not warned:
+            warnings.warn(f"{input_path} (chunk {i}): " + message, NoiseWarning, stacklevel=4)
             warned = True
-        fit_input = smooth_polylines(pl, sigma)[0] if smooth else pl
-        r = fit_chunk(fit_input, taus, prune=prune, config=config, value_range=value_range)
-        row = chunk_row(r, time.perf_counter() - t0, int(noisy.sum()))
-        _save_chunk(work / _chunk_name(i), r)
         done[i] = row
         man = json.loads((work / MANIFEST).read_text())
         man["chunks"][str(i)] = row
         _write_json(work / MANIFEST, man)
         totals.add(row)
-        new += 1
         bar.update(row["input_points"])
         bar.set_postfix(reduction=f"{totals.input_points / max(totals.nodes, 1):.1f}x", max_err=f"{totals.max_ratio:.3f} tol", refresh=False)
-    bar.close()
+
+    try:
+        for i, pl in enumerate(read_chunks(input_path, chunk)):
+            n_chunks = i + 1
+            if pl.value is not None and value_range is None:
+                allv = np.concatenate(pl.value)
+                value_range = (float(allv.min()), float(allv.max()))
+            if pl.radius is None:  # one default radius for the whole file: the first chunk's
+                radius = pl.default_radius() if radius is None else radius
+                pl = Polylines(pl.points, tuple(np.full(len(p), radius) for p in pl.points), pl.value)
+            if i in done:
+                continue
+            if max_chunks is not None and new >= max_chunks:
+                stopped = True
+                break
+            new += 1
+            task = dict(tol=tol, relative=relative, smooth=smooth, prune=prune, config=config, value_range=value_range)
+            if workers <= 1:
+                record(i, _fit_tagged(pl, work / _chunk_name(i), task))
+                continue
+            if pool is None and held is None:  # a single chunk is fitted here: no processes to start
+                held = (i, pl, task)
+                continue
+            if pool is None:  # a second chunk: processes that import tubejax once, then take chunks
+                import multiprocessing
+
+                pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+                pending.append((held[0], pool.submit(_fit_tagged, held[1], work / _chunk_name(held[0]), held[2])))
+                held = None
+            pending.append((i, pool.submit(_fit_tagged, pl, work / _chunk_name(i), task)))
+            while len(pending) > workers:  # bounded memory: at most workers + 1 chunks in flight
+                j, fut = pending.popleft()
+                record(j, fut.result())
+        while pending:
+            j, fut = pending.popleft()
+            record(j, fut.result())
+        if held is not None:
+            record(held[0], _fit_tagged(held[1], work / _chunk_name(held[0]), held[2]))
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+        bar.close()
     complete = not stopped and n_chunks > 0 and all(i in done for i in range(n_chunks))
-    totals.info.update(peak_rss_mib=peak_rss_mib(), complete=bool(complete), work=str(work), chunks_total=n_chunks if complete else None)
+    own = peak_rss_mib()
+    workers_peak = sum(v for k, v in worker_peak.items() if k != os.getpid())
+    totals.info.update(
+        peak_rss_mib=own + workers_peak, peak_rss_mib_main=own, peak_rss_mib_workers=workers_peak, workers=int(workers), complete=bool(complete), work=str(work), chunks_total=n_chunks if complete else None
+    )
     if complete:
         save(output_path, join_chunks(work, n_chunks))
         if not keep_work:
             shutil.rmtree(work, ignore_errors=True)
     return totals
+
+
+def _tagged(result):
+    """A chunk's result with the peak memory tagged by the process that fitted it."""
+    row, message, peak = result
+    return row, message, (peak, os.getpid())
+
+
+def _fit_tagged(pl, path, task):
+    return _tagged(fit_chunk_file(pl, path, **task))
