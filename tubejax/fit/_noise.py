@@ -56,18 +56,21 @@ def noise_sigma(polylines: Polylines) -> np.ndarray:
 
 def grouped_median(values: np.ndarray, owner: np.ndarray, n_groups: int) -> np.ndarray:
     """Median of `values` per group `owner` (ids in [0, n_groups)), 0 for an empty group:
-    one sort for all groups."""
+    one sort for all groups (by group, then value: one float key, the values scaled into
+    [0, 1/2) so that groups never mix)."""
     out = np.zeros(n_groups)
     if not len(values):
         return out
-    order = np.lexsort((values, owner))
+    lo, span = float(values.min()), float(values.max() - values.min())
+    key = owner + (0.5 * (values - lo) / span if span > 0 else 0.0)
+    order = np.argsort(key)
     values, owner = values[order], owner[order]
     first = np.searchsorted(owner, np.arange(n_groups), side="left")
     count = np.searchsorted(owner, np.arange(n_groups), side="right") - first
     has = count > 0
-    lo = np.minimum(first + (count - 1) // 2, len(values) - 1)
-    hi = np.minimum(first + count // 2, len(values) - 1)
-    out[has] = 0.5 * (values[lo] + values[hi])[has]
+    lo_i = np.minimum(first + (count - 1) // 2, len(values) - 1)
+    hi_i = np.minimum(first + count // 2, len(values) - 1)
+    out[has] = 0.5 * (values[lo_i] + values[hi_i])[has]
     return out
 
 
