@@ -34,12 +34,14 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from .._model import Tubes, catmull_rom_tangents, validate_arrays
+from .._model import Tubes, catmull_rom_tangents
+from .._model import concatenate as concatenate_tubes
 from .._polylines import Polylines
 from ._measure import KEYS, measure_flat, power
 from ._noise import NOISE_FACTOR, grouped_median, noise_sigma
 from ._noise import smooth as smooth_polylines
 from ._result import Reduction
+from ._scalars import carry
 from ._select import Batch, FitConfig, State, balance, top_down
 
 #: Weights use tolerances no smaller than this fraction of the tube's median tolerance
@@ -149,15 +151,9 @@ def _colors(polylines: Polylines, counts: np.ndarray, meas: dict, value_range=No
     every = Polylines((np.zeros((polylines.num_points, 3)),), None, (np.concatenate(polylines.value),))
     lo, hi = value_range if value_range is not None else (None, None)
     cols = every.colors(vmin=lo, vmax=hi)[0]
-    from types import SimpleNamespace
+    from ._scalars import fit_node_attribute
 
-    from ._linear import fit_attribute
-
-    node_start = np.r_[0, np.cumsum(counts)[:-1]]
-    tube = np.repeat(np.arange(len(counts)), polylines.counts)
-    lay = SimpleNamespace(span=node_start[tube] + meas["segment"], tube=tube, node_tube=np.repeat(np.arange(len(counts)), counts))
-    n = int(counts.sum())
-    value, tangent = fit_attribute(lay, meas["t"], cols, np.ones(len(tube)), np.zeros((n, 3)), np.zeros((n, 3)), ridge=1e-6)
+    value, tangent = fit_node_attribute(counts, polylines.counts, meas, cols)
     return np.stack([value, tangent], axis=1)
 
 
@@ -171,24 +167,9 @@ def _assemble(polylines, chains, meas, taus, dtype, method, seconds, value_range
     col = ctan = None
     if colors is not None:
         col, ctan = colors[:, 0], colors[:, 1]
-    tubes = device_tubes(chains["position"], chains["radius"], chains["tangent"], chains["radius_tangent"], segs, col, ctan, dtype=dtype)
+    tubes = Tubes.from_arrays(chains["position"], chains["radius"], chains["tangent"], chains["radius_tangent"], segs, col, ctan, dtype=dtype)
     cut = np.cumsum(polylines.counts)[:-1]
     return Reduction(tubes, counts - 1, counts, tuple(np.split(meas["distance"], cut)), tuple(np.split(meas["radius_error"], cut)), tuple(taus), method=method, seconds=seconds)
-
-
-def device_tubes(position, radius, tangent, radius_tangent, segments, color=None, color_tangent=None, *, dtype) -> Tubes:
-    """`Tubes` of fitted node arrays, validated (`validate_arrays`) and placed with
-    `jax.device_put`. (`Tubes.from_arrays` converts with `jnp.asarray`, which compiles a
-    conversion for every new array shape, about 30 ms each on this machine: a cost every
-    chunk of a fit would pay seven times.)"""
-    import jax
-
-    def cast(a):
-        return None if a is None else np.asarray(a, dtype)
-
-    arrays = dict(position=cast(position), radius=cast(radius), tangent=cast(tangent), radius_tangent=cast(radius_tangent), segments=np.asarray(segments).astype(np.int32), color=cast(color), color_tangent=cast(color_tangent))
-    validate_arrays(**arrays)
-    return Tubes(**{k: None if v is None else jax.device_put(v) for k, v in arrays.items()})
 
 
 def _above(batch: Batch, meas: dict) -> np.ndarray:
@@ -246,7 +227,7 @@ def _fit_piece(polylines: Polylines, taus, *, prune: bool, config: FitConfig, dt
         rows = batch.rows(tubes)
         for key, value in fixed.items():
             meas[key][rows] = value
-    result = _assemble(polylines, chains, meas, taus, dtype, "fit", seconds, value_range)
+    result = carry(_assemble(polylines, chains, meas, taus, dtype, "fit", seconds, value_range), polylines, meas)  # scalars and header
     result.info.update(rounds=rounds, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
     return result
 
@@ -286,16 +267,14 @@ def concatenate(parts: Iterable[Reduction], *, method: str, seconds: float) -> R
         r = parts[0]
         r.method, r.seconds = method, seconds
         return r
-    tubes = [p.tubes for p in parts]
-    offs = np.cumsum([0] + [t.num_nodes for t in tubes[:-1]])
-    cat = lambda name: None if getattr(tubes[0], name) is None else np.concatenate([np.asarray(getattr(t, name)) for t in tubes])  # noqa: E731
-    seg = np.concatenate([np.asarray(t.segments) + o for t, o in zip(tubes, offs)])
-    out = device_tubes(cat("position"), cat("radius"), cat("tangent"), cat("radius_tangent"), seg, cat("color"), cat("color_tangent"), dtype=np.asarray(tubes[0].position).dtype)
+    out = concatenate_tubes([p.tubes for p in parts])
     info = {}
     for p in parts:
         for k, v in p.info.items():
             if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
                 info[k] = info.get(k, 0) + int(v)
+            elif k == "value_max_error":
+                info[k] = {n: max(e, info.get(k, {}).get(n, 0.0)) for n, e in v.items()}
     join = lambda name: tuple(a for p in parts for a in getattr(p, name))  # noqa: E731
     return Reduction(
         tubes=out,
