@@ -29,6 +29,18 @@ def test_from_polylines_shares_nodes_and_interpolates():
     np.testing.assert_allclose(hermite_eval(P[i], T[i], P[j], T[j], 1.0), P[j], atol=1e-6)
 
 
+def test_from_arrays_owns_its_arrays():
+    # The caller's arrays may change afterwards; the tubes must not see it.
+    p = np.stack([np.arange(4.0), np.zeros(4), np.zeros(4)], 1).astype(np.float32)
+    r, d = np.full(4, 0.1, np.float32), np.ones((4, 3), np.float32)
+    t = Tubes.from_arrays(p, r, d)
+    p[:] = 7.0
+    r[:] = 7.0
+    d[:] = 7.0
+    assert np.asarray(t.position)[:, 0].tolist() == [0.0, 1.0, 2.0, 3.0]
+    assert np.all(np.asarray(t.radius) == np.float32(0.1)) and np.all(np.asarray(t.tangent) == 1.0)
+
+
 @pytest.mark.parametrize(
     "mutate, pattern",
     [

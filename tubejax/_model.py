@@ -205,10 +205,10 @@ class Tubes(eqx.Module):
 
 
 def _on_device(a: np.ndarray) -> Array:
-    """`a` as a JAX array. `jax.device_put`, not `jnp.asarray`: the latter compiles a
-    conversion for every new array shape (about 30 ms each here), which a fit pays for
-    every chunk and every field."""
-    return jax.device_put(a)
+    """`a` as a JAX array of its own (the caller may change `a` afterwards).
+    `jax.device_put`, not `jnp.asarray`: the latter compiles a conversion for every new
+    array shape (about 40 ms each here), which a fit pays for every chunk and field."""
+    return jax.device_put(np.array(a))  # a fresh copy: device_put may alias it on the CPU
 
 
 def _value_arrays(values, value_tangent, value_names, n: int, dtype):
