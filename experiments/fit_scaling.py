@@ -14,8 +14,11 @@ Per size N (synthetic whole-brain-like tractograms, `tubejax.flows.tractogram_ch
    splprep and RDP are too slow for the whole file at the large sizes, so their knots and
    time for the whole file are extrapolated from the subset (per point), and marked so.
 
-Plus the fornix (DIPY's bundled 300 streamlines) with every method, and the noisy case
-(`noise_case`: clean, noisy, noisy with `--smooth`). Writes
+Plus the fornix (DIPY's bundled 300 streamlines) with every method, the noisy case
+(`noise_case`: clean, noisy, noisy with `--smooth`), the fitter before this branch's work
+against now in this process (`before_after`: the package at `BEFORE` extracted by `git
+archive` into a temporary folder and imported under another name, interleaved, best of 3)
+and the command line with one worker process against the default (`workers_case`). Writes
 `experiments/out/fit_scaling.json` after every size (a stopped run resumes) and draws
 `paper_figs/fit_scaling.png` from that JSON only (`plot`).
 
@@ -46,6 +49,10 @@ SIZES = (1_000, 10_000, 100_000, 1_000_000)
 QUICK_SIZES = (1_000, 10_000)
 SUBSET = 1_000
 CHUNK = 10_000
+#: The fitter before the throughput work (main's merge of the numpy fitter).
+BEFORE = "387b684"
+#: Streamlines of the file `workers_case` fits.
+WORKERS_SIZE = 10_000
 
 
 def _load(path: Path) -> dict | None:
@@ -150,6 +157,90 @@ def noise_case(data: Path, repeat: int = 2) -> dict:
     return rows
 
 
+def _before_package(commit: str = BEFORE):
+    """The `tubejax` package at `commit`, imported as `tubejax_before` from a temporary
+    folder (its imports are relative, so it is self-contained)."""
+    import importlib
+    import io
+    import tarfile
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp(prefix="tubejax-before-"))
+    tar = subprocess.run(["git", "archive", commit, "tubejax"], cwd=ROOT, capture_output=True, check=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(tar)) as tf:
+        tf.extractall(folder, filter="data")
+    (folder / "tubejax").rename(folder / "tubejax_before")
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("tubejax_before.fit"), importlib.import_module("tubejax_before._polylines")
+
+
+def before_after(sets: dict, repeat: int = 3) -> dict:
+    """`fit` at `TOL` before (`BEFORE`) and now, single process, on each polyline set:
+    interleaved, best of `repeat`; nodes and the largest distance of each."""
+    import warnings
+
+    from tubejax.fit import fit
+
+    old_fit, old_pl = _before_package()
+    out = {}
+    for name, pl in sets.items():
+        old_input = old_pl.Polylines(pl.points, pl.radius, pl.value)
+        best = {"before": np.inf, "now": np.inf}
+        res = {}
+        for _ in range(repeat):
+            for label, fn, arg in (("before", old_fit.fit, old_input), ("now", fit, pl)):
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    t0 = time.perf_counter()
+                    r = fn(arg, TOL)
+                    sec = time.perf_counter() - t0
+                best[label] = min(best[label], sec)
+                res[label] = r
+        out[name] = dict(
+            points=pl.num_points,
+            **{f"{k}_seconds": best[k] for k in best},
+            **{f"{k}_points_per_second": pl.num_points / best[k] for k in best},
+            **{f"{k}_nodes": int(np.sum(res[k].nodes_per_tube)) for k in res},
+            **{f"{k}_max_distance": float(max(np.max(d) for d in res[k].distance)) for k in res},
+            **{f"{k}_within_tolerance": bool(res[k].within_tolerance) for k in res},
+            speedup=best["before"] / best["now"],
+            load_average=list(os.getloadavg()),
+        )
+        r = out[name]
+        print(f"  before/after, {name}: {r['before_points_per_second']:.3g} -> {r['now_points_per_second']:.3g} points/s ({r['speedup']:.1f}x), "
+              f"nodes {r['before_nodes']} -> {r['now_nodes']}, max distance {r['before_max_distance']:.4g} -> {r['now_max_distance']:.4g}", flush=True)
+    return out
+
+
+def workers_case(data: Path, reports: Path, seed: int, n: int = WORKERS_SIZE, repeat: int = 2) -> dict:
+    """`tubejax fit` on the size-n file with `--workers 1` and with the default (the CPUs
+    available), each a subprocess; interleaved, best of `repeat` by total wall time."""
+    from tubejax import flows
+    from tubejax.fit._stream import default_workers
+
+    path = data / f"synthetic_{n}.trk"
+    if not path.exists():
+        flows.write_tractogram(path, n, chunk=CHUNK, seed=seed)
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    rows = {}
+    for _ in range(repeat):
+        for workers in (1, default_workers()):
+            report = reports / f"workers_{n}_{workers}.json"
+            cmd = [sys.executable, "-m", "tubejax", "fit", str(path), "--tol", str(TOL), "--out", str(data / f"workers_{n}.npz"), "--force", "--report", str(report), "--work", str(data / f"workers_{n}.parts"), "--progress", "off", "--workers", str(workers)]
+            p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+            if p.returncode not in (0, 3):
+                raise RuntimeError(f"{' '.join(cmd)} failed ({p.returncode}): {p.stderr[-2000:]}")
+            rep = _load(report)
+            report.unlink()
+            key = str(workers)
+            if key not in rows or rep["seconds_total"] < rows[key]["seconds_total"]:
+                rows[key] = dict(seconds_total=rep["seconds_total"], points_per_second=rep["points_per_second"], output_nodes=rep["output_nodes"], peak_rss_mib=rep["peak_rss_mib"], load_average=list(os.getloadavg()))
+    one, many = rows["1"], rows[str(default_workers())]
+    print(f"  workers, {n} streamlines: 1 worker {one['points_per_second']:.3g} points/s, {default_workers()} workers {many['points_per_second']:.3g} points/s "
+          f"({one['seconds_total'] / many['seconds_total']:.2f}x)", flush=True)
+    return dict(streamlines=n, workers=rows, speedup=one["seconds_total"] / many["seconds_total"])
+
+
 def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None, figure=FIGURE) -> dict:
     from tubejax.bench import bench_fit_set, fornix
 
@@ -169,6 +260,18 @@ def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None,
         if fx is not None:
             result["fornix"] = bench_fit_set("fornix", fx, TOL)
             write_json(NAME, result, out)
+    if "before_after" not in result:
+        from tubejax import flows
+
+        sets = {"synthetic tractogram (bench fit)": flows.tractogram_chunk(0, 468, seed=seed)}
+        fx = fornix()
+        if fx is not None:
+            sets = {"fornix": fx, **sets}
+        result["before_after"] = before_after(sets)
+        write_json(NAME, result, out)
+    if "workers" not in result:
+        result["workers"] = workers_case(data, reports, seed)
+        write_json(NAME, result, out)
     if "noise" not in result:
         result["noise"] = noise_case(data)
         write_json(NAME, result, out)
