@@ -17,9 +17,10 @@ in the first step (point distance at chord-length parameters) and then
 `I - (1 - beta) T_k T_k^T` (tangent distance, `T_k` the unit curve tangent at the point's
 projection): Gauss-Newton for the distances with the parameters eliminated, as in the
 tangent-distance minimisation of curve fitting (Wang, Pottmann and Liu 2006). With the
-parameters fixed every step is linear; its normal matrix is block tridiagonal (6 x 6 blocks
-per node), assembled per span by batched products (`_blocks`) and solved by block Thomas
-elimination along the nodes, vectorised across tubes (`solve_block_tridiagonal`). Then the
+parameters fixed every step is linear; its normal matrix is banded (6 unknowns per node,
+spans overlapping in their shared node), assembled from per-span sums of the points'
+basis products (`_banded_normal`: one `np.add.reduceat` over all points of the batch) and
+solved for all tubes of a batch in one banded Cholesky (`_solve`, LAPACK `pbsv`). Then the
 parameters move to the nearest curve point of each point's own span (Newton, `project`).
 The radius (column 3) is one linear fit at the final parameters (`fit_attribute`, also
 used for colours). A node set gives one chain (a pure function of the input and the node

@@ -6,10 +6,11 @@
    relative to the point's radius). A point is within tolerance when its distance to the
    fitted centre curve and its radius error are both `<= tau_k` (definitions in
    `tubejax.fit._measure`).
-2. **Nodes** (`_select`, vectorised over all tubes of a chunk): split spans above tolerance
-   at their middle point, then merge nodes that are not needed; every node set is fitted
-   by `_linear.fit_chains` (Gauss-Newton on tangent-distance residuals, block-tridiagonal
-   normal equations).
+2. **Nodes** (`_select`, vectorised over all tubes of a piece): span counts from a node
+   density guess, adjusted by what each fit's worst error predicts, then spans still
+   above tolerance split at their middle point; every node set is fitted by
+   `_linear.fit_chains` (Gauss-Newton on tangent-distance residuals, banded normal
+   equations).
 3. **Never above tolerance silently**: a tube that does not reach the tolerance within
    `max_rounds` falls back to Catmull-Rom through every point (exact at the points). The
    result is measured on the tubes as stored (`dtype`) by `tubejax.fit.measure`'s kernel
@@ -18,8 +19,9 @@
    still above (a tolerance below the storage precision) is counted in `points_above` and
    flagged in `summary()` and by a warning.
 
-Large inputs are processed in chunks of about `CHUNK_POINTS` points (`fit_chunks` yields
-one `Reduction` per chunk; the command line streams files through it).
+Large inputs are fitted in pieces of about `CHUNK_POINTS` points (`chunks`, `fit_chunk`;
+the pieces' arrays stay in cache); the command line streams files through `fit_chunk`,
+and `_stream` spreads the chunks over worker processes.
 
 Consecutive segments of a tube share their node, so node counts are honest: a tube of `n`
 nodes has `n - 1` segments.

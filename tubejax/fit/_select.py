@@ -1,23 +1,19 @@
-"""Node selection for many tubes at once: top-down splitting, then merging (vectorised numpy).
+"""Node selection for many tubes at once: span counts from a density guess, then splitting (vectorised numpy).
 
 A tube's nodes sit at some of its input points; for a node set the chain is the
 `_linear.fit_chains` fit (a pure function of the node set), and its per-point errors
 (`_linear.errors`: distance to the curve point at the point's parameter in its own span,
 an upper bound of the distance to the curve) decide:
 
-1. **Split** (`top_down`): start from the two end points; every span (input points between
-   consecutive nodes) holding a point above `margin` tolerances is cut at its middle point;
-   refit the tubes that changed; repeat. Midpoints keep the nodes on a dyadic grid of the
-   input points, so neighbouring spans stay of similar length, which is what a chain of
-   shared node tangents fits well (one tangent serves both sides of a node). A fresh fit
-   takes `early_iterations` steps first: a tube then within tolerance, or more than
-   `early_split` tolerances above it, is decided; the others get the remaining steps. A fit
-   that is close (below `continue_below`) and still improving (worst error at least halved)
-   is continued from where it stopped, up to `max_continue` times, before nodes are added.
-2. **Merge** (`merge`): remove interior nodes whose two spans are both well within
-   tolerance (below `merge_below`), never two neighbours in one round; refit; a removal
-   whose merged span fails is undone (and not tried again); a tube that still fails is
-   restored whole. A few rounds.
+1. **Balance** (`balance`): the span count of every tube from the free-cubic node density
+   (`_density`), nodes placed by equidistributing it; each round fits the active tubes
+   for their placed nodes and moves the count by what the worst error predicts (a cubic's
+   error grows as the fourth power of its span length): up, by at least one span, for a
+   tube above tolerance; down, with `prune`, for one well within it, never to a count
+   known to fail. A fit that is close and still improving is continued instead of refitted.
+2. **Split** (`top_down`, for the tubes `balance` leaves above tolerance and the repair):
+   every span holding a point above `margin` tolerances is cut at its middle point; refit
+   the tubes that changed; repeat, continuing close fits as above.
 
 A tube whose bad span has no point left to split at, or that runs out of rounds, is
 flagged (`failed`): the caller falls back to Catmull-Rom through every point. The errors
