@@ -53,10 +53,28 @@ CHUNK = 10_000
 BEFORE = "387b684"
 #: Streamlines of the file `workers_case` fits.
 WORKERS_SIZE = 10_000
+#: Streamlines per chunk there (10 chunks: the workers have chunks to share).
+WORKERS_CHUNK = 1_000
 
 
 def _load(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.exists() else None
+
+
+def _run_cli(cmd: list) -> tuple[subprocess.CompletedProcess, float, float]:
+    """Run a `tubejax fit` command line: (the process, its wall seconds, the CPU seconds of
+    it and its worker processes: user + system, from `getrusage` of the children)."""
+    import resource
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if p.returncode not in (0, 3):
+        raise RuntimeError(f"{' '.join(cmd)} failed ({p.returncode}): {p.stderr[-2000:]}")
+    return p, wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def cli_fit(data: Path, n: int, reports: Path) -> dict:
@@ -64,14 +82,10 @@ def cli_fit(data: Path, n: int, reports: Path) -> dict:
     report = reports / f"fit_{n}.json"
     if report.exists():
         return _load(report)
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     cmd = [sys.executable, "-m", "tubejax", "fit", str(data / f"synthetic_{n}.trk"), "--tol", str(TOL), "--out", str(data / f"fit_{n}.npz"), "--report", str(report), "--work", str(data / f"fit_{n}.parts"), "--progress", "off"]
-    t0 = time.perf_counter()
-    p = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    if p.returncode not in (0, 3):
-        raise RuntimeError(f"{' '.join(cmd)} failed ({p.returncode}): {p.stderr[-2000:]}")
+    p, wall, cpu = _run_cli(cmd)
     rep = _load(report)
-    rep["subprocess_wall_s"] = time.perf_counter() - t0
+    rep.update(subprocess_wall_s=wall, cpu_seconds=cpu, points_per_cpu_second=rep["input_points"] / cpu)
     rep["stdout"] = p.stdout.strip()
     rep["warnings"] = [line for line in p.stderr.splitlines() if line.startswith("warning:")]
     return rep
@@ -213,32 +227,32 @@ def before_after(sets: dict, repeat: int = 3) -> dict:
 
 
 def workers_case(data: Path, reports: Path, seed: int, n: int = WORKERS_SIZE, repeat: int = 2) -> dict:
-    """`tubejax fit` on the size-n file with `--workers 1` and with the default (the CPUs
-    available), each a subprocess; interleaved, best of `repeat` by total wall time."""
+    """`tubejax fit` on the size-n file in chunks of `WORKERS_CHUNK` streamlines with
+    `--workers 1` and with the default (the CPUs available), each a subprocess; interleaved,
+    best of `repeat` by total wall time, with the CPU seconds of that run."""
     from tubejax import flows
     from tubejax.fit._stream import default_workers
 
     path = data / f"synthetic_{n}.trk"
     if not path.exists():
         flows.write_tractogram(path, n, chunk=CHUNK, seed=seed)
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     rows = {}
     for _ in range(repeat):
         for workers in (1, default_workers()):
             report = reports / f"workers_{n}_{workers}.json"
-            cmd = [sys.executable, "-m", "tubejax", "fit", str(path), "--tol", str(TOL), "--out", str(data / f"workers_{n}.npz"), "--force", "--report", str(report), "--work", str(data / f"workers_{n}.parts"), "--progress", "off", "--workers", str(workers)]
-            p = subprocess.run(cmd, env=env, capture_output=True, text=True)
-            if p.returncode not in (0, 3):
-                raise RuntimeError(f"{' '.join(cmd)} failed ({p.returncode}): {p.stderr[-2000:]}")
+            cmd = [sys.executable, "-m", "tubejax", "fit", str(path), "--tol", str(TOL), "--out", str(data / f"workers_{n}.npz"), "--force", "--report", str(report), "--work", str(data / f"workers_{n}.parts"),
+                   "--progress", "off", "--chunk", str(WORKERS_CHUNK), "--workers", str(workers)]
+            _, wall, cpu = _run_cli(cmd)
             rep = _load(report)
             report.unlink()
             key = str(workers)
             if key not in rows or rep["seconds_total"] < rows[key]["seconds_total"]:
-                rows[key] = dict(seconds_total=rep["seconds_total"], points_per_second=rep["points_per_second"], output_nodes=rep["output_nodes"], peak_rss_mib=rep["peak_rss_mib"], load_average=list(os.getloadavg()))
+                rows[key] = dict(seconds_total=rep["seconds_total"], points_per_second=rep["points_per_second"], cpu_seconds=cpu, points_per_cpu_second=rep["input_points"] / cpu,
+                                 output_nodes=rep["output_nodes"], peak_rss_mib=rep["peak_rss_mib"], chunks=rep["chunks"], load_average=list(os.getloadavg()))
     one, many = rows["1"], rows[str(default_workers())]
-    print(f"  workers, {n} streamlines: 1 worker {one['points_per_second']:.3g} points/s, {default_workers()} workers {many['points_per_second']:.3g} points/s "
-          f"({one['seconds_total'] / many['seconds_total']:.2f}x)", flush=True)
-    return dict(streamlines=n, workers=rows, speedup=one["seconds_total"] / many["seconds_total"])
+    print(f"  workers, {n} streamlines in {one['chunks']} chunks: 1 worker {one['points_per_second']:.3g} points/s, {default_workers()} workers {many['points_per_second']:.3g} points/s "
+          f"({one['seconds_total'] / many['seconds_total']:.2f}x; {one['points_per_cpu_second']:.3g} and {many['points_per_cpu_second']:.3g} points per CPU second)", flush=True)
+    return dict(streamlines=n, chunk=WORKERS_CHUNK, workers=rows, speedup=one["seconds_total"] / many["seconds_total"])
 
 
 def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None, figure=FIGURE) -> dict:
@@ -269,7 +283,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None,
             sets = {"fornix": fx, **sets}
         result["before_after"] = before_after(sets)
         write_json(NAME, result, out)
-    if "workers" not in result:
+    if result.get("workers", {}).get("chunk") != WORKERS_CHUNK:
         result["workers"] = workers_case(data, reports, seed)
         write_json(NAME, result, out)
     if "noise" not in result:

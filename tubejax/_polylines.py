@@ -15,7 +15,6 @@ chord error), with radius and scalars evaluated on their splines.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
@@ -158,9 +157,17 @@ class Polylines:
         return Tubes.from_polylines(self.points, self.radii(), self.colors(), values=self.scalar_table(), value_names=self.scalar_names, header=self.header, dtype=dtype or np.float32)
 
     def subset(self, index: Sequence[int]) -> "Polylines":
+        """The polylines at `index`, in that order (their arrays shared, not copied), header
+        kept. Not validated again: every part of a valid set is valid (the fitter takes
+        subsets of every chunk; validating them again cost 5% of a fit)."""
         index = list(index)
+        if not index:
+            raise ValueError("no polylines given (empty set)")
         pick = lambda xs: None if xs is None else tuple(xs[i] for i in index)  # noqa: E731
-        return dataclasses.replace(self, points=pick(self.points), radius=pick(self.radius), scalars={n: pick(a) for n, a in self.scalars.items()})
+        out = object.__new__(type(self))
+        for name, value in (("points", pick(self.points)), ("radius", pick(self.radius)), ("scalars", {n: pick(a) for n, a in self.scalars.items()}), ("header", self.header)):
+            object.__setattr__(out, name, value)
+        return out
 
 
 # ---------------------------------------------------------------- tubes -> polylines

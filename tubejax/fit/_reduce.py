@@ -323,6 +323,8 @@ def fit(
     taus = tolerances(polylines, tol, relative)
     sigma = noise_sigma(polylines)
     noisy = check_noise(taus, sigma, smooth)
+    if polylines.radius is None:  # one default radius for the whole set, not one per piece
+        polylines = replace(polylines, radius=polylines.radii())
     raw = polylines
     if smooth:
         polylines, _ = smooth_polylines(polylines, sigma)
