@@ -122,6 +122,22 @@ def test_tolerance_holds_on_every_point_independently(tract):
         assert r.num_segments < tract.num_points - len(tract)  # it did reduce
 
 
+def test_pieces_give_the_same_tubes_and_one_default_radius(tract, monkeypatch):
+    # The fit works in pieces of about CHUNK_POINTS points; tubes are independent, so small
+    # pieces give the same tubes, and a set without radii gets one default radius, not one
+    # per piece (each piece's own bounding box would give another).
+    from tubejax.fit import _reduce
+
+    bare = Polylines(tract.points)
+    whole = F.fit(bare, 0.25)
+    monkeypatch.setattr(_reduce, "CHUNK_POINTS", 100)
+    parts = F.fit(bare, 0.25)
+    assert parts.within_tolerance and np.array_equal(parts.nodes_per_tube, whole.nodes_per_tube)
+    np.testing.assert_array_equal(np.asarray(parts.tubes.position), np.asarray(whole.tubes.position))
+    radius = np.asarray(parts.tubes.radius)
+    np.testing.assert_allclose(radius, bare.default_radius(), rtol=1e-6)
+
+
 def test_relative_tolerance_on_radius():
     pl = helix()
     r = F.fit(pl, 0.02, relative=True)  # 2% of the local radius: 1e-3 .. 1.3e-3 helix radii

@@ -251,8 +251,9 @@ def _split_measured(batch: Batch, state: State, above: np.ndarray) -> None:
     state.node[(a + b)[ok] // 2] = True
 
 
-def chunks(polylines: Polylines, points: int = CHUNK_POINTS) -> Iterator[np.ndarray]:
-    """Consecutive tube index ranges of about `points` input points each."""
+def chunks(polylines: Polylines, points: int | None = None) -> Iterator[np.ndarray]:
+    """Consecutive tube index ranges of about `points` (default `CHUNK_POINTS`) input points each."""
+    points = CHUNK_POINTS if points is None else points
     ends = np.cumsum(polylines.counts)
     first = 0
     while first < len(polylines):
