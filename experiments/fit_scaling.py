@@ -51,10 +51,11 @@ SUBSET = 1_000
 CHUNK = 10_000
 #: The fitter before the throughput work (main's merge of the numpy fitter).
 BEFORE = "387b684"
-#: Streamlines of the file `workers_case` fits.
-WORKERS_SIZE = 10_000
-#: Streamlines per chunk there (10 chunks: the workers have chunks to share).
-WORKERS_CHUNK = 1_000
+#: Streamlines of the file `workers_case` fits, and per chunk there (10 chunks: the workers
+#: have chunks to share, and each chunk is large against a worker's start-up, about 2 CPU
+#: seconds of imports).
+WORKERS_SIZE = 100_000
+WORKERS_CHUNK = CHUNK
 
 
 def _load(path: Path) -> dict | None:
@@ -226,7 +227,7 @@ def before_after(sets: dict, repeat: int = 3) -> dict:
     return out
 
 
-def workers_case(data: Path, reports: Path, seed: int, n: int = WORKERS_SIZE, repeat: int = 2) -> dict:
+def workers_case(data: Path, reports: Path, seed: int, n: int = WORKERS_SIZE, repeat: int = 1) -> dict:
     """`tubejax fit` on the size-n file in chunks of `WORKERS_CHUNK` streamlines with
     `--workers 1` and with the default (the CPUs available), each a subprocess; interleaved,
     best of `repeat` by total wall time, with the CPU seconds of that run."""
@@ -249,7 +250,7 @@ def workers_case(data: Path, reports: Path, seed: int, n: int = WORKERS_SIZE, re
             if key not in rows or rep["seconds_total"] < rows[key]["seconds_total"]:
                 rows[key] = dict(seconds_total=rep["seconds_total"], points_per_second=rep["points_per_second"], cpu_seconds=cpu, points_per_cpu_second=rep["input_points"] / cpu,
                                  output_nodes=rep["output_nodes"], peak_rss_mib=rep["peak_rss_mib"], chunks=rep["chunks"], load_average=list(os.getloadavg()))
-    one, many = rows["1"], rows[str(default_workers())]
+    one, many = rows["1"], rows[str(default_workers())]  # interleaved: 1, then the default
     print(f"  workers, {n} streamlines in {one['chunks']} chunks: 1 worker {one['points_per_second']:.3g} points/s, {default_workers()} workers {many['points_per_second']:.3g} points/s "
           f"({one['seconds_total'] / many['seconds_total']:.2f}x; {one['points_per_cpu_second']:.3g} and {many['points_per_cpu_second']:.3g} points per CPU second)", flush=True)
     return dict(streamlines=n, chunk=WORKERS_CHUNK, workers=rows, speedup=one["seconds_total"] / many["seconds_total"])
@@ -283,7 +284,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None, data=None, sizes=None,
             sets = {"fornix": fx, **sets}
         result["before_after"] = before_after(sets)
         write_json(NAME, result, out)
-    if result.get("workers", {}).get("chunk") != WORKERS_CHUNK:
+    if (result.get("workers", {}).get("streamlines"), result.get("workers", {}).get("chunk")) != (WORKERS_SIZE, WORKERS_CHUNK):
         result["workers"] = workers_case(data, reports, seed)
         write_json(NAME, result, out)
     if "noise" not in result:
