@@ -17,6 +17,7 @@ from __future__ import annotations
 from typing import Mapping, Sequence
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
@@ -133,15 +134,15 @@ class Tubes(eqx.Module):
         if header is not None and not isinstance(header, Header):
             raise ValueError(f"header must be a tubejax Header, got {type(header).__name__}")
         return cls(
-            position=jnp.asarray(position),
-            radius=jnp.asarray(radius),
-            tangent=jnp.asarray(tangent),
-            radius_tangent=jnp.asarray(radius_tangent),
-            segments=jnp.asarray(segments.astype(np.int32)),
-            color=None if color is None else jnp.asarray(color),
-            color_tangent=None if color_tangent is None else jnp.asarray(color_tangent),
-            values=None if values is None else jnp.asarray(values),
-            value_tangent=None if values is None else jnp.asarray(value_tangent),
+            position=_on_device(position),
+            radius=_on_device(radius),
+            tangent=_on_device(tangent),
+            radius_tangent=_on_device(radius_tangent),
+            segments=_on_device(segments.astype(np.int32)),
+            color=None if color is None else _on_device(color),
+            color_tangent=None if color_tangent is None else _on_device(color_tangent),
+            values=None if values is None else _on_device(values),
+            value_tangent=None if values is None else _on_device(value_tangent),
             value_names=value_names,
             header=header,
         )
@@ -201,6 +202,13 @@ class Tubes(eqx.Module):
         (rad, rtan), (col, ctan), (val, vtan) = spline("radius"), spline("color"), spline("values")
         tan = np.concatenate([catmull_rom_tangents(p) for p in pos])
         return cls.from_arrays(np.concatenate(pos), rad, tan, rtan, np.concatenate(seg), col, ctan, values=val, value_tangent=vtan, value_names=names, header=header, dtype=dtype)
+
+
+def _on_device(a: np.ndarray) -> Array:
+    """`a` as a JAX array of its own (the caller may change `a` afterwards).
+    `jax.device_put`, not `jnp.asarray`: the latter compiles a conversion for every new
+    array shape (about 40 ms each here), which a fit pays for every chunk and field."""
+    return jax.device_put(np.array(a))  # a fresh copy: device_put may alias it on the CPU
 
 
 def _value_arrays(values, value_tangent, value_names, n: int, dtype):
