@@ -3,10 +3,10 @@
 Quadratic kernel (`tubejax.intersect`): on the study's risk distributions (axial rays, ray
 origins inside, HotRoom-like, strongly varying radius: where the study's kernel misses came
 from), the cases of the study run's first chunks (same keys, so the same cases), every case is compared with the study's dense float64
-reference (`tubejax.study._runner.kernel_check`: `reference_case`, 1,025 samples per g > 0
+reference (`tubejax.study._stages.kernel_check`: `reference_case`, 1,025 samples per g > 0
 interval + golden section) for the kernel ("kernel", with the repair) and the paper's
 per-interval minimum alone ("paper", `paper_minimum`, same floor of g), at the settings of
-`_runner.KERNEL_CHECKS` (10 halvings float64 / float32, 40 float64).
+`_stages.KERNEL_CHECKS` (10 halvings float64 / float32, 40 float64).
 
 Cubic method (`tubejax.methods.cubic`, no dense JAX reference of its own): the same cases
 as cubic Bezier segments (degree-elevated, and with the inner control points perturbed so
@@ -44,7 +44,7 @@ def study_chunks(dist, chunks, seed):
     from tubejax.study import sample
     from tubejax.study._cases import Cases
     from tubejax.study._distributions import DISTRIBUTIONS as ALL
-    from tubejax.study._runner import StudyConfig
+    from tubejax.study import StudyConfig
 
     chunk, order = StudyConfig().chunk, tuple(ALL)
     parts = [sample(dist, jax.random.fold_in(jax.random.key(seed), order.index(dist) + len(order) * k), chunk) for k in range(chunks)]
@@ -52,7 +52,7 @@ def study_chunks(dist, chunks, seed):
 
 
 def quadratic(dist, chunks, seed, examples=10):
-    from tubejax.study._runner import KERNEL_CHECKS, kernel_check
+    from tubejax.study._stages import KERNEL_CHECKS, kernel_check
 
     cases, chunk = study_chunks(dist, chunks, seed)
     n = len(cases.origin)

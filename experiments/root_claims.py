@@ -70,8 +70,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True,
     import numpy as np
 
     from tubejax.io import atomic_write
-    from tubejax.study import StudyConfig, provenance, run_study, save_cases
-    from tubejax.study._runner import counterexample_cases
+    from tubejax.study import StudyConfig, counterexample_cases, provenance, run_study, save_cases
 
     size = QUICK if quick else FULL
     json_path, run_dir = paths(quick, out)

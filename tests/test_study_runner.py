@@ -12,7 +12,8 @@ from pathlib import Path
 import pytest
 
 from tubejax.study import StudyConfig, deterministic, run_study
-from tubejax.study._runner import CHUNKS_FILE, REPORT_FILE
+from tubejax.study._report import REPORT_FILE
+from tubejax.study._resume import CHUNKS_FILE
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = dict(cases=4 * 512, chunk=512, distributions=("axial",), verify=2, confirm=4, kernel_check=False, examples=1)

@@ -81,8 +81,7 @@ def run(args: argparse.Namespace) -> int:
 
     jax.config.update("jax_enable_x64", True)  # the study is float64 throughout
     from ..io import atomic_write
-    from ..study import StudyConfig, provenance, run_study
-    from ..study._runner import chunks_on_file
+    from ..study import StudyConfig, chunks_on_file, provenance, run_study
 
     config = StudyConfig(cases=int(-(-args.count // 1)), distributions=args.distributions, seed=args.seed, chunk=args.chunk)
     out = Path(args.out)

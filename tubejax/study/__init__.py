@@ -11,7 +11,9 @@ at scale:
 - `check_case`, `check_cases`: a vmappable JAX checker with lower and upper bounds;
 - `DISTRIBUTIONS`, `sample`: case distributions that look for trouble;
 - `adversarial_search`: optimistix maximisation of a smooth root-count surrogate;
-- `StudyConfig`, `run_study`: the chunked, resumable, sharded large run and its report;
+- `StudyConfig`, `run_study`: the chunked, resumable, sharded large run and its report
+  (`chunks_on_file`: how far a run folder got; `counterexample_cases`: a report's
+  counterexamples as cases);
 - `kernel_errors`: does `tubejax.intersect` find the true nearest hit (dense reference)?
 - `Cases`, `load_cases`, `save_cases`: (ray, quadratic sub-segment) case files.
 """
@@ -22,6 +24,8 @@ from ._checker import check_case as check_case, check_cases as check_cases
 from ._distributions import DISTRIBUTIONS as DISTRIBUTIONS, sample as sample
 from ._adversarial import adversarial_search as adversarial_search
 from ._reference import kernel_errors as kernel_errors
-from ._runner import StudyConfig as StudyConfig, deterministic as deterministic
+from ._config import StudyConfig as StudyConfig
+from ._report import counterexample_cases as counterexample_cases, deterministic as deterministic
+from ._resume import chunks_on_file as chunks_on_file
 from ._runner import run as run_study  # noqa: F401  (re-exported under this name)
 from ._files import count_case_file as count_case_file, provenance as provenance
