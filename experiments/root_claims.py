@@ -1,6 +1,6 @@
 """Experiment: are the paper's root-count claims (Sect. 3.2) true? At scale, with certainty.
 
-    python experiments/root_claims.py            # 1e8 cases (about 2 h on 2 cores), resumable
+    python experiments/root_claims.py --workers 2   # 1e8 cases, resumable
     python experiments/root_claims.py --quick    # 2 chunks of 4096 cases per distribution
     python experiments/root_claims.py --figures-only   # redraw paper_figs/ from the JSON
     python experiments/root_claims.py --from-report DIR/report.json   # JSON + figures from a run made elsewhere
@@ -61,7 +61,7 @@ def run_adversarial(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     return doc
 
 
-def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True, adversarial: bool = True, report=None) -> dict:
+def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True, adversarial: bool = True, report=None, workers: int = 1) -> dict:
     """The experiment; `report` (a study report.json path) skips the study and uses that
     report instead (a run done elsewhere, or a partial one: its chunks_done says so)."""
     import jax
@@ -78,7 +78,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True,
         doc_adv = run_adversarial(seed=seed, quick=quick, out=out)
     if report is None:
         config = StudyConfig(cases=size["cases"], chunk=size["chunk"], seed=seed).as_dict()
-        report = run_study(StudyConfig(**config), run_dir, progress=progress)
+        report = run_study(StudyConfig(**config), run_dir, progress=progress, workers=workers)
     else:
         report = json.loads(Path(report).read_text())
         config = report["config"]
@@ -141,6 +141,7 @@ if __name__ == "__main__":
     ap.add_argument("--quick", action="store_true", help="small sizes (CI)")
     ap.add_argument("--out", help="output JSON (default experiments/out/root_claims[_quick].json)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--workers", type=int, default=1, help="processes running the study's chunks (one per CPU core)")
     ap.add_argument("--no-adversarial", action="store_true")
     ap.add_argument("--adversarial-only", action="store_true", help="only the (cached) adversarial search")
     ap.add_argument("--figures-only", action="store_true", help="redraw the figures from an existing JSON")
@@ -158,5 +159,5 @@ if __name__ == "__main__":
 
         root_claims_figs.draw(paths(a.quick, a.out)[0], ROOT / "paper_figs")
     else:
-        doc = main(seed=a.seed, quick=a.quick, out=a.out, progress=not a.no_progress, adversarial=not a.no_adversarial, report=a.from_report)
+        doc = main(seed=a.seed, quick=a.quick, out=a.out, progress=not a.no_progress, adversarial=not a.no_adversarial, report=a.from_report, workers=a.workers)
         print("claims false:", ", ".join(doc["study"]["claims_false"]) or "none")

@@ -1,6 +1,7 @@
 """The chunked study runner: resume after an interruption gives the same report as an
-uninterrupted run, a torn line is dropped, and 4 devices (sharded) give the same report
-as 1 (in a subprocess with XLA_FLAGS=--xla_force_host_platform_device_count=4)."""
+uninterrupted run, a torn line is dropped, and 4 devices (sharded, in a subprocess with
+XLA_FLAGS=--xla_force_host_platform_device_count=4) or 2 worker processes give the same
+chunk records and report as 1 device in 1 process."""
 
 import json
 import os
@@ -66,6 +67,18 @@ def test_bad_configuration():
         StudyConfig(distributions=("nope",))
     with pytest.raises(ValueError, match="positive"):
         StudyConfig(cases=0)
+
+
+def test_bad_worker_count(tmp_path):
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        run_study(StudyConfig(**CONFIG), tmp_path, progress=False, workers=0)
+
+
+def test_two_worker_processes_give_the_same_records(uninterrupted, tmp_path):
+    a, full = uninterrupted
+    parallel = run_study(StudyConfig(**CONFIG), tmp_path, progress=False, workers=2)
+    assert deterministic(parallel) == json.loads(json.dumps(deterministic(full)))
+    assert strip_wall(tmp_path / CHUNKS_FILE) == strip_wall(a / CHUNKS_FILE)
 
 
 def test_sharded_over_four_devices_gives_the_same_report(uninterrupted, tmp_path):

@@ -7,7 +7,8 @@ Two modes:
   (JAX checker, certified recounts where it is unsure), appends one line per chunk to
   DIR/chunks.jsonl and writes DIR/report.json (or --json PATH) and
   DIR/counterexamples.npz. Resumable: run the same command again (it says how many chunks
-  it found); the files in DIR are rewritten by every run of that folder;
+  it found); the files in DIR are rewritten by every run of that folder. `--workers 2`
+  runs chunks in two processes (on a 2-core CPU about twice as fast, same results);
 - given cases: `tubejax study roots CASES.npz --json OUT.json` reads quadratic
   sub-segments and rays (`control (M,3,3)`, `control_radius (M,3)`, `origin (M,3)`,
   `direction (M,3)`, ray i with sub-segment i) and writes, per case, every maximal
@@ -39,6 +40,7 @@ def register(sub) -> None:
     add_folder(r, "--out", help="study folder for chunks.jsonl, report.json, counterexamples.npz (created; reused to resume)")
     r.add_argument("--chunk", type=COUNT, default=65536, help="cases per chunk, one JSON line each")
     r.add_argument("--max-chunks", type=COUNT, default=None, help="stop after this many new chunks (resume later)")
+    r.add_argument("--workers", type=number(1, 256, integer=True), default=1, help="worker processes running chunks in parallel (one per CPU core; the results are the same)")
     r.add_argument("--no-progress", action="store_true", help=argparse.SUPPRESS)  # older spelling of --progress off
     add_common(r)
     r.set_defaults(func=run, check=check)
@@ -95,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     args.on_interrupt = lambda: (
         f"{chunks_on_file(config, out)} of {config.n_chunks} chunks saved in {out / 'chunks.jsonl'}; run the same command again to resume"
     )
-    report = run_study(config, out, progress=progress_enabled(args) and not args.no_progress, max_chunks=args.max_chunks)
+    report = run_study(config, out, progress=progress_enabled(args) and not args.no_progress, max_chunks=args.max_chunks, workers=args.workers)
     report["provenance"] = provenance()
     with atomic_write(path, "w") as fh:
         json.dump(report, fh, indent=1)
