@@ -23,7 +23,7 @@ import json
 import sys
 from pathlib import Path
 
-from ._args import COUNT, SEED, UsageError, add_common, add_folder, add_input, check_output_path, number, progress_enabled
+from ._args import COUNT, SEED, UsageError, add_common, add_folder, add_input, check_output_path, number, progress_enabled, use_compilation_cache
 
 
 def register(sub) -> None:
@@ -82,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)  # the study is float64 throughout
+    use_compilation_cache(args)  # worker processes share it
     from ..io import atomic_write
     from ..study import StudyConfig, chunks_on_file, provenance, run_study
 

@@ -30,10 +30,17 @@ from ._report import build_report, write_outputs
 from ._resume import CHUNKS_FILE, append_record, prepare, writer
 
 
-def _worker_init() -> None:
-    """A worker process: float64, and Ctrl-C left to the parent (which stops the pool)."""
+#: The parent's settings of JAX's persistent compilation cache that workers take over.
+_CACHE_OPTIONS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs")
+
+
+def _worker_init(cache: tuple) -> None:
+    """A worker process: float64, the parent's persistent compilation cache, and Ctrl-C
+    left to the parent (which stops the pool)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     jax.config.update("jax_enable_x64", True)
+    for name, value in cache:
+        jax.config.update(name, value)
 
 
 def _worker_chunk(args) -> dict:
@@ -47,7 +54,8 @@ def _records(config: StudyConfig, todo: list, workers: int):
         for i in todo:
             yield i, process_chunk(config, i)
         return
-    pool = multiprocessing.get_context("spawn").Pool(min(workers, len(todo)), initializer=_worker_init)
+    cache = tuple((k, getattr(jax.config, k)) for k in _CACHE_OPTIONS if getattr(jax.config, k))
+    pool = multiprocessing.get_context("spawn").Pool(min(workers, len(todo)), initializer=_worker_init, initargs=(cache,))
     try:
         for i, rec in zip(todo, pool.imap(_worker_chunk, [(config, i) for i in todo])):
             yield i, rec
