@@ -106,6 +106,15 @@ def _similarity(key, cases: Cases) -> Cases:
     )
 
 
+def _piece(key, n, splits, min_radius, max_radius, **radii):
+    """`splits` keys and `n` random pieces: control points, chord length, and control radii
+    drawn as a fraction in [min_radius, max_radius) of the chord (key 0: curve, key 1: radii)."""
+    k = jax.random.split(key, splits)
+    control, length = _segments(k[0], n)
+    radius = _radii(k[1], n, length * jax.random.uniform(jax.random.fold_in(k[1], 1), (n,), minval=min_radius, maxval=max_radius), **radii)
+    return k, control, length, radius
+
+
 def _finish(key, control, radius, origin, direction) -> Cases:
     c = Cases(origin=origin, direction=direction, control=control, control_radius=radius)
     return _similarity(jax.random.fold_in(key, 99), c)
@@ -113,18 +122,14 @@ def _finish(key, control, radius, origin, direction) -> Cases:
 
 def uniform(key, n) -> Cases:
     """Broad: chord 0.2-2, bend up to the chord, radius 1-50 % of the chord, aimed rays."""
-    k = jax.random.split(key, 3)
-    control, length = _segments(k[0], n)
-    radius = _radii(k[1], n, length * jax.random.uniform(jax.random.fold_in(k[1], 1), (n,), minval=0.01, maxval=0.5))
+    k, control, length, radius = _piece(key, n, 3, 0.01, 0.5)
     o, d = _aimed_ray(k[2], control, radius)
     return _finish(key, control, radius, o, d)
 
 
 def grazing(key, n) -> Cases:
     """Rays passing at (1 +- eps) r(t*) from p(t*), eps log-uniform in [1e-9, 1e-1]."""
-    k = jax.random.split(key, 6)
-    control, length = _segments(k[0], n)
-    radius = _radii(k[1], n, length * jax.random.uniform(jax.random.fold_in(k[1], 1), (n,), minval=0.02, maxval=0.5))
+    k, control, length, radius = _piece(key, n, 6, 0.02, 0.5)
     t = jax.random.uniform(k[2], (n,))
     p, _ = _bezier(control, t)
     r = _radius_at(radius, t)
@@ -138,9 +143,7 @@ def grazing(key, n) -> Cases:
 
 def end_spheres(key, n) -> Cases:
     """Rays through the end spheres, mostly from beyond the end, roughly along the axis."""
-    k = jax.random.split(key, 6)
-    control, length = _segments(k[0], n)
-    radius = _radii(k[1], n, length * jax.random.uniform(jax.random.fold_in(k[1], 1), (n,), minval=0.05, maxval=0.8), spread=0.6)
+    k, control, length, radius = _piece(key, n, 6, 0.05, 0.8, spread=0.6)
     end = jax.random.bernoulli(k[2], 0.5, (n,))
     t = jnp.where(end, 1.0, 0.0)
     p, dp = _bezier(control, t)
@@ -232,9 +235,7 @@ def axial(key, n) -> Cases:
 
 def inside(key, n) -> Cases:
     """Ray origins inside the tube (the kernel then takes the exit point), random directions."""
-    k = jax.random.split(key, 5)
-    control, length = _segments(k[0], n)
-    radius = _radii(k[1], n, length * jax.random.uniform(jax.random.fold_in(k[1], 1), (n,), minval=0.05, maxval=0.6))
+    k, control, length, radius = _piece(key, n, 5, 0.05, 0.6)
     t = jax.random.uniform(k[2], (n,))
     p, _ = _bezier(control, t)
     r = jnp.abs(_radius_at(radius, t))
