@@ -1,52 +1,45 @@
-"""Build the .ipynb notebooks from their py:percent sources (`# %%` cells), so the sources
-stay diffable and the tests can run them as scripts. Usage: python notebooks/make_notebooks.py"""
+"""Build the .ipynb notebooks from their py:percent sources (`# %%` cells, read by jupytext)
+and execute them (nbclient), so each notebook opens with its figures, printed results and
+widget state, while the sources stay diffable and the tests can run them as scripts.
 
-import json
+Usage: python notebooks/make_notebooks.py [NAME ...]   (default: every notebook)"""
+
 import sys
 from pathlib import Path
 
-HERE = Path(__file__).parent
+import jupytext
+import nbformat
+from nbclient import NotebookClient
+
+HERE = Path(__file__).resolve().parent
+KERNELSPEC = {"display_name": "Python 3", "language": "python", "name": "python3"}
 
 
-def cells(text: str):
-    out, kind, buf = [], "code", []
-    for line in text.splitlines():
-        if line.startswith("# %%"):
-            if any(s.strip() for s in buf):
-                out.append((kind, buf))
-            kind, buf = ("markdown" if "[markdown]" in line else "code"), []
-        else:
-            buf.append(line[2:] if kind == "markdown" and line.startswith("# ") else ("" if kind == "markdown" and line == "#" else line))
-    if any(s.strip() for s in buf):
-        out.append((kind, buf))
-    return out
+def sources(nb) -> list[tuple[str, str]]:
+    """(cell type, source) of every cell: what must match between a source and its notebook."""
+    return [(c.cell_type, c.source) for c in nb.cells]
 
 
-def to_ipynb(src: Path) -> dict:
-    nb_cells = []
-    for kind, lines in cells(src.read_text()):
-        source = [s + "\n" for s in lines]
-        if source:
-            source[-1] = source[-1].rstrip("\n")
-        cell = {"cell_type": kind, "metadata": {}, "source": source}
-        if kind == "code":
-            cell.update(execution_count=None, outputs=[])
-        nb_cells.append(cell)
-    return {
-        "cells": nb_cells,
-        "metadata": {"kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"}, "language_info": {"name": "python"}},
-        "nbformat": 4,
-        "nbformat_minor": 5,
-    }
+def build(src: Path, timeout: int = 1800):
+    """The notebook of `src`, executed from the repository root (as the tests run it)."""
+    nb = jupytext.read(src)
+    nb.metadata["kernelspec"] = KERNELSPEC
+    nb.metadata.pop("jupytext", None)  # the pairing lives in this script, not in each file
+    NotebookClient(nb, timeout=timeout, kernel_name="python3", resources={"metadata": {"path": str(HERE.parent)}}, store_widget_state=True).execute()
+    return nb
 
 
-def main() -> int:
-    for src in sorted(HERE.glob("[0-9]*.py")):
-        dst = src.with_suffix(".ipynb")
-        dst.write_text(json.dumps(to_ipynb(src), indent=1) + "\n")
-        print(f"wrote {dst}")
+def main(names) -> int:
+    from tubejax.io import atomic_write
+
+    srcs = [HERE / (n if n.endswith(".py") else n + ".py") for n in names] or sorted(HERE.glob("[0-9]*.py"))
+    for src in srcs:
+        nb = build(src)
+        with atomic_write(src.with_suffix(".ipynb"), "w") as f:
+            nbformat.write(nb, f)
+        print(f"wrote {src.with_suffix('.ipynb').name}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(sys.argv[1:]))
