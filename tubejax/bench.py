@@ -9,6 +9,9 @@ at 1920x1080), rays/s and ratios to Embree, BVH build time and memory.
 splprep, RDP, Catmull-Rom) on the fornix and a synthetic tractogram: time, points/s, node
 counts, errors, nodes over DIPY's points and over splprep's knots.
 
+`grad`: gradient / forward time of `tubejax.trace`, eager (the host search through the BVH) and
+jitted (the in-program search) (`bench_grad`).
+
 `intersect`: ray / sub-segment tests per second of the JAX kernel on random pairs (rays
 aimed near random curved sub-segments, about half of them hitting), for float32 and
 float64 and a few iteration counts; the ratio is against float32 at the default count,
@@ -363,6 +366,52 @@ def bench_fit(n: int = 15_000, tol: float = 0.25, seed: int = 0, **_) -> dict:
     return {name: bench_fit_set(name, pl, tol) for name, pl in sets.items()}
 
 
+def bench_grad(n: int = 100_000, segments: int = 10_000, methods=("cubic",), repeat: int = 3, **_) -> list[dict]:
+    """Gradient / forward time of `tubejax.trace`: `n` camera rays (float32, the paper's close
+    view, about 60% hitting) against a furball of `segments` segments (10 per tube). Forward:
+    the host `trace` (through its BVH). Gradient: `eqx.filter_grad` of a loss of every output
+    (distance, t, normal, colour) with respect to the whole `Tubes` and the rays, run eagerly
+    (the host `trace` chooses, then the re-evaluation and its reverse pass) and under
+    `eqx.filter_jit` (the in-program brute-force search chooses). Compiled first, then timed
+    alternately, best of `repeat`; ratio = gradient / forward."""
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    from . import datasets, orbit_camera, trace
+
+    tubes = datasets.furball(n_tubes=max(1, segments // 10), n_segments=segments, seed=0)
+    side = int(np.ceil(np.sqrt(n)))
+    o, d = orbit_camera(tubes, width=side, height=side, view="close").rays()
+    o, d = jnp.asarray(o[:n]), jnp.asarray(d[:n])
+    rows = []
+    print(f"grad: {n} rays, furball of {tubes.num_segments} segments, float32, best of {repeat} alternating runs")
+    print(f"{'method':10s} {'forward s':>10s} {'grad s':>8s} {'ratio':>6s} {'jit grad s':>11s} {'ratio':>6s} {'hit':>6s}")
+    for method in methods:
+
+        def loss(args, method=method):
+            tb, oo, dd = args
+            r = trace(oo, dd, tb, method=method)
+            return jnp.sum(jnp.where(r.hit, r.distance, 0.0)) + jnp.sum(r.t) + jnp.sum(r.normal) + jnp.sum(r.color)
+
+        runs = {"forward": lambda method=method: trace(o, d, tubes, method=method).distance, "grad": lambda: eqx.filter_grad(loss)((tubes, o, d))[0].position}
+        jit_grad = eqx.filter_jit(eqx.filter_grad(loss))
+        runs["jit"] = lambda: jit_grad((tubes, o, d))[0].position
+        for fn in runs.values():  # compile
+            jnp.asarray(fn()).block_until_ready()
+        best = dict.fromkeys(runs, np.inf)
+        for _ in range(repeat):
+            for key, fn in runs.items():
+                t0 = time.perf_counter()
+                jnp.asarray(fn()).block_until_ready()
+                best[key] = min(best[key], time.perf_counter() - t0)
+        hit = float(np.mean(trace(o, d, tubes, method=method).hit))
+        fwd = best["forward"]
+        row = {"method": method, "rays": n, "segments": tubes.num_segments, "forward_s": fwd, "gradient_s": best["grad"], "ratio": best["grad"] / fwd, "jit_gradient_s": best["jit"], "jit_ratio": best["jit"] / fwd, "hit_fraction": hit}
+        print(f"{method:10s} {fwd:10.3f} {best['grad']:8.3f} {row['ratio']:6.2f} {best['jit']:11.3f} {row['jit_ratio']:6.2f} {hit:6.2f}")
+        rows.append(row)
+    return rows
+
+
 def bench_render_paper(quick: bool = False, frames: int | None = None) -> int:
     """`render --protocol paper`: the paper's benchmark, `experiments/render_bench.py` of the
     source checkout (it needs the experiments' Embree driver and tessellation baseline)."""
@@ -402,6 +451,7 @@ BENCHES = {
     "render": Benchmark(bench_render, {"rays": "n", "segments": "segments", "frames": "frames", "jax_frames": "jax_frames", "method": "methods", "adaptive": "adaptive", "protocol": "protocol", "quick": "quick"}),
     "fit": Benchmark(bench_fit, {"points": "n", "tol": "tol"}),
     "scale": Benchmark(bench_scale, {"sizes": "sizes", "frame_segments": "frame_segments", "no_jax": "no_jax", "brute": "brute"}),
+    "grad": Benchmark(bench_grad, {"rays": "n", "segments": "segments", "method": "methods"}),
 }
 
 
