@@ -12,7 +12,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import tubejax
-from tubejax._intersect import f_derivative, g_coefficients, ray_space
+import ipywidgets as widgets
+from tubejax.kernel import f_derivative, g_coefficients, ray_space
 
 jax.config.update("jax_enable_x64", True)
 
@@ -23,28 +24,51 @@ jax.config.update("jax_enable_x64", True)
 control = jnp.array([[-1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [1.0, 0.0, 0.0]])
 radius = jnp.array([0.25, 0.3, 0.25])
 origin, direction = jnp.array([-3.0, 0.8, 0.05]), jnp.array([1.0, 0.0, 0.0])
-q, r, frame, offset, scale = ray_space(origin, direction, control, radius)
-h, g = g_coefficients(q, r)
-t = jnp.linspace(0, 1, 801)
-gt = np.asarray(jnp.polyval(g[::-1], t))
-f = np.where(gt > 0, np.asarray(offset + scale * f_derivative(h, g, t, 0)), np.nan)
-f1 = np.where(gt > 0, np.asarray(f_derivative(h, g, t, 1)), np.nan)
-hit = tubejax.intersect(origin, direction, control, radius)
+
+
+def plot_case(origin, direction, control, radius):
+    """f, g and f' over t in the ray's space (f = nan where g <= 0), the kernel's hit dotted."""
+    q, r, frame, offset, scale = ray_space(origin, direction, control, radius)
+    h, g = g_coefficients(q, r)
+    t = jnp.linspace(0, 1, 801)
+    gt = np.asarray(jnp.polyval(g[::-1], t))
+    f = np.where(gt > 0, np.asarray(offset + scale * f_derivative(h, g, t, 0)), np.nan)
+    f1 = np.where(gt > 0, np.asarray(f_derivative(h, g, t, 1)), np.nan)
+    hit = tubejax.intersect(origin, direction, control, radius)
+    fig, ax = plt.subplots(3, 1, sharex=True, figsize=(6, 6))
+    ax[0].plot(t, f)
+    if hit.hit:
+        ax[0].plot([float(hit.t)], [float(hit.distance)], "o", c="C3", label=f"hit: distance {float(hit.distance):.4f} at t = {float(hit.t):.4f}")
+        ax[0].legend()
+    ax[0].set_ylabel("f(t)")
+    ax[1].plot(t, gt)
+    ax[1].axhline(0, c="k", lw=0.5)
+    ax[1].set_ylabel("g(t)")
+    ax[2].plot(t, np.clip(f1, -20, 20))
+    ax[2].axhline(0, c="k", lw=0.5)
+    ax[2].set_ylabel("f'(t) (clipped)")
+    ax[2].set_xlabel("t")
+    fig.tight_layout()
+    plt.show()
+    return hit
+
+
+hit = plot_case(origin, direction, control, radius)
 print("hit", bool(hit.hit), "distance", float(hit.distance), "t", float(hit.t))
 
+# %% [markdown]
+# Move the ray (its height y, z above the segment's plane) and the middle control point and
+# radius: the intervals where g > 0 appear, merge and vanish, and the hit follows f's
+# smallest minimum.
+
 # %%
-fig, ax = plt.subplots(3, 1, sharex=True, figsize=(6, 6))
-ax[0].plot(t, f)
-ax[0].axhline(float(hit.distance), ls=":", c="k")
-ax[0].set_ylabel("f(t)")
-ax[1].plot(t, gt)
-ax[1].axhline(0, c="k", lw=0.5)
-ax[1].set_ylabel("g(t)")
-ax[2].plot(t, np.clip(f1, -20, 20))
-ax[2].axhline(0, c="k", lw=0.5)
-ax[2].set_ylabel("f'(t) (clipped)")
-ax[2].set_xlabel("t")
-fig.tight_layout()
+def explore(ray_y=0.8, ray_z=0.05, middle_y=2.0, middle_z=0.0, middle_radius=0.3):
+    c = control.at[1].set(jnp.array([0.0, middle_y, middle_z]))
+    plot_case(jnp.array([-3.0, ray_y, ray_z]), direction, c, radius.at[1].set(middle_radius))
+
+
+slider = lambda v, lo, hi: widgets.FloatSlider(value=v, min=lo, max=hi, step=0.01)  # noqa: E731
+widgets.interact(explore, ray_y=slider(0.8, -1, 2.5), ray_z=slider(0.05, -1, 1), middle_y=slider(2.0, -2, 3), middle_z=slider(0.0, -2, 2), middle_radius=slider(0.3, 0.01, 1))
 
 # %% [markdown]
 # The same kernel, vmapped over a camera's rays and all sub-segments, renders a picture.
