@@ -1,5 +1,6 @@
 """Stability where methods fail: every method on a catalogue of hard cases, in float32.
 
+The catalogue and the harness are `tubejax.testing.stability_catalogue` and `run_case`.
 Each case is one Hermite segment (rounded to float32, the rendering precision) and a fan
 of rays. Each method is compared with the float64 reference of *its own* geometry: the
 cubic tube for `cubic`, the two quadratic halves (split constant 0.25, nearest over the
@@ -20,54 +21,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from experiments._common import FIGS, OUT, metadata, parser, save_figure, write_json  # noqa: E402
-from tubejax.methods.cases import catalogue  # noqa: E402
 
 #: Iterations per method for the table (the defaults a renderer would use).
 ITERATIONS = {"bisection": 10, "newton": 6, "itp": 8, "quartic": 10, "cubic": 10, "sphere_tracing": 64}
-
-
-def split_halves(seg, c=0.25):
-    """The two quadratic halves of each segment as exact Hermite cubics (for the reference)."""
-    from tubejax.methods.cases import bezier_pieces
-    from tubejax.reference import Segments
-
-    ctrl, rad, _, _ = bezier_pieces(seg, 3, c)
-    out = []
-    for k in range(2):
-        b, rb = ctrl[:, k], rad[:, k]
-        out.append(Segments(b[:, 0], 2 * (b[:, 1] - b[:, 0]), b[:, 2], 2 * (b[:, 2] - b[:, 1]), rb[:, 0], 2 * (rb[:, 1] - rb[:, 0]), rb[:, 2], 2 * (rb[:, 2] - rb[:, 1])))
-    return out
-
-
-def reference_for(seg, o, d, near, control_points):
-    """Reference of the method's own geometry: the cubic, or nearest over the two halves."""
-    from tubejax import reference
-
-    if control_points == 4:
-        r = reference.intersect_pairs(o, d, seg, near=near)
-        return r, seg.radius(r["t"][:, None])[:, 0]
-    parts = [reference.intersect_pairs(o, d, h, near=near) for h in split_halves(seg)]
-    k = np.argmin(np.stack([p["distance"] for p in parts]), axis=0)
-    r = {key: np.choose(k, [p[key] for p in parts]) if parts[0][key].ndim == 1 else np.where(k[:, None] == 0, parts[0][key], parts[1][key]) for key in ("distance", "t", "hit")}
-    r["normal"] = np.where(k[:, None] == 0, parts[0]["normal"], parts[1]["normal"])
-    r["t"] = 0.5 * (k + r["t"])
-    r["hit"] = np.isfinite(r["distance"])
-    return r, seg.radius(r["t"][:, None])[:, 0]
-
-
-def run_case(name, case, method, iterations, dtype=np.float32):
-    """Outcome of one method on one case: dict of counts and the largest error / radius."""
-    from tubejax.methods import get_method
-    from tubejax.methods.cases import bezier_pieces, errors, nearest_over_pieces
-
-    seg, o, d, near = case
-    m = get_method(method)
-    ref, r = reference_for(seg, o, d, near, m.control_points)
-    ctrl, rad, t0, dt = bezier_pieces(seg, m.control_points)
-    res = nearest_over_pieces(method, o, d, ctrl, rad, t0, dt, iterations, near=near, dtype=dtype)
-    e = errors(ref, *res, r)
-    e["ok"] = e["rays"] - e["missed"] - e["false_hits"]
-    return e
 
 
 def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
@@ -75,14 +31,15 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
 
     jax.config.update("jax_enable_x64", True)
     from tubejax.methods import METHODS
+    from tubejax.testing import run_case, stability_catalogue
 
-    cases = catalogue(24 if quick else 64, seed)
+    cases = stability_catalogue(24 if quick else 64, seed)
     result = metadata({"dtype": "float32", "iterations": ITERATIONS, "rays_per_case": 24 if quick else 64, "split_constant": 0.25}, seed)
     result["table"] = {}
     for name, case in cases.items():
         result["table"][name] = {}
         for method in METHODS:
-            result["table"][name][method] = run_case(name, case, method, ITERATIONS[method])
+            result["table"][name][method] = run_case(case, method, ITERATIONS[method])
         print(name, {m: (v["ok"], v["missed"], v["false_hits"], v["nan"], f"{v['distance_rel_max']:.1e}") for m, v in result["table"][name].items()}, flush=True)
     path = write_json("stability", result, out)
     md = markdown(result)

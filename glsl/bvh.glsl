@@ -5,7 +5,7 @@
 // BVH's depth) and the kernel includes; the includer declares u_iterations, u_near (unused
 // here), u_split_constant, u_has_color and PIECE_ITERATIONS.
 #include "split.glsl"
-#include "cubic.glsl"
+#include "intersect.glsl"
 #include "sphere_tracing.glsl"
 #include "adaptive.glsl"
 

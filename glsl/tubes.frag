@@ -1,13 +1,13 @@
 // Fragment shader: cast the pixel's ray against the box's sub-segment (the same `intersect`
 // as tubejax/_intersect.py, or the METHOD's: see intersect.glsl), discard misses, write
-// depth, shaded colour and the hit data. METHOD_CUBIC: whole cubic pieces (cubic.glsl).
+// depth, shaded colour and the hit data. METHOD_CUBIC: whole cubic pieces (CONTROL_POINTS 4).
 // MSAA: one ray per sample. The colour is premultiplied (alpha 1 on hits, the target is
 // cleared to 0), so averaging samples gives colour and coverage (tubejax/_post.py).
 #ifdef PIECES
 // Where the driver has it (Mesa), the depth this pixel holds so far (early rejection).
 #extension GL_ARM_shader_framebuffer_fetch_depth_stencil : enable
 #endif
-#include "cubic.glsl"
+#include "intersect.glsl"
 #include "sphere_tracing.glsl"
 #include "adaptive.glsl"
 #include "shade.glsl"

@@ -9,10 +9,10 @@
 import jax
 import jax.numpy as jnp
 import matplotlib.pyplot as plt
+import ipywidgets as widgets
 import numpy as np
 
 import tubejax
-import ipywidgets as widgets
 from tubejax.kernel import f_derivative, g_coefficients, ray_space
 
 jax.config.update("jax_enable_x64", True)

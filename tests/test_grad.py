@@ -17,7 +17,7 @@ import pytest
 
 import tubejax
 from tubejax.methods import get_method
-from tubejax.methods.cases import FAST_COMPILE_OPTIONS, bezier_pieces, catalogue, realistic_segments
+from tubejax.testing import FAST_COMPILE_OPTIONS, bezier_pieces, realistic_segments, stability_catalogue
 
 from helpers import directional_differences, relative_errors
 
@@ -190,7 +190,7 @@ def test_reverse_mode_jit_and_vmap_agree_with_forward_mode():
 def _catalogue_rows(control_points):
     """The stability catalogue as rows (ray, piece), colour = control points, with its case names."""
     rows, names = [], []
-    for case, (seg, o, d, _) in catalogue(24, seed=0).items():
+    for case, (seg, o, d, _) in stability_catalogue(24, seed=0).items():
         ctrl, rad, _, _ = bezier_pieces(seg, control_points)
         p = ctrl.shape[1]
         rows.append((np.repeat(o, p, 0), np.repeat(d, p, 0), ctrl.reshape(-1, control_points, 3), rad.reshape(-1, control_points)))

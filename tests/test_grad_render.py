@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import tubejax
-from tubejax.methods.cases import FAST_COMPILE_OPTIONS
+from tubejax.testing import FAST_COMPILE_OPTIONS
 from tubejax.render import render_raster
 
 CAM = tubejax.Camera(eye=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0), width=16, height=8)

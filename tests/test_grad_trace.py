@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import tubejax
-from tubejax.methods.cases import FAST_COMPILE_OPTIONS
+from tubejax.testing import FAST_COMPILE_OPTIONS
 
 from helpers import directional_differences, relative_errors
 

@@ -3,8 +3,10 @@
 Public API:
 
 - `Tubes`, `validate`: the tube model (node buffer + segment index buffer).
-- `split`, `SubSegments`: Hermite segments -> two quadratic Bezier sub-segments.
-- `intersect`, `Hit`: one ray against one quadratic sub-segment (vmappable kernel).
+- `split`, `SubSegments`: Hermite segments -> two quadratic Bezier sub-segments;
+  `hermite_eval`: the cubic Hermite curve itself at t.
+- `intersect`, `Hit`: one ray against one tube piece, quadratic or cubic (vmappable kernel);
+  its stages, strategies and root finders are public in `tubejax.kernel`.
 - `trace`, `TraceResult`: nearest hit of many rays over a whole tube set (through a BVH;
   differentiable inside `jax.grad` / `jit`: the search chooses, `reevaluate` differentiates).
 - `tube_bvh`, `BVH`, `build_bvh`: the bounding volume hierarchy `trace` and the GLSL
@@ -18,6 +20,8 @@ Public API:
   the spatial header of a streamline file.
 - `mesh`: closed triangle meshes of the tube surface for a chord error (`tessellate`).
 - `datasets`: procedural helix, furball, bundle.
+- `testing`: cases and a method harness for tests and experiments.
+- `constants`: the numerical constants (also the source of the GLSL `#define`s).
 - `Camera`, `orbit_camera`, `frame_camera`, `standard_camera`, `look_at_camera`: cameras
   framed on a set (both axes of the view), standard and radiological views, explicit eyes.
 - `Style`: image options of every renderer (anti-aliasing, depth darkening, outlines,
@@ -33,7 +37,7 @@ from ._difftrace import DiffImage as DiffImage, render_diff as render_diff
 from ._intersect import Hit as Hit, intersect as intersect
 from ._model import Tubes as Tubes, catmull_rom_tangents as catmull_rom_tangents, validate as validate
 from ._obb import OBB as OBB, obb as obb
-from ._split import SubSegments as SubSegments, split as split
+from ._split import SubSegments as SubSegments, hermite_eval as hermite_eval, split as split
 from ._bvh import BVH as BVH, build_bvh as build_bvh
 from ._trace import TraceResult as TraceResult, trace as trace, tube_bvh as tube_bvh
 from ._colors import color_by as color_by, colorbar as colorbar, direction_colors as direction_colors

@@ -43,10 +43,11 @@ def register(sub) -> None:
     add_output(p, "--report", default=None, formats=(".json",), what="report", help="also write counts and errors as JSON here")
     add_save_options(p)
     p.add_argument("--smooth", action="store_true", help="smooth the polylines within their estimated noise before fitting (the tolerance then holds for the smoothed points)")
-    p.add_argument("--no-prune", action="store_true", help="skip the node-merging pass (faster, more nodes)")
+    p.add_argument("--no-prune", action="store_true", help="keep the first node count found within tolerance, without trying fewer (faster, more nodes)")
     p.add_argument("--chunk", type=COUNT, default=10_000, help="streamlines per chunk (memory and resume granularity)")
     p.add_argument("--work", default=None, help="work folder for the chunk files and manifest (default: OUT.parts)")
     p.add_argument("--keep-work", action="store_true", help="keep the work folder after the output is written")
+    p.add_argument("--workers", type=COUNT, default=None, help="processes fitting chunks in parallel (default: the CPUs available)")
     add_common(p)
     p.set_defaults(func=run, check=check_save_options)
 
@@ -55,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from ..fit import NoiseWarning, fit_file
+    from ..fit._stream import default_workers
     from ..io import atomic_write
 
     use_compilation_cache(args)
@@ -69,7 +71,8 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("always", NoiseWarning)
         totals = fit_file(
             args.input, args.out, args.tol, work=args.work, relative=args.relative, smooth=args.smooth, prune=not args.no_prune, chunk=args.chunk,
-            progress=progress_enabled(args), keep_work=args.keep_work, save_options=dict(step=args.step, chord_error=args.chord_error), on_output=write_report,
+            progress=progress_enabled(args), keep_work=args.keep_work, workers=args.workers or default_workers(),
+            save_options=dict(step=args.step, chord_error=args.chord_error), on_output=write_report,
         )
 
     for w in caught:

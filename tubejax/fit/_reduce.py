@@ -6,10 +6,11 @@
    relative to the point's radius). A point is within tolerance when its distance to the
    fitted centre curve and its radius error are both `<= tau_k` (definitions in
    `tubejax.fit._measure`).
-2. **Nodes** (`_select`, vectorised over all tubes of a chunk): split spans above tolerance
-   at their middle point, then merge nodes that are not needed; every node set is fitted
-   by `_linear.fit_chains` (Gauss-Newton on tangent-distance residuals, block-tridiagonal
-   normal equations).
+2. **Nodes** (`_select`, vectorised over all tubes of a piece): span counts from a node
+   density guess, adjusted by what each fit's worst error predicts, then spans still
+   above tolerance split at their middle point; every node set is fitted by
+   `_linear.fit_chains` (Gauss-Newton on tangent-distance residuals, banded normal
+   equations).
 3. **Never above tolerance silently**: a tube that does not reach the tolerance within
    `max_rounds` falls back to Catmull-Rom through every point (exact at the points). The
    result is measured on the tubes as stored (`dtype`) by `tubejax.fit.measure`'s kernel
@@ -18,8 +19,9 @@
    still above (a tolerance below the storage precision) is counted in `points_above` and
    flagged in `summary()` and by a warning.
 
-Large inputs are processed in chunks of about `CHUNK_POINTS` points (`fit_chunks` yields
-one `Reduction` per chunk; the command line streams files through it).
+Large inputs are fitted in pieces of about `CHUNK_POINTS` points (`chunks`, `fit_chunk`;
+the pieces' arrays stay in cache); the command line streams files through `fit_chunk`,
+and `_stream` spreads the chunks over worker processes.
 
 Consecutive segments of a tube share their node, so node counts are honest: a tube of `n`
 nodes has `n - 1` segments.
@@ -29,6 +31,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import replace
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -36,19 +39,20 @@ import numpy as np
 from .._model import Tubes, catmull_rom_tangents
 from .._model import concatenate as concatenate_tubes
 from .._polylines import Polylines
-from ._measure import chain_segments, measure_many
-from ._noise import NOISE_FACTOR, noise_sigma
+from ._measure import KEYS, measure_flat, power
+from ._noise import NOISE_FACTOR, grouped_median, noise_sigma
 from ._noise import smooth as smooth_polylines
 from ._result import Reduction
 from ._scalars import carry
-from ._select import Batch, FitConfig, State, merge, top_down
+from ._select import Batch, FitConfig, State, balance, top_down
 
 #: Weights use tolerances no smaller than this fraction of the tube's median tolerance
 #: (a zero radius with a relative tolerance must not give an infinite weight).
 WEIGHT_FLOOR = 1e-3
 
-#: Input points per chunk of work (bounds the memory of one fit; every array is linear in it).
-CHUNK_POINTS = 200_000
+#: Input points per piece of work: every array of a fit is linear in it, and pieces of this
+#: size keep the fitter's arrays in cache (a 310,000-point chunk fitted whole ran 1.6x slower).
+CHUNK_POINTS = 50_000
 
 
 def tolerances(polylines: Polylines, tol: float, relative: bool = False) -> tuple:
@@ -69,8 +73,14 @@ class NoiseWarning(UserWarning):
 NOISY_FRACTION = 0.01
 
 
+def _median_tolerance(taus) -> np.ndarray:
+    """Median tolerance of each polyline (one sort for all)."""
+    counts = np.array([len(t) for t in taus])
+    return grouped_median(np.concatenate(taus), np.repeat(np.arange(len(taus)), counts), len(taus))
+
+
 def noise_message(noisy: np.ndarray, taus, sigma: np.ndarray) -> str:
-    med = np.array([float(np.median(t)) for t in taus])
+    med = _median_tolerance(taus)
     return (
         f"tolerance below {NOISE_FACTOR:g}x the estimated noise in {int(noisy.sum())} of {len(med)} polylines "
         f"(noise sigma median {float(np.median(sigma[noisy])):.3g}, tolerance median {float(np.median(med[noisy])):.3g}): "
@@ -82,7 +92,7 @@ def check_noise(taus, sigma: np.ndarray, smoothed: bool, warn: bool = True, stac
     """Polylines whose median tolerance is below `NOISE_FACTOR` times their noise estimate;
     warns (`NoiseWarning`) when they are at least `NOISY_FRACTION` of all, the input is not
     smoothed and `warn`."""
-    med = np.array([float(np.median(t)) for t in taus])
+    med = _median_tolerance(taus)
     noisy = (med > 0) & (med < NOISE_FACTOR * sigma)  # a zero tolerance asks for the points exactly, noise or not
     if noisy.mean() >= NOISY_FRACTION and not smoothed and warn:
         warnings.warn(noise_message(noisy, taus, sigma), NoiseWarning, stacklevel=stacklevel)
@@ -90,10 +100,13 @@ def check_noise(taus, sigma: np.ndarray, smoothed: bool, warn: bool = True, stac
 
 
 def _batch(polylines: Polylines, radii, taus) -> Batch:
-    x = np.concatenate([np.c_[p, r] for p, r in zip(polylines.points, radii)])
+    x = np.column_stack([np.concatenate(polylines.points), np.concatenate(radii)]).astype(np.float64)
     tau = np.concatenate(taus)
     start = np.r_[0, np.cumsum(polylines.counts)]
-    med = np.array([float(np.median(t[t > 0])) if np.any(t > 0) else 1.0 for t in taus])
+    owner = np.repeat(np.arange(len(polylines)), polylines.counts)
+    positive = tau > 0
+    med = grouped_median(tau[positive], owner[positive], len(polylines))
+    med = np.where(np.bincount(owner[positive], minlength=len(polylines)) > 0, med, 1.0)
     floor = np.repeat(np.maximum(WEIGHT_FLOOR * med, 1e-12), polylines.counts)
     return Batch(x, 1.0 / np.maximum(tau, floor), tau, start)
 
@@ -115,86 +128,109 @@ def _chains(batch: Batch, state: State, fallback: np.ndarray) -> dict:
     return dict(position=v[:, :3], tangent=d[:, :3], radius=np.maximum(v[:, 3], 0.0), radius_tangent=d[:, 3], counts=counts)
 
 
-def measure_chains(polylines: Polylines, radii, chains: dict, dtype) -> list[dict]:
-    """Per tube: `distance`, `radius_error`, `segment`, `t` of every input point against the
-    chains as stored in `dtype` (`_measure`, float64)."""
-    stored = {k: np.asarray(chains[k], dtype).astype(np.float64) for k in ("position", "tangent", "radius", "radius_tangent")}
-    starts = np.r_[0, np.cumsum(chains["counts"])]
-    probs = []
-    for k, (p, r) in enumerate(zip(polylines.points, radii)):
-        sl = slice(starts[k], starts[k + 1])
-        probs.append(dict(segments=chain_segments(*(stored[key][sl] for key in ("position", "tangent", "radius", "radius_tangent"))), points=p, radii=r))
-    return measure_many(probs)
+def measure_chains(batch: Batch, chains: dict, dtype, tubes: np.ndarray) -> dict:
+    """`distance`, `radius_error`, `segment`, `t` (flat, the points of `tubes` in order) of
+    the batch's points against the chains as stored in `dtype` (`_measure`, float64)."""
+    stored = {k: np.asarray(chains[k], dtype).astype(np.float64) for k in KEYS}
+    counts = chains["counts"]
+    node_start = np.r_[0, np.cumsum(counts)[:-1]]
+    n_seg = counts[tubes] - 1
+    first = np.repeat(node_start[tubes] - np.r_[0, np.cumsum(n_seg)[:-1]], n_seg) + np.arange(int(n_seg.sum()))  # left node of each segment
+    ends = lambda k: (stored[k][first], stored[k][first + 1])  # noqa: E731
+    cpos = power(ends("position")[0], ends("tangent")[0], ends("position")[1], ends("tangent")[1])
+    crad = power(ends("radius")[0], ends("radius_tangent")[0], ends("radius")[1], ends("radius_tangent")[1])
+    rows = batch.rows(tubes)
+    return measure_flat(cpos, crad, np.r_[0, np.cumsum(n_seg)[:-1]], n_seg, batch.x[rows, :3], batch.x[rows, 3], batch.counts[tubes])
 
 
-def _colors(polylines: Polylines, counts: np.ndarray, meas: list[dict], value_range=None) -> np.ndarray | None:
+def _colors(polylines: Polylines, counts: np.ndarray, meas: dict, value_range=None) -> np.ndarray | None:
     """Least-squares Hermite colour `(nodes, 2, 3)` (value, tangent) of every chain at the
     points' measured parameters; values normalised over `value_range` (default: the
     polylines' own range)."""
-    cols = polylines.colors() if value_range is None else polylines.colors(vmin=value_range[0], vmax=value_range[1])
-    if cols is None:
+    if polylines.value is None:
         return None
+    # One colour-map call for all points (a polyline set of one line holding every value).
+    every = Polylines((np.zeros((polylines.num_points, 3)),), None, (np.concatenate(polylines.value),))
+    lo, hi = value_range if value_range is not None else (None, None)
+    cols = every.colors(vmin=lo, vmax=hi)[0]
     from ._scalars import fit_node_attribute
 
-    value, tangent = fit_node_attribute(counts, polylines.counts, meas, np.concatenate(cols))
+    value, tangent = fit_node_attribute(counts, polylines.counts, meas, cols)
     return np.stack([value, tangent], axis=1)
 
 
-def _assemble(polylines, radii, chains, meas, taus, dtype, method, seconds, value_range=None) -> Reduction:
+def _assemble(polylines, chains, meas, taus, dtype, method, seconds, value_range=None) -> Reduction:
     counts = chains["counts"]
-    starts = np.r_[0, np.cumsum(counts)[:-1]]
-    segs = np.concatenate([np.stack([s + np.arange(n - 1), s + np.arange(1, n)], axis=1) for s, n in zip(starts, counts)])
+    nodes = np.arange(int(counts.sum()))
+    is_last = np.zeros(len(nodes), bool)
+    is_last[np.cumsum(counts) - 1] = True
+    segs = np.stack([nodes[~is_last], nodes[~is_last] + 1], axis=1)
     colors = _colors(polylines, counts, meas, value_range)
     col = ctan = None
     if colors is not None:
         col, ctan = colors[:, 0], colors[:, 1]
     tubes = Tubes.from_arrays(chains["position"], chains["radius"], chains["tangent"], chains["radius_tangent"], segs, col, ctan, dtype=dtype)
-    return Reduction.measured(tubes, counts - 1, counts, meas, taus, method=method, seconds=seconds)
+    cut = np.cumsum(polylines.counts)[:-1]
+    return Reduction(tubes, counts - 1, counts, tuple(np.split(meas["distance"], cut)), tuple(np.split(meas["radius_error"], cut)), tuple(taus), method=method, seconds=seconds)
 
 
-def _above(meas, taus) -> np.ndarray:
-    return np.array([bool(((m["distance"] > t) | (m["radius_error"] > t)).any()) for m, t in zip(meas, taus)])
+def _above(batch: Batch, meas: dict) -> np.ndarray:
+    """Per point: above its tolerance by the measurement."""
+    return (meas["distance"] > batch.tau) | (meas["radius_error"] > batch.tau)
 
 
 def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConfig = FitConfig(), dtype=np.float32, value_range=None) -> Reduction:
     """`fit` of one chunk of polylines with given per-point tolerances `taus` (no noise
-    check, no smoothing); colours from values over `value_range` (default: the chunk's)."""
+    check, no smoothing); colours from values over `value_range` (default: the chunk's).
+    Fitted in pieces of about `CHUNK_POINTS` points (the tubes are independent; smaller
+    arrays stay in cache)."""
     t_start = time.perf_counter()
-    radii = polylines.radii()
-    batch = _batch(polylines, radii, taus)
+    parts = [_fit_piece(polylines.subset(idx), tuple(taus[k] for k in idx), prune=prune, config=config, dtype=dtype, value_range=value_range) for idx in chunks(polylines)]
+    return concatenate(parts, method="fit", seconds=time.perf_counter() - t_start)
+
+
+def _fit_piece(polylines: Polylines, taus, *, prune: bool, config: FitConfig, dtype, value_range) -> Reduction:
+    """`fit_chunk` of one piece."""
+    t_start = time.perf_counter()
+    batch = _batch(polylines, polylines.radii(), taus)
     state = State(batch)
-    trivial = (batch.counts <= 2) | np.array([not np.any(t > 0) for t in taus])  # exact, or only exact will do
+    owner = np.repeat(np.arange(len(polylines)), batch.counts)
+    some_tolerance = np.bincount(owner, weights=batch.tau > 0, minlength=len(polylines)) > 0
+    trivial = (batch.counts <= 2) | ~some_tolerance  # exact, or only exact will do
     todo = np.flatnonzero(~trivial)
-    failed, rounds = top_down(batch, state, todo, config)
+    left, rounds = balance(batch, state, todo, config, prune)
+    failed, more = top_down(batch, state, left, replace(config, max_rounds=config.max_rounds - rounds))
+    rounds += more
     fallback = trivial.copy()
-    fallback[todo[failed]] = True
-    merge_rounds = removed = 0
-    if prune:
-        merge_rounds, removed = merge(batch, state, np.flatnonzero(~fallback), config)
+    fallback[left[failed]] = True
     chains = _chains(batch, state, fallback)
     seconds = time.perf_counter() - t_start
-    meas = measure_chains(polylines, radii, chains, dtype)
+    everything = np.arange(len(polylines))
+    meas = measure_chains(batch, chains, dtype, everything)
     # Repair: a tube above tolerance as measured (the fitter's own errors are taken in each
     # point's span only) gets its offending spans split and is refitted; after
     # `REPAIR_ROUNDS` it falls back to Catmull-Rom through every point.
     repaired = np.zeros(len(polylines), bool)
     for attempt in range(REPAIR_ROUNDS + 1):
-        bad = _above(meas, taus) & ~fallback
+        above = _above(batch, meas)
+        bad = (np.bincount(owner, weights=above, minlength=len(polylines)) > 0) & ~fallback
         if not bad.any():
             break
         repaired |= bad
+        tubes = np.flatnonzero(bad)
         if attempt < REPAIR_ROUNDS:
-            _split_measured(batch, state, meas, taus, np.flatnonzero(bad))
-            again, _ = top_down(batch, state, np.flatnonzero(bad), config)
-            fallback[np.flatnonzero(bad)[again]] = True
+            _split_measured(batch, state, above & bad[owner])
+            again, _ = top_down(batch, state, tubes, config)
+            fallback[tubes[again]] = True
         else:
             fallback |= bad
         chains = _chains(batch, state, fallback)
-        fixed = measure_chains(polylines.subset(np.flatnonzero(bad)), [radii[k] for k in np.flatnonzero(bad)], _subset_chains(chains, bad), dtype)
-        for k, m in zip(np.flatnonzero(bad), fixed):
-            meas[k] = m
-    result = carry(_assemble(polylines, radii, chains, meas, taus, dtype, "fit", seconds, value_range), polylines, meas)  # scalars and header
-    result.info.update(rounds=rounds, prune_rounds=merge_rounds, prune_removed=removed, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
+        fixed = measure_chains(batch, chains, dtype, tubes)
+        rows = batch.rows(tubes)
+        for key, value in fixed.items():
+            meas[key][rows] = value
+    result = carry(_assemble(polylines, chains, meas, taus, dtype, "fit", seconds, value_range), polylines, meas)  # scalars and header
+    result.info.update(rounds=rounds, fallback_tubes=int(fallback.sum()), repaired_tubes=int(repaired.sum()))
     return result
 
 
@@ -202,29 +238,22 @@ def fit_chunk(polylines: Polylines, taus, *, prune: bool = True, config: FitConf
 REPAIR_ROUNDS = 2
 
 
-def _split_measured(batch: Batch, state: State, meas: list[dict], taus, tubes: np.ndarray) -> None:
-    """Add the middle point of every span holding a measured point above tolerance."""
-    for k in tubes:
-        rows = np.arange(batch.start[k], batch.start[k + 1])
-        above = (meas[k]["distance"] > taus[k]) | (meas[k]["radius_error"] > taus[k])
-        nodes = rows[state.node[rows]]
-        span = np.searchsorted(nodes, rows[above], side="right") - 1
-        span = np.unique(np.minimum(span, len(nodes) - 2))
-        a, b = nodes[span], nodes[span + 1]
-        ok = b - a >= 2
-        state.node[(a + b)[ok] // 2] = True
+def _split_measured(batch: Batch, state: State, above: np.ndarray) -> None:
+    """Add the middle point of every span holding a point flagged `above` (a tube's last
+    point belongs to its last span)."""
+    node_rows = np.flatnonzero(state.node)
+    rows = np.flatnonzero(above)
+    left = np.searchsorted(node_rows, rows, side="right") - 1
+    left -= np.isin(rows, batch.start[1:] - 1)  # a tube's last point: its last span
+    left = np.unique(left)
+    a, b = node_rows[left], node_rows[left + 1]
+    ok = b - a >= 2
+    state.node[(a + b)[ok] // 2] = True
 
 
-def _subset_chains(chains: dict, which: np.ndarray) -> dict:
-    starts = np.r_[0, np.cumsum(chains["counts"])]
-    rows = np.concatenate([np.arange(starts[k], starts[k + 1]) for k in np.flatnonzero(which)])
-    out = {k: chains[k][rows] for k in ("position", "tangent", "radius", "radius_tangent")}
-    out["counts"] = chains["counts"][which]
-    return out
-
-
-def chunks(polylines: Polylines, points: int = CHUNK_POINTS) -> Iterator[np.ndarray]:
-    """Consecutive tube index ranges of about `points` input points each."""
+def chunks(polylines: Polylines, points: int | None = None) -> Iterator[np.ndarray]:
+    """Consecutive tube index ranges of about `points` (default `CHUNK_POINTS`) input points each."""
+    points = CHUNK_POINTS if points is None else points
     ends = np.cumsum(polylines.counts)
     first = 0
     while first < len(polylines):
@@ -295,6 +324,8 @@ def fit(
     taus = tolerances(polylines, tol, relative)
     sigma = noise_sigma(polylines)
     noisy = check_noise(taus, sigma, smooth)
+    if polylines.radius is None:  # one default radius for the whole set, not one per piece
+        polylines = replace(polylines, radius=polylines.radii())
     raw = polylines
     if smooth:
         polylines, _ = smooth_polylines(polylines, sigma)

@@ -26,17 +26,18 @@ from ._result import Reduction
 RIDGE = 1e-6
 
 
-def _layout(counts: np.ndarray, point_counts: np.ndarray, meas: list[dict]) -> tuple[SimpleNamespace, np.ndarray]:
+def _layout(counts: np.ndarray, point_counts: np.ndarray, meas: dict) -> tuple[SimpleNamespace, np.ndarray]:
     """The `fit_attribute` layout of chains with `counts` nodes fitted to polylines of
-    `point_counts` points, and the points' parameters `t`, from the measurements `meas`."""
+    `point_counts` points, and the points' parameters `t`, from the measurement `meas`
+    (flat per-point `segment` and `t`, the polylines' points in order)."""
     node_start = np.r_[0, np.cumsum(counts)[:-1]]
     tube = np.repeat(np.arange(len(counts)), point_counts)
-    span = node_start[tube] + np.concatenate([m["segment"] for m in meas])
+    span = node_start[tube] + meas["segment"]
     lay = SimpleNamespace(span=span, tube=tube, node_tube=np.repeat(np.arange(len(counts)), counts), node_start=node_start, node_count=counts)
-    return lay, np.concatenate([m["t"] for m in meas])
+    return lay, meas["t"]
 
 
-def fit_node_attribute(counts: np.ndarray, point_counts: np.ndarray, meas: list[dict], data: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def fit_node_attribute(counts: np.ndarray, point_counts: np.ndarray, meas: dict, data: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares Hermite spline values and tangents `(nodes, C)` of per-point `data
     (points, C)` on chains of `counts` nodes, at the points' measured parameters."""
     lay, t = _layout(counts, point_counts, meas)
@@ -50,12 +51,12 @@ def value_errors(values, tangents, counts, point_counts, meas, data) -> np.ndarr
     lay, t = _layout(counts, point_counts, meas)
     v, d = np.asarray(values, np.float64), np.asarray(tangents, np.float64)
     s = lay.span
-    h = basis(t)
-    fitted = h[:, 0:1] * v[s] + h[:, 1:2] * d[s] + h[:, 2:3] * v[s + 1] + h[:, 3:4] * d[s + 1]
+    h = basis(t)[:, :, None]  # (4, P, 1)
+    fitted = h[0] * v[s] + h[1] * d[s] + h[2] * v[s + 1] + h[3] * d[s + 1]
     return np.abs(fitted - data).max(axis=0)
 
 
-def carry(result: Reduction, polylines: Polylines, meas: list[dict]) -> Reduction:
+def carry(result: Reduction, polylines: Polylines, meas: dict) -> Reduction:
     """`result` with its tubes given the polylines' scalars (fitted as splines at the
     points' measured parameters `meas`) and header; `info["value_max_error"]` per scalar."""
     tubes = with_header(result.tubes, polylines.header)
