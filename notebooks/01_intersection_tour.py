@@ -6,10 +6,10 @@
 # enters the sphere at t; its smallest minimum over [0, 1] is the hit (paper Sect. 3.2).
 
 # %%
+import ipywidgets as widgets
 import jax
 import jax.numpy as jnp
 import matplotlib.pyplot as plt
-import ipywidgets as widgets
 import numpy as np
 
 import tubejax
