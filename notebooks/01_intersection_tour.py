@@ -87,11 +87,13 @@ print("pixels hit:", img.hit.mean())
 # %% [markdown]
 # ## Derivatives of the hit
 #
-# Autodiff straight through the kernel differentiates the bisection loop: t gets no
-# derivative and the normal a wrong one. `tubejax.differentiable` runs the same kernel
-# without derivatives and puts back those of the exact hit (implicit function theorem at t*,
-# `docs/gradients.md`). Moving the middle control point, against central differences of the
-# kernel at 40 halvings:
+# The kernel ends with Newton steps on the hit's curve parameter (`polish_hit`), so
+# autodiff straight through `tubejax.intersect` differentiates a Newton step at t*, which
+# gives the implicit-function derivative at a regular hit. `tubejax.differentiable` never
+# differentiates the search: it recomputes the hit from t* (any method, end spheres, exits
+# from inside) with guards at degenerate points, so no gradient is NaN
+# (`docs/gradients.md`). Moving the middle control point, both against central differences
+# of the kernel at 40 halvings:
 
 # %%
 def outputs(kernel, c1, **kw):
@@ -108,4 +110,4 @@ fd = jnp.stack([(exact(control[1] + eps * e) - exact(control[1] - eps * e)) / (2
 naive = jax.jacfwd(lambda c1: outputs(tubejax.intersect, c1))(control[1])
 exact_grad = jax.jacfwd(lambda c1: outputs(tubejax.differentiable("bisection"), c1))(control[1])
 for name, row in (("distance", 0), ("t", 1), ("normal y", 3)):
-    print(f"{name:9s} through the loop {np.asarray(naive[row]).round(4)}   differentiable {np.asarray(exact_grad[row]).round(4)}   differences {np.asarray(fd[row]).round(4)}")
+    print(f"{name:9s} autodiff {np.asarray(naive[row]).round(4)}   differentiable {np.asarray(exact_grad[row]).round(4)}   differences {np.asarray(fd[row]).round(4)}")
