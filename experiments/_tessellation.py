@@ -218,7 +218,7 @@ class GLTessellation:
     def __init__(self, tubes, ring_vertices: int, intervals: int, ctx=None, chunk: int = 20_000):
         from tubejax.constants import DEFAULT_ALBEDO
         from tubejax.gl import compile_program, default_context
-        from tubejax.gl._shaders import shader_dirs
+        from tubejax.gl import shader_dirs
         from tubejax.reference import Segments, hermite
 
         self.ctx = ctx or default_context()

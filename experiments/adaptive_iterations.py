@@ -61,10 +61,10 @@ def candidates(o, d, subs, near, chunk=1024):
     import jax
     import jax.numpy as jnp
 
-    from tubejax._trace import _may_hit, bounding_spheres
+    from tubejax.kernel import bounding_spheres, may_hit
 
     centre, rad = bounding_spheres(subs)
-    mask_fn = jax.jit(lambda o, d: _may_hit(o, d, centre, rad, near))
+    mask_fn = jax.jit(lambda o, d: may_hit(o, d, centre, rad, near))
     rays, subs_i = [], []
     for s0 in range(0, o.shape[0], chunk):
         m = np.asarray(mask_fn(jnp.asarray(o[s0 : s0 + chunk]), jnp.asarray(d[s0 : s0 + chunk])))

@@ -43,7 +43,7 @@ def rebuild_seconds(tubes, cams, style, rounds: int = ROUNDS) -> dict:
 
 def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     from tubejax import Style, datasets, orbit_camera
-    from tubejax._style import DISPLAY
+    from tubejax import DISPLAY_STYLE as DISPLAY
     from tubejax.gl import ComputeRenderer
 
     side = 256 if quick else 512

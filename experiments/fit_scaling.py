@@ -96,7 +96,7 @@ def dipy_whole(path: Path) -> dict:
     """DIPY's compress_streamlines over the whole file, chunk by chunk: its time alone."""
     from dipy.tracking.streamlinespeed import compress_streamlines
 
-    from tubejax.fit._stream import read_chunks
+    from tubejax.fit import read_chunks
 
     seconds = kept = points = streamlines = 0
     for pl in read_chunks(path, CHUNK):
@@ -112,7 +112,7 @@ def dipy_whole(path: Path) -> dict:
 def run_size(n: int, data: Path, reports: Path, seed: int) -> dict:
     from tubejax import flows
     from tubejax.bench import bench_fit_set
-    from tubejax.fit._stream import read_chunks
+    from tubejax.fit import read_chunks
 
     path = data / f"synthetic_{n}.trk"
     if not path.exists():
@@ -232,7 +232,7 @@ def workers_case(data: Path, reports: Path, seed: int, n: int = WORKERS_SIZE, re
     `--workers 1` and with the default (the CPUs available), each a subprocess; interleaved,
     best of `repeat` by total wall time, with the CPU seconds of that run."""
     from tubejax import flows
-    from tubejax.fit._stream import default_workers
+    from tubejax.fit import default_workers
 
     path = data / f"synthetic_{n}.trk"
     if not path.exists():

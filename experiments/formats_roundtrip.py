@@ -67,7 +67,7 @@ def header_equal(a: Path, b: Path) -> dict:
 def scalar_errors(tubes, polylines) -> dict:
     """Per scalar: the largest and RMS difference between each input point's value and the
     fitted spline at the nearest of 400 samples per segment, and the scalar's spread."""
-    from tubejax._polylines import chains, evaluate
+    from tubejax import chains, evaluate
 
     names = polylines.scalar_names
     order = [tubes.value_names.index(n) for n in names]
@@ -89,7 +89,7 @@ def mesh_error(tubes, mesh, samples: int, seed: int) -> dict:
     error inside, and the fraction of points deeper inside (sheets of the envelope that
     fold into the tube where it bends tighter than its radius: hidden, not an error of the
     visible surface)."""
-    from tubejax._polylines import chains
+    from tubejax import chains
     from tubejax.reference import Segments, tube_distance
 
     rng = np.random.default_rng(seed)
@@ -108,7 +108,7 @@ def mesh_error(tubes, mesh, samples: int, seed: int) -> dict:
 
 def tightest_bend(tubes, samples: int = 512) -> float:
     """Smallest radius of curvature of the centre curves over the tube radius there."""
-    from tubejax._polylines import evaluate
+    from tubejax import evaluate
 
     m = tubes.num_segments
     t = np.linspace(0.0, 1.0, samples + 1)

@@ -165,7 +165,7 @@ def busiest(mask, h, w):
 
 def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     from tubejax import Style, datasets, direction_colors, orbit_camera, standard_camera
-    from tubejax._style import DISPLAY
+    from tubejax import DISPLAY_STYLE as DISPLAY
     from tubejax.gl import render_gl
     from tubejax.io import save_image
 

@@ -17,7 +17,8 @@ Public API:
 - `save`, `load`: the native `.npz` layout (and other formats registered in `tubejax.io`:
   `.trk` / `.tck` in the input's space, `.csv`, `.bezdat`, meshes `.ply` / `.obj` / `.vtp`).
 - `Polylines`, `Header`: raw polylines with named per-point scalars (what fitting takes) and
-  the spatial header of a streamline file.
+  the spatial header of a streamline file; `chains(tubes)`: the segments grouped into
+  chains; `evaluate(tubes, segment, t)`: every attribute spline at those parameters.
 - `mesh`: closed triangle meshes of the tube surface for a chord error (`tessellate`).
 - `datasets`: procedural helix, furball, bundle.
 - `testing`: cases and a method harness for tests and experiments.
@@ -25,7 +26,7 @@ Public API:
 - `Camera`, `orbit_camera`, `frame_camera`, `standard_camera`, `look_at_camera`: cameras
   framed on a set (both axes of the view), standard and radiological views, explicit eyes.
 - `Style`: image options of every renderer (anti-aliasing, depth darkening, outlines,
-  background, alpha, minimum footprint: `min_footprint`).
+  background, alpha, minimum footprint: `min_footprint`); `DISPLAY_STYLE`: the command line's.
 - `color_by`, `direction_colors`, `colorbar`: colour by a per-node scalar through a
   matplotlib colour map, direction-encoded colour, the colour bar.
 """
@@ -42,11 +43,11 @@ from ._bvh import BVH as BVH, build_bvh as build_bvh
 from ._trace import TraceResult as TraceResult, trace as trace, tube_bvh as tube_bvh
 from ._colors import color_by as color_by, colorbar as colorbar, direction_colors as direction_colors
 from ._footprint import min_footprint as min_footprint
-from ._style import Style as Style
+from ._style import DISPLAY as DISPLAY_STYLE, Style as Style
 from .camera import Camera as Camera, frame_camera as frame_camera, look_at_camera as look_at_camera, orbit_camera as orbit_camera, standard_camera as standard_camera
 from .io import load as load, save as save
 from . import mesh as mesh
 from ._header import Header as Header
-from ._polylines import Polylines as Polylines
+from ._polylines import Polylines as Polylines, chains as chains, evaluate as evaluate
 
 __version__ = "0.1.0"

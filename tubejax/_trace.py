@@ -76,7 +76,7 @@ def bounding_spheres(subs: SubSegments):
     return c, reach + jnp.max(jnp.abs(subs.control_radius), axis=1)
 
 
-def _may_hit(origins, directions, centre, rad, near):
+def may_hit(origins, directions, centre, rad, near):
     """(R, S) mask: the ray's line passes within the bounding sphere, not wholly behind `near`.
 
     Written with matrix products (|w|^2 = |c|^2 - 2 c.o + |o|^2, w.d = c.d - o.d) so it costs
@@ -119,7 +119,7 @@ def _trace_chunk(origins, directions, near, subs: SubSegments, bounds, nsub, ite
         return record_hits(state, ray_i, pid[sub_i], valid, holds, h, directions, r)
 
     def process(state, sub, c, rr, bnd, ids):
-        mask = _may_hit(origins, directions, c, rr, near[:, None]) & (ids[None, :] < nsub)
+        mask = may_hit(origins, directions, c, rr, near[:, None]) & (ids[None, :] < nsub)
         flat = mask.ravel()
         count = jnp.sum(flat)
         rank = jnp.cumsum(flat) - 1
@@ -140,7 +140,7 @@ def _trace_chunk(origins, directions, near, subs: SubSegments, bounds, nsub, ite
         # skipped without the per-pair test.
         cc = jnp.mean(c, axis=0)
         cr = jnp.max(jnp.linalg.norm(c - cc, axis=-1) + rr)
-        touch = jnp.any(_may_hit(origins, directions, cc[None], cr[None], near[:, None]))
+        touch = jnp.any(may_hit(origins, directions, cc[None], cr[None], near[:, None]))
         state = jax.lax.cond(touch, process, lambda st, *_: st, state, sub, c, rr, bnd, ids)
         return state, None
 

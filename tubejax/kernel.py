@@ -31,6 +31,10 @@ Strategies and root finders
     `newton_root`, `itp_root`   the `newton` and `itp` methods' root finders
     `closed_form_g_roots`  the `quartic` method's g solver (Ferrari)
 
+Culling (`tubejax/_trace.py`, what `trace` does before the kernel without a BVH)
+    `bounding_spheres`     a conservative sphere around each piece's tube
+    `may_hit`              (rays, pieces) mask: the ray's line meets the sphere beyond `near`
+
 Polynomials (`tubejax/_poly.py`, `tubejax/_roots.py`, [glsl/poly.glsl, glsl/roots.glsl])
     `bezier_to_monomial`, `poly_eval`, `poly_derivative`, `poly_mul`,
     `quadratic_roots`, `poly_roots` (the derivative cascade, any degree >= 3)
@@ -51,6 +55,7 @@ from ._intersect import real_intervals as real_intervals
 from ._intersect import stationary_points as stationary_points
 from ._intersect import union_hit as union_hit
 from ._frame import ray_frame as ray_frame
+from ._trace import bounding_spheres as bounding_spheres, may_hit as may_hit
 from ._paper_scheme import f_derivative as f_derivative
 from ._paper_scheme import g_floor as g_floor
 from ._paper_scheme import paper_extremes as paper_extremes

@@ -1,11 +1,12 @@
 """Fitting Hermite tubes to polylines, with few nodes for an error bound.
 
-- `fit(polylines, tol, relative=False)`: node selection (split, then merge) under a
-  per-point tolerance (`_reduce`, `_select`), on least-squares chain fits vectorised over
-  many tubes (`_linear`: Gauss-Newton on tangent-distance residuals, block-tridiagonal
-  normal equations in numpy).
+- `fit(polylines, tol, relative=False)`: span counts from a density guess, balanced,
+  then spans split until every point is within a per-point tolerance (`_density`,
+  `_reduce`, `_select`), on least-squares chain fits vectorised over many tubes (`_linear`:
+  Gauss-Newton on tangent-distance residuals, banded Cholesky normal equations in numpy).
 - `fit_file(input, output, tol)`: a `.trk` / `.tck` (or any polyline file) chunk by chunk,
-  bounded memory, resumable (`_stream`); returns `Totals`.
+  bounded memory, resumable, in worker processes (`_stream`); returns `Totals`;
+  `read_chunks`: that file's polylines chunk by chunk; `default_workers()`: the CPUs available.
 - `Reduction`: the result (tubes, node and segment counts, per-point errors, `summary()`).
 - `measure(tubes, polylines, tol)`: per-point errors of any tube set (`_measure` definitions:
   distance of each input point to the centre curve; radius difference at that point).
@@ -26,4 +27,4 @@ from ._noise import noise_sigma as noise_sigma, smooth as smooth
 from ._reduce import NoiseWarning as NoiseWarning, fit as fit, fit_chunk as fit_chunk, tolerances as tolerances
 from ._result import Reduction as Reduction
 from ._select import FitConfig as FitConfig
-from ._stream import Totals as Totals, fit_file as fit_file
+from ._stream import Totals as Totals, default_workers as default_workers, fit_file as fit_file, read_chunks as read_chunks

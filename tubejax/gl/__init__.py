@@ -16,4 +16,4 @@ from ._compute import adaptive_iterations_gl as adaptive_iterations_gl, intersec
 from ._context import create_context as create_context, default_context as default_context
 from ._raycast import ComputeRenderer as ComputeRenderer, render_compute as render_compute
 from ._render import TubeRenderer as TubeRenderer, camera_uniforms as camera_uniforms, render_gl as render_gl
-from ._shaders import ShaderCompileError as ShaderCompileError, compile_program as compile_program, load_source as load_source
+from ._shaders import ShaderCompileError as ShaderCompileError, compile_program as compile_program, load_source as load_source, shader_dirs as shader_dirs
