@@ -131,7 +131,11 @@ def summary(study: dict) -> str:
     )
     ps = study["paper_searches"]["per_interval_worst_observed"]
     lines.append(f"searches per interval, worst observed: front {ps['front']}, back {ps['back']} (paper: 5); max counts: " + ", ".join(f"{n} {w['value']}" for n, w in study["worst"].items()))
-    lines.append(f"wall time {study['timing']['wall_s'] / 3600:.2f} h, {study['timing']['cases_per_s']:,.0f} cases/s")
+    tm = study["timing"]
+    if "run_wall_s" in tm:
+        lines.append(f"wall time {tm['run_wall_s'] / 3600:.2f} h ({tm['chunks_run']} chunks, {tm['workers']} worker(s)), {tm['cases_per_s']:,.0f} cases/s")
+    else:  # a report from before `run` recorded its elapsed time: the chunks' summed time
+        lines.append(f"wall time {tm['wall_s'] / 3600:.2f} h, {tm['cases_per_s']:,.0f} cases/s")
     return "\n".join(lines)
 
 

@@ -154,7 +154,8 @@ def build_report(config: StudyConfig, records: list) -> dict:
         "worst": worst,
         "counterexamples": _kept_examples(records, max(config.examples, 1)),
         "samples": samples,
-        "timing": {"wall_s": wall, "cases_per_s": total["cases"] / max(wall, 1e-9)},
+        # Summed over the chunks: with workers it exceeds the elapsed time (`run` adds that).
+        "timing": {"chunk_s": wall, "cases_per_chunk_s": total["cases"] / max(wall, 1e-9)},
     }
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import multiprocessing
 import signal
+import time
 from pathlib import Path
 
 import jax
@@ -79,6 +80,7 @@ def run(config: StudyConfig, out, *, progress: bool = True, max_chunks: int | No
         raise ValueError("workers > 1 needs a single JAX process; with jax.distributed the processes share the chunks' devices instead")
     from tqdm.auto import tqdm
 
+    t_start = time.perf_counter()
     out = Path(out)
     done = prepare(config, out)
     todo = [i for i in range(config.n_chunks) if i not in done]
@@ -94,6 +96,9 @@ def run(config: StudyConfig, out, *, progress: bool = True, max_chunks: int | No
             bar.set_postfix(uncertain=rec["checker"]["uncertain_intervals"])
     bar.close()
     report = build_report(config, [done[k] for k in sorted(done)])
+    elapsed = time.perf_counter() - t_start
+    # Elapsed time of this invocation over the chunks it ran (a resumed run's earlier chunks excluded).
+    report["timing"] |= {"workers": workers, "chunks_run": len(todo), "run_wall_s": elapsed, "cases_per_s": len(todo) * config.chunk / max(elapsed, 1e-9)}
     if writer():
         write_outputs(report, out)
     return report
