@@ -74,3 +74,47 @@ for x, im, title in zip(ax, (a.color, b.color, np.abs(a.color - b.color).max(-1)
     x.set_title(title)
     x.axis("off")
 fig.tight_layout()
+
+# %% [markdown]
+# ## Inverse rendering
+#
+# The JAX renderer is differentiable (`tubejax.render_diff`: depth, normal, colour and a soft
+# silhouette coverage). Here a helix's radius is recovered from two GLSL depth images: the
+# radius starts 20% too thin and optimistix's Levenberg-Marquardt fits the log of its scale
+# to the depth of the pixels both images hit (`experiments/inverse_render.py` recovers every
+# node's position and radius this way).
+
+# %%
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optimistix as optx
+
+jax.config.update("jax_enable_x64", True)
+helix = tubejax.datasets.helix(n_segments=8, dtype=np.float64)
+scaled = lambda s: eqx.tree_at(lambda tb: (tb.radius, tb.radius_tangent), helix, (helix.radius * jnp.exp(s), helix.radius_tangent * jnp.exp(s)))  # noqa: E731
+views = [tubejax.orbit_camera(helix, angle=a, elevation=20, width=40, height=40) for a in (0, 90)]
+truth = scaled(jnp.log(1.0))
+targets = [gl.render_gl(truth, c) for c in views]  # float32 in the shaders
+
+
+def residuals(s, _):
+    out = []
+    for cam, tgt in zip(views, targets):
+        im = tubejax.render_diff(scaled(s), cam, coverage_width=None)
+        both = im.hit & tgt.hit
+        out.append(jnp.where(both, im.depth - np.where(tgt.hit, tgt.depth, 0.0), 0.0).ravel())
+    return jnp.concatenate(out)
+
+
+start = jnp.log(0.8)
+t0 = time.perf_counter()
+sol = optx.least_squares(residuals, optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10), start, max_steps=20, throw=False)
+print(f"radius scale: start 0.800, recovered {float(jnp.exp(sol.value)):.6f} (truth 1), {int(sol.stats['num_steps'])} steps, {time.perf_counter() - t0:.1f} s")
+fig, ax = plt.subplots(1, 3, figsize=(9, 3))
+for x, tb, title in zip(ax, (truth, scaled(start), scaled(sol.value)), ("target (GLSL)", "start (r x 0.8)", "recovered")):
+    im = targets[0] if title.startswith("target") else tubejax.render_diff(tb, views[0], coverage_width=None)
+    x.imshow(np.where(np.asarray(im.hit), np.asarray(im.depth), np.nan), cmap="viridis")
+    x.set_title(title)
+    x.axis("off")
+fig.tight_layout()
