@@ -9,7 +9,6 @@ from pathlib import Path
 
 import jupytext
 import nbformat
-from nbclient import NotebookClient
 
 HERE = Path(__file__).resolve().parent
 KERNELSPEC = {"display_name": "Python 3", "language": "python", "name": "python3"}
@@ -22,6 +21,8 @@ def sources(nb) -> list[tuple[str, str]]:
 
 def build(src: Path, timeout: int = 1800):
     """The notebook of `src`, executed from the repository root (as the tests run it)."""
+    from nbclient import NotebookClient  # the `notebooks` extra; the tests need only `sources`
+
     nb = jupytext.read(src)
     nb.metadata["kernelspec"] = KERNELSPEC
     nb.metadata.pop("jupytext", None)  # the pairing lives in this script, not in each file
