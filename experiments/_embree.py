@@ -162,8 +162,11 @@ def _compile(source: str):
     here = os.path.dirname(os.path.abspath(__file__))
     src = os.path.join(here, source)
     embree = library()._name
-    with open(src, "rb") as f:
-        tag = hashlib.sha1(f.read() + embree.encode()).hexdigest()[:12]
+    sha = hashlib.sha1(embree.encode())
+    for name in (source, "_embree4.h"):  # the build changes with the source or the shared declarations
+        with open(os.path.join(here, name), "rb") as f:
+            sha.update(f.read())
+    tag = sha.hexdigest()[:12]
     out_dir = os.path.join(here, "out", "build")
     os.makedirs(out_dir, exist_ok=True)
     so = os.path.join(out_dir, f"{os.path.splitext(source)[0].strip('_')}_{tag}.so")

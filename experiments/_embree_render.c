@@ -1,6 +1,6 @@
 /* Whole frames through Embree 4 (ROUND_HERMITE curves + SPHERE_POINT end caps), for
- * experiments/render_bench.py. Declares the few Embree calls it needs itself (the embreex
- * wheel ships the library, not the headers). One rtcIntersect1 per pixel ray in an OpenMP
+ * experiments/render_bench.py. The Embree calls it needs are declared in _embree4.h (the
+ * embreex wheel ships the library, not the headers). One rtcIntersect1 per pixel ray in an OpenMP
  * loop over rows; the rays are tubejax.camera.Camera.rays' (same formula, float32).
  * Build: cc -O2 -fopenmp -shared -fPIC _embree_render.c -o X.so LIBEMBREE -Wl,-rpath,DIR */
 #include <math.h>
@@ -9,22 +9,7 @@
 #include <stdio.h>
 #include <string.h>
 
-typedef void *RTCDevice, *RTCScene, *RTCGeometry;
-RTCDevice rtcNewDevice(const char *config);
-void rtcReleaseDevice(RTCDevice);
-int rtcGetDeviceError(RTCDevice);
-RTCScene rtcNewScene(RTCDevice);
-void rtcCommitScene(RTCScene);
-void rtcReleaseScene(RTCScene);
-RTCGeometry rtcNewGeometry(RTCDevice, int type);
-void *rtcSetNewGeometryBuffer(RTCGeometry, int type, unsigned slot, int format, size_t stride, size_t count);
-void rtcCommitGeometry(RTCGeometry);
-unsigned rtcAttachGeometry(RTCScene, RTCGeometry);
-void rtcReleaseGeometry(RTCGeometry);
-void rtcIntersect1(RTCScene, void *rayhit, void *args);
-
-enum { ROUND_HERMITE = 40, SPHERE_POINT = 50, BUF_INDEX = 0, BUF_VERTEX = 1, BUF_TANGENT = 4, FMT_UINT = 0x5001, FMT_FLOAT4 = 0x9004 };
-#define INVALID 0xFFFFFFFFu
+#include "_embree4.h"
 
 typedef struct __attribute__((aligned(16))) {
     float org[3], tnear, dir[3], time, tfar;

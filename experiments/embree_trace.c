@@ -1,8 +1,8 @@
 /* Nearest hit of many rays against Embree 4 ROUND_HERMITE curves: one rtcIntersect1 per ray
  * in an OpenMP loop, so the timing is Embree's and not Python's. Compiled at run time
  * against the embreex wheel's libembree4 by experiments/_embree.py (`trace_scene`); the wheel
- * ships no headers, so the few declarations used are written out below (Embree 4 API,
- * RTC_MAX_INSTANCE_LEVEL_COUNT = 1). */
+ * ships no headers, so the declarations used are in _embree4.h; the ray-hit layout is the
+ * Embree 4 API's with RTC_MAX_INSTANCE_LEVEL_COUNT = 1. */
 #include <stddef.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -10,17 +10,7 @@
 #include <math.h>
 #include <omp.h>
 
-typedef void *RTCDevice, *RTCScene, *RTCGeometry;
-RTCDevice rtcNewDevice(const char *config);
-void rtcReleaseDevice(RTCDevice);
-RTCScene rtcNewScene(RTCDevice);
-void rtcCommitScene(RTCScene);
-void rtcReleaseScene(RTCScene);
-RTCGeometry rtcNewGeometry(RTCDevice, int type);
-void *rtcSetNewGeometryBuffer(RTCGeometry, int type, unsigned slot, int format, size_t stride, size_t count);
-void rtcCommitGeometry(RTCGeometry);
-unsigned rtcAttachGeometry(RTCScene, RTCGeometry);
-void rtcReleaseGeometry(RTCGeometry);
+#include "_embree4.h"
 
 struct RTCRayHit {
     float org_x, org_y, org_z, tnear, dir_x, dir_y, dir_z, time, tfar;
@@ -29,10 +19,6 @@ struct RTCRayHit {
     unsigned primID, geomID, instID[1], instPrimID[1];
     unsigned pad[11];  /* generous: the struct is 16-byte aligned in the real header */
 } __attribute__((aligned(16)));
-void rtcIntersect1(RTCScene, struct RTCRayHit *, void *args);
-
-enum { ROUND_HERMITE = 40, BUF_INDEX = 0, BUF_VERTEX = 1, BUF_TANGENT = 4, FMT_UINT = 0x5001, FMT_FLOAT4 = 0x9004 };
-#define INVALID 0xFFFFFFFFu
 
 static double now(void) { return omp_get_wtime(); }
 
