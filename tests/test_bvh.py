@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from tubejax import Tubes, datasets, orbit_camera, trace
-from tubejax._bvh import BUILDERS, BVH_EMPTY, build_bvh, piece_bounds
+from tubejax._bvh import BUILDERS, BVH_EMPTY, build_bvh, piece_bounds, piece_capsules
+from tubejax._traverse import capsule_meets
 from tubejax._trace import tube_bvh, tube_pieces
 
 
@@ -80,6 +81,66 @@ def test_piece_bounds_are_tight_and_conservative(furball, method):
     scale = np.abs(c).max() + 1.0
     np.testing.assert_allclose(lo, smin, atol=1e-5 * scale)  # tight: the exact extrema
     np.testing.assert_allclose(hi, smax, atol=1e-5 * scale)
+
+
+def _bezier_points(c, r, t):
+    """Points x(t) and radii r(t) of Bezier pieces `c (S,K,3)`, `r (S,K)` at `t (T,)`."""
+    from math import comb
+
+    k = c.shape[1] - 1
+    basis = np.stack([comb(k, i) * t**i * (1 - t) ** (k - i) for i in range(k + 1)], -1)
+    return np.einsum("tk,skd->std", basis, c), np.abs(np.einsum("tk,sk->st", basis, r))
+
+
+@pytest.mark.parametrize("method", ["cubic", "bisection"])
+@pytest.mark.parametrize("count", [1, 2, 4])
+def test_chord_capsules_hold_the_tube(furball, method, count):
+    """Every sampled sphere of the tube lies inside one of its piece's capsules (float64
+    distance to the chord segment plus its radius <= reach), and the reach is tight to
+    within the chord deviation of a straight tube (the capsules are no looser than needed)."""
+    pieces = tube_pieces(furball, method)
+    c, r = np.asarray(pieces.control, np.float64), np.asarray(pieces.control_radius, np.float64)
+    a, e, reach = piece_capsules(c, r, count)
+    assert a.shape == (len(c), count, 3) and reach.shape == (len(c), count)
+    t = np.linspace(0, 1, 801)
+    x, rr = _bezier_points(c, r, t)
+    part = np.minimum((t * count).astype(int), count - 1)  # the capsule of each sample
+    aa, ee = a[:, part], e[:, part]
+    u = np.clip(np.sum((x - aa) * ee, -1) / np.sum(ee * ee, -1), 0, 1)
+    dist = np.linalg.norm(x - aa - u[..., None] * ee, axis=-1)
+    assert np.all(dist + rr <= reach[:, part] * (1 + 1e-12))
+    # Tight where the curve is: the reach exceeds the sampled extent by at most the
+    # control points' own deviation.
+    extent = np.zeros_like(reach)
+    np.maximum.at(extent, (slice(None), part), dist + rr)
+    assert np.median(reach / extent) < 1.0 + 0.5 / count
+    with pytest.raises(ValueError, match="power of two"):
+        piece_capsules(c, r, 3)
+
+
+def test_capsule_meets_against_sampled_distance():
+    """The line's distance to a segment, from dot products, against the float64 minimum
+    over dense samples of both, for random lines and segments (including segments along
+    the line and degenerate ones)."""
+    rng = np.random.default_rng(1)
+    n = 400
+    o, d = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    a, e = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+    e[:20] = d[:20] * rng.uniform(0.1, 2, (20, 1))  # along the line
+    e[20:40] = 0.0  # a point
+    u = np.linspace(0, 1, 201)
+    best = np.empty(n)
+    for i in range(n):
+        seg = a[i] + u[:, None] * e[i]
+        w = seg - o[i]
+        perp = w - np.sum(w * d[i], -1)[:, None] * d[i]  # exact closest points on the line
+        best[i] = np.min(np.linalg.norm(perp, axis=-1))
+    for reach, want in ((best * 1.01, True), (best * 0.98, False)):
+        got = capsule_meets(o, d, a, e, reach, xp=np)
+        assert np.all(got == want)
+    got32 = capsule_meets(o.astype(np.float32), d.astype(np.float32), a.astype(np.float32), e.astype(np.float32), (best * 1.01).astype(np.float32), xp=np)
+    assert np.all(got32)
 
 
 def _rays(tubes, seed=0):

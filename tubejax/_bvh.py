@@ -23,7 +23,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from ._constants import BVH_BINS, BVH_EMPTY, BVH_SAH_MIN, BVH_SAH_SAMPLES, BVH_WIDTH
+from ._constants import BVH_BINS, BVH_EMPTY, BVH_SAH_MIN, BVH_SAH_SAMPLES, BVH_WIDTH, CAPSULES_PER_PIECE
 
 BUILDERS = ("sah", "morton")
 
@@ -96,6 +96,37 @@ def piece_bounds(control, control_radius):
     lo, hi = np.minimum(lo1, lo2), np.maximum(hi1, hi2)
     pad = 1e-6 * (np.abs(lo) + np.abs(hi) + (hi - lo)) + 1e-30
     return lo - pad, hi + pad
+
+
+def _halves(c):
+    """The two halves (de Casteljau at t = 1/2) of Bezier pieces `c (S, K, D)`."""
+    left, right, cur = [c[:, 0]], [c[:, -1]], c
+    while cur.shape[1] > 1:
+        cur = 0.5 * (cur[:, 1:] + cur[:, :-1])
+        left.append(cur[:, 0])
+        right.append(cur[:, -1])
+    return np.stack(left, 1), np.stack(right[::-1], 1)
+
+
+def piece_capsules(control, control_radius, count: int = CAPSULES_PER_PIECE):
+    """Chord capsules of pieces: `(start (S,C,3), chord (S,C,3), reach (S,C))`, float64,
+    `C = count` (a power of two). Each piece is halved `log2 C` times (de Casteljau); part
+    `j`'s tube lies within `reach[:, j]` of the segment from `start` to `start + chord`:
+    a point of the tube is x(t) + v with |v| <= r(t), x(t) and r(t) convex combinations of
+    the part's control points and radii, and the distance to a segment is convex, so it is
+    at most max_i (dist(p_i, segment) + |r_i|)."""
+    if count < 1 or count & (count - 1):
+        raise ValueError(f"capsules per piece must be a power of two, got {count}")
+    c = np.concatenate([np.asarray(control, np.float64), np.abs(np.asarray(control_radius, np.float64))[..., None]], -1)
+    parts = [c]
+    while len(parts) < count:
+        parts = [h for part in parts for h in _halves(part)]
+    c = np.stack(parts, 1)  # (S, C, K, 4)
+    a, e = c[:, :, 0, :3], c[:, :, -1, :3] - c[:, :, 0, :3]
+    ee = np.maximum(np.sum(e * e, -1), 1e-300)[..., None]
+    u = np.clip(np.sum((c[..., :3] - a[:, :, None]) * e[:, :, None], -1) / ee, 0.0, 1.0)
+    dist = np.linalg.norm(c[..., :3] - (a[:, :, None] + u[..., None] * e[:, :, None]), axis=-1)
+    return a, e, np.max(dist + c[..., 3], -1)
 
 
 def morton_codes(points, bits: int = 21) -> np.ndarray:

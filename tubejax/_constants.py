@@ -194,6 +194,10 @@ BVH_SAH_SAMPLES: int = 1024
 #: (brute-force culling, BVH candidates, "the ray starts inside"), plus 64 float32 ulps of
 #: the squared distance: the margin covers float32 cancellation in |w|^2 - (w.d)^2.
 SPHERE_MARGIN: float = 1e-3
+#: Chord capsules per piece (`tubejax._bvh.piece_capsules`): the piece is cut at equal
+#: parameter steps and each part bounded by the capsule around its chord; a candidate whose
+#: ray misses them all skips the kernel. Two halve the kernel calls on the furballs.
+CAPSULES_PER_PIECE: int = 2
 #: Direction components smaller than this are replaced by it (with their sign) before the
 #: slab test divides by them: the products stay finite (no inf * 0).
 SLAB_FLOOR: float = 1e-20
@@ -224,6 +228,7 @@ def glsl_defines() -> str:
         f"#define EPS32 {EPS32:.9e}",
         f"#define BVH_WIDTH {BVH_WIDTH:d}",
         f"#define SPHERE_MARGIN {SPHERE_MARGIN:.9e}",
+        f"#define CAPSULES_PER_PIECE {CAPSULES_PER_PIECE:d}",
         f"#define SLAB_FLOOR {SLAB_FLOOR:.9e}",
         f"#define BVH_EMPTY ({BVH_EMPTY + 1:d} - 1)",  # -2^31 itself is no GLSL literal
         f"#define SCALE_FLOOR {SCALE_FLOOR:.9e}",

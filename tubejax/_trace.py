@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import functools
+import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
 import jax
@@ -11,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._bvh import BVH, build_bvh, morton_codes, piece_bounds
+from ._bvh import BVH, build_bvh, morton_codes, piece_bounds, piece_capsules
 from ._constants import BVH_EMPTY, BVH_WIDTH, DEFAULT_METHOD, FAR, SPHERE_MARGIN, SPLIT_CONSTANT
 from ._intersect import intersect
 from ._model import Tubes, validate
@@ -197,13 +200,15 @@ KERNEL_BATCH = 1024
 #: Fewer rays are padded to this chunk (unless `ray_chunk` is smaller), so small calls
 #: share one compilation; padding rays cost nothing (they are never pushed).
 MIN_CHUNK = 1024
+#: Ray chunks traced at once (threads; each chunk's loops run on one core).
+TRACE_WORKERS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 def _root_box(bvh):
     """The set's box (the union of the root's child boxes), float64."""
     used = np.asarray(bvh.child[0]) != BVH_EMPTY
     return np.asarray(bvh.lower[0])[used].min(0).astype(np.float64), np.asarray(bvh.upper[0])[used].max(0).astype(np.float64)
 
 
-def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progress=False, method=intersect, stats=None):
+def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress=False, method=intersect, stats=None):
     """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved); only
     rays whose line meets the set's box are traversed. `stats` gets the candidates and the
     seconds spent traversing, in the host step and in the kernel."""
@@ -225,38 +230,47 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, iterations, ray_chunk, progres
         inv = 1.0 / np.where(d == 0, 1e-30, d.astype(np.float64))
         t0_, t1_ = (box_lo - o) * inv, (box_hi - o) * inv
     meets = np.maximum(np.minimum(t0_, t1_).max(1), near) <= np.maximum(t0_, t1_).min(1) * (1 + 1e-6) + 1e-6
-    todo = [(s0, min(s0 + size, n)) for s0 in range(0, n, size)][::-1]
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=n, desc="trace", unit="ray")
-    while todo:
-        s0, s1 = todo.pop()
+    lock = threading.Lock()
+
+    def run_chunk(s0, s1):
         roots = np.flatnonzero(meets[s0:s1]).astype(np.int32)
-        if roots.size == 0:
-            continue
-        oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
-        t0 = time.perf_counter()
-        cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), bvh, **opts)
-        overflow = bool(overflow)
-        t1 = time.perf_counter()
-        if overflow:
-            if s1 - s0 == 1:
-                raise RuntimeError(f"a single ray meets more than {opts['capacity']} piece boxes; trace it with a larger ray_chunk")
-            mid = (s0 + s1) // 2
-            todo += [(mid, s1), (s0, mid)]
-            continue
-        ncand = int(ncand)
-        cand, first, end = sort_candidates(cand, ncand, size, o[s0:s1], d[s0:s1], near[s0:s1], (centre, rad), (lo, hi))
-        t2 = time.perf_counter()
-        res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch)
-        _store(recs, res, s0, s1)
-        if stats is not None:
-            for k, v in (("candidates", ncand), ("traverse_s", t1 - t0), ("sort_s", t2 - t1), ("kernel_s", time.perf_counter() - t2)):
-                stats[k] = stats.get(k, 0) + v
-        if bar is not None:
-            bar.update(s1 - s0)
+        if roots.size:
+            oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
+            t0 = time.perf_counter()
+            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), bvh, **opts)
+            overflow = bool(overflow)
+            t1 = time.perf_counter()
+            if overflow:
+                if s1 - s0 == 1:
+                    raise RuntimeError(f"a single ray meets more than {opts['capacity']} piece boxes; trace it with a larger ray_chunk")
+                mid = (s0 + s1) // 2
+                run_chunk(s0, mid)
+                run_chunk(mid, s1)
+                return
+            ncand = int(ncand)
+            cand, first, end = sort_candidates(cand, ncand, size, o[s0:s1], d[s0:s1], near[s0:s1], (centre, rad), (lo, hi), capsules)
+            t2 = time.perf_counter()
+            res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch)
+            _store(recs, res, s0, s1)
+            t3 = time.perf_counter()
+        with lock:
+            if roots.size and stats is not None:
+                for k, v in (("candidates", ncand), ("traverse_s", t1 - t0), ("sort_s", t2 - t1), ("kernel_s", t3 - t2)):
+                    stats[k] = stats.get(k, 0) + v
+            if bar is not None:
+                bar.update(s1 - s0)
+
+    # Chunks in flight on every core: XLA's CPU backend runs each chunk's loops on one
+    # thread, and the host step of one chunk overlaps the device work of another.
+    chunks = [(s0, min(s0 + size, n)) for s0 in range(0, n, size)]
+    with ThreadPoolExecutor(max(1, min(TRACE_WORKERS, len(chunks)))) as pool:
+        for f in [pool.submit(run_chunk, *c) for c in chunks]:
+            f.result()
     if bar is not None:
         bar.close()
     return recs
@@ -305,9 +319,10 @@ def _bvh_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, 
     if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
         raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
     c, rad = bounding_spheres(pieces)
+    capsules = tuple(np.ascontiguousarray(np.moveaxis(a, 1, 0), dtype) for a in piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius)))
     padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, 1024)
     bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], 256))
-    return functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], iterations=iterations, ray_chunk=ray_chunk or 16384, method=kernel.intersect, stats=stats)
+    return functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], capsules=capsules, iterations=iterations, ray_chunk=ray_chunk or 16384, method=kernel.intersect, stats=stats)
 
 
 def _brute_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, seg_chunk, capacity, **_):

@@ -92,6 +92,26 @@ def sphere_entry(origin, direction, centre, radius, xp=jnp):
     return inside >= 0, proj - half, proj + half
 
 
+def capsule_meets(origin, direction, start, chord, reach, xp=jnp):
+    """Whether the ray's line passes within `reach` (slightly enlarged) of the segment
+    from `start` to `start + chord`, for a unit `direction` (broadcast over leading axes).
+    Across the line the segment is w + u e (w = start - origin, both less their components
+    along the line), u in [0, 1]; its squared length is a quadratic in u, least at the
+    clamped vertex, written with dot products alone. The same margin as `sphere_entry`."""
+
+    def dot(x, y):
+        return xp.sum(x * y, -1)
+
+    w = start - origin
+    wd, ed, we, ww = dot(w, direction), dot(chord, direction), dot(w, chord), dot(w, w)
+    wpe = we - wd * ed
+    epe = xp.maximum(dot(chord, chord) - ed * ed, xp.finfo(origin.dtype).tiny)
+    u = xp.clip(-wpe / epe, 0.0, 1.0)
+    dist2 = ww - wd * wd + u * (2.0 * wpe + u * epe)
+    r = reach * (1.0 + SPHERE_MARGIN)
+    return dist2 <= r * r + 64 * xp.finfo(origin.dtype).eps * ww
+
+
 def holds_start(start, lower, upper, centre, radius, xp=jnp):
     """Whether the point `start` (the ray at `near`) lies in a piece's box and sphere: only
     such a piece can report an exit (the ray starts inside it)."""
@@ -167,9 +187,12 @@ def collect_candidates(
     return cand, jnp.minimum(nc, capacity), overflow
 
 
-def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, spheres, boxes):
+def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, spheres, boxes, capsules=None):
     """Host step between the phases, on the `ncand` candidates alone (numpy): drop those
-    whose bounding sphere the ray misses (`sphere_entry`'s test), enter each at the later
+    whose bounding sphere the ray misses (`sphere_entry`'s test) or, given `capsules`
+    (per capsule: start, chord, reach, as from `tubejax._bvh.piece_capsules` with the
+    capsule axis first), whose chord capsules it misses (the tube lies inside
+    them, so the kernel would find no hit there), enter each at the later
     of box and sphere, flag those whose box and sphere hold the ray's start
     (`holds_start`'s test), sort by (ray, entry distance), pad back to the capacity, and
     give each ray's range [first, end). (XLA's CPU sort of a whole fixed-capacity buffer
@@ -182,6 +205,12 @@ def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, sph
     o, d, nr = origins[cray], directions[cray], near[cray]
     met, s_in, s_out = sphere_entry(o, d, centre[cpiece], radius[cpiece], xp=np)
     keep = np.flatnonzero(met & (s_out >= nr))
+    if capsules is not None:
+        ko, kd, kp = o[keep], d[keep], cpiece[keep]
+        meets = np.zeros(len(keep), bool)
+        for start, chord, reach in zip(*capsules):
+            meets |= capsule_meets(ko, kd, start[kp], chord[kp], reach[kp], xp=np)
+        keep = keep[meets]
     t = np.maximum(ct[keep], s_in[keep]).astype(ct.dtype)
     start = o[keep] + nr[keep, None] * d[keep]
     p = cpiece[keep]
