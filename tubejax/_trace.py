@@ -20,7 +20,7 @@ from ._intersect import intersect
 from ._model import Tubes, validate
 from ._recentre import scene_offset, shift_points, shift_tubes
 from ._split import SubSegments, split
-from ._traverse import collect_candidates, empty_records, holds_start, nearest_candidates, record_hits, sort_candidates
+from ._traverse import collect_candidates, collect_packet_candidates, empty_records, holds_start, nearest_candidates, record_hits, sort_candidates
 
 
 class TraceResult(eqx.Module):
@@ -58,6 +58,31 @@ def check_rays(origins, directions, dtype):
 def morton_order(points, bits: int = 10) -> np.ndarray:
     """Permutation sorting `points (S,3)` along a Z-order (Morton) curve of their bounding box."""
     return np.argsort(morton_codes(points, bits), kind="stable")
+
+
+def packet_slots(codes_sorted, size: int) -> np.ndarray:
+    """Slots of rays (sorted by Morton code) in packets of `size` lanes: a packet takes
+    consecutive rays of one Morton cell, at most `size`, so its rays lie close together
+    (a run of the Z-order curve that crosses a coarse cell boundary jumps far; cutting
+    runs at the boundaries of cells that hold about half a packet on average keeps every
+    packet compact). Unused lanes are left out of the returned slot indices."""
+    n = len(codes_sorted)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    best = 0
+    for shift in range(0, 64, 3):
+        cells = 1 + np.count_nonzero(np.diff(codes_sorted >> np.uint64(shift)))
+        if n / cells > size / 2:
+            break
+        best = shift
+    cell = codes_sorted >> np.uint64(best)
+    new_cell = np.concatenate([[True], cell[1:] != cell[:-1]])
+    run_start = np.maximum.accumulate(np.where(new_cell, np.arange(n), 0))
+    rank = np.arange(n) - run_start  # position within its cell
+    starts = new_cell | (rank % size == 0)
+    packet = np.cumsum(starts) - 1
+    first = np.flatnonzero(starts)
+    return packet * size + (np.arange(n) - first[packet])
 
 
 def _pad(x, n, axis=0):
@@ -185,6 +210,12 @@ def _collect_chunk(origins, directions, near, roots, nroots, bvh: BVH, *, block,
     return collect_candidates(origins, directions, near, roots, nroots, bvh.lower, bvh.upper, bvh.child, block=block, stack_capacity=stack_capacity, capacity=capacity)
 
 
+@functools.partial(jax.jit, static_argnames=("packet", "block", "stack_capacity", "packet_capacity", "block_rays", "capacity"))
+def _collect_packets(origins, directions, near, active, bvh: BVH, **sizes):
+    """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`)."""
+    return collect_packet_candidates(origins, directions, near, active, bvh.lower, bvh.upper, bvh.child, **sizes)
+
+
 @functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray"))
 def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegments, iterations, records, *, method, batch, max_per_ray):
     """BVH phase 2 for a chunk of rays (`_traverse.nearest_candidates`)."""
@@ -200,6 +231,14 @@ KERNEL_BATCH = 1024
 #: Fewer rays are padded to this chunk (unless `ray_chunk` is smaller), so small calls
 #: share one compilation; padding rays cost nothing (they are never pushed).
 MIN_CHUNK = 1024
+#: Rays per packet of the traversal (consecutive rays of a chunk, which `trace` orders so
+#: that neighbours travel together; 0: one ray at a time), leaf boxes buffered per packet,
+#: and (ray, leaf box) tests per step when the packets' leaves are split into rays.
+PACKET_RAYS = 64
+#: Rays (packet lanes) per chunk of the BVH path.
+RAY_CHUNK = 65536
+PACKET_CANDIDATES = 256
+EXPAND_BLOCK = 16384
 #: Ray chunks traced at once (threads; each chunk's loops run on one core).
 TRACE_WORKERS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 def _root_box(bvh):
@@ -208,10 +247,27 @@ def _root_box(bvh):
     return np.asarray(bvh.lower[0])[used].min(0).astype(np.float64), np.asarray(bvh.upper[0])[used].max(0).astype(np.float64)
 
 
-def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress=False, method=intersect, stats=None):
+def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress=False, method=intersect, stats=None, slots=None):
     """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved); only
-    rays whose line meets the set's box are traversed. `stats` gets the candidates and the
-    seconds spent traversing, in the host step and in the kernel."""
+    rays whose line meets the set's box are traversed. `slots`: each ray's lane in the
+    packets of the traversal (`packet_slots`; default: consecutive rays). `stats` gets the
+    candidates and the seconds spent traversing, in the host step and in the kernel
+    (summed over the chunks traced at once)."""
+    if slots is not None and len(o):
+        m = int(slots.max()) + 1
+        m = -(-m // PACKET_RAYS) * PACKET_RAYS
+        lanes = np.zeros(m, bool)
+        lanes[slots] = True
+        spread = [np.repeat(a[:1], m, 0) for a in (o, d, near)]  # unused lanes: a real ray, never traced
+        for a, b in zip(spread, (o, d, near)):
+            a[slots] = b
+        recs = _nearest_bvh_lanes(*spread, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress, method, stats, lanes=lanes)
+        return [[a[slots] for a in rec] for rec in recs]
+    return _nearest_bvh_lanes(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress, method, stats)
+
+
+def _nearest_bvh_lanes(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress=False, method=intersect, stats=None, lanes=None):
+    """`_nearest_bvh` on rays laid out in packets; `lanes`: which are rays (default all)."""
     n = o.shape[0]
     recs = _host_records(n, o.dtype)
     for rec in recs:
@@ -222,6 +278,8 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
     size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
     block = min(TRAVERSAL_BLOCK, size)
     opts = dict(block=block, stack_capacity=size + (bvh.depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
+    pk = min(PACKET_RAYS, size) or 1
+    popts = dict(packet=pk, block=block, stack_capacity=size // pk + (bvh.depth + 1) * bvh.width * block, packet_capacity=PACKET_CANDIDATES * size // pk, block_rays=EXPAND_BLOCK, capacity=CANDIDATES_PER_RAY * size)
     batch = min(KERNEL_BATCH, size)
     empty = tuple(empty_records(size, o.dtype) for _ in range(2))
     lo, hi, centre, rad = (np.asarray(b) for b in bounds)
@@ -230,6 +288,8 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
         inv = 1.0 / np.where(d == 0, 1e-30, d.astype(np.float64))
         t0_, t1_ = (box_lo - o) * inv, (box_hi - o) * inv
     meets = np.maximum(np.minimum(t0_, t1_).max(1), near) <= np.maximum(t0_, t1_).min(1) * (1 + 1e-6) + 1e-6
+    if lanes is not None:
+        meets &= lanes
     bar = None
     if progress:
         from tqdm import tqdm
@@ -242,7 +302,12 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
         if roots.size:
             oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
             t0 = time.perf_counter()
-            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), bvh, **opts)
+            if PACKET_RAYS:
+                active = np.zeros(size, bool)
+                active[roots] = True
+                cand, ncand, overflow = _collect_packets(oc, dc, nc, jnp.asarray(active), bvh, **popts)
+            else:
+                cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), bvh, **opts)
             overflow = bool(overflow)
             t1 = time.perf_counter()
             if overflow:
@@ -322,7 +387,7 @@ def _bvh_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, 
     capsules = tuple(np.ascontiguousarray(np.moveaxis(a, 1, 0), dtype) for a in piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius)))
     padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, 1024)
     bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], 256))
-    return functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], capsules=capsules, iterations=iterations, ray_chunk=ray_chunk or 16384, method=kernel.intersect, stats=stats)
+    return functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], capsules=capsules, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
 
 
 def _brute_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, seg_chunk, capacity, **_):
@@ -358,7 +423,7 @@ def trace(
 
     `accel="bvh"` (default): through a BVH over the pieces (`tube_bvh`, built here; pass a
     prebuilt `BVH` as `accel` to reuse one), traversed as a wavefront in chunks of
-    `ray_chunk` rays (default 16384), nearest first with early exit, the kernel only on the
+    `ray_chunk` rays (default `RAY_CHUNK`, packet lanes included), nearest first with early exit, the kernel only on the
     pieces whose box and bounding sphere the ray meets (`tubejax._traverse`).
     `accel="none"`: brute force over the pieces, in chunks of `ray_chunk x seg_chunk` pairs
     (default 1024 rays) culled by bounding spheres and run in batches of `capacity`. Both
@@ -398,14 +463,16 @@ def trace(
     # each comes closest to the set's centre (camera rays then form image tiles).
     centre = np.asarray(tubes.position, np.float64).mean(0)
     foot = o + np.sum((centre - o) * d, axis=1, keepdims=True) * d
-    ray_order = morton_order(foot)
+    codes = morton_codes(foot, 10)
+    ray_order = np.argsort(codes, kind="stable")
     inv = np.empty_like(ray_order)
     inv[ray_order] = np.arange(len(ray_order))
     o, d = o[ray_order], d[ray_order]
     near_arr = np.full(o.shape[0], near, dtype)
     runner = _bvh_runner if isinstance(accel, BVH) or accel == "bvh" else _brute_runner
     run = runner(pieces, lo, hi, accel, kernel, iterations, dtype, ray_chunk=ray_chunk, seg_chunk=seg_chunk, capacity=capacity, stats=stats)
-    entry, exit_ = run(o, d, near_arr, progress=progress)
+    slots = packet_slots(codes[ray_order], PACKET_RAYS) if PACKET_RAYS and runner is _bvh_runner else None
+    entry, exit_ = run(o, d, near_arr, progress=progress, **({} if slots is None else {"slots": slots}))
     exit_[0] = np.where(exit_[0] < FAR, -exit_[0], FAR)
     # Rays that start inside: follow the union of the pieces that hold the start,
     # exit by exit, until the point reached is inside none of them.

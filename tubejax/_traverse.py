@@ -22,6 +22,8 @@ ray's start (`holds_start`), the rule `tubejax.trace` uses with and without the 
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
@@ -79,13 +81,18 @@ def ray_box(origin, inv_direction, lower, upper):
     return jnp.max(jnp.minimum(t0, t1), -1), jnp.min(jnp.maximum(t0, t1), -1)
 
 
+def dot(x, y, xp=jnp):
+    """Dot products over the last axis (einsum: numpy's sum over a short last axis is
+    several times slower)."""
+    return xp.einsum("...i,...i->...", x, y)
+
+
 def sphere_entry(origin, direction, centre, radius, xp=jnp):
     """Whether the ray's line meets the (slightly enlarged) sphere, its entry and exit
     parameters; the margin covers float32 cancellation, as in the brute force. `xp`: the
     array module (numpy on the host, `jax.numpy` in a kernel)."""
     w = centre - origin
-    proj = xp.sum(w * direction, -1)
-    ww = xp.sum(w * w, -1)
+    proj, ww = dot(w, direction, xp), dot(w, w, xp)
     reach = radius * (1.0 + SPHERE_MARGIN)
     inside = reach * reach + 64 * xp.finfo(origin.dtype).eps * ww - (ww - proj * proj)
     half = xp.sqrt(xp.maximum(inside, 0.0))
@@ -98,14 +105,10 @@ def capsule_meets(origin, direction, start, chord, reach, xp=jnp):
     Across the line the segment is w + u e (w = start - origin, both less their components
     along the line), u in [0, 1]; its squared length is a quadratic in u, least at the
     clamped vertex, written with dot products alone. The same margin as `sphere_entry`."""
-
-    def dot(x, y):
-        return xp.sum(x * y, -1)
-
     w = start - origin
-    wd, ed, we, ww = dot(w, direction), dot(chord, direction), dot(w, chord), dot(w, w)
+    wd, ed, we, ww = dot(w, direction, xp), dot(chord, direction, xp), dot(w, chord, xp), dot(w, w, xp)
     wpe = we - wd * ed
-    epe = xp.maximum(dot(chord, chord) - ed * ed, xp.finfo(origin.dtype).tiny)
+    epe = xp.maximum(dot(chord, chord, xp) - ed * ed, xp.finfo(origin.dtype).tiny)
     u = xp.clip(-wpe / epe, 0.0, 1.0)
     dist2 = ww - wd * wd + u * (2.0 * wpe + u * epe)
     r = reach * (1.0 + SPHERE_MARGIN)
@@ -118,7 +121,7 @@ def holds_start(start, lower, upper, centre, radius, xp=jnp):
     in_box = xp.all((start >= lower) & (start <= upper), -1)
     reach = radius * (1.0 + SPHERE_MARGIN)
     w = start - centre
-    return in_box & (xp.sum(w * w, -1) <= reach * reach * (1.0 + 1e-5))
+    return in_box & (dot(w, w, xp) <= reach * reach * (1.0 + 1e-5))
 
 
 def collect_candidates(
@@ -187,6 +190,162 @@ def collect_candidates(
     return cand, jnp.minimum(nc, capacity), overflow
 
 
+def packet_bounds(origins, directions, inv_direction, near, active, size: int):
+    """Per packet of `size` consecutive rays (their active ones), two bounds of the rays:
+    for the slab test, the box of the origins, the interval of each inverse direction
+    component, whether its signs differ (the axis then bounds nothing) and the least
+    `near`; and a cone around the mean direction (cos and sin of its half angle) from the
+    ball of the origins (centre, radius), which bounds the axes whose signs differ."""
+    dtype = origins.dtype
+    big = jnp.finfo(dtype).max
+    a = active.reshape(-1, size, 1)
+    o, d, iv = origins.reshape(-1, size, 3), directions.reshape(-1, size, 3), inv_direction.reshape(-1, size, 3)
+    ilo, ihi = jnp.min(jnp.where(a, iv, big), 1), jnp.max(jnp.where(a, iv, -big), 1)
+    nlo = jnp.min(jnp.where(a[..., 0], near.reshape(-1, size), big), 1)
+    count = jnp.maximum(jnp.sum(a, 1), 1)
+    centre = jnp.sum(jnp.where(a, o, 0.0), 1) / count
+    spread = jnp.sqrt(jnp.max(jnp.where(a[..., 0], jnp.sum((o - centre[:, None]) ** 2, -1), 0.0), 1))
+    axis = jnp.sum(jnp.where(a, d, 0.0), 1)
+    axis = axis / jnp.maximum(jnp.linalg.norm(axis, axis=-1, keepdims=True), jnp.finfo(dtype).tiny)
+    # A little wider than the rays' own angles (float32 rounding of the dot products).
+    cos = jnp.clip(jnp.min(jnp.where(a[..., 0], jnp.sum(d * axis[:, None], -1), 1.0), 1) - 1e-5, -1.0, 1.0)
+    sin = jnp.sqrt(1.0 - cos * cos)
+    slab = (jnp.min(jnp.where(a, o, big), 1), jnp.max(jnp.where(a, o, -big), 1), ilo, ihi, (ilo < 0) & (ihi > 0), nlo)
+    return slab, (centre, spread, axis, cos, sin)
+
+
+def packet_box(bounds, lower, upper):
+    """Whether some ray of a packet (`packet_bounds`, broadcast against the boxes' leading
+    axes) may meet each box beyond its near. Slab test in interval arithmetic: every ray's
+    entry is at least the largest per-axis lower bound of min(t_lower, t_upper) and its
+    exit at most the least upper bound of max(...). Cone test: the rays lie in the cone
+    widened by the origins' ball, so the box's bounding sphere must come within its radius
+    plus the ball's of the cone (distance to a cone: zero inside, else to its nearest
+    generator, or to the apex behind it). A box is skipped only when no ray can meet it."""
+    (olo, ohi, ilo, ihi, mixed, nlo), (centre, spread, axis, cos, sin) = bounds
+    ts = []
+    for b in (lower, upper):
+        p0, p1 = b - ohi, b - olo  # b - o over the packet's origins
+        prods = (p0 * ilo, p0 * ihi, p1 * ilo, p1 * ihi)
+        ts.append((functools.reduce(jnp.minimum, prods), functools.reduce(jnp.maximum, prods)))
+    inf = jnp.asarray(jnp.inf, lower.dtype)
+    entry = jnp.where(mixed, -inf, jnp.minimum(ts[0][0], ts[1][0]))
+    exit_ = jnp.where(mixed, inf, jnp.maximum(ts[0][1], ts[1][1]))
+    slab = jnp.maximum(jnp.max(entry, -1), nlo) <= jnp.min(exit_, -1)
+    v = 0.5 * (lower + upper) - centre
+    reach = 0.5 * jnp.linalg.norm(upper - lower, axis=-1) + spread
+    ll = jnp.sum(v * v, -1)
+    va = jnp.sum(v * axis, -1)
+    perp = jnp.sqrt(jnp.maximum(ll - va * va, 0.0))
+    dist = jnp.where(va * cos + perp * sin > 0, perp * cos - va * sin, jnp.sqrt(ll))
+    return slab & (dist <= reach * (1.0 + 1e-4) + 1e-5 * jnp.sqrt(ll))
+
+
+def collect_packet_candidates(
+    origins: Float[Array, "R 3"],
+    directions: Float[Array, "R 3"],
+    near: Float[Array, " R"],
+    active: Bool[Array, " R"],
+    lower: Float[Array, "N W 3"],
+    upper: Float[Array, "N W 3"],
+    child: Int[Array, "N W"],
+    *,
+    packet: int,
+    block: int,
+    stack_capacity: int,
+    packet_capacity: int,
+    block_rays: int,
+    capacity: int,
+):
+    """Phase 1 for coherent rays: `collect_candidates`' answer (every (ray, piece) pair
+    whose piece box the ray meets beyond `near`, for the `active` rays) found by
+    traversing with packets of `packet` consecutive rays (`packet_box`), which needs
+    `packet` times fewer (packet, node) pairs than rays for rays that travel together
+    (camera rays in Morton order), then testing each ray of a packet against the leaf
+    boxes the packet met (dense, `block_rays` tests a step). Returns the same buffers."""
+    w = child.shape[1]
+    dtype = origins.dtype
+    inv = safe_inverse(directions)
+    bounds = packet_bounds(origins, directions, inv, near, active, packet)
+    # One row per packet (one gather a step): the bounds' leaves side by side.
+    leaves, treedef = jax.tree_util.tree_flatten(bounds)
+    widths = [1 if x.ndim == 1 else x.shape[-1] for x in leaves]
+    packed = jnp.concatenate([x.astype(dtype).reshape(x.shape[0], -1) for x in leaves], -1)
+    cuts = [sum(widths[:i]) for i in range(len(widths) + 1)]
+
+    def unpack(rows):
+        parts = [rows[..., a:b] if w > 1 else rows[..., a] for a, b, w in zip(cuts, cuts[1:], widths)]
+        parts = [p.astype(bool) if x.dtype == bool else p for p, x in zip(parts, leaves)]
+        return jax.tree_util.tree_unflatten(treedef, parts)
+    npk = origins.shape[0] // packet
+    has = jnp.any(active.reshape(npk, packet), 1)
+    (roots,) = jnp.nonzero(has, size=npk, fill_value=0)
+    top0 = jnp.sum(has, dtype=jnp.int32)
+    stack_pk = jnp.zeros(stack_capacity, jnp.int32).at[:npk].set(roots.astype(jnp.int32))
+    stack_node = jnp.zeros(stack_capacity, jnp.int32)
+    slots = jnp.zeros(packet_capacity, jnp.int32), jnp.zeros(packet_capacity, jnp.int32)
+    lane = jnp.arange(block, dtype=jnp.int32)
+    slot_of = jnp.arange(w, dtype=jnp.int32)
+
+    def body(state):
+        top, sp, sn, (qp, qs), nq, overflow = state
+        start = jnp.maximum(top - block, 0)
+        pks = jax.lax.dynamic_slice(sp, (start,), (block,))
+        nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
+        valid = start + lane < top
+        bnd = unpack(packed[pks][:, None])
+        met = valid[:, None] & packet_box(bnd, lower[nodes], upper[nodes])
+        kid = child[nodes]
+        inner = met & (kid >= 0)
+        leaf = met & (kid < 0) & (kid != BVH_EMPTY)
+        pp = jnp.broadcast_to(pks[:, None], (block, w)).ravel()
+        fi = inner.ravel()
+        dst = jnp.where(fi, start + jnp.cumsum(fi, dtype=jnp.int32) - 1, stack_capacity)
+        sp = sp.at[dst].set(pp, mode="drop")
+        sn = sn.at[dst].set(kid.ravel(), mode="drop")
+        fl = leaf.ravel()
+        dq = jnp.where(fl, nq + jnp.cumsum(fl, dtype=jnp.int32) - 1, packet_capacity)
+        qp = qp.at[dq].set(pp, mode="drop")
+        qs = qs.at[dq].set((nodes[:, None] * w + slot_of[None]).ravel(), mode="drop")
+        top = start + jnp.sum(fi, dtype=jnp.int32)
+        nq = nq + jnp.sum(fl, dtype=jnp.int32)
+        overflow = overflow | (top > stack_capacity) | (nq > packet_capacity)
+        return top, sp, sn, (qp, qs), nq, overflow
+
+    state = (top0, stack_pk, stack_node, slots, jnp.int32(0), jnp.asarray(False))
+    _, _, _, (qp, qs), nq, overflow = jax.lax.while_loop(lambda s: (s[0] > 0) & ~s[5], body, state)
+    nq = jnp.minimum(nq, packet_capacity)
+
+    # Each ray of each (packet, leaf) pair against the leaf's box.
+    flat_lo, flat_hi, flat_kid = lower.reshape(-1, 3), upper.reshape(-1, 3), child.reshape(-1)
+    per = block_rays // packet
+    rl = jnp.arange(packet, dtype=jnp.int32)
+    lanes = jnp.concatenate([origins, inv, near[:, None], active[:, None].astype(dtype)], -1).reshape(npk, packet, 8)
+    cand = (jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, dtype))
+
+    def expand(state):
+        j, (cr, cp, ct), nc, overflow = state
+        q = j + jnp.arange(per, dtype=jnp.int32)
+        ok = q < nq
+        qc = jnp.minimum(q, packet_capacity - 1)
+        slot = qs[qc]
+        pk = qp[qc]
+        rays = pk[:, None] * packet + rl[None]  # (per, packet)
+        rows = lanes[pk]  # whole packets: one gather of contiguous rows
+        t_in, t_out = ray_box(rows[..., 0:3], rows[..., 3:6], flat_lo[slot][:, None], flat_hi[slot][:, None])
+        t_in = jnp.maximum(t_in, rows[..., 6])
+        met = (ok[:, None] & (rows[..., 7] > 0) & (t_in <= t_out)).ravel()
+        dc = jnp.where(met, nc + jnp.cumsum(met, dtype=jnp.int32) - 1, capacity)
+        cr = cr.at[dc].set(rays.ravel(), mode="drop")
+        cp = cp.at[dc].set(jnp.broadcast_to((-1 - flat_kid[slot])[:, None], (per, packet)).ravel(), mode="drop")
+        ct = ct.at[dc].set(t_in.ravel(), mode="drop")
+        nc = nc + jnp.sum(met, dtype=jnp.int32)
+        return j + per, (cr, cp, ct), nc, overflow | (nc > capacity)
+
+    _, cand, nc, overflow = jax.lax.while_loop(lambda s: (s[0] < nq) & ~s[3], expand, (jnp.int32(0), cand, jnp.int32(0), overflow))
+    return cand, jnp.minimum(nc, capacity), overflow
+
+
 def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, spheres, boxes, capsules=None):
     """Host step between the phases, on the `ncand` candidates alone (numpy): drop those
     whose bounding sphere the ray misses (`sphere_entry`'s test) or, given `capsules`
@@ -215,7 +374,14 @@ def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, sph
     start = o[keep] + nr[keep, None] * d[keep]
     p = cpiece[keep]
     holds = holds_start(start, lo[p], hi[p], centre[p], radius[p], xp=np)
-    order = np.lexsort((t, cray[keep]))
+    if t.dtype == np.float32:
+        # One sort key: the ray in the high 32 bits, below it t's float bits mapped to
+        # unsigned integers in the order of the floats.
+        bits = t.view(np.uint32)
+        bits = np.where(bits >> 31, ~bits, bits | np.uint32(1 << 31)).astype(np.uint64)
+        order = np.argsort((cray[keep].astype(np.uint64) << np.uint64(32)) | bits)
+    else:
+        order = np.lexsort((t, cray[keep]))
     k = len(cand[0])
     out = []
     for a in (cray[keep][order], p[order], t[order], holds[order]):
