@@ -69,3 +69,22 @@ def test_render_compute_matches_trace_and_raster(gl, scene):
         assert r.build_seconds > 0 and len(r.time_frames(cams[:1])) == 1
     finally:
         r.release()
+
+
+@pytest.mark.parametrize("method", ["cubic", "bisection"])
+def test_trace_gl_brute_force_matches_trace(gl, scene, method):
+    """`accel="none"` (every piece for every ray) on a set past llvmpipe's loop budget (1,200
+    cubic / 2,400 quadratic pieces; the budget allows about 290 / 850 per invocation,
+    docs/kernel.md): the same hits, segments and distances as `trace` and as the BVH path."""
+    tubes, cams, rays, ref = scene
+    (o, d), cam = rays[0], cams[0]
+    j = ref[0] if method == "cubic" else trace(o, d, tubes, near=cam.near, method=method)
+    g = gl.trace_gl(o, d, tubes, near=cam.near, method=method, accel="none")
+    b = gl.trace_gl(o, d, tubes, near=cam.near, method=method)
+    assert j.hit.mean() > 0.01
+    assert np.mean(g.hit != j.hit) <= 1e-3
+    np.testing.assert_array_equal(g.hit, b.hit)
+    both = g.hit & j.hit
+    np.testing.assert_allclose(g.distance[both], j.distance[both], rtol=1e-4)
+    assert np.mean(g.segment[both] == j.segment[both]) >= 0.99
+    np.testing.assert_array_equal(g.segment, b.segment)
