@@ -1,7 +1,8 @@
 // Compute harness: nearest hit of each ray over a whole tube set (the twin of tubejax.trace
 // without its "start inside: follow the union" step): through the BVH (bvh.glsl) when
-// BVH_STACK is defined, else over every piece in order. On equal distances the lower piece
-// wins, as in JAX. With METHOD_CUBIC the pieces are whole cubic segments
+// BVH_STACK is defined, else over the pieces [u_piece_begin, u_piece_end) in order, folded
+// into the previous dispatch's records (the host splits the pieces into ranges that fit the
+// loop budget, see loop_budget_left). On equal distances the lower piece wins, as in JAX. With METHOD_CUBIC the pieces are whole cubic segments
 // (tubejax.methods.cubic.hermite_to_bezier), else the split's halves (split.glsl). With
 // ADAPTIVE the count per piece is glsl/adaptive.glsl's (u_iterations the upper limit).
 layout(local_size_x = 64) in;
@@ -13,6 +14,7 @@ uniform int u_iterations;
 uniform float u_near;
 uniform float u_split_constant;
 uniform bool u_has_color;
+uniform int u_budget_probe;  // 2: a loop bound the compiler cannot unroll
 #ifdef ADAPTIVE
 uniform float u_pixel_angle;
 uniform float u_fraction;
@@ -25,12 +27,28 @@ uniform float u_normal_tolerance;
 #ifndef BVH_STACK
 #define BVH_STACK 1
 #define BRUTE_FORCE 1
+uniform int u_piece_begin;
+uniform int u_piece_end;
 #endif
 #include "bvh.glsl"
 
 layout(std430, binding = 2) readonly buffer Rays { vec4 rays[]; };  // origin, direction per ray
-// Per ray: (hit, distance, t of the cubic segment, segment id), normal, colour.
+// Per ray: (hit, distance, t of the cubic segment, segment id), (normal, budget spent), colour.
 layout(std430, binding = 3) writeonly buffer Results { vec4 results[]; };
+// The brute force's records before this dispatch's pieces (the same layout; zeros: misses).
+layout(std430, binding = 6) readonly buffer Previous { vec4 previous[]; };
+// Set to 1 by any invocation whose loops ran out of the budget (the host clears it).
+layout(std430, binding = 7) buffer Spent { uint spent; };
+
+// False once Mesa llvmpipe's loop budget is spent (65,535 loop rounds per invocation, every
+// loop together, docs/kernel.md): from then on it ends every loop at its first back edge,
+// so this loop of u_budget_probe = 2 rounds runs once, and an earlier loop may have been cut
+// short (a wrong answer). Always true on drivers without such a budget.
+bool loop_budget_left() {
+    int rounds = 0;
+    for (int k = 0; k < u_budget_probe; ++k) ++rounds;
+    return rounds == u_budget_probe;
+}
 
 void main() {
     uint i = u_offset + gl_GlobalInvocationID.x;
@@ -39,25 +57,28 @@ void main() {
     int piece;
     float t_segment;
 #ifdef BRUTE_FORCE
-    Hit best = Hit(false, FAR, 0.0, vec3(0.0), vec3(0.0));
-    piece = -1;
-    t_segment = 0.0;
-    int pieces = int(u_num_segments) * (METHOD == METHOD_CUBIC ? 1 : 2);
-    for (int p = 0; p < pieces; ++p) {
+    vec4 record = previous[3 * i];
+    Hit best = Hit(false, record.x > 0.5 ? record.y : FAR, 0.0, previous[3 * i + 1].xyz, previous[3 * i + 2].xyz);
+    piece = -1;  // none of this range yet
+    t_segment = record.z;
+    for (int p = u_piece_begin; p < u_piece_end; ++p) {
         float ts;
         Hit h = piece_intersect(p, origin, direction, u_near, ts);
-        if (h.hit && h.distance < best.distance) {
+        if (h.hit && h.distance < best.distance) {  // ranges come in order: ties keep the lower piece
             best = h;
             piece = p;
             t_segment = ts;
         }
     }
+    int segment = piece < 0 ? int(record.w) : (METHOD == METHOD_CUBIC ? piece : piece >> 1);
 #else
     Hit best = bvh_nearest(origin, direction, u_near, piece, t_segment);
+    int segment = METHOD == METHOD_CUBIC ? piece : piece >> 1;
 #endif
     bool hit = best.distance < FAR;
-    int segment = METHOD == METHOD_CUBIC ? piece : piece >> 1;
+    bool cut = !loop_budget_left();
+    if (cut) spent = 1u;
     results[3 * i] = vec4(hit ? 1.0 : 0.0, best.distance, hit ? t_segment : 0.0, float(hit ? segment : -1));
-    results[3 * i + 1] = vec4(best.normal, 0.0);
+    results[3 * i + 1] = vec4(best.normal, cut ? 1.0 : 0.0);
     results[3 * i + 2] = vec4(best.color, 0.0);
 }

@@ -1,6 +1,7 @@
 """The BVH in GLSL: `trace_gl` through it and the compute-shader frame (`render_compute`)
 against `tubejax.trace` (JAX, through its own BVH) and the raster renderer, on small scenes."""
 
+import jax
 import numpy as np
 import pytest
 
@@ -74,17 +75,73 @@ def test_render_compute_matches_trace_and_raster(gl, scene):
 @pytest.mark.parametrize("method", ["cubic", "bisection"])
 def test_trace_gl_brute_force_matches_trace(gl, scene, method):
     """`accel="none"` (every piece for every ray) on a set past llvmpipe's loop budget (1,200
-    cubic / 2,400 quadratic pieces; the budget allows about 290 / 850 per invocation,
-    docs/kernel.md): the same hits, segments and distances as `trace` and as the BVH path."""
+    cubic / 2,400 quadratic pieces; one invocation's budget holds about 240 / 760 of them,
+    docs/kernel.md): the same hits, segments and distances as the BVH path and as `trace`."""
     tubes, cams, rays, ref = scene
     (o, d), cam = rays[0], cams[0]
-    j = ref[0] if method == "cubic" else trace(o, d, tubes, near=cam.near, method=method)
+    o, d = o[::2], d[::2]  # half the rays: still a few dozen hits
     g = gl.trace_gl(o, d, tubes, near=cam.near, method=method, accel="none")
     b = gl.trace_gl(o, d, tubes, near=cam.near, method=method)
-    assert j.hit.mean() > 0.01
-    assert np.mean(g.hit != j.hit) <= 1e-3
     np.testing.assert_array_equal(g.hit, b.hit)
-    both = g.hit & j.hit
-    np.testing.assert_allclose(g.distance[both], j.distance[both], rtol=1e-4)
-    assert np.mean(g.segment[both] == j.segment[both]) >= 0.99
     np.testing.assert_array_equal(g.segment, b.segment)
+    np.testing.assert_allclose(g.distance[g.hit], b.distance[g.hit], rtol=1e-6)
+    if method == "cubic":  # the BVH path against `trace` for the split's methods: test_gl_methods.py
+        j = jax.tree_util.tree_map(lambda a: np.asarray(a)[::2], ref[0])
+        assert j.hit.mean() > 0.01
+        assert np.mean(g.hit != j.hit) <= 1e-3
+        both = g.hit & j.hit
+        np.testing.assert_allclose(g.distance[both], j.distance[both], rtol=1e-4)
+        assert np.mean(g.segment[both] == j.segment[both]) >= 0.99
+
+
+def _on_llvmpipe(gl):
+    return "llvmpipe" in gl.default_context().info["GL_RENDERER"]
+
+
+def test_trace_gl_brute_force_redoes_ranges_past_the_budget(gl, scene, monkeypatch):
+    """All 1,200 pieces asked of one dispatch: on llvmpipe the shader reports the budget
+    spent and the range is redone in halves, to the same records as the default ranges."""
+    from tubejax.gl import _compute
+
+    tubes, cams, rays, _ = scene
+    (o, d), cam = rays[1], cams[1]
+    o, d = o[::3], d[::3]
+    spent = []
+    dispatch = _compute._trace_dispatch
+
+    def counted(*args):
+        out = dispatch(*args)
+        spent.append(out[1])
+        return out
+
+    monkeypatch.setattr(_compute, "_trace_dispatch", counted)
+    whole = gl.trace_gl(o, d, tubes, near=cam.near, accel="none", piece_chunk=tubes.num_segments)
+    assert spent[0] == _on_llvmpipe(gl)
+    first = len(spent)
+    ranges = gl.trace_gl(o, d, tubes, near=cam.near, accel="none")
+    assert not any(spent[first:])  # the default ranges fit the budget here
+    assert whole.hit.mean() > 0.01
+    for field in ("hit", "distance", "segment", "t", "normal", "color"):
+        np.testing.assert_array_equal(getattr(whole, field), getattr(ranges, field))
+
+
+def test_trace_gl_bvh_rays_past_the_budget(gl, monkeypatch):
+    """Rays near the axis of a tight helix pass through the boxes of hundreds of pieces
+    before they hit (or miss): the traversal runs out of llvmpipe's budget, and those rays
+    are traced by the brute force instead, to the same answers as `trace`."""
+    from tubejax.gl import _compute
+
+    tubes = datasets.helix(n_segments=1600, turns=400, pitch=0.05, radius=0.05)
+    a = np.linspace(0.0, 0.3, 64)
+    d = np.stack([np.sin(a) * np.cos(7 * a), np.sin(a) * np.sin(7 * a), np.cos(a)], 1).astype(np.float32)
+    o = np.tile(np.float32([0.0, 0.0, -1.0]), (64, 1))
+    redone = []
+    pieces = _compute._trace_pieces
+    monkeypatch.setattr(_compute, "_trace_pieces", lambda ctx, sh, u, o, *a: redone.append(len(o)) or pieces(ctx, sh, u, o, *a))
+    g = gl.trace_gl(o, d, tubes)
+    assert bool(redone) == _on_llvmpipe(gl)
+    j = trace(o, d, tubes)
+    assert 0.2 < j.hit.mean() < 0.9
+    np.testing.assert_array_equal(g.hit, j.hit)
+    np.testing.assert_array_equal(g.segment, j.segment)
+    np.testing.assert_allclose(g.distance[j.hit], j.distance[j.hit], rtol=1e-4)

@@ -190,6 +190,12 @@ def gl_bvh(tubes: Tubes, method, split_constant, accel):
     return tube_bvh(tubes, method, split_constant, dtype=np.float32)
 
 
+#: Pieces per dispatch of `trace_gl(accel="none")` to start with: a range fits llvmpipe's
+#: loop budget (about 290 cubic pieces at 10 halvings, docs/kernel.md) with room to spare;
+#: a range that does not is redone in halves.
+PIECE_CHUNK = 128
+
+
 def trace_gl(
     origins,
     directions,
@@ -202,6 +208,7 @@ def trace_gl(
     accel="bvh",
     ctx=None,
     ray_chunk: int = 1 << 16,
+    piece_chunk: int = PIECE_CHUNK,
 ) -> TraceResult:
     """`tubejax.trace` in GLSL: the nearest hit beyond `near` per ray over all segments (float32).
 
@@ -211,8 +218,13 @@ def trace_gl(
     intersects whole segments, the others the two quadratic sub-segments of the split (`split_constant`).
     `accel`: "bvh" (default: built here, `tubejax.tube_bvh`, traversed per ray in
     glsl/bvh.glsl), a prebuilt float32 `BVH` for the same tubes, method and split, or "none"
-    (every piece for every ray). Unlike `trace`, a ray that starts inside a tube gets the
-    nearest hit (its exit), without following the union.
+    (every piece for every ray, `piece_chunk` pieces per dispatch). Unlike `trace`, a ray
+    that starts inside a tube gets the nearest hit (its exit), without following the union.
+
+    Drivers that cap the loop rounds of one invocation (Mesa llvmpipe, docs/kernel.md) would
+    silently cut a long search short; the shader reports it, and the pieces of such a
+    dispatch are redone in smaller ranges (rays through the BVH: by the brute force).
+    `ValueError` where a single piece needs more than the cap.
     """
     m, defines = _method_defines(method)
     iterations = m.default_iterations if iterations is None else iterations
@@ -224,6 +236,8 @@ def trace_gl(
     iterations = _check_iterations(iterations)
     if not (isinstance(accel, BVH) or accel in ("bvh", "none")):
         raise ValueError(f"accel must be 'bvh', 'none' or a BVH (tubejax.tube_bvh), got {accel!r}")
+    if int(piece_chunk) != piece_chunk or piece_chunk < 1:
+        raise ValueError(f"piece_chunk must be an integer >= 1, got {piece_chunk}")
     nrays = o.shape[0]
     if nrays == 0 or segs.shape[0] == 0:
         z3 = np.zeros((nrays, 3), np.float32)
@@ -231,24 +245,32 @@ def trace_gl(
             hit=np.zeros(nrays, bool), distance=np.full(nrays, np.inf, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=z3, color=z3
         )
     ctx = ctx or default_context()
-    bvh = None if accel == "none" else gl_bvh(tubes, m, split_constant, accel)
-    if bvh is not None:
-        defines = {**defines, **bvh_defines(bvh)}
-    shader = program(ctx, "trace", defines, compute_shader="trace.comp")
-    rays = np.zeros((nrays, 2, 4), np.float32)
-    rays[:, 0, :3], rays[:, 1, :3] = o, d
-    bufs = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes()), ctx.buffer(rays.tobytes()), ctx.buffer(reserve=nrays * 12 * 4)]
-    if bvh is not None:
-        bufs += [ctx.buffer(pack_bvh(bvh).tobytes()), ctx.buffer(pack_spheres(tubes, m, split_constant).tobytes())]
+    uniforms = {"u_num_segments": segs.shape[0], "u_iterations": iterations, "u_near": float(near), "u_has_color": tubes.color is not None, "u_budget_probe": 2, **method_uniforms(m)}
+    if "CUBIC" not in defines["METHOD"]:  # the cubic kernel does not split (no such uniform)
+        uniforms["u_split_constant"] = float(split_constant)
+    pieces = segs.shape[0] * (1 if "CUBIC" in defines["METHOD"] else 2)
+    chunk = min(ray_chunk, MAX_DISPATCH)
+    bufs = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes())]
     try:
         for k, b in enumerate(bufs):
             b.bind_to_storage_buffer(k)
-        _set_uniforms(shader, {"u_count": nrays, "u_num_segments": segs.shape[0], "u_iterations": iterations, "u_near": float(near), "u_has_color": tubes.color is not None})
-        if "CUBIC" not in defines["METHOD"]:  # the cubic kernel does not split (no such uniform)
-            shader["u_split_constant"].value = float(split_constant)
-        _set_uniforms(shader, method_uniforms(m))
-        _dispatch(shader, nrays, min(ray_chunk, MAX_DISPATCH))
-        out = read_array(bufs[3], np.float32, (nrays, 3, 4))
+        if accel == "none":
+            out = _trace_pieces(ctx, program(ctx, "trace", defines, compute_shader="trace.comp"), uniforms, o, d, pieces, int(piece_chunk), chunk, m.name)
+        else:
+            bvh = gl_bvh(tubes, m, split_constant, accel)
+            shader = program(ctx, "trace", {**defines, **bvh_defines(bvh)}, compute_shader="trace.comp")
+            extra = [ctx.buffer(pack_bvh(bvh).tobytes()), ctx.buffer(pack_spheres(tubes, m, split_constant).tobytes())]
+            try:
+                extra[0].bind_to_storage_buffer(4)
+                extra[1].bind_to_storage_buffer(5)
+                out = _trace_dispatch(ctx, shader, uniforms, o, d, None, chunk)[0]
+            finally:
+                for b in extra:
+                    b.release()
+            cut = np.flatnonzero(out[:, 1, 3] > 0.5)
+            if cut.size:  # the traversal ran out of the loop budget on these rays
+                brute = program(ctx, "trace", defines, compute_shader="trace.comp")
+                out[cut] = _trace_pieces(ctx, brute, uniforms, o[cut], d[cut], pieces, int(piece_chunk), chunk, m.name)
     finally:
         for b in bufs:
             b.release()
@@ -257,6 +279,45 @@ def trace_gl(
     return TraceResult(hit=hit, distance=np.where(hit, out[:, 0, 1], np.inf).astype(np.float32), segment=seg, t=out[:, 0, 2], normal=out[:, 1, :3], color=out[:, 2, :3])
 
 
+def _trace_dispatch(ctx, shader, uniforms, o, d, previous, chunk, pieces=None):
+    """One pass of trace.comp over the rays (nodes and segments bound at 0, 1; the BVH at
+    4, 5 for a BVH shader): raw records `(R, 3, 4)` and whether any invocation ran out of
+    the loop budget. The brute force folds the pieces `pieces = (begin, end)` into
+    `previous` (records of the earlier pieces, None: all misses)."""
+    n = o.shape[0]
+    rays = np.zeros((n, 2, 4), np.float32)
+    rays[:, 0, :3], rays[:, 1, :3] = o, d
+    bufs = [ctx.buffer(rays.tobytes()), ctx.buffer(reserve=n * 12 * 4), ctx.buffer(np.zeros((n, 3, 4), np.float32).tobytes() if previous is None else previous.tobytes()), ctx.buffer(np.zeros(1, np.uint32).tobytes())]
+    try:
+        for k, b in zip((2, 3, 6, 7), bufs):
+            b.bind_to_storage_buffer(k)
+        _set_uniforms(shader, {**uniforms, "u_count": n})
+        if pieces is not None:
+            shader["u_piece_begin"].value, shader["u_piece_end"].value = pieces
+        _dispatch(shader, n, chunk)
+        return read_array(bufs[1], np.float32, (n, 3, 4)), bool(read_array(bufs[3], np.uint32, (1,))[0])
+    finally:
+        for b in bufs:
+            b.release()
+
+
+def _trace_pieces(ctx, shader, uniforms, o, d, pieces, piece_chunk, chunk, method_name):
+    """trace.comp's brute force over the pieces `[0, pieces)` in ranges of at most
+    `piece_chunk`, in order, each dispatch folding into the records of the ranges before it;
+    a range that ran out of the loop budget is dropped and redone in halves."""
+    records, begin = None, 0
+    while begin < pieces:
+        end = min(pieces, begin + piece_chunk)
+        out, spent = _trace_dispatch(ctx, shader, uniforms, o, d, records, chunk, (begin, end))
+        if not spent:
+            records, begin = out, end
+            continue
+        if end - begin == 1:
+            raise ValueError(
+                f"method {method_name!r} at u_iterations={uniforms['u_iterations']} needs more loop rounds on one piece than the GL driver allows one invocation (llvmpipe: 65,535); use fewer iterations"
+            )
+        piece_chunk = (end - begin) // 2
+    return records
 def split_obb_gl(tubes: Tubes, *, split_constant: float = SPLIT_CONSTANT, ctx=None) -> dict:
     """The geometry shader's split and boxes, computed by the same GLSL on every segment.
 
