@@ -145,3 +145,17 @@ def test_trace_gl_bvh_rays_past_the_budget(gl, monkeypatch):
     np.testing.assert_array_equal(g.hit, j.hit)
     np.testing.assert_array_equal(g.segment, j.segment)
     np.testing.assert_allclose(g.distance[j.hit], j.distance[j.hit], rtol=1e-4)
+
+
+def test_trace_gl_budget_errors(gl):
+    """A bad `piece_chunk`, and a kernel that spends the whole budget on one piece (100,000
+    halvings: llvmpipe's budget ends the search early), are ValueErrors, not wrong hits."""
+    tubes = datasets.helix(n_segments=8)
+    o, d = np.float32([[3.0, 0.0, 0.0]]), np.float32([[-1.0, 0.0, 0.0]])  # at the first node (1, 0, 0)
+    assert gl.trace_gl(o, d, tubes).hit.all()
+    with pytest.raises(ValueError, match="piece_chunk"):
+        gl.trace_gl(o, d, tubes, accel="none", piece_chunk=0)
+    if _on_llvmpipe(gl):
+        for accel in ("none", "bvh"):
+            with pytest.raises(ValueError, match="iterations=100000 needs more loop rounds"):
+                gl.trace_gl(o, d, tubes, accel=accel, iterations=100000)

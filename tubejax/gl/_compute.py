@@ -314,7 +314,7 @@ def _trace_pieces(ctx, shader, uniforms, o, d, pieces, piece_chunk, chunk, metho
             continue
         if end - begin == 1:
             raise ValueError(
-                f"method {method_name!r} at u_iterations={uniforms['u_iterations']} needs more loop rounds on one piece than the GL driver allows one invocation (llvmpipe: 65,535); use fewer iterations"
+                f"method {method_name!r} with iterations={uniforms['u_iterations']} needs more loop rounds on one piece than the GL driver allows one invocation (llvmpipe: 65,535); use fewer iterations"
             )
         piece_chunk = (end - begin) // 2
     return records
