@@ -191,8 +191,8 @@ def gl_bvh(tubes: Tubes, method, split_constant, accel):
 
 
 #: Pieces per dispatch of `trace_gl(accel="none")` to start with: a range fits llvmpipe's
-#: loop budget (about 290 cubic pieces at 10 halvings, docs/kernel.md) with room to spare;
-#: a range that does not is redone in halves.
+#: loop budget (one loop holds 240 to 300 cubic pieces at the default iterations,
+#: docs/kernel.md) with room to spare; a range that does not is redone in halves.
 PIECE_CHUNK = 128
 
 
@@ -318,6 +318,8 @@ def _trace_pieces(ctx, shader, uniforms, o, d, pieces, piece_chunk, chunk, metho
             )
         piece_chunk = (end - begin) // 2
     return records
+
+
 def split_obb_gl(tubes: Tubes, *, split_constant: float = SPLIT_CONSTANT, ctx=None) -> dict:
     """The geometry shader's split and boxes, computed by the same GLSL on every segment.
 
