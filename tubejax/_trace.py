@@ -15,7 +15,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._bvh import BVH, build_bvh, morton_codes, piece_bounds, piece_capsules
-from ._constants import BVH_EMPTY, BVH_WIDTH, DEFAULT_METHOD, FAR, SPHERE_MARGIN, SPLIT_CONSTANT
+from ._constants import BVH_EMPTY, BVH_WIDTH, CAPSULES_PER_PIECE, DEFAULT_METHOD, FAR, SPHERE_MARGIN, SPLIT_CONSTANT
 from ._intersect import intersect
 from ._model import Tubes, validate
 from ._recentre import scene_offset, shift_points, shift_tubes
@@ -60,19 +60,19 @@ def morton_order(points, bits: int = 10) -> np.ndarray:
     return np.argsort(morton_codes(points, bits), kind="stable")
 
 
-def packet_slots(codes_sorted, size: int) -> np.ndarray:
+def packet_slots(codes_sorted, size: int, occupancy: float | None = None) -> np.ndarray:
     """Slots of rays (sorted by Morton code) in packets of `size` lanes: a packet takes
     consecutive rays of one Morton cell, at most `size`, so its rays lie close together
     (a run of the Z-order curve that crosses a coarse cell boundary jumps far; cutting
-    runs at the boundaries of cells that hold about half a packet on average keeps every
-    packet compact). Unused lanes are left out of the returned slot indices."""
+    runs at the boundaries of the finest cells that hold on average at most `occupancy`
+    packets keeps every packet compact). Unused lanes are left out of the returned slots."""
     n = len(codes_sorted)
     if n == 0:
         return np.zeros(0, np.int64)
     best = 0
     for shift in range(0, 64, 3):
         cells = 1 + np.count_nonzero(np.diff(codes_sorted >> np.uint64(shift)))
-        if n / cells > size / 2:
+        if n / cells > size * (PACKET_OCCUPANCY if occupancy is None else occupancy):
             break
         best = shift
     cell = codes_sorted >> np.uint64(best)
@@ -235,9 +235,14 @@ MIN_CHUNK = 1024
 #: that neighbours travel together; 0: one ray at a time), leaf boxes buffered per packet,
 #: and (ray, leaf box) tests per step when the packets' leaves are split into rays.
 PACKET_RAYS = 64
-#: Rays (packet lanes) per chunk of the BVH path.
-RAY_CHUNK = 65536
+#: Rays per chunk of the BVH path, and packet lanes per ray of a chunk (packets are
+#: about half full: a chunk whose packets need more lanes is halved).
+RAY_CHUNK = 16384
+LANES_PER_RAY = 4
+#: Chord capsules per piece tested before the kernel (0: none; `piece_capsules`).
+CAPSULES = CAPSULES_PER_PIECE
 PACKET_CANDIDATES = 256
+PACKET_OCCUPANCY = 0.5
 EXPAND_BLOCK = 16384
 #: Ray chunks traced at once (threads; each chunk's loops run on one core).
 TRACE_WORKERS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -248,26 +253,13 @@ def _root_box(bvh):
 
 
 def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress=False, method=intersect, stats=None, slots=None):
-    """BVH, host loop over ray chunks (a chunk whose candidates overflow is halved); only
+    """BVH, host loop over chunks of rays (a chunk whose buffers overflow is halved); only
     rays whose line meets the set's box are traversed. `slots`: each ray's lane in the
-    packets of the traversal (`packet_slots`; default: consecutive rays). `stats` gets the
+    packets of the traversal (`packet_slots`, increasing; default: rays one at a time).
+    A chunk's rays are laid out in their packets' lanes for the traversal, the candidates
+    mapped back to the rays, and the kernel stage runs on the rays alone. `stats` gets the
     candidates and the seconds spent traversing, in the host step and in the kernel
     (summed over the chunks traced at once)."""
-    if slots is not None and len(o):
-        m = int(slots.max()) + 1
-        m = -(-m // PACKET_RAYS) * PACKET_RAYS
-        lanes = np.zeros(m, bool)
-        lanes[slots] = True
-        spread = [np.repeat(a[:1], m, 0) for a in (o, d, near)]  # unused lanes: a real ray, never traced
-        for a, b in zip(spread, (o, d, near)):
-            a[slots] = b
-        recs = _nearest_bvh_lanes(*spread, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress, method, stats, lanes=lanes)
-        return [[a[slots] for a in rec] for rec in recs]
-    return _nearest_bvh_lanes(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress, method, stats)
-
-
-def _nearest_bvh_lanes(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress=False, method=intersect, stats=None, lanes=None):
-    """`_nearest_bvh` on rays laid out in packets; `lanes`: which are rays (default all)."""
     n = o.shape[0]
     recs = _host_records(n, o.dtype)
     for rec in recs:
@@ -278,8 +270,9 @@ def _nearest_bvh_lanes(o, d, near, bvh, pieces, bounds, capsules, iterations, ra
     size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
     block = min(TRAVERSAL_BLOCK, size)
     opts = dict(block=block, stack_capacity=size + (bvh.depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
-    pk = min(PACKET_RAYS, size) or 1
-    popts = dict(packet=pk, block=block, stack_capacity=size // pk + (bvh.depth + 1) * bvh.width * block, packet_capacity=PACKET_CANDIDATES * size // pk, block_rays=EXPAND_BLOCK, capacity=CANDIDATES_PER_RAY * size)
+    pk = PACKET_RAYS if slots is not None else 0
+    nlanes = LANES_PER_RAY * size
+    popts = dict(packet=pk, block=block, stack_capacity=nlanes // max(pk, 1) + (bvh.depth + 1) * bvh.width * block, packet_capacity=PACKET_CANDIDATES * nlanes // max(pk, 1), block_rays=EXPAND_BLOCK, capacity=CANDIDATES_PER_RAY * size)
     batch = min(KERNEL_BATCH, size)
     empty = tuple(empty_records(size, o.dtype) for _ in range(2))
     lo, hi, centre, rad = (np.asarray(b) for b in bounds)
@@ -288,8 +281,6 @@ def _nearest_bvh_lanes(o, d, near, bvh, pieces, bounds, capsules, iterations, ra
         inv = 1.0 / np.where(d == 0, 1e-30, d.astype(np.float64))
         t0_, t1_ = (box_lo - o) * inv, (box_hi - o) * inv
     meets = np.maximum(np.minimum(t0_, t1_).max(1), near) <= np.maximum(t0_, t1_).min(1) * (1 + 1e-6) + 1e-6
-    if lanes is not None:
-        meets &= lanes
     bar = None
     if progress:
         from tqdm import tqdm
@@ -297,28 +288,43 @@ def _nearest_bvh_lanes(o, d, near, bvh, pieces, bounds, capsules, iterations, ra
         bar = tqdm(total=n, desc="trace", unit="ray")
     lock = threading.Lock()
 
+    def collect(s0, s1, roots, oc, dc, nc):
+        """Candidates of rays [s0, s1) (ray ids within the chunk), or None on overflow."""
+        if not pk:
+            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), bvh, **opts)
+            return None if bool(overflow) else (cand, int(ncand))
+        lane = slots[s0:s1] - slots[s0] // pk * pk
+        if lane[-1] >= nlanes:  # packets too sparse for the lane buffer
+            return None
+        lanes = [np.repeat(a[s0 : s0 + 1], nlanes, 0) for a in (o, d, near)]  # unused lanes: a real ray, never traced
+        for a, b in zip(lanes, (o, d, near)):
+            a[lane] = b[s0:s1]
+        active = np.zeros(nlanes, bool)
+        active[lane[roots]] = True
+        cand, ncand, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), bvh, **popts)
+        if bool(overflow):
+            return None
+        ray_of = np.zeros(nlanes, np.int32)
+        ray_of[lane] = np.arange(s1 - s0, dtype=np.int32)
+        ncand = int(ncand)
+        return (ray_of[np.asarray(cand[0])[:ncand]], np.asarray(cand[1])[:ncand], np.asarray(cand[2])[:ncand]), ncand
+
     def run_chunk(s0, s1):
         roots = np.flatnonzero(meets[s0:s1]).astype(np.int32)
         if roots.size:
             oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
             t0 = time.perf_counter()
-            if PACKET_RAYS:
-                active = np.zeros(size, bool)
-                active[roots] = True
-                cand, ncand, overflow = _collect_packets(oc, dc, nc, jnp.asarray(active), bvh, **popts)
-            else:
-                cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), bvh, **opts)
-            overflow = bool(overflow)
+            found = collect(s0, s1, roots, oc, dc, nc)
             t1 = time.perf_counter()
-            if overflow:
+            if found is None:
                 if s1 - s0 == 1:
                     raise RuntimeError(f"a single ray meets more than {opts['capacity']} piece boxes; trace it with a larger ray_chunk")
                 mid = (s0 + s1) // 2
                 run_chunk(s0, mid)
                 run_chunk(mid, s1)
                 return
-            ncand = int(ncand)
-            cand, first, end = sort_candidates(cand, ncand, size, o[s0:s1], d[s0:s1], near[s0:s1], (centre, rad), (lo, hi), capsules)
+            cand, ncand = found
+            cand, first, end = sort_candidates(cand, ncand, size, o[s0:s1], d[s0:s1], near[s0:s1], (centre, rad), (lo, hi), capsules, opts["capacity"])
             t2 = time.perf_counter()
             res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch)
             _store(recs, res, s0, s1)
@@ -384,7 +390,9 @@ def _bvh_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, 
     if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
         raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
     c, rad = bounding_spheres(pieces)
-    capsules = tuple(np.ascontiguousarray(np.moveaxis(a, 1, 0), dtype) for a in piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius)))
+    capsules = None
+    if CAPSULES:
+        capsules = tuple(np.ascontiguousarray(np.moveaxis(a, 1, 0), dtype) for a in piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius), CAPSULES))
     padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, 1024)
     bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], 256))
     return functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], capsules=capsules, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
@@ -423,7 +431,7 @@ def trace(
 
     `accel="bvh"` (default): through a BVH over the pieces (`tube_bvh`, built here; pass a
     prebuilt `BVH` as `accel` to reuse one), traversed as a wavefront in chunks of
-    `ray_chunk` rays (default `RAY_CHUNK`, packet lanes included), nearest first with early exit, the kernel only on the
+    `ray_chunk` rays (default `RAY_CHUNK`), nearest first with early exit, the kernel only on the
     pieces whose box and bounding sphere the ray meets (`tubejax._traverse`).
     `accel="none"`: brute force over the pieces, in chunks of `ray_chunk x seg_chunk` pairs
     (default 1024 rays) culled by bounding spheres and run in batches of `capacity`. Both

@@ -346,14 +346,15 @@ def collect_packet_candidates(
     return cand, jnp.minimum(nc, capacity), overflow
 
 
-def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, spheres, boxes, capsules=None):
+def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, spheres, boxes, capsules=None, capacity=None):
     """Host step between the phases, on the `ncand` candidates alone (numpy): drop those
     whose bounding sphere the ray misses (`sphere_entry`'s test) or, given `capsules`
     (per capsule: start, chord, reach, as from `tubejax._bvh.piece_capsules` with the
     capsule axis first), whose chord capsules it misses (the tube lies inside
     them, so the kernel would find no hit there), enter each at the later
     of box and sphere, flag those whose box and sphere hold the ray's start
-    (`holds_start`'s test), sort by (ray, entry distance), pad back to the capacity, and
+    (`holds_start`'s test), sort by (ray, entry distance), pad back to the `capacity`
+    (default the buffers' length), and
     give each ray's range [first, end). (XLA's CPU sort of a whole fixed-capacity buffer
     costs more than the traversal.)"""
     import numpy as np
@@ -382,7 +383,7 @@ def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, sph
         order = np.argsort((cray[keep].astype(np.uint64) << np.uint64(32)) | bits)
     else:
         order = np.lexsort((t, cray[keep]))
-    k = len(cand[0])
+    k = capacity or len(cand[0])
     out = []
     for a in (cray[keep][order], p[order], t[order], holds[order]):
         b = np.zeros(k, a.dtype)

@@ -20,6 +20,7 @@ run in the same process.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from dataclasses import dataclass
@@ -198,6 +199,31 @@ def _embree():
         sys.path.remove(str(folder))
 
 
+#: `trace`'s BVH path as configured by default, and with packets, chunks in parallel and
+#: chord capsules switched off (per-ray traversal, one chunk at a time, 16,384 rays a
+#: chunk): the speed-up of each, measured in the same run.
+TRACE_CONFIGS = {
+    "jax-trace": {},
+    "jax-trace-per-ray": {"PACKET_RAYS": 0, "RAY_CHUNK": 16384},
+    "jax-trace-serial": {"PACKET_RAYS": 0, "RAY_CHUNK": 16384, "TRACE_WORKERS": 1, "CAPSULES": 0},
+}
+
+
+@contextlib.contextmanager
+def _trace_config(cfg: dict):
+    """Set `tubejax._trace`'s module settings for a block (benchmarks only)."""
+    from . import _trace
+
+    old = {k: getattr(_trace, k) for k in cfg}
+    try:
+        for k, v in cfg.items():
+            setattr(_trace, k, v)
+        yield
+    finally:
+        for k, v in old.items():
+            setattr(_trace, k, v)
+
+
 def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments: int = 787_327, frame_size=(1920, 1080), repeat: int = 3, no_jax: bool = False, builders: bool = True, brute: bool = False, **_) -> list[dict]:
     """`tubejax.trace` (JAX, BVH), the compute-shader BVH frame (GLSL, `ComputeRenderer`) and
     Embree (ROUND_HERMITE curves, C driver on 2 threads, experiments/_embree.py) on the same
@@ -265,16 +291,31 @@ def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments:
                 show(row)
             if not no_jax and n != frame_segments:
                 step = max(1, len(o) // 16384)  # compile on rays spread over the image (the same chunk shapes)
-                trace(o[::step][:16384], d[::step][:16384], tubes, near=cam.near, accel=bvhs["sah"])
-                st = {}
-                t0 = time.perf_counter()
-                res = trace(o, d, tubes, near=cam.near, accel=bvhs["sah"], stats=st)
-                sec = time.perf_counter() - t0
-                row = {**base, "path": "jax-trace-sah", "rays_per_s": len(o) / sec, "seconds": sec, "build_s": bvhs["sah", "s"], "bvh_mib": bvhs["sah"].nbytes / 2**20, **{k: v for k, v in st.items()}}
-                if ref is not None:
-                    row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(res.hit == ref)))
-                show(row)
-                print(f"{'':15s} jax stages: traverse {st['traverse_s']:.2f} s, sort {st['sort_s']:.2f} s, kernel {st['kernel_s']:.2f} s; {st['candidates'] / len(o):.2f} candidates per ray")
+                for name, cfg in TRACE_CONFIGS.items():
+                    with _trace_config(cfg):
+                        trace(o[::step][:16384], d[::step][:16384], tubes, near=cam.near, accel=bvhs["sah"])
+                best, stages = {}, {}
+                for _ in range(max(1, repeat - 1)):  # interleaved, best of
+                    for name, cfg in TRACE_CONFIGS.items():
+                        st = {}
+                        with _trace_config(cfg):
+                            t0 = time.perf_counter()
+                            res = trace(o, d, tubes, near=cam.near, accel=bvhs["sah"], stats=st)
+                            sec = time.perf_counter() - t0
+                        if sec < best.get(name, (np.inf,))[0]:
+                            best[name], stages[name] = (sec, res), st
+                for name in TRACE_CONFIGS:
+                    sec, res = best[name]
+                    st = stages[name]
+                    row = {**base, "path": name, "rays_per_s": len(o) / sec, "seconds": sec, "build_s": bvhs["sah", "s"], "bvh_mib": bvhs["sah"].nbytes / 2**20, **st}
+                    if name != "jax-trace":
+                        row["speedup_of_default"] = sec / best["jax-trace"][0]
+                        row["hits_equal_default"] = bool(np.array_equal(res.hit, best["jax-trace"][1].hit))
+                    if ref is not None:
+                        row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(res.hit == ref)))
+                    show(row)
+                    print(f"{'':15s} {name} stages (summed over chunks in flight): traverse {st['traverse_s']:.2f} s, host step {st['sort_s']:.2f} s, kernel {st['kernel_s']:.2f} s; {st['candidates'] / len(o):.2f} candidates per ray")
+                res = best["jax-trace"][1]
                 if brute:
                     so, sd = o[::step][:16384], d[::step][:16384]
                     trace(so[:1024], sd[:1024], tubes, near=cam.near, accel="none")  # compile
