@@ -479,8 +479,12 @@ def trace(
     near_arr = np.full(o.shape[0], near, dtype)
     runner = _bvh_runner if isinstance(accel, BVH) or accel == "bvh" else _brute_runner
     run = runner(pieces, lo, hi, accel, kernel, iterations, dtype, ray_chunk=ray_chunk, seg_chunk=seg_chunk, capacity=capacity, stats=stats)
-    slots = packet_slots(codes[ray_order], PACKET_RAYS) if PACKET_RAYS and runner is _bvh_runner else None
-    entry, exit_ = run(o, d, near_arr, progress=progress, **({} if slots is None else {"slots": slots}))
+    codes = codes[ray_order]
+
+    def packets(rays):  # the packets of a subset of the (sorted) rays, for the BVH path
+        return {"slots": packet_slots(codes[rays], PACKET_RAYS)} if PACKET_RAYS and runner is _bvh_runner else {}
+
+    entry, exit_ = run(o, d, near_arr, progress=progress, **packets(slice(None)))
     exit_[0] = np.where(exit_[0] < FAR, -exit_[0], FAR)
     # Rays that start inside: follow the union of the pieces that hold the start,
     # exit by exit, until the point reached is inside none of them.
@@ -491,7 +495,7 @@ def trace(
             break
         cur = result[0][inside]
         step = np.maximum(np.abs(cur), 1.0) * (64 * np.finfo(dtype).eps)
-        _, more = run(o[inside], d[inside], cur + step)
+        _, more = run(o[inside], d[inside], cur + step, **packets(inside))
         more[0] = np.where(more[0] < FAR, -more[0], FAR)
         go = (more[0] < FAR) & (more[0] > cur)
         for buf, val in zip(result, more):
