@@ -253,3 +253,82 @@ def test_near_skips_what_lies_before_it():
         np.testing.assert_allclose(res.distance, want, rtol=1e-5)
     res = trace(o, d, tubes, near=3.5)
     assert not res.hit.any()
+
+
+def test_packet_slots_are_compact_packets():
+    """Every ray gets its own lane, in increasing order; a packet holds at most `size` rays,
+    all of one Morton cell; camera rays' packets are tight cones."""
+    from tubejax._bvh import morton_codes
+    from tubejax._trace import packet_slots
+
+    tubes = datasets.furball(20, 2000, seed=0)
+    cam = orbit_camera(tubes, view="far", width=96, height=64)
+    o, d = cam.rays(np.float64)
+    foot = o + np.sum((np.asarray(tubes.position).mean(0) - o) * d, 1, keepdims=True) * d
+    codes = np.sort(morton_codes(foot, 10))
+    for size in (16, 64):
+        slots = packet_slots(codes, size)
+        assert np.all(np.diff(slots) > 0)
+        packet = slots // size
+        assert np.bincount(packet).max() <= size
+        # Some level of cells holds every packet within one cell, holds on average at most
+        # half a packet, and no cell is split into more packets than its rays need.
+        first = np.concatenate([[True], packet[1:] != packet[:-1]])
+        starts = np.flatnonzero(first)
+        ends = np.concatenate([starts[1:], [len(codes)]]) - 1
+        ok = False
+        for shift in range(0, 64, 3):
+            cell = codes >> np.uint64(shift)
+            _, counts = np.unique(cell, return_counts=True)
+            if np.all(cell[starts] == cell[ends]) and len(codes) / len(counts) <= size / 2 and len(starts) == np.sum(-(-counts // size)):
+                ok = True
+        assert ok
+        dd = d[np.argsort(morton_codes(foot, 10), kind="stable")]
+        axis = np.zeros((packet.max() + 1, 3))
+        np.add.at(axis, packet, dd)
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+        cos = np.ones(len(axis))
+        np.minimum.at(cos, packet, np.sum(dd * axis[packet], 1))
+        pixel = np.deg2rad(cam.fov_y) / cam.height
+        assert np.degrees(np.arccos(cos.min())) < np.degrees(pixel * size)  # no packet spans the image
+    assert packet_slots(np.zeros(0, np.uint64), 64).shape == (0,)
+
+
+def test_packet_box_is_conservative():
+    """For random packets of rays (camera-like bundles and scattered rays, direction signs
+    mixed or not) and random boxes: wherever one ray's slab test meets a box beyond its
+    near, the packet test does too; and it culls most boxes far from a tight bundle."""
+    import jax.numpy as jnp
+
+    from tubejax._traverse import packet_bounds, packet_box, ray_box, safe_inverse
+
+    rng = np.random.default_rng(2)
+    size, npk = 16, 64
+    eye = rng.normal(size=(npk, 1, 3)) * 5
+    spread = rng.choice([1e-3, 0.05, 1.0], (npk, 1, 1))
+    d = rng.normal(size=(npk, 1, 3)) + spread * rng.normal(size=(npk, size, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    o = eye + rng.choice([0.0, 0.3], (npk, 1, 1)) * rng.normal(size=(npk, size, 3))
+    near = rng.uniform(0, 2, (npk, size))
+    active = rng.uniform(size=(npk, size)) < 0.8
+    o, d, near, active = (a.reshape(npk * size, *a.shape[2:]).astype(np.float32) if a.dtype != bool else a.reshape(-1) for a in (o, d, near, active))
+    inv = safe_inverse(jnp.asarray(d))
+    bounds = packet_bounds(jnp.asarray(o), jnp.asarray(d), inv, jnp.asarray(near), jnp.asarray(active), size)
+    centre = rng.normal(size=(200, 3)) * 6
+    half = rng.uniform(0.05, 2, (200, 3))
+    lo, hi = (centre - half).astype(np.float32), (centre + half).astype(np.float32)
+    got = np.asarray(packet_box(jax_tree_expand(bounds), jnp.asarray(lo)[None], jnp.asarray(hi)[None]))  # (npk, 200)
+    t_in, t_out = ray_box(jnp.asarray(o)[:, None], inv[:, None], jnp.asarray(lo)[None], jnp.asarray(hi)[None])
+    ray_meets = (np.maximum(np.asarray(t_in), near[:, None]) <= np.asarray(t_out)) & active[:, None]
+    want = ray_meets.reshape(npk, size, -1).any(1)
+    assert want.sum() > 50
+    assert np.all(got[want])
+    tight = spread[:, 0, 0] == 1e-3
+    assert got[tight].mean() < 3 * want[tight].mean() + 0.02
+
+
+def jax_tree_expand(bounds):
+    """Packet bounds broadcast against a box axis (one more axis after the packets)."""
+    import jax
+
+    return jax.tree_util.tree_map(lambda a: a[:, None], bounds)

@@ -221,7 +221,8 @@ def packet_box(bounds, lower, upper):
     exit at most the least upper bound of max(...). Cone test: the rays lie in the cone
     widened by the origins' ball, so the box's bounding sphere must come within its radius
     plus the ball's of the cone (distance to a cone: zero inside, else to its nearest
-    generator, or to the apex behind it). A box is skipped only when no ray can meet it."""
+    generator, or to the apex behind it; a cone of half angle over 90 degrees is no
+    bound). A box is skipped only when no ray can meet it."""
     (olo, ohi, ilo, ihi, mixed, nlo), (centre, spread, axis, cos, sin) = bounds
     ts = []
     for b in (lower, upper):
@@ -238,7 +239,8 @@ def packet_box(bounds, lower, upper):
     va = jnp.sum(v * axis, -1)
     perp = jnp.sqrt(jnp.maximum(ll - va * va, 0.0))
     dist = jnp.where(va * cos + perp * sin > 0, perp * cos - va * sin, jnp.sqrt(ll))
-    return slab & (dist <= reach * (1.0 + 1e-4) + 1e-5 * jnp.sqrt(ll))
+    # A cone wider than a half space is not convex: it bounds nothing then.
+    return slab & ((cos <= 0) | (dist <= reach * (1.0 + 1e-4) + 1e-5 * jnp.sqrt(ll)))
 
 
 def collect_packet_candidates(
