@@ -4,13 +4,18 @@ command-line options."""
 from __future__ import annotations
 
 import json
+import os
 import platform
+import shlex
 import subprocess
+import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
 OUT = HERE / "out"
-FIGS = HERE.parent / "paper_figs"
+FIGS = ROOT / "paper_figs"
+DATA = ROOT / "docs" / "data"  # results of record: committed, the docs pages are generated from them
 
 
 def metadata(config: dict, seed: int) -> dict:
@@ -27,17 +32,48 @@ def metadata(config: dict, seed: int) -> dict:
         "git_revision": rev,
         "versions": {"python": platform.python_version(), "jax": jax.__version__, "numpy": np.__version__},
         "machine": f"{platform.machine()} {platform.processor() or ''}".strip(),
+        "load_average_start": list(os.getloadavg()),
     }
 
 
+def command_line() -> str:
+    """This process's command line as a user types it from the repository root."""
+    script = Path(sys.argv[0]).resolve()
+    head = ["python", str(script.relative_to(ROOT))] if script.is_relative_to(ROOT) else ["python", sys.argv[0]]
+    return shlex.join([*head, *sys.argv[1:]])
+
+
+def out_path(args, name: str):
+    """Where `--record` / `--out` send the JSON: `docs/data/<name>.json` for a result of record,
+    else `--out` (None: the experiment's default under `experiments/out/`)."""
+    if getattr(args, "record", False):
+        if args.out:
+            raise SystemExit("error: --record writes docs/data/%s.json; drop --out" % name)
+        return DATA / f"{name}.json"
+    return args.out
+
+
 def write_json(name: str, payload: dict, path=None) -> Path:
+    """Write the run's JSON atomically. A JSON of record (a path in `docs/data/`) also gets the
+    command line and the load average at the end, and regenerates the docs blocks drawn from it."""
     from tubejax.io import atomic_write
 
     path = Path(path) if path else OUT / f"{name}.json"
+    record = path.resolve().parent == DATA
+    if record:
+        payload = {"load_average_end": list(os.getloadavg()), **payload, "command": command_line()}
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(payload, indent=1, default=float)
     with atomic_write(path, "w") as f:
         f.write(text)
+    if record:
+        if __package__:
+            from ._docs import regenerate
+        else:
+            from _docs import regenerate
+
+        for page in regenerate(data=path.stem):
+            print("regenerated", page)
     return path
 
 
@@ -64,4 +100,5 @@ def parser(doc: str):
     ap.add_argument("--quick", action="store_true", help="small sizes (CI)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="output JSON (default experiments/out/<name>.json)")
+    ap.add_argument("--record", action="store_true", help="write the result of record, docs/data/<name>.json, and regenerate the docs blocks drawn from it")
     return ap

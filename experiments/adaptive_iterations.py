@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, metadata, parser, save_figure, write_json  # noqa: E402
+from experiments._common import FIGS, metadata, out_path, parser, save_figure, write_json  # noqa: E402
 
 FIXED = (4, 5, 6, 7, 8, 10, 12, 30)
 BATCH = 8192
@@ -451,4 +451,4 @@ def plot(result, path):
 if __name__ == "__main__":
     ap = parser(__doc__)
     a = ap.parse_args()
-    main(seed=a.seed, quick=a.quick, out=a.out)
+    main(seed=a.seed, quick=a.quick, out=out_path(a, "adaptive_iterations"))

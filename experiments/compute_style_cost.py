@@ -22,7 +22,7 @@ sys.path.insert(0, str(HERE))
 
 import numpy as np  # noqa: E402
 
-from _common import metadata, parser, write_json  # noqa: E402
+from _common import metadata, out_path, parser, write_json  # noqa: E402
 from image_gallery import ROUNDS, timings  # noqa: E402
 
 
@@ -68,4 +68,4 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
 
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()
-    main(seed=args.seed, quick=args.quick, out=args.out)
+    main(seed=args.seed, quick=args.quick, out=out_path(args, "compute_style_cost"))

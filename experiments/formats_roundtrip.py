@@ -17,7 +17,8 @@
 3. **A real file**: DIPY's fornix (`tracks300.trk`) -> fit -> `.trk`: header compatible
    with the input (DIPY), sizes.
 
-Writes `experiments/out/formats_roundtrip.json`; `docs/formats.md` quotes it.
+Writes `experiments/out/formats_roundtrip.json` (`--record`: `docs/data/formats_roundtrip.json`,
+whose figures the generated blocks of `docs/formats.md` show).
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from _common import OUT, metadata, parser, write_json
+from _common import OUT, metadata, out_path, parser, write_json
+from _docs import block, count, load_range, num, table
 
 NAME = "formats_roundtrip"
 TOL = 0.25
@@ -193,6 +195,81 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     return result
 
 
+_FIELDS = {"voxel_to_rasmm": "affine", "dimensions": "dimensions", "voxel_sizes": "voxel sizes", "voxel_order": "voxel order"}
+_RESTORED = {"tangent": "tangents", "radius": "radii", "radius_tangent": "radius tangents", "values": "scalars", "value_tangent": "scalar tangents"}
+
+
+def _words(names) -> str:
+    names = list(names)
+    return ", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else "".join(names)
+
+
+def _header_result(header: dict) -> str:
+    same = [v for k, v in _FIELDS.items() if header[k]]
+    differ = [v for k, v in _FIELDS.items() if not header[k]]
+    text = f"{_words(same)} equal to the input's" + (f", {_words(differ)} DIFFERENT" if differ else "")
+    dipy = {True: "DIPY's `is_header_compatible(input, output)` holds", False: "DIPY's `is_header_compatible(input, output)` FAILS", None: "DIPY not installed"}
+    return f"{text}; {dipy[header['dipy_is_header_compatible']]}"
+
+
+@block("scalars")
+def doc_scalars(d: dict) -> str:
+    syn, cfg = d["synthetic"], d["config"]
+    fa, md = syn["scalars"]["fa"], syn["scalars"]["md"]
+    reported = syn["fits"][".npz"]["value_max_error"]
+    agree = max(abs(reported[k] - syn["scalars"][k]["max"]) / reported[k] for k in reported)
+    return (
+        f"Synthetic tractogram (`flows.tractography`, {count(cfg['streamlines'])} streamlines, {count(syn['input_points'])} points, FA-like `fa`,\n"
+        f"smooth `md`), fitted at {cfg['tolerance']} mm to {count(syn['fits']['.npz']['nodes'])} nodes: `fa` largest error {num(fa['max'])}, RMS {num(fa['rms'])}\n"
+        f"against its spread (standard deviation) of {num(fa['std'])}; `md` largest {num(md['max'])}, RMS {num(md['rms'])} against\n"
+        f"{num(md['std'])} (the experiment's independent check at 400 samples per segment agrees with the\n"
+        f"reported maxima within {agree:.1%}; `{d['command']}`)."
+    )
+
+
+@block("headers")
+def doc_headers(d: dict) -> str:
+    fx = d.get("fornix")
+    fornix = f"; likewise for DIPY's fornix (`tracks300.trk`, {count(fx['input_points'])} points, {count(fx['nodes'])} nodes): {_header_result(fx['header'])}" if fx else "; DIPY's fornix not measured (DIPY's data not installed)"
+    return (
+        "Measured: the synthetic tractogram in a `.trk` with a non-identity affine (LAS,\n"
+        f"1.25 x 1.25 x 1.5 mm voxels, a shear), fitted to `.trk`: {_header_result(d['synthetic']['header'])}{fornix}."
+    )
+
+
+@block("restore")
+def doc_restore(d: dict) -> str:
+    syn = d["synthetic"]
+    diff = syn["restore_max_difference"]
+    same = [v for k, v in _RESTORED.items() if diff[k] == 0]
+    other = [f"{v} within {num(diff[k])}" for k, v in _RESTORED.items() if diff[k] != 0]
+    return (
+        f"Measured on the synthetic tractogram: {_words(same)} identical to the `.npz`{''.join('; ' + o for o in other)}, positions within\n"
+        f"{num(diff['position'])} mm (float32 storage through the affine, coordinates up to {syn['position_scale']:.0f} mm)."
+    )
+
+
+@block("meshes")
+def doc_meshes(d: dict) -> str:
+    m, syn = d["meshes"], d["synthetic"]
+    rows = []
+    for frac, r in m["by_chord_fraction"].items():
+        files = [f"{num(r[e]['seconds'])} s, {r[e]['bytes'] / 1e6:.0f} MB" for e in (".ply", ".obj", ".vtp")]
+        label = f"{float(frac):.0%}" + (" (default)" if float(frac) == 0.05 else "")
+        rows.append([label, count(r["vertices"]), count(r["triangles"]), f"{num(r['tessellate_seconds'])} s", *files, num(r["max_abs_error_over_chord_error"])])
+    folded = [r["folded_fraction"] for r in m["by_chord_fraction"].values()]
+    head = ["chord error (of the median radius)", "vertices", "triangles", "tessellate", "PLY write, size", "OBJ write, size", "VTP write, size", "largest error (of the chord error)"]
+    return (
+        f"The fitted synthetic tractogram ({count(d['config']['streamlines'])} tubes, {count(syn['fits']['.npz']['nodes'])} nodes, median radius {m['median_radius']:.2f} mm, the default\n"
+        f"for streamlines without radius), `{d['command']}` at load average {load_range(d)} on the 2 shared cores:\n\n"
+        + table(head, rows)
+        + "\n\nPLY is the compact and fast one; OBJ is text. "
+        f"{num(100 * min(folded))}% to {num(100 * max(folded))}% of the sampled triangle points lie\n"
+        f"on folded sheets: the fitted curves of this set bend, at their tightest, with a radius of\n"
+        f"curvature of {num(m['tightest_bend_over_radius'])} of the tube radius (near-cusps the fit leaves within its tolerance)."
+    )
+
+
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()
-    main(seed=args.seed, quick=args.quick, out=args.out or OUT / f"{NAME}.json")
+    main(seed=args.seed, quick=args.quick, out=out_path(args, NAME) or OUT / f"{NAME}.json")

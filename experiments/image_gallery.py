@@ -27,7 +27,7 @@ sys.path.insert(0, str(HERE))
 
 import numpy as np  # noqa: E402
 
-from _common import metadata, parser, save_figure, write_json  # noqa: E402
+from _common import metadata, out_path, parser, save_figure, write_json  # noqa: E402
 
 IMG = ROOT / "docs" / "img"
 ROUNDS = 5
@@ -223,4 +223,4 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
 
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()
-    main(seed=args.seed, quick=args.quick, out=args.out)
+    main(seed=args.seed, quick=args.quick, out=out_path(args, "image_gallery"))

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, OUT, metadata, parser, save_figure, write_json  # noqa: E402
+from experiments._common import FIGS, OUT, metadata, out_path, parser, save_figure, write_json  # noqa: E402
 
 #: The scene: nodes of two tubes (indices into P) and their radii.
 CHAINS = (np.arange(0, 5), np.arange(5, 9))
@@ -292,4 +292,4 @@ def plot(result, images, path):
 
 if __name__ == "__main__":
     args = parser(__doc__).parse_args()
-    main(seed=args.seed, quick=args.quick, out=args.out)
+    main(seed=args.seed, quick=args.quick, out=out_path(args, "inverse_render"))

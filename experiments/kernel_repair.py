@@ -357,6 +357,12 @@ if __name__ == "__main__":
     p.add_argument("--adversarial-seeds", type=int, default=2, help="adversarial search: seeds per distribution")
     p.add_argument("--adversarial-steps", type=int, default=100, help="adversarial search: BFGS steps")
     p.add_argument("--parts", default=",".join(PARTS), help="comma-separated: " + ", ".join(PARTS))
-    p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--out", type=Path, default=None, help=f"output JSON (default {OUT.relative_to(HERE.parent)})")
+    p.add_argument("--record", action="store_true", help="write the result of record, docs/data/kernel_repair[_PARTS].json, and regenerate the docs blocks drawn from it")
     a = p.parse_args()
-    main(seed=a.seed, quick=a.quick, chunks=a.chunks, cubic_cases_n=a.cubic_cases, adversarial_seeds=a.adversarial_seeds, adversarial_steps=a.adversarial_steps, parts=tuple(a.parts.split(",")), out=a.out)
+    sys.path.insert(0, str(HERE))
+    from _common import out_path
+
+    parts = tuple(a.parts.split(","))
+    name = "kernel_repair" if set(parts) == set(PARTS) else "_".join(("kernel_repair", *parts))  # one record per set of parts run together
+    main(seed=a.seed, quick=a.quick, chunks=a.chunks, cubic_cases_n=a.cubic_cases, adversarial_seeds=a.adversarial_seeds, adversarial_steps=a.adversarial_steps, parts=parts, out=out_path(a, name) or OUT)

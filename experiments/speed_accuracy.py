@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, metadata, parser, save_figure, write_json  # noqa: E402
+from experiments._common import FIGS, metadata, out_path, parser, save_figure, write_json  # noqa: E402
 
 
 def time_method(method, o, d, ctrl, rad, iterations, repeat=3):
@@ -279,4 +279,4 @@ if __name__ == "__main__":
     ap.add_argument("--pairs", type=int, default=None, help="ray / segment pairs (default 10000, 2000 with --quick)")
     ap.add_argument("--no-glsl", action="store_true", help="skip the GLSL points (second panel)")
     a = ap.parse_args()
-    main(seed=a.seed, quick=a.quick, out=a.out, pairs=a.pairs, glsl=not a.no_glsl)
+    main(seed=a.seed, quick=a.quick, out=out_path(a, "speed_accuracy"), pairs=a.pairs, glsl=not a.no_glsl)

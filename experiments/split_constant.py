@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, metadata, parser, save_figure, write_json  # noqa: E402
+from experiments._common import FIGS, metadata, out_path, parser, save_figure, write_json  # noqa: E402
 
 CONSTANTS = {"paper 1/3": 1.0 / 3.0, "CGV 0.25": 0.25, "OnTubeVis 0.2667": 0.2667}
 BENDS = {"gentle": 0.15, "moderate": 1.0 / 3.0, "strong": 0.6}
@@ -261,4 +261,4 @@ if __name__ == "__main__":
     ap = parser(__doc__)
     ap.add_argument("--segments", type=int, default=None, help="segments per bend level (default 400, 60 with --quick)")
     a = ap.parse_args()
-    main(seed=a.seed, quick=a.quick, out=a.out, segments=a.segments)
+    main(seed=a.seed, quick=a.quick, out=out_path(a, "split_constant"), segments=a.segments)

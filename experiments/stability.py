@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, OUT, metadata, parser, save_figure, write_json  # noqa: E402
+from experiments._common import FIGS, OUT, metadata, out_path, parser, save_figure, write_json  # noqa: E402
 
 #: Iterations per method for the table (the defaults a renderer would use).
 ITERATIONS = {"bisection": 10, "newton": 6, "itp": 8, "quartic": 10, "cubic": 10, "sphere_tracing": 64}
@@ -99,4 +99,4 @@ def plot(result, path):
 if __name__ == "__main__":
     ap = parser(__doc__)
     a = ap.parse_args()
-    main(seed=a.seed, quick=a.quick, out=a.out)
+    main(seed=a.seed, quick=a.quick, out=out_path(a, "stability"))
