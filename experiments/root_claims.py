@@ -24,6 +24,9 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "paper_figs"))
+sys.path.insert(0, str(HERE))
+
+from _docs import block, count, table  # noqa: E402
 
 FULL = {"cases": 100_000_000, "chunk": 65536, "adversarial_seeds": 8, "adversarial_steps": 200}
 QUICK = {"cases": 2 * 10 * 4096, "chunk": 4096, "adversarial_seeds": 1, "adversarial_steps": 30}
@@ -96,17 +99,67 @@ def main(*, seed: int = 0, quick: bool = False, out=None, progress: bool = True,
     return doc
 
 
-def summary(study: dict) -> str:
-    """Markdown summary of a study report (the figures quoted in the README)."""
-    kinds = ("open", "half_open", "closed")
-    lines = [f"{study['cases']:,} cases ({study['chunks_done']}/{study['chunks_total']} chunks), seed {study['config']['seed']}", ""]
-    lines.append("| claim | holds | violating intervals (open / half-open / closed) | intervals (open / half-open / closed) |")
-    lines.append("|---|---|---|---|")
+KINDS = ("open", "half_open", "closed")
+
+
+def claims_table(study: dict) -> str:
+    """Each claim: holds?, violating intervals and intervals by kind of interval."""
+    rows = []
     for name, c in study["claims"].items():
         n = c.get("intervals", c.get("intervals_with_three_roots"))
-        viol = " / ".join(f"{c['violating_intervals'][k]:,}" for k in kinds)
-        total = " / ".join(f"{n[k]:,}" for k in kinds)
-        lines.append(f"| {name} | {c['holds']} | {viol} | {total} |")
+        rows.append([name, c["holds"], " / ".join(count(c["violating_intervals"][k]) for k in KINDS), " / ".join(count(n[k]) for k in KINDS)])
+    return table(["claim", "holds", "violating intervals (open / half-open / closed)", "intervals (open / half-open / closed)"], rows)
+
+
+def checker_line(study: dict) -> str:
+    ck = study["checker"]
+    if ck["violations_confirmed"] != ck["violations_recounted"]:
+        return f"{count(ck['intervals'])} intervals; violations confirmed exactly: only {count(ck['violations_confirmed'])} of {count(ck['violations_recounted'])}"
+    return (
+        f"{count(ck['intervals'])} intervals, {count(ck['uncertain_intervals'])} unsure and recounted exactly; {count(ck['verified_cases'])} sure cases "
+        f"verified exactly with {ck['verify_mismatches']} mismatches; every violation confirmed exactly ({count(ck['violations_confirmed'])}/{count(ck['violations_recounted'])})"
+    )
+
+
+@block("claims", data="root_claims_1e8_report")
+def doc_claims(study: dict) -> str:
+    """The claims table and the counts after it, from the 1e8 report."""
+    worst, ps = study["worst"], study["paper_searches"]
+    ran = f"all {len(study['config']['distributions'])} distributions, {count(study['cases'])} cases = {study['chunks_done']}/{study['chunks_total']} chunks"
+    roots = ", ".join(f"{n} {worst[n]['value']}" for n in ("front1", "front2", "front3", "back1", "back2"))
+    seen = ps["per_interval_worst_observed"]
+    return (
+        f"**The run** (`tubejax study roots --count 1e8 --seed {study['config']['seed']}`, {ran}; its report is\n"
+        "`docs/data/root_claims_1e8_report.json`, and `python experiments/root_claims.py --summary\n"
+        "docs/data/root_claims_1e8_report.json` prints every table):\n\n"
+        f"{claims_table(study)}\n\n"
+        f"Most roots seen per interval: {roots}. Searches the paper's scheme needs per interval\n"
+        "(roots of f''' + roots of f'' + minima among the roots of f'), worst observed: "
+        f"front {seen['front']}, back {seen['back']} (the paper budgets {ps['per_interval_claimed_worst']}).\n"
+        f"Checker: {checker_line(study)}."
+    )
+
+
+@block("kernel", data="root_claims_1e8_report")
+def doc_kernel(study: dict) -> str:
+    """The report's kernel columns: wrong hits against the dense float64 reference."""
+    k = study["kernel"]
+
+    def cell(group, key):
+        v = k[group][key]
+        return count(v["wrong_hits"]) + (f" ({count(v['hit_miss_disagreements'])} hit/miss)" if v["hit_miss_disagreements"] else "")
+
+    cols = [("kernel_iterations_40", "kernel, float64 at 40"), ("paper_iterations_40", "paper's scheme, float64 at 40"), ("kernel_iterations_10", "kernel, float64 at 10"), ("kernel_float32_iterations_10", "kernel, float32 at 10")]
+    what = {"risk": "risk cases (every case where a claim fails, and near-violations)", "sample": "random sample cases"}
+    rows = [[f"{count(k[g]['cases'])} {what[g]}", *(cell(g, c) for c, _ in cols)] for g in ("risk", "sample")]
+    return table(["cases", *(h for _, h in cols)], rows)
+
+
+def summary(study: dict) -> str:
+    """Markdown summary of a study report (the figures quoted in the README)."""
+    kinds = KINDS
+    lines = [f"{study['cases']:,} cases ({study['chunks_done']}/{study['chunks_total']} chunks), seed {study['config']['seed']}", ""]
+    lines.append(claims_table(study))
     t = study["total"]
     lines.append("")
     lines.append("| roots per interval | " + " | ".join(str(i) for i in range(6)) + " |")
