@@ -38,6 +38,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from experiments._common import FIGS, metadata, out_path, parser, save_figure, write_json  # noqa: E402
+from experiments._docs import block, load_range, num, table  # noqa: E402
 
 
 def time_method(method, o, d, ctrl, rad, iterations, repeat=3):
@@ -272,6 +273,47 @@ def plot(result, path):
         gx.grid(alpha=0.3, which="both")
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
+
+
+def _rows(points, counts, cols):
+    """One row per method: its counts, and per column the values at those counts."""
+    groups = {}
+    for p, c in zip(points, counts):
+        groups.setdefault(p["method"], []).append((p, c))
+    return [[name, " / ".join(c for _, c in pcs), *(" / ".join(f(p) for p, _ in pcs) for _, f in cols)] for name, pcs in groups.items()]
+
+
+@block("results")
+def doc_results(d: dict) -> str:
+    """Both panels as tables (values in the order of the counts) and their Pareto fronts."""
+    levels = iter(d["config"]["tessellation_levels"])
+    counts = [str(p["iterations"]) if p["iterations"] else "%dx%d" % tuple(next(levels)) if p["method"].startswith("tessellated") else "-" for p in d["points"]]
+    err = ("p99 error / r", lambda p: num(p["distance_rel_p99"]))
+    miss = ("missed + false hits", lambda p: str(p["missed"] + p["false_hits"]))
+    speed = ("segment tests / s", lambda p: num(p["segment_tests_per_second"]))
+    front = ", ".join(f"{d['points'][i]['method']} {counts[i]}".removesuffix(" -") for i in d["pareto"])
+    out = [
+        f"`{d['command']}` ({d['config']['pairs']:,} pairs, {d['config']['dtype']}; load average {load_range(d)}). "
+        "JAX: per method its iteration counts (tessellation: ring vertices x intervals per segment) and the figures at each count:",
+        "",
+        table(["method", "iterations", err[0], miss[0], speed[0]], _rows(d["points"], counts, [err, miss, speed])),
+        "",
+        f"JAX Pareto front: {front}.",
+    ]
+    if d.get("glsl_points"):
+        g, gp = d["glsl"], d["glsl_points"]
+        ms = ("ms per frame", lambda p: num(p["frame_ms"]))
+        gfront = ", ".join(f"{gp[i]['method']} {gp[i]['iterations']}" for i in d["glsl_pareto"])
+        out += [
+            "",
+            f"GLSL on {g['renderer']}: the twin's error on the same pairs against the renderer's time per frame ({g['scene']}, "
+            f"{g['pixels'][0]}x{g['pixels'][1]}, {' and '.join(g['views'])} orbits, {g['frames']} frames, median, best of {g['rounds']} interleaved rounds):",
+            "",
+            table(["method", "iterations", err[0], miss[0], ms[0]], _rows(gp, [str(p["iterations"]) for p in gp], [err, miss, ms])),
+            "",
+            f"GLSL Pareto front: {gfront}.",
+        ]
+    return "\n".join(out)
 
 
 if __name__ == "__main__":
