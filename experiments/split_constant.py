@@ -23,6 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from experiments._common import FIGS, metadata, out_path, parser, save_figure, write_json  # noqa: E402
+from experiments._docs import block, table  # noqa: E402
 
 CONSTANTS = {"paper 1/3": 1.0 / 3.0, "CGV 0.25": 0.25, "OnTubeVis 0.2667": 0.2667}
 BENDS = {"gentle": 0.15, "moderate": 1.0 / 3.0, "strong": 0.6}
@@ -255,6 +256,23 @@ def plot(result, path):
     ax.legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)
+
+
+@block("results")
+def doc_results(d: dict) -> str:
+    """Median (p90) surface error per constant and bend level, and the optimum c per level."""
+    bends = d["bends"]
+    labels = list(next(iter(bends.values()))["surface_error"])
+    pct = lambda s: f"{100 * s['median']:.1f}% ({100 * s['p90']:.1f}%)"  # noqa: E731
+    rows = [[label, *(pct(bends[b]["surface_error"][label]) for b in bends)] for label in labels]
+    optimum = ", ".join(f"{b} {bends[b]['optimum_c']:.3f}" for b in bends)
+    per_seg = ", ".join(f"{b} {bends[b]['per_segment_c']['median']:.3f}" for b in bends)
+    return (
+        f"`{d['command']}` ({d['config']['segments_per_bend']} segments per bend level, `tubejax.testing.realistic_segments`): "
+        "Hausdorff-type surface error of the two-quadratic split against the cubic tube, over the radius, median (p90):\n\n"
+        + table(["c", *(f"{b} bend" for b in bends)], rows)
+        + f"\n\nThe optimistix optimum c: {optimum}; the per-segment optimum's median: {per_seg}."
+    )
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from experiments._common import FIGS, OUT, metadata, out_path, parser, save_figure, write_json  # noqa: E402
+from experiments._docs import block  # noqa: E402
 
 #: Iterations per method for the table (the defaults a renderer would use).
 ITERATIONS = {"bisection": 10, "newton": 6, "itp": 8, "quartic": 10, "cubic": 10, "sphere_tracing": 64}
@@ -43,6 +44,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
         print(name, {m: (v["ok"], v["missed"], v["false_hits"], v["nan"], f"{v['distance_rel_max']:.1e}") for m, v in result["table"][name].items()}, flush=True)
     path = write_json("stability", result, out)
     md = markdown(result)
+    OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "stability.md").write_text(md)
     (FIGS / "stability.md").write_text(md)
     plot(result, FIGS / "stability.png")
@@ -55,6 +57,19 @@ def _cell(v):
     bad = [f"{v['missed']} miss" if v["missed"] else "", f"{v['false_hits']} false" if v["false_hits"] else "", f"{v['nan']} NaN" if v["nan"] else ""]
     bad = ", ".join(b for b in bad if b)
     return f"{s} {('(' + bad + ')') if bad else ''} err {v['distance_rel_max']:.0e}".replace("  ", " ")
+
+
+@block("table")
+def doc_table(result) -> str:
+    """The table, after a line on the default method's failures over the whole catalogue."""
+    from tubejax.methods import DEFAULT_METHOD
+
+    rows = [row[DEFAULT_METHOD] for row in result["table"].values()]
+    bad = {k: sum(r[k] for r in rows) for k in ("missed", "false_hits", "nan")}
+    rays = sum(r["rays"] for r in rows)
+    verdict = "no miss, no false hit and no NaN" if not any(bad.values()) else f"missed hits: {bad['missed']}, false hits: {bad['false_hits']}, NaN: {bad['nan']},"
+    head = f"`{result['command']}`: the default method (`{DEFAULT_METHOD}`, {result['config']['iterations'][DEFAULT_METHOD]} halvings) has {verdict} on the {len(rows)} hard cases ({rays} rays)."
+    return head + "\n\n" + markdown(result)
 
 
 def markdown(result) -> str:
