@@ -72,8 +72,11 @@ def write_json(name: str, payload: dict, path=None) -> Path:
         else:
             from _docs import regenerate
 
-        for page in regenerate(data=path.stem):
-            print("regenerated", page)
+        try:
+            for page in regenerate(data=path.stem):
+                print("regenerated", page)
+        except ValueError as e:  # the result is kept; the pages wait for `python experiments/docs.py`
+            print(f"error: the docs blocks of {path.name} are not regenerated: {e}", file=sys.stderr)
     return path
 
 
@@ -92,13 +95,15 @@ def save_figure(fig, path, dpi: int = 120) -> Path:
     return path
 
 
-def parser(doc: str):
-    """An argument parser with the options every experiment takes: --quick, --seed, --out."""
+def parser(doc: str, record: bool = False):
+    """An argument parser with the options every experiment takes: --quick, --seed, --out, and
+    --record where the experiment sends `out_path(args, name)` to `write_json`."""
     import argparse
 
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small sizes (CI)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=None, help="output JSON (default experiments/out/<name>.json)")
-    ap.add_argument("--record", action="store_true", help="write the result of record, docs/data/<name>.json, and regenerate the docs blocks drawn from it")
+    if record:
+        ap.add_argument("--record", action="store_true", help="write the result of record, docs/data/<name>.json, and regenerate the docs blocks drawn from it")
     return ap

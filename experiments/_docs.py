@@ -6,7 +6,7 @@ A page in `docs/` holds generated blocks::
     ...
     <!-- tubejax:end SCRIPT.BLOCK -->
 
-The text between the markers is what the formatter `BLOCK` of `experiments/SCRIPT.py` (a
+each marker at the start of its line (so an indented example like this one is none). The text between the markers is what the formatter `BLOCK` of `experiments/SCRIPT.py` (a
 function marked with `@block("BLOCK")`) makes of the JSON of record `docs/data/DATA.json`
 (DATA is SCRIPT unless the formatter names another). COMMAND is the command that wrote that
 JSON; a JSON written with `--record` stores its command, and the two must agree.
@@ -38,7 +38,7 @@ DATA = DOCS / "data"
 
 _BEGIN = re.compile(r"<!-- tubejax:begin (?P<name>\S+) \((?P<command>[^\n]*)\) -->\n")
 _END = re.compile(r"<!-- tubejax:end (?P<name>\S+) -->")
-_ANY = re.compile(r"<!-- tubejax:(?P<kind>\w+)\b[^\n]*")
+_ANY = re.compile(r"^<!-- tubejax:(?P<kind>\w+)\b[^\n]*", re.M)  # markers start a line: an indented or inline example is no marker
 _NAME = re.compile(r"[A-Za-z_]\w*\.[A-Za-z_]\w*")
 
 
@@ -98,8 +98,6 @@ def find_blocks(text: str, page: str) -> list[Block]:
                 raise ValueError(f"{where}: end of block {e.group('name')!r} that never began")
             if e.group("name") != open_[0]:
                 raise ValueError(f"{where}: block {open_[0]!r} ends with the end marker of {e.group('name')!r}")
-            if text[m.start() - 1] != "\n":
-                raise ValueError(f"{where}: end marker of block {open_[0]!r} not at the start of a line")
             out.append(Block(page, open_[0], open_[1], open_[2], m.start()))
             names.add(open_[0])
             open_ = None
@@ -166,10 +164,11 @@ def regenerate(pages=None, *, data: str | None = None, check: bool = False, data
     """Bring the generated blocks of `pages` (default `docs/*.md`), only those drawn from
     `docs/data/<data>.json` if given, up to date with their JSON. Returns the stale blocks as
     'page: name' (check) or the pages rewritten; a page is rewritten atomically and only if a
-    block changed."""
+    block changed. A block that cannot be rendered (no JSON, no formatter, another command)
+    leaves its page's other blocks to be done and raises `ValueError` naming them all at the end."""
     from tubejax.io import atomic_write
 
-    done = []
+    done, errors = [], []
     for page in sorted(pages or DOCS.glob("*.md")):
         page = Path(page)
         text = page.read_bytes().decode("utf-8")  # no newline translation: the rest stays byte for byte
@@ -178,7 +177,11 @@ def regenerate(pages=None, *, data: str | None = None, check: bool = False, data
         for blk in find_blocks(text, label):
             if data and formatter(blk)[1] != data:
                 continue
-            body = render(blk, data_dir)
+            try:
+                body = render(blk, data_dir)
+            except ValueError as e:  # the other blocks still get done
+                errors.append(str(e))
+                continue
             if body != text[blk.start : blk.stop]:
                 bodies[(blk.start, blk.stop)] = body
                 if check:
@@ -187,6 +190,8 @@ def regenerate(pages=None, *, data: str | None = None, check: bool = False, data
             with atomic_write(page, "wb") as fh:
                 fh.write(replace_blocks(text, bodies).encode("utf-8"))
             done.append(str(page))
+    if errors:
+        raise ValueError("\n".join(errors))
     return done
 
 

@@ -23,7 +23,8 @@ sys.path.insert(0, str(HERE))
 import numpy as np  # noqa: E402
 
 from _common import metadata, out_path, parser, write_json  # noqa: E402
-from image_gallery import ROUNDS, timings  # noqa: E402
+from _docs import block, load_range  # noqa: E402
+from image_gallery import ROUNDS, cost_table, timings  # noqa: E402
 
 
 def rebuild_seconds(tubes, cams, style, rounds: int = ROUNDS) -> dict:
@@ -66,6 +67,15 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     return res
 
 
+@block("cost")
+def doc_cost(res: dict) -> str:
+    side = res["config"]["side"]
+    return (
+        f"Cost, CPU seconds of a {side} x {side} image and the ratio to the plain compute frame (`{res['command']}`,\n"
+        f"best of {res['config']['rounds']}, interleaved, load average {load_range(res)}):\n\n" + cost_table(res)
+    )
+
+
 if __name__ == "__main__":
-    args = parser(__doc__).parse_args()
+    args = parser(__doc__, record=True).parse_args()
     main(seed=args.seed, quick=args.quick, out=out_path(args, "compute_style_cost"))

@@ -271,5 +271,5 @@ def doc_meshes(d: dict) -> str:
 
 
 if __name__ == "__main__":
-    args = parser(__doc__).parse_args()
+    args = parser(__doc__, record=True).parse_args()
     main(seed=args.seed, quick=args.quick, out=out_path(args, NAME) or OUT / f"{NAME}.json")

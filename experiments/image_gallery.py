@@ -28,6 +28,7 @@ sys.path.insert(0, str(HERE))
 import numpy as np  # noqa: E402
 
 from _common import metadata, out_path, parser, save_figure, write_json  # noqa: E402
+from _docs import block, load_range, num, table  # noqa: E402
 
 IMG = ROOT / "docs" / "img"
 ROUNDS = 5
@@ -221,6 +222,27 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     return res
 
 
+def cost_table(res: dict) -> str:
+    """Per option and scene: best-of CPU seconds and the ratio to no option, then the range of
+    wall over CPU time (the raster path's `image_gallery` and the compute frame's
+    `compute_style_cost` alike)."""
+    scenes = list(res["cost"])
+    options = list(res["cost"][scenes[0]]["cpu"])
+    head = ["option", *(h for s in scenes for h in (f"{s} CPU s", "ratio"))]
+    rows = [[o, *(c for s in scenes for c in (num(res["cost"][s]["cpu"][o]), num(res["cost"][s]["cpu_ratio_to_none"][o], 3)))] for o in options]
+    walls = [res["cost"][s]["wall"][o] / res["cost"][s]["cpu"][o] for s in scenes for o in options]
+    return table(head, rows) + f"\n\nWall time was {min(walls):.1f} to {max(walls):.1f}x the CPU time."
+
+
+@block("cost")
+def doc_cost(res: dict) -> str:
+    side = 512
+    return (
+        f"Cost, CPU seconds of this process (every llvmpipe thread) per {side} x {side} image (draw, read back, finish),\n"
+        f"the options interleaved, best of {res['config']['rounds']} (`{res['command']}`, load average {load_range(res)}):\n\n" + cost_table(res)
+    )
+
+
 if __name__ == "__main__":
-    args = parser(__doc__).parse_args()
+    args = parser(__doc__, record=True).parse_args()
     main(seed=args.seed, quick=args.quick, out=out_path(args, "image_gallery"))

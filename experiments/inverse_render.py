@@ -37,7 +37,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from experiments._common import FIGS, OUT, metadata, out_path, parser, save_figure, write_json  # noqa: E402
+from experiments._common import DATA, FIGS, OUT, metadata, out_path, parser, save_figure, write_json  # noqa: E402
+from experiments._docs import block, count, load_range, num, table  # noqa: E402
 
 #: The scene: nodes of two tubes (indices into P) and their radii.
 CHAINS = (np.arange(0, 5), np.arange(5, 9))
@@ -228,7 +229,7 @@ def main(*, seed: int = 0, quick: bool = False, out=None) -> dict:
     tract, img_tract = tractography_example(quick)
     result.update(nodes=nodes, tractography=tract)
     path = write_json("inverse_render", result, out)
-    images = path.with_suffix(".npz")
+    images = (OUT if path.parent == DATA else path.parent) / f"{path.stem}.npz"  # the figure's images: not a result of record
     np.savez_compressed(images, **{f"nodes_{k}_{i}": a for k, v in img_nodes.items() for i, a in enumerate(v)}, **{f"tract_{k}_{i}": a for k, v in img_tract.items() for i, a in enumerate(v)})
     plot(result, images, FIGS / "inverse_render.png")
     print("wrote", path)
@@ -290,6 +291,39 @@ def plot(result, images, path):
     save_figure(fig, path)
 
 
+@block("nodes")
+def doc_nodes(d: dict) -> str:
+    """The two-tube example: errors after each phase."""
+    n = d["nodes"]
+    c = n["config"]
+    rows = []
+    for p in n["phases"]:
+        label = f"start ({c['perturbation']})" if p["phase"] == "start" else p["phase"]
+        rows.append([label, f"{num(p['position_error_max'])} / {num(p['position_error_median'])}", num(p["radius_error_max"]), f"{p['seconds']:.0f}" if "seconds" in p else ""])
+    views = len(c["views"])
+    steps = max(p.get("steps", 0) for p in n["phases"])
+    verdict = "reached" if n["accepted"] else "NOT reached"
+    return (
+        f"`{d['command']}`: {views} views of {c['image']} x {c['image']}, at most {steps} steps per phase; "
+        f"2 shared cores, load average {load_range(d)}:\n\n"
+        + table([f"two tubes, {c['nodes']} nodes (mean radius {c['mean_radius']:.3f})", "position error max / median", "radius error max", "seconds"], rows)
+        + f"\n\n(errors over the mean radius; acceptance, below 0.01 for both largest errors: {verdict}.)"
+    )
+
+
+@block("tractography")
+def doc_tractography(d: dict) -> str:
+    """The fitted tractography tubes: radius errors after each phase."""
+    t = d["tractography"]
+    c = t["config"]
+    steps = " -> ".join(f"{num(p['radius_error_max'])}" + (f" ({p['phase']}, {p['seconds']:.0f} s)" if "seconds" in p else "") for p in t["phases"])
+    return (
+        f"Fitted tractography tubes (`tubejax.flows.tractography`, {c['streamlines']} streamlines, {count(c['points'])} points, fitted at\n"
+        f"{c['fit_tolerance_mm']} mm: {c['segments']} segments, {c['nodes']} nodes; 3 views of {c['image']} x {c['image']}, positions held): radii from a constant\n"
+        f"{c['start_radius']:g} mm to targets of {c['start_radius']:g} mm x U(0.8, 1.2) per node: largest error {steps} mm."
+    )
+
+
 if __name__ == "__main__":
-    args = parser(__doc__).parse_args()
+    args = parser(__doc__, record=True).parse_args()
     main(seed=args.seed, quick=args.quick, out=out_path(args, "inverse_render"))

@@ -53,7 +53,11 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 DATA = HERE.parent / "tests" / "data"
+
+from _docs import block, load_range, table  # noqa: E402
+
 DISTRIBUTIONS = ("axial", "inside", "hotroom", "varying_radius")
 OUT = HERE / "out" / "kernel_repair.json"
 BEFORE = "7bd81e3"
@@ -348,6 +352,26 @@ def main(*, seed: int = 0, quick: bool = False, chunks: int = 1, cubic_cases_n: 
     return res
 
 
+@block("cost", data="kernel_repair_cost")
+def doc_cost(res: dict) -> str:
+    """Tests/s of the three kernels and the ratios, then what the guarantee costs by piece."""
+    rows, slow = [], {}
+    for r in res["cost"]:
+        rates = [f"{r[f'{k}_tests_per_second'] / 1e3:.0f}k" for k in KERNELS]
+        rows.append([r["method"], r["dtype"], *rates, f"{r['kernel_over_before']:.2f}", f"{r['kernel_over_paper']:.2f}"])
+        slow.setdefault(r["method"], []).append(1 / r["kernel_over_before"])
+    pairs = res["cost"][0]["pairs"]
+    its = ", ".join(f"{m} at {r['iterations']}" for m, r in {r["method"]: r for r in res["cost"]}.items())
+    costs = "; ".join(f"{m} pieces {min(v):.2f}x to {max(v):.2f}x" for m, v in slow.items())
+    return (
+        f"Tests per second on {pairs:,} `tubejax.bench.random_pairs` (quadratic pieces; the same pieces degree-elevated for `cubic`; {its} halvings),\n"
+        f"each kernel compiled in the same process and timed alternately, best of 7 (`{res['command']}`; load average {load_range(res)}\n"
+        "on 2 shared cores, so the ratios are the figures, not the rates):\n\n"
+        + table(["method", "dtype", *KERNELS, "kernel / before", "kernel / paper"], rows)
+        + f"\n\nThe guarantee's cost against the \"before\" baseline (before / kernel time): {costs}."
+    )
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seed", type=int, default=0)
@@ -360,7 +384,6 @@ if __name__ == "__main__":
     p.add_argument("--out", type=Path, default=None, help=f"output JSON (default {OUT.relative_to(HERE.parent)})")
     p.add_argument("--record", action="store_true", help="write the result of record, docs/data/kernel_repair[_PARTS].json, and regenerate the docs blocks drawn from it")
     a = p.parse_args()
-    sys.path.insert(0, str(HERE))
     from _common import out_path
 
     parts = tuple(a.parts.split(","))

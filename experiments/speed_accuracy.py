@@ -317,7 +317,7 @@ def doc_results(d: dict) -> str:
 
 
 if __name__ == "__main__":
-    ap = parser(__doc__)
+    ap = parser(__doc__, record=True)
     ap.add_argument("--pairs", type=int, default=None, help="ray / segment pairs (default 10000, 2000 with --quick)")
     ap.add_argument("--no-glsl", action="store_true", help="skip the GLSL points (second panel)")
     a = ap.parse_args()

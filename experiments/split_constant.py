@@ -276,7 +276,7 @@ def doc_results(d: dict) -> str:
 
 
 if __name__ == "__main__":
-    ap = parser(__doc__)
+    ap = parser(__doc__, record=True)
     ap.add_argument("--segments", type=int, default=None, help="segments per bend level (default 400, 60 with --quick)")
     a = ap.parse_args()
     main(seed=a.seed, quick=a.quick, out=out_path(a, "split_constant"), segments=a.segments)

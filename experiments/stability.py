@@ -112,6 +112,6 @@ def plot(result, path):
 
 
 if __name__ == "__main__":
-    ap = parser(__doc__)
+    ap = parser(__doc__, record=True)
     a = ap.parse_args()
     main(seed=a.seed, quick=a.quick, out=out_path(a, "stability"))

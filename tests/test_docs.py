@@ -99,7 +99,7 @@ def test_rewriting_one_block_keeps_the_rest_byte_identical(tmp_path):
         (_block("a.b", "") + _block("a.b", ""), r"p\.md:3: block 'a\.b' appears twice"),
         ("<!-- tubejax:begin a.b -->\n<!-- tubejax:end a.b -->\n", r"p\.md:1: malformed begin marker"),
         ("<!-- tubejax:begin ab (cmd) -->\n<!-- tubejax:end ab -->\n", r"p\.md:1: malformed begin marker"),
-        ("<!-- tubejax:begin a.b (cmd) -->\nx <!-- tubejax:end a.b -->\n", r"p\.md:2: end marker of block 'a\.b' not at the start of a line"),
+        ("<!-- tubejax:begin a.b (cmd) -->\nx <!-- tubejax:end a.b -->\n", r"p\.md: block 'a\.b' is never closed"),  # a marker starts its line
         ("<!-- tubejax:start a.b (cmd) -->\n", r"p\.md:1: unknown marker"),
     ],
 )
