@@ -368,7 +368,7 @@ def doc_cost(res: dict) -> str:
         f"each kernel compiled in the same process and timed alternately, best of 7 (`{res['command']}`; load average {load_range(res)}\n"
         "on 2 shared cores, so the ratios are the figures, not the rates):\n\n"
         + table(["method", "dtype", *KERNELS, "kernel / before", "kernel / paper"], rows)
-        + f"\n\nThe guarantee's cost against the \"before\" baseline (before / kernel time): {costs}."
+        + f"\n\nThe guarantee's cost, the kernel's time over the \"before\" baseline's: {costs}."
     )
 
 
