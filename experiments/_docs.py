@@ -6,7 +6,8 @@ A page in `docs/` holds generated blocks::
     ...
     <!-- tubejax:end SCRIPT.BLOCK -->
 
-each marker at the start of its line (so an indented example like this one is none). The text between the markers is what the formatter `BLOCK` of `experiments/SCRIPT.py` (a
+each marker at the start of its line (so an indented example like this one is none). The
+text between the markers is what the formatter `BLOCK` of `experiments/SCRIPT.py` (a
 function marked with `@block("BLOCK")`) makes of the JSON of record `docs/data/DATA.json`
 (DATA is SCRIPT unless the formatter names another). COMMAND is the command that wrote that
 JSON; a JSON written with `--record` stores its command, and the two must agree.
@@ -15,7 +16,7 @@ JSON; a JSON written with `--record` stores its command, and the two must agree.
 2. `render(blk)`: one block's text from its formatter and JSON.
 3. `regenerate(pages, data=..., check=...)`: rewrite the pages whose blocks are stale
    (atomically), or only list them.
-4. `table(header, rows)`, `num(x)`, `count(n)`: the markdown the formatters share.
+4. `table(header, rows)`, `num(x)`, `count(n)`, `load_range(data)`: what the formatters share.
 
 `write_json` in `_common.py` calls `regenerate(data=name)` after writing a JSON of record;
 `python experiments/docs.py [--check]` does it for every page.

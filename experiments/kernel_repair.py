@@ -56,7 +56,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 DATA = HERE.parent / "tests" / "data"
 
-from _docs import block, load_range, table  # noqa: E402
+from _docs import block, count, load_range, table  # noqa: E402
 
 DISTRIBUTIONS = ("axial", "inside", "hotroom", "varying_radius")
 OUT = HERE / "out" / "kernel_repair.json"
@@ -369,6 +369,48 @@ def doc_cost(res: dict) -> str:
         "on 2 shared cores, so the ratios are the figures, not the rates):\n\n"
         + table(["method", "dtype", *KERNELS, "kernel / before", "kernel / paper"], rows)
         + f"\n\nThe guarantee's cost, the kernel's time over the \"before\" baseline's: {costs}."
+    )
+
+
+def _wrong(tallies, label, band=False) -> str:
+    """'before / paper / kernel' wrong hits of one setting, with those outside the band."""
+    rows = [tallies[f"{k}_{label}"] for k in KERNELS]
+    return " / ".join(f"{r['wrong_hits']}" + (f" ({r['wrong_outside_band']})" if band and "wrong_outside_band" in r else "") for r in rows)
+
+
+@block("files", data="kernel_repair_files_cubic")
+def doc_files(res: dict) -> str:
+    """The quadratic case files against the dense reference, then against the brute force."""
+    files = {k: v for k, v in res["files"].items() if not v["cubic"]}
+    rows = [[f"`{k}`", count(v["cases"]), _wrong(v["dense"], SETTINGS[0][0]), _wrong(v["dense"], SETTINGS[1][0], band=True)] for k, v in files.items()]
+    brute = [f"`{k}` {_wrong(v['brute_force'], SETTINGS[0][0])}" for k, v in files.items() if any(v["brute_force"][f"{n}_{SETTINGS[0][0]}"]["wrong_hits"] for n in KERNELS)]
+    return (
+        f"Quadratic case files of `tests/data` (`{res['command']}`, load average {load_range(res)}), wrong hits before / paper / kernel against the dense reference:\n\n"
+        + table(["case file", "n", "float64, 40 halvings", "float32, default count (outside the band)"], rows)
+        + "\n\nAgainst the independent brute force (`tubejax.reference`, 4,097 samples of t), float64 at 40 halvings, before / paper / kernel: "
+        + ("; ".join(brute) if brute else "no wrong hit in any file")
+        + "."
+    )
+
+
+@block("cubic", data="kernel_repair_files_cubic")
+def doc_cubic(res: dict) -> str:
+    """Truly cubic pieces: wrong hits of each kernel where their answers differ, and the cubic case files."""
+
+    def cell(row):
+        w = " / ".join(str(row.get(f"{k}_wrong", 0)) for k in KERNELS)
+        checked = f", {row['checked']} checked" if row["checked"] < row["differ"] else ""
+        return f"{w} (of {count(row['differ'])} that differ{checked})" if row["differ"] else w
+
+    labels = [s[0] for s in SETTINGS]
+    rows = [[f"`{d}`", count(v["cases"]), *(cell(v[label]) for label in labels)] for d, v in res["cubic"].items()]
+    rows += [[f"`{k}`", count(v["cases"]), *(_wrong(v["brute_force"], label) for label in labels)] for k, v in res["files"].items() if v["cubic"]]
+    outside = {d: v[labels[1]].get("kernel_wrong_outside_band") for d, v in res["cubic"].items() if v[labels[1]].get("kernel_wrong")}
+    band = "; ".join(f"`{d}` {n}" for d, n in outside.items())
+    return (
+        f"`{res['command']}` (load average {load_range(res)}), wrong hits before / paper / kernel:\n\n"
+        + table(["cases", "n", "float64, 40 halvings", "float32, the method's default count"], rows)
+        + (f"\n\nThe kernel's float32 wrong hits outside the grazing band: {band}." if outside else "")
     )
 
 
