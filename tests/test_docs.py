@@ -28,11 +28,10 @@ def _block(name: str, body: str, command: str = CMD) -> str:
 
 
 def test_every_generated_block_matches_its_json():
-    blocks = [b for page in PAGES for b in _docs.find_blocks(page.read_text(), page.name)]
-    assert len(blocks) >= 4, "the docs pages have lost their generated blocks"
-    for b in blocks:
-        text = (ROOT / "docs" / b.page).read_text()
-        assert text[b.start : b.stop] == _docs.render(b), f"{b.page}: block {b.name} is stale: run `python experiments/docs.py`"
+    blocks = [b for page in PAGES for b in _docs.find_blocks(page.read_bytes().decode(), page.name)]
+    assert len(blocks) >= 10, "the docs pages have lost their generated blocks"
+    stale = [f"{b.page}: {b.name}" for b in blocks if (ROOT / "docs" / b.page).read_bytes().decode()[b.start : b.stop] != _docs.render(b)]
+    assert stale == [], "stale blocks (run `python experiments/docs.py`): " + ", ".join(stale)
     assert _docs.regenerate(check=True) == []
 
 
@@ -87,6 +86,20 @@ def test_rewriting_one_block_keeps_the_rest_byte_identical(tmp_path):
     after = page.read_bytes().decode()
     assert "positions within\n0.50 mm" in after
     assert after.startswith(head) and after.endswith(mid + _block("formats_roundtrip.headers", fresh) + tail)
+
+
+def test_docs_command_check_exit_status(tmp_path, capsys):
+    import docs
+
+    page = tmp_path / "p.md"
+    page.write_text(_block("formats_roundtrip.restore", "stale\n"))
+    assert docs.main([str(page), "--check"]) == 1
+    assert "stale: p.md: formats_roundtrip.restore" in capsys.readouterr().out
+    assert docs.main([str(page)]) == 0
+    assert docs.main([str(page), "--check"]) == 0
+    page.write_text(_block("formats_roundtrip.restore", "").replace("<!-- tubejax:end formats_roundtrip.restore -->\n", ""))
+    assert docs.main([str(page)]) == 2
+    assert "error: p.md: block 'formats_roundtrip.restore' is never closed" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
