@@ -378,15 +378,33 @@ def _wrong(tallies, label, band=False) -> str:
     return " / ".join(f"{r['wrong_hits']}" + (f" ({r['wrong_outside_band']})" if band and "wrong_outside_band" in r else "") for r in rows)
 
 
+QUADRATIC_HEAD = ["cases", "n", "float64, 40 halvings", "float32, default count (outside the band)"]
+
+
+def _quadratic_row(label: str, n: int, tallies: dict) -> list:
+    return [label, count(n), _wrong(tallies, SETTINGS[0][0]), _wrong(tallies, SETTINGS[1][0], band=True)]
+
+
+@block("adversarial", data="kernel_repair_adversarial")
+def doc_adversarial(res: dict) -> str:
+    """The adversarial search's cases against the dense reference (quadratic pieces)."""
+    a = res["adversarial"]
+    label = f"adversarial search ({a['seeds_per_distribution']} seed per distribution, {a['max_steps']} steps, with probes)"
+    return (
+        f"The adversarial search (`{res['command']}`, load average {load_range(res)}; {a['search_seconds']:.0f} s of search), wrong hits before / paper / kernel:\n\n"
+        + table(QUADRATIC_HEAD, [_quadratic_row(label, a["cases"], a)])
+    )
+
+
 @block("files", data="kernel_repair_files_cubic")
 def doc_files(res: dict) -> str:
     """The quadratic case files against the dense reference, then against the brute force."""
     files = {k: v for k, v in res["files"].items() if not v["cubic"]}
-    rows = [[f"`{k}`", count(v["cases"]), _wrong(v["dense"], SETTINGS[0][0]), _wrong(v["dense"], SETTINGS[1][0], band=True)] for k, v in files.items()]
+    rows = [_quadratic_row(f"`{k}`", v["cases"], v["dense"]) for k, v in files.items()]
     brute = [f"`{k}` {_wrong(v['brute_force'], SETTINGS[0][0])}" for k, v in files.items() if any(v["brute_force"][f"{n}_{SETTINGS[0][0]}"]["wrong_hits"] for n in KERNELS)]
     return (
         f"Quadratic case files of `tests/data` (`{res['command']}`, load average {load_range(res)}), wrong hits before / paper / kernel against the dense reference:\n\n"
-        + table(["case file", "n", "float64, 40 halvings", "float32, default count (outside the band)"], rows)
+        + table(QUADRATIC_HEAD, rows)
         + "\n\nAgainst the independent brute force (`tubejax.reference`, 4,097 samples of t), float64 at 40 halvings, before / paper / kernel: "
         + ("; ".join(brute) if brute else "no wrong hit in any file")
         + "."
