@@ -385,6 +385,17 @@ def _quadratic_row(label: str, n: int, tallies: dict) -> list:
     return [label, count(n), _wrong(tallies, SETTINGS[0][0]), _wrong(tallies, SETTINGS[1][0], band=True)]
 
 
+@block("quadratic", data="kernel_repair_quadratic")
+def doc_quadratic(res: dict) -> str:
+    """The study's first chunks of each risk distribution against the dense reference."""
+    rows = [_quadratic_row(f"study chunks 0-{v['study_chunks'] - 1}, `{d}`", v["cases"], v) for d, v in res["quadratic"].items()]
+    seconds = sum(v["seconds"] for v in res["quadratic"].values())
+    return (
+        f"The study's first {res['config']['chunks']} chunks of each risk distribution (`{res['command']}`, load average {load_range(res)}; "
+        f"{seconds / 60:.0f} min), wrong hits before / paper / kernel:\n\n" + table(QUADRATIC_HEAD, rows)
+    )
+
+
 @block("adversarial", data="kernel_repair_adversarial")
 def doc_adversarial(res: dict) -> str:
     """The adversarial search's cases against the dense reference (quadratic pieces)."""
