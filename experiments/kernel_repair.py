@@ -53,7 +53,11 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
 DATA = HERE.parent / "tests" / "data"
+
+from _docs import block, count, load_range, table  # noqa: E402
+
 DISTRIBUTIONS = ("axial", "inside", "hotroom", "varying_radius")
 OUT = HERE / "out" / "kernel_repair.json"
 BEFORE = "7bd81e3"
@@ -348,6 +352,97 @@ def main(*, seed: int = 0, quick: bool = False, chunks: int = 1, cubic_cases_n: 
     return res
 
 
+@block("cost", data="kernel_repair_cost")
+def doc_cost(res: dict) -> str:
+    """Tests/s of the three kernels and the ratios, then what the guarantee costs by piece."""
+    rows, slow = [], {}
+    for r in res["cost"]:
+        rates = [f"{r[f'{k}_tests_per_second'] / 1e3:.0f}k" for k in KERNELS]
+        rows.append([r["method"], r["dtype"], *rates, f"{r['kernel_over_before']:.2f}", f"{r['kernel_over_paper']:.2f}"])
+        slow.setdefault(r["method"], []).append(1 / r["kernel_over_before"])
+    pairs = res["cost"][0]["pairs"]
+    its = ", ".join(f"{m} at {r['iterations']}" for m, r in {r["method"]: r for r in res["cost"]}.items())
+    costs = "; ".join(f"{m} pieces {min(v):.2f}x to {max(v):.2f}x" for m, v in slow.items())
+    return (
+        f"Tests per second on {pairs:,} `tubejax.bench.random_pairs` (quadratic pieces; the same pieces degree-elevated for `cubic`; {its} halvings),\n"
+        f"each kernel compiled in the same process and timed alternately, best of 7 (`{res['command']}`; load average {load_range(res)}\n"
+        "on 2 shared cores, so the ratios are the figures, not the rates):\n\n"
+        + table(["method", "dtype", *KERNELS, "kernel / before", "kernel / paper"], rows)
+        + f"\n\nThe guarantee's cost, the kernel's time over the \"before\" baseline's: {costs}."
+    )
+
+
+def _wrong(tallies, label, band=False) -> str:
+    """'before / paper / kernel' wrong hits of one setting, with those outside the band."""
+    rows = [tallies[f"{k}_{label}"] for k in KERNELS]
+    return " / ".join(f"{r['wrong_hits']}" + (f" ({r['wrong_outside_band']})" if band and "wrong_outside_band" in r else "") for r in rows)
+
+
+QUADRATIC_HEAD = ["cases", "n", "float64, 40 halvings", "float32, default count (outside the band)"]
+
+
+def _quadratic_row(label: str, n: int, tallies: dict) -> list:
+    return [label, count(n), _wrong(tallies, SETTINGS[0][0]), _wrong(tallies, SETTINGS[1][0], band=True)]
+
+
+@block("quadratic", data="kernel_repair_quadratic")
+def doc_quadratic(res: dict) -> str:
+    """The study's first chunks of each risk distribution against the dense reference."""
+    rows = [_quadratic_row(f"study chunks 0-{v['study_chunks'] - 1}, `{d}`", v["cases"], v) for d, v in res["quadratic"].items()]
+    seconds = sum(v["seconds"] for v in res["quadratic"].values())
+    return (
+        f"The study's first {res['config']['chunks']} chunks of each risk distribution (`{res['command']}`, load average {load_range(res)}; "
+        f"{seconds / 60:.0f} min), wrong hits before / paper / kernel:\n\n" + table(QUADRATIC_HEAD, rows)
+    )
+
+
+@block("adversarial", data="kernel_repair_adversarial")
+def doc_adversarial(res: dict) -> str:
+    """The adversarial search's cases against the dense reference (quadratic pieces)."""
+    a = res["adversarial"]
+    label = f"adversarial search ({a['seeds_per_distribution']} seed per distribution, {a['max_steps']} steps, with probes)"
+    return (
+        f"The adversarial search (`{res['command']}`, load average {load_range(res)}; {a['search_seconds']:.0f} s of search), wrong hits before / paper / kernel:\n\n"
+        + table(QUADRATIC_HEAD, [_quadratic_row(label, a["cases"], a)])
+    )
+
+
+@block("files", data="kernel_repair_files_cubic")
+def doc_files(res: dict) -> str:
+    """The quadratic case files against the dense reference, then against the brute force."""
+    files = {k: v for k, v in res["files"].items() if not v["cubic"]}
+    rows = [_quadratic_row(f"`{k}`", v["cases"], v["dense"]) for k, v in files.items()]
+    brute = [f"`{k}` {_wrong(v['brute_force'], SETTINGS[0][0])}" for k, v in files.items() if any(v["brute_force"][f"{n}_{SETTINGS[0][0]}"]["wrong_hits"] for n in KERNELS)]
+    return (
+        f"Quadratic case files of `tests/data` (`{res['command']}`, load average {load_range(res)}), wrong hits before / paper / kernel against the dense reference:\n\n"
+        + table(QUADRATIC_HEAD, rows)
+        + "\n\nAgainst the independent brute force (`tubejax.reference`, 4,097 samples of t), float64 at 40 halvings, before / paper / kernel: "
+        + ("; ".join(brute) if brute else "no wrong hit in any file")
+        + "."
+    )
+
+
+@block("cubic", data="kernel_repair_files_cubic")
+def doc_cubic(res: dict) -> str:
+    """Truly cubic pieces: wrong hits of each kernel where their answers differ, and the cubic case files."""
+
+    def cell(row):
+        w = " / ".join(str(row.get(f"{k}_wrong", 0)) for k in KERNELS)
+        checked = f", {row['checked']} checked" if row["checked"] < row["differ"] else ""
+        return f"{w} (of {count(row['differ'])} that differ{checked})" if row["differ"] else w
+
+    labels = [s[0] for s in SETTINGS]
+    rows = [[f"`{d}`", count(v["cases"]), *(cell(v[label]) for label in labels)] for d, v in res["cubic"].items()]
+    rows += [[f"`{k}`", count(v["cases"]), *(_wrong(v["brute_force"], label) for label in labels)] for k, v in res["files"].items() if v["cubic"]]
+    outside = {d: v[labels[1]].get("kernel_wrong_outside_band") for d, v in res["cubic"].items() if v[labels[1]].get("kernel_wrong")}
+    band = "; ".join(f"`{d}` {n}" for d, n in outside.items())
+    return (
+        f"`{res['command']}` (load average {load_range(res)}), wrong hits before / paper / kernel:\n\n"
+        + table(["cases", "n", "float64, 40 halvings", "float32, the method's default count"], rows)
+        + (f"\n\nThe kernel's float32 wrong hits outside the grazing band: {band}." if outside else "")
+    )
+
+
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seed", type=int, default=0)
@@ -357,6 +452,11 @@ if __name__ == "__main__":
     p.add_argument("--adversarial-seeds", type=int, default=2, help="adversarial search: seeds per distribution")
     p.add_argument("--adversarial-steps", type=int, default=100, help="adversarial search: BFGS steps")
     p.add_argument("--parts", default=",".join(PARTS), help="comma-separated: " + ", ".join(PARTS))
-    p.add_argument("--out", type=Path, default=OUT)
+    p.add_argument("--out", type=Path, default=None, help=f"output JSON (default {OUT.relative_to(HERE.parent)})")
+    p.add_argument("--record", action="store_true", help="write the result of record, docs/data/kernel_repair[_PARTS].json, and regenerate the docs blocks drawn from it")
     a = p.parse_args()
-    main(seed=a.seed, quick=a.quick, chunks=a.chunks, cubic_cases_n=a.cubic_cases, adversarial_seeds=a.adversarial_seeds, adversarial_steps=a.adversarial_steps, parts=tuple(a.parts.split(",")), out=a.out)
+    from _common import out_path
+
+    parts = tuple(a.parts.split(","))
+    name = "kernel_repair" if set(parts) == set(PARTS) else "_".join(("kernel_repair", *parts))  # one record per set of parts run together
+    main(seed=a.seed, quick=a.quick, chunks=a.chunks, cubic_cases_n=a.cubic_cases, adversarial_seeds=a.adversarial_seeds, adversarial_steps=a.adversarial_steps, parts=parts, out=out_path(a, name) or OUT)
