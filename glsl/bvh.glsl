@@ -3,7 +3,8 @@
 // cubic segments (METHOD_CUBIC, piece = segment) or the split's quadratic halves (piece =
 // 2 segment + half), built on the fly from the nodes. Needs BVH_STACK (#define, from the
 // BVH's depth) and the kernel includes; the includer declares u_iterations, u_near (unused
-// here), u_split_constant, u_has_color and PIECE_ITERATIONS.
+// here), u_split_constant, u_has_color and PIECE_ITERATIONS. `loop_budget_left` tells a
+// search cut short by the driver (u_budget_probe = 2).
 #include "split.glsl"
 #include "intersect.glsl"
 #include "sphere_tracing.glsl"
@@ -160,4 +161,16 @@ Hit bvh_nearest(vec3 origin, vec3 direction, float near, out int best_piece, out
         }
     }
     return best;
+}
+
+uniform int u_budget_probe;  // 2: a loop bound the compiler cannot unroll
+
+// False once Mesa llvmpipe's loop budget is spent (65,535 loop rounds per invocation, every
+// loop together, docs/kernel.md): from then on it ends every loop at its first back edge,
+// so this loop of u_budget_probe = 2 rounds runs once, and an earlier loop may have been cut
+// short (a wrong answer). Always true on drivers without such a budget.
+bool loop_budget_left() {
+    int rounds = 0;
+    for (int k = 0; k < u_budget_probe; ++k) ++rounds;
+    return rounds == u_budget_probe;
 }

@@ -2,7 +2,8 @@
 // without its "start inside: follow the union" step): through the BVH (bvh.glsl) when
 // BVH_STACK is defined, else over the pieces [u_piece_begin, u_piece_end) in order, folded
 // into the previous dispatch's records (the host splits the pieces into ranges that fit the
-// loop budget, see loop_budget_left). On equal distances the lower piece wins, as in JAX. With METHOD_CUBIC the pieces are whole cubic segments
+// loop budget, bvh.glsl's loop_budget_left). On equal distances the lower piece wins, as in
+// JAX. With METHOD_CUBIC the pieces are whole cubic segments
 // (tubejax.methods.cubic.hermite_to_bezier), else the split's halves (split.glsl). With
 // ADAPTIVE the count per piece is glsl/adaptive.glsl's (u_iterations the upper limit).
 layout(local_size_x = 64) in;
@@ -14,7 +15,6 @@ uniform int u_iterations;
 uniform float u_near;
 uniform float u_split_constant;
 uniform bool u_has_color;
-uniform int u_budget_probe;  // 2: a loop bound the compiler cannot unroll
 #ifdef ADAPTIVE
 uniform float u_pixel_angle;
 uniform float u_fraction;
@@ -39,16 +39,6 @@ layout(std430, binding = 3) writeonly buffer Results { vec4 results[]; };
 layout(std430, binding = 6) readonly buffer Previous { vec4 previous[]; };
 // Set to 1 by any invocation whose loops ran out of the budget (the host clears it).
 layout(std430, binding = 7) buffer Spent { uint spent; };
-
-// False once Mesa llvmpipe's loop budget is spent (65,535 loop rounds per invocation, every
-// loop together, docs/kernel.md): from then on it ends every loop at its first back edge,
-// so this loop of u_budget_probe = 2 rounds runs once, and an earlier loop may have been cut
-// short (a wrong answer). Always true on drivers without such a budget.
-bool loop_budget_left() {
-    int rounds = 0;
-    for (int k = 0; k < u_budget_probe; ++k) ++rounds;
-    return rounds == u_budget_probe;
-}
 
 void main() {
     uint i = u_offset + gl_GlobalInvocationID.x;

@@ -125,13 +125,20 @@ def test_trace_gl_brute_force_redoes_ranges_past_the_budget(gl, scene, monkeypat
         np.testing.assert_array_equal(getattr(whole, field), getattr(ranges, field))
 
 
-def test_trace_gl_bvh_rays_past_the_budget(gl, monkeypatch):
+@pytest.fixture(scope="module")
+def tight_helix():
+    """A helix whose turns touch (a tube wall): rays near its axis pass through the boxes of
+    hundreds of pieces before they hit or leave it."""
+    return datasets.helix(n_segments=1600, turns=400, pitch=0.05, radius=0.05)
+
+
+def test_trace_gl_bvh_rays_past_the_budget(gl, tight_helix, monkeypatch):
     """Rays near the axis of a tight helix pass through the boxes of hundreds of pieces
     before they hit (or miss): the traversal runs out of llvmpipe's budget, and those rays
     are traced by the brute force instead, to the same answers as `trace`."""
     from tubejax.gl import _compute
 
-    tubes = datasets.helix(n_segments=1600, turns=400, pitch=0.05, radius=0.05)
+    tubes = tight_helix
     a = np.linspace(0.0, 0.3, 64)
     d = np.stack([np.sin(a) * np.cos(7 * a), np.sin(a) * np.sin(7 * a), np.cos(a)], 1).astype(np.float32)
     o = np.tile(np.float32([0.0, 0.0, -1.0]), (64, 1))
@@ -145,6 +152,41 @@ def test_trace_gl_bvh_rays_past_the_budget(gl, monkeypatch):
     np.testing.assert_array_equal(g.hit, j.hit)
     np.testing.assert_array_equal(g.segment, j.segment)
     np.testing.assert_allclose(g.distance[j.hit], j.distance[j.hit], rtol=1e-4)
+
+
+def test_render_compute_redoes_samples_past_the_budget(gl, tight_helix, monkeypatch):
+    """The compute frame looking up the tight helix's axis: the centre samples' BVH searches
+    run out of llvmpipe's budget; they are listed (the list grown past a short start and the
+    frame drawn again), traced again in piece ranges and stored, so the frame equals `trace`
+    (hit mask, segments, depth) and the raster renderer (colours), and a second frame the first."""
+    from tubejax.camera import Camera
+    from tubejax.gl import _raycast
+
+    cam = Camera(eye=(0.0, 0.0, -1.0), target=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0), fov_y=40.0, width=12, height=12)
+    redone = []
+    pieces = _raycast._trace_pieces
+    monkeypatch.setattr(_raycast, "_trace_pieces", lambda ctx, sh, u, o, *a: redone.append(len(o)) or pieces(ctx, sh, u, o, *a))
+    monkeypatch.setattr(_raycast, "SPENT_CAPACITY", 8)
+    r = gl.ComputeRenderer(tight_helix)
+    try:
+        img = r.render(cam)
+        again = r.render(cam)
+    finally:
+        r.release()
+    if _on_llvmpipe(gl):
+        assert len(redone) == 2 and redone[0] > 8  # more than the list's first capacity
+    o, d = cam.rays()
+    j = trace(o, d, tight_helix, near=cam.near)
+    jh = np.asarray(j.hit).reshape(img.hit.shape)
+    assert 0.5 < jh.mean() < 1.0
+    np.testing.assert_array_equal(img.hit, jh)
+    np.testing.assert_array_equal(img.segment[jh], np.asarray(j.segment).reshape(jh.shape)[jh])
+    np.testing.assert_allclose(img.depth[jh], np.asarray(j.distance).reshape(jh.shape)[jh], rtol=1e-4)
+    raster = gl.render_gl(tight_helix, cam)
+    np.testing.assert_array_equal(img.hit, raster.hit)
+    np.testing.assert_allclose(img.color, raster.color, atol=2e-2)
+    for field in ("color", "depth", "segment", "t"):
+        np.testing.assert_array_equal(getattr(again, field), getattr(img, field))
 
 
 def test_trace_gl_budget_errors(gl):

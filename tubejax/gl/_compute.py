@@ -196,6 +196,20 @@ def gl_bvh(tubes: Tubes, method, split_constant, accel):
 PIECE_CHUNK = 128
 
 
+def piece_count(method, num_segments: int) -> int:
+    """Pieces the GLSL kernel of `method` (a `Method`) intersects: the segments themselves
+    (`cubic`) or the split's two halves of each."""
+    return num_segments * (1 if method.control_points == 4 else 2)
+
+
+def trace_uniforms(method, num_segments: int, iterations: int, near: float, has_color: bool, split_constant: float) -> dict:
+    """Uniforms of glsl/trace.comp for `method` (a `Method`) on a set of `num_segments`."""
+    out = {"u_num_segments": num_segments, "u_iterations": iterations, "u_near": float(near), "u_has_color": has_color, "u_budget_probe": 2, **method_uniforms(method)}
+    if method.control_points != 4:  # the cubic kernel does not split (no such uniform)
+        out["u_split_constant"] = float(split_constant)
+    return out
+
+
 def trace_gl(
     origins,
     directions,
@@ -245,10 +259,8 @@ def trace_gl(
             hit=np.zeros(nrays, bool), distance=np.full(nrays, np.inf, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=z3, color=z3
         )
     ctx = ctx or default_context()
-    uniforms = {"u_num_segments": segs.shape[0], "u_iterations": iterations, "u_near": float(near), "u_has_color": tubes.color is not None, "u_budget_probe": 2, **method_uniforms(m)}
-    if "CUBIC" not in defines["METHOD"]:  # the cubic kernel does not split (no such uniform)
-        uniforms["u_split_constant"] = float(split_constant)
-    pieces = segs.shape[0] * (1 if "CUBIC" in defines["METHOD"] else 2)
+    uniforms = trace_uniforms(m, segs.shape[0], iterations, near, tubes.color is not None, split_constant)
+    pieces = piece_count(m, segs.shape[0])
     chunk = min(ray_chunk, MAX_DISPATCH)
     bufs = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes())]
     try:

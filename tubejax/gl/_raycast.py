@@ -25,7 +25,22 @@ from .._style import Style
 from ..camera import Camera
 from ..render import Image
 from ._buffers import pack_nodes, pack_segments, read_image
-from ._compute import _check_iterations, _set_uniforms, bvh_defines, gl_bvh, method_uniforms, pack_bvh, pack_spheres, program
+from ._compute import (
+    MAX_DISPATCH,
+    PIECE_CHUNK,
+    LOCAL_SIZE,
+    _check_iterations,
+    _set_uniforms,
+    _trace_pieces,
+    bvh_defines,
+    gl_bvh,
+    method_uniforms,
+    pack_bvh,
+    pack_spheres,
+    piece_count,
+    program,
+    trace_uniforms,
+)
 from ._context import default_context
 from ._render import MAX_SEGMENTS, camera_uniforms
 
@@ -33,6 +48,9 @@ from ._render import MAX_SEGMENTS, camera_uniforms
 TILE = 8
 #: Length of glsl/render.comp's u_cell_offset (the largest k x k: 4x4 supersampling).
 MAX_CELLS = 16
+#: Samples glsl/render.comp's list of spent searches holds to begin with (16 bytes each;
+#: grown to what a frame needs, which redraws that frame once).
+SPENT_CAPACITY = 4096
 
 
 def cell_offsets(style: Style) -> np.ndarray:
@@ -83,9 +101,12 @@ class ComputeRenderer:
         self._footprint_key = None
         self._use_bvh(self.bvh)
         self._images = None
+        self._spent_capacity = 0
+        self._spent = None
 
     def _use_bvh(self, bvh):
-        self.shader = program(self.ctx, "render-compute", {**self._defines, **bvh_defines(bvh)}, compute_shader="render.comp")
+        self._bvh_defines = {**self._defines, **bvh_defines(bvh)}
+        self.shader = program(self.ctx, "render-compute", self._bvh_defines, compute_shader="render.comp")
 
     def _geometry(self, camera: Camera, footprint: float):
         """Nodes, pieces and BVH for a minimum `footprint` seen from `camera` (re-centred):
@@ -138,10 +159,48 @@ class ComputeRenderer:
         color.bind_to_image(0, read=False, write=True)
         data.bind_to_image(1, read=False, write=True)
         uni = camera_uniforms(camera, w, h)
-        uni.update(u_iterations=iterations, u_split_constant=self.split_constant, u_has_color=self.has_color, u_factor=k, **self._method_uniforms)
-        _set_uniforms(self.shader, {n: v for n, v in uni.items() if n != "u_view_projection"})
+        uni.update(u_iterations=iterations, u_split_constant=self.split_constant, u_has_color=self.has_color, u_factor=k, u_budget_probe=2, **self._method_uniforms)
+        del uni["u_view_projection"]
+        _set_uniforms(self.shader, uni)
         self.shader["u_cell_offset"].write(cell_offsets(style).tobytes())
-        self.shader.run(group_x=-(-k * w // TILE), group_y=-(-k * h // TILE))
+        spent = self._spent_capacity + 1
+        while spent > self._spent_capacity:  # a list too short: grown, the frame drawn again
+            self._grow_spent(spent)
+            self._spent.write(np.zeros(1, np.uint32).tobytes())
+            self.shader["u_spent_capacity"].value = self._spent_capacity
+            self.shader.run(group_x=-(-k * w // TILE), group_y=-(-k * h // TILE))
+            spent = int(np.frombuffer(self._spent.read(4), np.uint32)[0])
+        if spent:
+            self._redo_spent(spent, uni)
+
+    def _grow_spent(self, count: int):
+        if count > self._spent_capacity:
+            if self._spent is not None:
+                self._spent.release()
+            self._spent_capacity = max(SPENT_CAPACITY, count)
+            self._spent = self.ctx.buffer(reserve=16 * (1 + self._spent_capacity))
+        self._spent.bind_to_storage_buffer(8)
+
+    def _redo_spent(self, count: int, uni: dict):
+        """The `count` samples whose BVH search ran out of the driver's loop budget (listed by
+        glsl/render.comp): their rays traced again over every piece in ranges that fit it
+        (`trace_gl`'s brute force), their records stored by render.comp's FINISH pass."""
+        ctx, m = self.ctx, self._method
+        d = np.frombuffer(self._spent.read(16 * count, offset=16), np.float32).reshape(count, 4)[:, :3]
+        o = np.broadcast_to(np.asarray(uni["u_eye"], np.float32), d.shape)
+        n = self.tubes.num_segments
+        uniforms = trace_uniforms(m, n, uni["u_iterations"], uni["u_near"], self.has_color, self.split_constant)
+        brute = program(ctx, "trace", self._defines, compute_shader="trace.comp")
+        records = _trace_pieces(ctx, brute, uniforms, o, d, piece_count(m, n), PIECE_CHUNK, MAX_DISPATCH, m.name)
+        buf = ctx.buffer(records.tobytes())
+        try:
+            buf.bind_to_storage_buffer(3)
+            self._spent.bind_to_storage_buffer(8)
+            finish = program(ctx, "render-compute", {**self._bvh_defines, "FINISH": 1}, compute_shader="render.comp")
+            _set_uniforms(finish, {**uni, "u_count": count})
+            finish.run(group_x=-(-count // LOCAL_SIZE))
+        finally:
+            buf.release()
 
     def render(self, camera: Camera, *, iterations: int | None = None, style: Style | None = None) -> Image:
         """Colour, depth (ray distance, inf on misses), t, segment id (-1), alpha of one
@@ -171,6 +230,9 @@ class ComputeRenderer:
                 b.release()
         self.buffers = []
         self._release_images()
+        if self._spent is not None:
+            self._spent.release()
+            self._spent, self._spent_capacity = None, 0
 
 
 def render_compute(
