@@ -2,7 +2,8 @@
 // all pieces, nearest first with a short stack. Pieces are what METHOD intersects: whole
 // cubic segments (METHOD_CUBIC, piece = segment) or the split's quadratic halves (piece =
 // 2 segment + half), built on the fly from the nodes. Needs BVH_STACK (#define, from the
-// BVH's depth) and the kernel includes; the includer declares u_iterations, u_near (unused
+// BVH's depth) and the kernel includes; with CHORD_CAPSULES a leaf piece whose chord
+// capsules the ray misses is skipped. The includer declares u_iterations, u_near (unused
 // here), u_split_constant, u_has_color and PIECE_ITERATIONS. `loop_budget_left` tells a
 // search cut short by the driver (u_budget_probe = 2).
 #include "split.glsl"
@@ -11,6 +12,7 @@
 #include "adaptive.glsl"
 
 #define FLT_EPSILON (1.0 / 8388608.0)  // 2^-23, float32's machine epsilon
+#define FLT_MIN 1.17549435e-38  // 2^-126, float32's smallest normal number
 
 struct GpuNode {
     vec4 position_radius;
@@ -31,6 +33,11 @@ struct BvhSlot {
 layout(std430, binding = 4) readonly buffer BvhNodes { BvhSlot bvh_slots[]; };
 // Per piece: bounding sphere (centre, radius), tubejax._trace.bounding_spheres.
 layout(std430, binding = 5) readonly buffer PieceSpheres { vec4 piece_spheres[]; };
+#ifdef CHORD_CAPSULES
+// Per piece its CAPSULES_PER_PIECE chord capsules (tubejax._bvh.piece_capsules), two entries
+// each: (start, reach), (chord, 0).
+layout(std430, binding = 9) readonly buffer PieceCapsules { vec4 piece_capsules[]; };
+#endif
 
 Node node(int k) {
     GpuNode n = nodes[k];
@@ -58,6 +65,37 @@ vec2 sphere_entry(vec3 origin, vec3 direction, vec3 centre, float radius) {
     if (inside < 0.0) return vec2(1.0, -1.0);
     float half_chord = sqrt(inside);
     return vec2(proj - half_chord, proj + half_chord);
+}
+
+// Twin of tubejax._traverse.capsule_meets: whether the ray's line passes within `reach`
+// (slightly enlarged) of the segment from `start` to `start + chord`, for a unit `direction`:
+// the least squared distance across the line, a quadratic in the segment's parameter
+// clamped to [0, 1], in dot products alone; the same margin as `sphere_entry`.
+bool capsule_meets(vec3 origin, vec3 direction, vec3 start, vec3 chord, float reach) {
+    vec3 w = start - origin;
+    float wd = dot(w, direction), ed = dot(chord, direction), we = dot(w, chord), ww = dot(w, w);
+    float wpe = we - wd * ed;
+    float epe = max(dot(chord, chord) - ed * ed, FLT_MIN);
+    float u = clamp(-wpe / epe, 0.0, 1.0);
+    float dist2 = ww - wd * wd + u * (2.0 * wpe + u * epe);
+    float r = reach * (1.0 + SPHERE_MARGIN);
+    return dist2 <= r * r + 64.0 * FLT_EPSILON * ww;
+}
+
+// Whether the ray's line meets one of piece `p`'s chord capsules, which hold its tube (as
+// tubejax._traverse.sort_candidates tests them); always true without CHORD_CAPSULES.
+bool capsules_met(int p, vec3 origin, vec3 direction) {
+#ifdef CHORD_CAPSULES
+    bool met = false;
+    for (int c = 0; c < CAPSULES_PER_PIECE; ++c) {  // a constant bound: unrolled, no loop rounds
+        int k = 2 * (CAPSULES_PER_PIECE * p + c);
+        vec4 a = piece_capsules[k];
+        met = met || capsule_meets(origin, direction, a.xyz, piece_capsules[k + 1].xyz, a.w);
+    }
+    return met;
+#else
+    return true;
+#endif
 }
 
 // The kernel on piece `p`; `t_segment`: the hit's parameter on the whole segment.
@@ -140,7 +178,7 @@ Hit bvh_nearest(vec3 origin, vec3 direction, float near, out int best_piece, out
                     vec4 sph = piece_spheres[-1 - k];
                     vec2 ts = sphere_entry(origin, direction, sph.xyz, sph.w);
                     float enter = max(t_in, ts.x);
-                    if (ts.x <= ts.y && ts.y >= near && enter <= best.distance) insert_far_first(pending, pending_t, npending, -1 - k, enter);
+                    if (ts.x <= ts.y && ts.y >= near && enter <= best.distance && capsules_met(-1 - k, origin, direction)) insert_far_first(pending, pending_t, npending, -1 - k, enter);
                 } else {
                     insert_far_first(kids, kid_t, n, k, t_in);
                 }

@@ -70,6 +70,12 @@ def test_render_compute_matches_trace_and_raster(gl, scene):
         assert r.build_seconds > 0 and len(r.time_frames(cams[:1])) == 1
     finally:
         r.release()
+    # Without the chord capsules (every piece whose sphere the ray meets runs the kernel):
+    # the same frame, so no piece the capsules skip holds a hit.
+    for cam in cams:
+        with_capsules, without = gl.render_compute(tubes, cam), gl.render_compute(tubes, cam, capsules=False)
+        for field in ("hit", "depth", "segment", "t", "color"):
+            np.testing.assert_array_equal(getattr(with_capsules, field), getattr(without, field))
 
 
 @pytest.mark.parametrize("method", ["cubic", "bisection"])
@@ -127,45 +133,77 @@ def test_trace_gl_brute_force_redoes_ranges_past_the_budget(gl, scene, monkeypat
 
 @pytest.fixture(scope="module")
 def tight_helix():
-    """A helix whose turns touch (a tube wall): rays near its axis pass through the boxes of
-    hundreds of pieces before they hit or leave it."""
+    """A helix (radius 1, 4 cubic pieces a turn) whose 400 turns touch: a tube wall. A ray
+    inside the wall, parallel to the axis at 0.86 from it at 22.5 degrees, passes through a
+    chord capsule of one piece every turn (the chord of an eighth of a turn lies 0.92 from
+    the axis, its capsule reaches 0.13) without meeting the tube: hundreds of kernel calls
+    for one ray. A ray along the axis passes through every piece's box, but no capsule."""
     return datasets.helix(n_segments=1600, turns=400, pitch=0.05, radius=0.05)
 
 
+#: Where a ray starts inside the tight helix's wall (see `tight_helix`).
+WALL_START = (0.86 * np.cos(np.pi / 8), 0.86 * np.sin(np.pi / 8), -1.0)
+
+
+def _count_redone(monkeypatch, module):
+    """A list that gets the ray count of every `_trace_pieces` call made through `module`."""
+    redone = []
+    pieces = module._trace_pieces
+    monkeypatch.setattr(module, "_trace_pieces", lambda ctx, sh, u, o, *a: redone.append(len(o)) or pieces(ctx, sh, u, o, *a))
+    return redone
+
+
 def test_trace_gl_bvh_rays_past_the_budget(gl, tight_helix, monkeypatch):
-    """Rays near the axis of a tight helix pass through the boxes of hundreds of pieces
-    before they hit (or miss): the traversal runs out of llvmpipe's budget, and those rays
-    are traced by the brute force instead, to the same answers as `trace`."""
+    """Rays inside the tight helix's wall, close to its axis' direction: the traversal runs the
+    kernel on hundreds of pieces (capsules met, tube missed) before it hits (or leaves the
+    helix), runs out of llvmpipe's budget, and those rays are traced by the brute force
+    instead, to the same answers as `trace`."""
     from tubejax.gl import _compute
 
-    tubes = tight_helix
-    a = np.linspace(0.0, 0.3, 64)
-    d = np.stack([np.sin(a) * np.cos(7 * a), np.sin(a) * np.sin(7 * a), np.cos(a)], 1).astype(np.float32)
-    o = np.tile(np.float32([0.0, 0.0, -1.0]), (64, 1))
-    redone = []
-    pieces = _compute._trace_pieces
-    monkeypatch.setattr(_compute, "_trace_pieces", lambda ctx, sh, u, o, *a: redone.append(len(o)) or pieces(ctx, sh, u, o, *a))
-    g = gl.trace_gl(o, d, tubes)
+    a = np.linspace(0.0, 0.012, 64)  # tilted outwards: the later rays hit the wall
+    phi = np.pi / 8 + np.linspace(-0.02, 0.02, 64)
+    d = np.stack([np.sin(a) * np.cos(np.pi / 8), np.sin(a) * np.sin(np.pi / 8), np.cos(a)], 1).astype(np.float32)
+    o = np.stack([0.86 * np.cos(phi), 0.86 * np.sin(phi), np.full(64, -1.0)], 1).astype(np.float32)
+    redone = _count_redone(monkeypatch, _compute)
+    g = gl.trace_gl(o, d, tight_helix)
     assert bool(redone) == _on_llvmpipe(gl)
-    j = trace(o, d, tubes)
+    j = trace(o, d, tight_helix)
     assert 0.2 < j.hit.mean() < 0.9
     np.testing.assert_array_equal(g.hit, j.hit)
     np.testing.assert_array_equal(g.segment, j.segment)
     np.testing.assert_allclose(g.distance[j.hit], j.distance[j.hit], rtol=1e-4)
 
 
-def test_render_compute_redoes_samples_past_the_budget(gl, tight_helix, monkeypatch):
-    """The compute frame looking up the tight helix's axis: the centre samples' BVH searches
-    run out of llvmpipe's budget; they are listed (the list grown past a short start and the
-    frame drawn again), traced again in piece ranges and stored, so the frame equals `trace`
-    (hit mask, segments, depth) and the raster renderer (colours), and a second frame the first."""
+def _helix_camera(eye, fov_y):
     from tubejax.camera import Camera
+
+    return Camera(eye=eye, target=(eye[0], eye[1], 1.0), up=(0.0, 1.0, 0.0), fov_y=fov_y, width=12, height=12)
+
+
+def _assert_frame_is_trace(gl, img, tubes, cam):
+    """The compute frame against `trace` (hit mask, segments, depth) and the raster renderer
+    (hit mask, colours)."""
+    o, d = cam.rays()
+    j = trace(o, d, tubes, near=cam.near)
+    jh = np.asarray(j.hit).reshape(img.hit.shape)
+    assert 0.2 < jh.mean() < 1.0
+    np.testing.assert_array_equal(img.hit, jh)
+    np.testing.assert_array_equal(img.segment[jh], np.asarray(j.segment).reshape(jh.shape)[jh])
+    np.testing.assert_allclose(img.depth[jh], np.asarray(j.distance).reshape(jh.shape)[jh], rtol=1e-4)
+    raster = gl.render_gl(tubes, cam)
+    np.testing.assert_array_equal(img.hit, raster.hit)
+    np.testing.assert_allclose(img.color, raster.color, atol=2e-2)
+
+
+def test_render_compute_redoes_samples_past_the_budget(gl, tight_helix, monkeypatch):
+    """The compute frame from inside the tight helix's wall: most samples' BVH searches run
+    out of llvmpipe's budget; they are listed (the list grown past a short start and the
+    frame drawn again), traced again in piece ranges and stored, so the frame equals `trace`
+    and the raster renderer, and a second frame the first."""
     from tubejax.gl import _raycast
 
-    cam = Camera(eye=(0.0, 0.0, -1.0), target=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0), fov_y=40.0, width=12, height=12)
-    redone = []
-    pieces = _raycast._trace_pieces
-    monkeypatch.setattr(_raycast, "_trace_pieces", lambda ctx, sh, u, o, *a: redone.append(len(o)) or pieces(ctx, sh, u, o, *a))
+    cam = _helix_camera(WALL_START, 2.0)
+    redone = _count_redone(monkeypatch, _raycast)
     monkeypatch.setattr(_raycast, "SPENT_CAPACITY", 8)
     r = gl.ComputeRenderer(tight_helix)
     try:
@@ -174,19 +212,27 @@ def test_render_compute_redoes_samples_past_the_budget(gl, tight_helix, monkeypa
     finally:
         r.release()
     if _on_llvmpipe(gl):
-        assert len(redone) == 2 and redone[0] > 8  # more than the list's first capacity
-    o, d = cam.rays()
-    j = trace(o, d, tight_helix, near=cam.near)
-    jh = np.asarray(j.hit).reshape(img.hit.shape)
-    assert 0.5 < jh.mean() < 1.0
-    np.testing.assert_array_equal(img.hit, jh)
-    np.testing.assert_array_equal(img.segment[jh], np.asarray(j.segment).reshape(jh.shape)[jh])
-    np.testing.assert_allclose(img.depth[jh], np.asarray(j.distance).reshape(jh.shape)[jh], rtol=1e-4)
-    raster = gl.render_gl(tight_helix, cam)
-    np.testing.assert_array_equal(img.hit, raster.hit)
-    np.testing.assert_allclose(img.color, raster.color, atol=2e-2)
+        assert len(redone) == 2 and 8 < redone[0] < 144  # more than the list's first capacity
+    _assert_frame_is_trace(gl, img, tight_helix, cam)
     for field in ("color", "depth", "segment", "t"):
         np.testing.assert_array_equal(getattr(again, field), getattr(img, field))
+
+
+def test_chord_capsules_skip_pieces(gl, tight_helix, monkeypatch):
+    """Looking up the tight helix's axis the rays cross every piece's box and sphere but none
+    of the chord capsules near the axis: without capsules the centre samples run the kernel on
+    hundreds of pieces and out of llvmpipe's budget (redone), with them not; both frames are
+    `trace`'s."""
+    from tubejax.gl import _raycast
+
+    cam = _helix_camera((0.0, 0.0, -1.0), 40.0)
+    redone = _count_redone(monkeypatch, _raycast)
+    for capsules in (False, True):
+        img = gl.render_compute(tight_helix, cam, capsules=capsules)
+        if _on_llvmpipe(gl):
+            assert bool(redone) != capsules
+        redone.clear()
+        _assert_frame_is_trace(gl, img, tight_helix, cam)
 
 
 def test_trace_gl_budget_errors(gl):

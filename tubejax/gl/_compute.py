@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._bvh import BVH
+from .._bvh import BVH, piece_capsules
 from .._constants import BVH_WIDTH, DEFAULT_METHOD, FAR, ITERATIONS, SPLIT_CONSTANT
 from ..methods import get_method, glsl_method_defines
 from .._intersect import Hit
@@ -164,19 +164,36 @@ def pack_bvh(bvh: BVH) -> np.ndarray:
     return out.reshape(-1, 8)
 
 
-def pack_spheres(tubes: Tubes, method, split_constant) -> np.ndarray:
-    """Per piece its bounding sphere (centre, radius) `(S, 4)` float32, for glsl/bvh.glsl."""
+def pack_piece_bounds(tubes: Tubes, method, split_constant) -> tuple[np.ndarray, np.ndarray]:
+    """Per piece, for glsl/bvh.glsl: its bounding sphere (centre, radius) `(S, 4)`
+    (`tubejax._trace.bounding_spheres`) and its `CAPSULES_PER_PIECE` chord capsules
+    (`tubejax._bvh.piece_capsules`), two rows each, (start, reach) and (chord, 0): `(S * C * 2, 4)`;
+    float32."""
     from .._trace import bounding_spheres, tube_pieces
 
-    c, r = bounding_spheres(tube_pieces(tubes, method, split_constant))
-    return np.concatenate([np.asarray(c, np.float32), np.asarray(r, np.float32)[:, None]], 1)
+    pieces = tube_pieces(tubes, method, split_constant)
+    c, r = bounding_spheres(pieces)
+    spheres = np.concatenate([np.asarray(c, np.float32), np.asarray(r, np.float32)[:, None]], 1)
+    start, chord, reach = piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius))
+    capsules = np.zeros(start.shape[:2] + (2, 4), np.float32)
+    capsules[..., 0, :3], capsules[..., 0, 3], capsules[..., 1, :3] = start, reach, chord
+    return spheres, capsules.reshape(-1, 4)
 
 
-def bvh_defines(bvh: BVH) -> dict:
-    """`#define`s a shader including bvh.glsl needs for `bvh`: its traversal stack size."""
+#: Whether the GLSL traversal tests the chord capsules of a leaf piece before its kernel
+#: (the default of `ComputeRenderer(capsules=)`, and `trace_gl`'s).
+GL_CAPSULES = True
+
+
+def bvh_defines(bvh: BVH, capsules: bool = GL_CAPSULES) -> dict:
+    """`#define`s a shader including bvh.glsl needs for `bvh`: its traversal stack size, and
+    CHORD_CAPSULES where the leaf pieces' chord capsules are tested (buffer 9)."""
     if bvh.width != BVH_WIDTH:
         raise ValueError(f"the GLSL traversal takes BVHs of width {BVH_WIDTH}, got {bvh.width}")
-    return {"BVH_STACK": bvh.depth * (bvh.width - 1) + 1}
+    out = {"BVH_STACK": bvh.depth * (bvh.width - 1) + 1}
+    if capsules:
+        out["CHORD_CAPSULES"] = 1
+    return out
 
 
 def gl_bvh(tubes: Tubes, method, split_constant, accel):
@@ -271,10 +288,10 @@ def trace_gl(
         else:
             bvh = gl_bvh(tubes, m, split_constant, accel)
             shader = program(ctx, "trace", {**defines, **bvh_defines(bvh)}, compute_shader="trace.comp")
-            extra = [ctx.buffer(pack_bvh(bvh).tobytes()), ctx.buffer(pack_spheres(tubes, m, split_constant).tobytes())]
+            extra = [ctx.buffer(a.tobytes()) for a in (pack_bvh(bvh), *pack_piece_bounds(tubes, m, split_constant))]
             try:
-                extra[0].bind_to_storage_buffer(4)
-                extra[1].bind_to_storage_buffer(5)
+                for k, b in zip((4, 5, 9), extra):
+                    b.bind_to_storage_buffer(k)
                 out = _trace_dispatch(ctx, shader, uniforms, o, d, None, chunk)[0]
             finally:
                 for b in extra:

@@ -26,9 +26,10 @@ from ..camera import Camera
 from ..render import Image
 from ._buffers import pack_nodes, pack_segments, read_image
 from ._compute import (
+    GL_CAPSULES,
+    LOCAL_SIZE,
     MAX_DISPATCH,
     PIECE_CHUNK,
-    LOCAL_SIZE,
     _check_iterations,
     _set_uniforms,
     _trace_pieces,
@@ -36,7 +37,7 @@ from ._compute import (
     gl_bvh,
     method_uniforms,
     pack_bvh,
-    pack_spheres,
+    pack_piece_bounds,
     piece_count,
     program,
     trace_uniforms,
@@ -68,9 +69,12 @@ class ComputeRenderer:
     `TubeRenderer`. `accel`: "bvh" (built here) or a prebuilt float32 `BVH`
     (`tubejax.tube_bvh(tubes, method, split_constant, dtype=np.float32)`); `build_seconds`
     is the time the build took here (0 for a prebuilt one). `style`: the `tubejax.Style` of
-    `render` when it is given none (a footprint rebuilds the BVH for each camera, here)."""
+    `render` when it is given none (a footprint rebuilds the BVH for each camera, here).
+    `capsules`: test each leaf piece's chord capsules before its kernel (glsl/bvh.glsl)."""
 
-    def __init__(self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, accel="bvh", style: Style = Style()):
+    def __init__(
+        self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, accel="bvh", style: Style = Style(), capsules: bool = GL_CAPSULES
+    ):
         from ..methods import get_method, glsl_method_defines
 
         if tubes.num_segments >= MAX_SEGMENTS:
@@ -94,18 +98,24 @@ class ComputeRenderer:
         self.bvh: BVH = gl_bvh(tubes, m, split_constant, accel)
         self.build_seconds = 0.0 if isinstance(accel, BVH) else time.perf_counter() - t0
         self.tubes, self._method = tubes, m
-        ctx = self.ctx
-        spheres = pack_spheres(tubes, m, split_constant)
-        self.buffers = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes()), None, None, ctx.buffer(pack_bvh(self.bvh).tobytes()), ctx.buffer(spheres.tobytes())]
-        self._own = self.buffers[:]  # the tubes' own geometry (a footprint replaces 0, 4, 5)
+        self.capsules = bool(capsules)
+        # Storage buffers by binding; a footprint replaces the geometry's (all but 1).
+        self.buffers = {1: self.ctx.buffer(segs.tobytes()), **self._geometry_buffers(tubes, self.bvh)}
+        self._own = dict(self.buffers)
         self._footprint_key = None
         self._use_bvh(self.bvh)
         self._images = None
         self._spent_capacity = 0
         self._spent = None
 
+    def _geometry_buffers(self, tubes: Tubes, bvh: BVH) -> dict:
+        """Nodes (binding 0), BVH (4), piece spheres (5) and chord capsules (9) on the GPU."""
+        spheres, capsules = pack_piece_bounds(tubes, self._method, self.split_constant)
+        arrays = {0: pack_nodes(tubes), 4: pack_bvh(bvh), 5: spheres, 9: capsules}
+        return {k: self.ctx.buffer(a.tobytes()) for k, a in arrays.items()}
+
     def _use_bvh(self, bvh):
-        self._bvh_defines = {**self._defines, **bvh_defines(bvh)}
+        self._bvh_defines = {**self._defines, **bvh_defines(bvh, self.capsules)}
         self.shader = program(self.ctx, "render-compute", self._bvh_defines, compute_shader="render.comp")
 
     def _geometry(self, camera: Camera, footprint: float):
@@ -118,17 +128,16 @@ class ComputeRenderer:
         if key is not None:
             tubes = min_footprint(self.tubes, camera, footprint)
             bvh = gl_bvh(tubes, self._method, self.split_constant, "bvh")
-            ctx = self.ctx
-            raised = [ctx.buffer(pack_nodes(tubes).tobytes()), ctx.buffer(pack_bvh(bvh).tobytes()), ctx.buffer(pack_spheres(tubes, self._method, self.split_constant).tobytes())]
-            self.buffers[0], self.buffers[4], self.buffers[5] = raised
+            self.buffers.update(self._geometry_buffers(tubes, bvh))
             self._use_bvh(bvh)
         self._footprint_key = key
 
     def _release_footprint(self):
         if self._footprint_key is not None:
-            for k in (0, 4, 5):
-                self.buffers[k].release()
-                self.buffers[k] = self._own[k]
+            for k, b in self._own.items():
+                if self.buffers[k] is not b:
+                    self.buffers[k].release()
+                    self.buffers[k] = b
             self._use_bvh(self.bvh)
             self._footprint_key = None
 
@@ -153,9 +162,8 @@ class ComputeRenderer:
         camera = shift_camera(camera, self.offset)
         self._geometry(camera, style.footprint)
         color, data = self._targets(k * w, k * h)
-        for binding, b in enumerate(self.buffers):
-            if b is not None:
-                b.bind_to_storage_buffer(binding)
+        for binding, b in self.buffers.items():
+            b.bind_to_storage_buffer(binding)
         color.bind_to_image(0, read=False, write=True)
         data.bind_to_image(1, read=False, write=True)
         uni = camera_uniforms(camera, w, h)
@@ -225,10 +233,9 @@ class ComputeRenderer:
 
     def release(self):
         self._release_footprint()
-        for b in self.buffers:
-            if b is not None:
-                b.release()
-        self.buffers = []
+        for b in self.buffers.values():
+            b.release()
+        self.buffers = {}
         self._release_images()
         if self._spent is not None:
             self._spent.release()
@@ -236,11 +243,21 @@ class ComputeRenderer:
 
 
 def render_compute(
-    tubes: Tubes, camera: Camera, *, iterations: int | None = None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, accel="bvh", ctx=None, style: Style = Style()
+    tubes: Tubes,
+    camera: Camera,
+    *,
+    iterations: int | None = None,
+    split_constant: float = SPLIT_CONSTANT,
+    method: str = DEFAULT_METHOD,
+    accel="bvh",
+    ctx=None,
+    style: Style = Style(),
+    capsules: bool = GL_CAPSULES,
 ) -> Image:
     """Render `tubes` seen by `camera` with the compute-shader BVH ray caster into an `Image`
-    (the same buffers as `render_gl`, and its image options: `style`)."""
-    r = ComputeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method, accel=accel, style=style)
+    (the same buffers as `render_gl`, and its image options: `style`; `capsules` as in
+    `ComputeRenderer`)."""
+    r = ComputeRenderer(tubes, ctx=ctx, split_constant=split_constant, method=method, accel=accel, style=style, capsules=capsules)
     try:
         return r.render(camera, iterations=iterations)
     finally:
