@@ -155,7 +155,9 @@ Hit bvh_nearest(vec3 origin, vec3 direction, float near, out int best_piece, out
         while (top > 0 || npending > 0) {  // the next piece worth the kernel
             if (npending > 0) {
                 --npending;
-                if (pending_t[npending] <= best.distance) {
+                // The capsules here rather than on insertion: the same kernel calls, no capsule
+                // tests of pieces entered beyond the best hit.
+                if (pending_t[npending] <= best.distance && capsules_met(pending[npending], origin, direction)) {
                     p = pending[npending];
                     break;
                 }
@@ -178,7 +180,7 @@ Hit bvh_nearest(vec3 origin, vec3 direction, float near, out int best_piece, out
                     vec4 sph = piece_spheres[-1 - k];
                     vec2 ts = sphere_entry(origin, direction, sph.xyz, sph.w);
                     float enter = max(t_in, ts.x);
-                    if (ts.x <= ts.y && ts.y >= near && enter <= best.distance && capsules_met(-1 - k, origin, direction)) insert_far_first(pending, pending_t, npending, -1 - k, enter);
+                    if (ts.x <= ts.y && ts.y >= near && enter <= best.distance) insert_far_first(pending, pending_t, npending, -1 - k, enter);
                 } else {
                     insert_far_first(kids, kid_t, n, k, t_in);
                 }

@@ -70,10 +70,10 @@ def test_render_compute_matches_trace_and_raster(gl, scene):
         assert r.build_seconds > 0 and len(r.time_frames(cams[:1])) == 1
     finally:
         r.release()
-    # Without the chord capsules (every piece whose sphere the ray meets runs the kernel):
-    # the same frame, so no piece the capsules skip holds a hit.
+    # With the chord capsules (pieces whose capsules the ray misses skip the kernel): the same
+    # frame, so no piece the capsules skip holds a hit.
     for cam in cams:
-        with_capsules, without = gl.render_compute(tubes, cam), gl.render_compute(tubes, cam, capsules=False)
+        with_capsules, without = gl.render_compute(tubes, cam, capsules=True), gl.render_compute(tubes, cam, capsules=False)
         for field in ("hit", "depth", "segment", "t", "color"):
             np.testing.assert_array_equal(getattr(with_capsules, field), getattr(without, field))
 
@@ -202,10 +202,10 @@ def test_render_compute_redoes_samples_past_the_budget(gl, tight_helix, monkeypa
     and the raster renderer, and a second frame the first."""
     from tubejax.gl import _raycast
 
-    cam = _helix_camera(WALL_START, 2.0)
+    cam = _helix_camera(WALL_START, 5.0)
     redone = _count_redone(monkeypatch, _raycast)
     monkeypatch.setattr(_raycast, "SPENT_CAPACITY", 8)
-    r = gl.ComputeRenderer(tight_helix)
+    r = gl.ComputeRenderer(tight_helix, capsules=True)  # the budget runs out even with them
     try:
         img = r.render(cam)
         again = r.render(cam)

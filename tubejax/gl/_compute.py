@@ -164,25 +164,28 @@ def pack_bvh(bvh: BVH) -> np.ndarray:
     return out.reshape(-1, 8)
 
 
-def pack_piece_bounds(tubes: Tubes, method, split_constant) -> tuple[np.ndarray, np.ndarray]:
+def pack_piece_bounds(tubes: Tubes, method, split_constant, capsules: bool = True) -> tuple:
     """Per piece, for glsl/bvh.glsl: its bounding sphere (centre, radius) `(S, 4)`
-    (`tubejax._trace.bounding_spheres`) and its `CAPSULES_PER_PIECE` chord capsules
-    (`tubejax._bvh.piece_capsules`), two rows each, (start, reach) and (chord, 0): `(S * C * 2, 4)`;
-    float32."""
+    (`tubejax._trace.bounding_spheres`) and, with `capsules` (else None), its
+    `CAPSULES_PER_PIECE` chord capsules (`tubejax._bvh.piece_capsules`), two rows each,
+    (start, reach) and (chord, 0): `(S * C * 2, 4)`; float32."""
     from .._trace import bounding_spheres, tube_pieces
 
     pieces = tube_pieces(tubes, method, split_constant)
     c, r = bounding_spheres(pieces)
     spheres = np.concatenate([np.asarray(c, np.float32), np.asarray(r, np.float32)[:, None]], 1)
+    if not capsules:
+        return spheres, None
     start, chord, reach = piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius))
-    capsules = np.zeros(start.shape[:2] + (2, 4), np.float32)
-    capsules[..., 0, :3], capsules[..., 0, 3], capsules[..., 1, :3] = start, reach, chord
-    return spheres, capsules.reshape(-1, 4)
+    out = np.zeros(start.shape[:2] + (2, 4), np.float32)
+    out[..., 0, :3], out[..., 0, 3], out[..., 1, :3] = start, reach, chord
+    return spheres, out.reshape(-1, 4)
 
 
 #: Whether the GLSL traversal tests the chord capsules of a leaf piece before its kernel
-#: (the default of `ComputeRenderer(capsules=)`, and `trace_gl`'s).
-GL_CAPSULES = True
+#: (the default of `ComputeRenderer(capsules=)`, and `trace_gl`'s). Off: on llvmpipe they
+#: cost about as much as the kernel calls they save (docs/scale.md, "Chord capsules").
+GL_CAPSULES = False
 
 
 def bvh_defines(bvh: BVH, capsules: bool = GL_CAPSULES) -> dict:
@@ -288,13 +291,14 @@ def trace_gl(
         else:
             bvh = gl_bvh(tubes, m, split_constant, accel)
             shader = program(ctx, "trace", {**defines, **bvh_defines(bvh)}, compute_shader="trace.comp")
-            extra = [ctx.buffer(a.tobytes()) for a in (pack_bvh(bvh), *pack_piece_bounds(tubes, m, split_constant))]
+            arrays = (pack_bvh(bvh), *pack_piece_bounds(tubes, m, split_constant, GL_CAPSULES))
+            extra = {k: ctx.buffer(a.tobytes()) for k, a in zip((4, 5, 9), arrays) if a is not None}
             try:
-                for k, b in zip((4, 5, 9), extra):
+                for k, b in extra.items():
                     b.bind_to_storage_buffer(k)
                 out = _trace_dispatch(ctx, shader, uniforms, o, d, None, chunk)[0]
             finally:
-                for b in extra:
+                for b in extra.values():
                     b.release()
             cut = np.flatnonzero(out[:, 1, 3] > 0.5)
             if cut.size:  # the traversal ran out of the loop budget on these rays

@@ -109,10 +109,11 @@ class ComputeRenderer:
         self._spent = None
 
     def _geometry_buffers(self, tubes: Tubes, bvh: BVH) -> dict:
-        """Nodes (binding 0), BVH (4), piece spheres (5) and chord capsules (9) on the GPU."""
-        spheres, capsules = pack_piece_bounds(tubes, self._method, self.split_constant)
+        """Nodes (binding 0), BVH (4), piece spheres (5) and chord capsules (9, where tested)
+        on the GPU."""
+        spheres, capsules = pack_piece_bounds(tubes, self._method, self.split_constant, self.capsules)
         arrays = {0: pack_nodes(tubes), 4: pack_bvh(bvh), 5: spheres, 9: capsules}
-        return {k: self.ctx.buffer(a.tobytes()) for k, a in arrays.items()}
+        return {k: self.ctx.buffer(a.tobytes()) for k, a in arrays.items() if a is not None}
 
     def _use_bvh(self, bvh):
         self._bvh_defines = {**self._defines, **bvh_defines(bvh, self.capsules)}
