@@ -70,7 +70,10 @@ class ComputeRenderer:
     (`tubejax.tube_bvh(tubes, method, split_constant, dtype=np.float32)`); `build_seconds`
     is the time the build took here (0 for a prebuilt one). `style`: the `tubejax.Style` of
     `render` when it is given none (a footprint rebuilds the BVH for each camera, here).
-    `capsules`: test each leaf piece's chord capsules before its kernel (glsl/bvh.glsl)."""
+    `capsules`: test each leaf piece's chord capsules before its kernel (glsl/bvh.glsl).
+    Where the driver caps an invocation's loop rounds (llvmpipe, docs/kernel.md), a sample
+    whose search ran out of them is traced again over every piece in ranges that fit (as
+    `trace_gl` does), so a frame is never cut short; `ValueError` where one piece needs more."""
 
     def __init__(
         self, tubes: Tubes, *, ctx=None, split_constant: float = SPLIT_CONSTANT, method: str = DEFAULT_METHOD, accel="bvh", style: Style = Style(), capsules: bool = GL_CAPSULES
