@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._bvh import BVH
+from .._bvh import BVH, piece_capsules
 from .._constants import BVH_WIDTH, DEFAULT_METHOD, FAR, ITERATIONS, SPLIT_CONSTANT
 from ..methods import get_method, glsl_method_defines
 from .._intersect import Hit
@@ -164,19 +164,39 @@ def pack_bvh(bvh: BVH) -> np.ndarray:
     return out.reshape(-1, 8)
 
 
-def pack_spheres(tubes: Tubes, method, split_constant) -> np.ndarray:
-    """Per piece its bounding sphere (centre, radius) `(S, 4)` float32, for glsl/bvh.glsl."""
+def pack_piece_bounds(tubes: Tubes, method, split_constant, capsules: bool = True) -> tuple:
+    """Per piece, for glsl/bvh.glsl: its bounding sphere (centre, radius) `(S, 4)`
+    (`tubejax._trace.bounding_spheres`) and, with `capsules` (else None), its
+    `CAPSULES_PER_PIECE` chord capsules (`tubejax._bvh.piece_capsules`), two rows each,
+    (start, reach) and (chord, 0): `(S * C * 2, 4)`; float32."""
     from .._trace import bounding_spheres, tube_pieces
 
-    c, r = bounding_spheres(tube_pieces(tubes, method, split_constant))
-    return np.concatenate([np.asarray(c, np.float32), np.asarray(r, np.float32)[:, None]], 1)
+    pieces = tube_pieces(tubes, method, split_constant)
+    c, r = bounding_spheres(pieces)
+    spheres = np.concatenate([np.asarray(c, np.float32), np.asarray(r, np.float32)[:, None]], 1)
+    if not capsules:
+        return spheres, None
+    start, chord, reach = piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius))
+    out = np.zeros(start.shape[:2] + (2, 4), np.float32)
+    out[..., 0, :3], out[..., 0, 3], out[..., 1, :3] = start, reach, chord
+    return spheres, out.reshape(-1, 4)
 
 
-def bvh_defines(bvh: BVH) -> dict:
-    """`#define`s a shader including bvh.glsl needs for `bvh`: its traversal stack size."""
+#: Whether the GLSL traversal tests the chord capsules of a leaf piece before its kernel
+#: (the default of `ComputeRenderer(capsules=)`, and `trace_gl`'s). Off: on llvmpipe they
+#: cost about as much as the kernel calls they save (docs/scale.md, "Chord capsules").
+GL_CAPSULES = False
+
+
+def bvh_defines(bvh: BVH, capsules: bool = GL_CAPSULES) -> dict:
+    """`#define`s a shader including bvh.glsl needs for `bvh`: its traversal stack size, and
+    CHORD_CAPSULES where the leaf pieces' chord capsules are tested (buffer 9)."""
     if bvh.width != BVH_WIDTH:
         raise ValueError(f"the GLSL traversal takes BVHs of width {BVH_WIDTH}, got {bvh.width}")
-    return {"BVH_STACK": bvh.depth * (bvh.width - 1) + 1}
+    out = {"BVH_STACK": bvh.depth * (bvh.width - 1) + 1}
+    if capsules:
+        out["CHORD_CAPSULES"] = 1
+    return out
 
 
 def gl_bvh(tubes: Tubes, method, split_constant, accel):
@@ -194,6 +214,20 @@ def gl_bvh(tubes: Tubes, method, split_constant, accel):
 #: loop budget (one loop holds 240 to 300 cubic pieces at the default iterations,
 #: docs/kernel.md) with room to spare; a range that does not is redone in halves.
 PIECE_CHUNK = 128
+
+
+def piece_count(method, num_segments: int) -> int:
+    """Pieces the GLSL kernel of `method` (a `Method`) intersects: the segments themselves
+    (`cubic`) or the split's two halves of each."""
+    return num_segments * (1 if method.control_points == 4 else 2)
+
+
+def trace_uniforms(method, num_segments: int, iterations: int, near: float, has_color: bool, split_constant: float) -> dict:
+    """Uniforms of glsl/trace.comp for `method` (a `Method`) on a set of `num_segments`."""
+    out = {"u_num_segments": num_segments, "u_iterations": iterations, "u_near": float(near), "u_has_color": has_color, "u_budget_probe": 2, **method_uniforms(method)}
+    if method.control_points != 4:  # the cubic kernel does not split (no such uniform)
+        out["u_split_constant"] = float(split_constant)
+    return out
 
 
 def trace_gl(
@@ -245,10 +279,8 @@ def trace_gl(
             hit=np.zeros(nrays, bool), distance=np.full(nrays, np.inf, np.float32), segment=np.full(nrays, -1, np.int32), t=np.zeros(nrays, np.float32), normal=z3, color=z3
         )
     ctx = ctx or default_context()
-    uniforms = {"u_num_segments": segs.shape[0], "u_iterations": iterations, "u_near": float(near), "u_has_color": tubes.color is not None, "u_budget_probe": 2, **method_uniforms(m)}
-    if "CUBIC" not in defines["METHOD"]:  # the cubic kernel does not split (no such uniform)
-        uniforms["u_split_constant"] = float(split_constant)
-    pieces = segs.shape[0] * (1 if "CUBIC" in defines["METHOD"] else 2)
+    uniforms = trace_uniforms(m, segs.shape[0], iterations, near, tubes.color is not None, split_constant)
+    pieces = piece_count(m, segs.shape[0])
     chunk = min(ray_chunk, MAX_DISPATCH)
     bufs = [ctx.buffer(nodes.tobytes()), ctx.buffer(segs.tobytes())]
     try:
@@ -259,13 +291,14 @@ def trace_gl(
         else:
             bvh = gl_bvh(tubes, m, split_constant, accel)
             shader = program(ctx, "trace", {**defines, **bvh_defines(bvh)}, compute_shader="trace.comp")
-            extra = [ctx.buffer(pack_bvh(bvh).tobytes()), ctx.buffer(pack_spheres(tubes, m, split_constant).tobytes())]
+            arrays = (pack_bvh(bvh), *pack_piece_bounds(tubes, m, split_constant, GL_CAPSULES))
+            extra = {k: ctx.buffer(a.tobytes()) for k, a in zip((4, 5, 9), arrays) if a is not None}
             try:
-                extra[0].bind_to_storage_buffer(4)
-                extra[1].bind_to_storage_buffer(5)
+                for k, b in extra.items():
+                    b.bind_to_storage_buffer(k)
                 out = _trace_dispatch(ctx, shader, uniforms, o, d, None, chunk)[0]
             finally:
-                for b in extra:
+                for b in extra.values():
                     b.release()
             cut = np.flatnonzero(out[:, 1, 3] > 0.5)
             if cut.size:  # the traversal ran out of the loop budget on these rays
