@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import FIGS, metadata, parser, save_figure, write_json  # noqa: E402
+from _common import DATA, FIGS, metadata, parser, save_figure, write_json  # noqa: E402
+from _docs import block, count, load_range, num, table  # noqa: E402
 
 WIDTH, HEIGHT, FOV = 1920, 1080, 45.0
 VIEWS = ("far", "close")
@@ -180,7 +181,20 @@ def run_view(tubes, view: str, frames: int, *, box_max: int, methods=("cubic", "
     return out
 
 
+def record_name(quick: bool, sets, size) -> str:
+    """The JSON's name: `render_bench[_quick]`, plus the sets and frame size where they are
+    not the protocol's (so each configuration has its own result of record)."""
+    name = "render_bench_quick" if quick else "render_bench"
+    if sets:
+        name += "_" + "_".join(sets)
+    if tuple(size) != (WIDTH, HEIGHT):
+        name += f"_{size[0]}x{size[1]}"
+    return name
+
+
 def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box_max: int, out=None, figs=None, size=(WIDTH, HEIGHT), log=print) -> dict:
+    import os
+
     from tubejax.gl import default_context
 
     frames = frames or (1 if quick else 16)
@@ -189,13 +203,15 @@ def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box
     log(f"GL: {ctx.info['GL_RENDERER']} ({ctx.info['GL_VERSION']}); {width}x{height}, {frames} frames per orbit")
     payload = metadata({"quick": quick, "frames": frames, "width": width, "height": height, "fov": FOV, "box_max": box_max, "scaling": scaling}, seed)
     payload["gl_renderer"] = ctx.info["GL_RENDERER"]
+    payload["load_average_start"] = os.getloadavg()
+    name = record_name(quick, sets, size)
     payload["datasets"] = {}
     makers = {**_datasets(), **EXTRA}
     for name in sets or _datasets():
         tubes = makers[name]()
         log(f"{name}: {tubes.num_segments} segments")
         payload["datasets"][name] = {"segments": tubes.num_segments, "views": {v: run_view(tubes, v, frames, box_max=box_max, width=width, height=height, log=log) for v in VIEWS}}
-        write_json("render_bench_quick" if quick else "render_bench", payload, out)
+        write_json(name, payload, out)
     if scaling:
         payload["scaling"] = {}
         for n in SCALING:
@@ -205,11 +221,34 @@ def main(*, quick: bool, seed: int, frames: int | None, scaling: bool, sets, box
             tubes = scaling_set(n)
             log(f"scaling: furball {tubes.num_segments} segments")
             payload["scaling"][str(tubes.num_segments)] = {v: run_view(tubes, v, frames, box_max=box_max, methods=("cubic",), width=width, height=height, log=log) for v in VIEWS}
-            write_json("render_bench_quick" if quick else "render_bench", payload, out)
-    path = write_json("render_bench_quick" if quick else "render_bench", payload, out)
+            write_json(name, payload, out)
+    payload["load_average_end"] = os.getloadavg()
+    path = write_json(name, payload, out)
     log(f"wrote {path}")
     figures(payload, figs)
     return payload
+
+
+def _table(payload: dict, runs: dict) -> str:
+    """The markdown table of `runs` ({label: (segments, views)}) of one payload."""
+    cols = ["glsl cubic", "glsl cubic empty", "glsl bisection", "glsl cubic box", "tessellation", "embree"]
+    rows = []
+    for label, (segments, views) in runs.items():
+        for view in VIEWS:
+            r = views[view]["renderers"]
+            ms = [count(round(r[c]["median_ms"])) if c in r else "-" for c in cols]
+            tess, gl, emb = r["tessellation"], r["glsl cubic"], r["embree"]
+            rows.append([label, count(segments), view, *ms, f"{tess['ring_vertices']}x{tess['intervals']}, {tess['triangles'] / 1e6:.2f}M", num(gl["median_ms"] / tess["median_ms"]),
+                         f"{emb['median_ms'] / gl['median_ms']:.3f}", f"{100 * gl['hit_mask_agreement_with_embree']:.4f}%"])
+    head = ["dataset", "segments", "view", *(f"{c} ms" for c in cols), "tessellation level, triangles", "ray casting / tessellation", "GLSL / Embree (rays/s)", "hit mask = Embree's"]
+    return table(head, rows)
+
+
+@block("furball_1e5_512", data="render_bench_quick_furball-1e5_512x512")
+def doc_furball_1e5(payload: dict) -> str:
+    """The issue's 100,000-segment case at 512x512."""
+    runs = {f"{k} ({payload['config']['width']}x{payload['config']['height']})": (v["segments"], v["views"]) for k, v in payload["datasets"].items()}
+    return f"`{payload['command']}`, {payload['config']['frames']} frame(s) per orbit, load average {load_range(payload)}:\n\n" + _table(payload, runs)
 
 
 COLOURS = {"glsl cubic": "C0", "glsl bisection": "C2", "glsl cubic box": "C7", "tessellation": "C1", "embree": "C3"}
@@ -274,7 +313,7 @@ def figures(payload: dict, figs=None) -> None:
 
 
 def cli(argv=None) -> int:
-    ap = parser(__doc__)
+    ap = parser(__doc__, record=True)
     ap.add_argument("--frames", type=int, default=None, help="frames per orbit (default 2 quick, 16 otherwise; the paper: 1000)")
     ap.add_argument("--scaling", action="store_true", help="also the furball scaling study (1e3 .. 787,327 segments)")
     ap.add_argument("--sets", default=None, help="comma-separated datasets (default all: " + ", ".join(_datasets()) + ")")
@@ -294,7 +333,14 @@ def cli(argv=None) -> int:
         unknown = [s for s in sets if s not in {**_datasets(), **EXTRA}]
         if unknown:
             ap.error(f"unknown dataset(s) {unknown}; choose from {list(_datasets()) + list(EXTRA)}")
-    main(quick=args.quick, seed=args.seed, frames=args.frames, scaling=args.scaling, sets=sets, box_max=args.box_max, out=args.out, figs=args.figs, size=tuple(args.size))
+    if args.record:
+        if args.out:
+            ap.error("--record writes docs/data/<name>.json; drop --out")
+        args.out = DATA / f"{record_name(args.quick, sets, args.size)}.json"
+    figs = args.figs
+    if figs is None and (sets or tuple(args.size) != (WIDTH, HEIGHT)):
+        figs = Path(__file__).resolve().parent / "out" / "figs"  # paper_figs/ shows the protocol's run only
+    main(quick=args.quick, seed=args.seed, frames=args.frames, scaling=args.scaling, sets=sets, box_max=args.box_max, out=args.out, figs=figs, size=tuple(args.size))
     return 0
 
 

@@ -75,6 +75,28 @@ def doc_configs(res: dict) -> str:
     return table(head, rows)
 
 
+@block("acceptance")
+def doc_acceptance(res: dict) -> str:
+    """Issue 10's figures from this run: ratios to Embree at 1e5 segments and for the Furball
+    frame, and the growth of the far frame time from 1e4 segments to the largest set."""
+    rows = []
+    for path, label, goal in (("jax-trace", "`trace` (JAX) / Embree rays/s", 0.1), ("glsl-frame-sah", "compute frame (GLSL) / Embree rays/s", 1.0)):
+        for v in ("far", "close"):
+            r = _find(res, path, 100_000, v)
+            if r:
+                rows.append([f"{label}, 100,000 segments, {v}", f">= {num(goal)}", f"{r['ratio_to_embree']:.3f}", "yes" if r["ratio_to_embree"] >= goal else "no"])
+    big = max((r["segments"] for r in _rows(res, "embree")), default=0)
+    frame = _find(res, "glsl-frame-sah", big, "far")
+    if frame and big > 100_000:
+        rows.append([f"compute frame / Embree rays/s, {big:,} segments, {frame['width']}x{frame['height']} far", ">= 1", f"{frame['ratio_to_embree']:.3f}", "yes" if frame["ratio_to_embree"] >= 1 else "no"])
+        for path, label in (("glsl-frame-sah", "compute frame"), ("embree", "Embree")):
+            a, b = _find(res, path, 10_000, "far"), _find(res, path, big, "far")
+            if a and b:
+                growth = a["rays_per_s"] / b["rays_per_s"]  # time per ray (the frames differ in size)
+                rows.append([f"{label}: time per ray, far, 10,000 -> {big:,} segments", "<= 3x", f"{growth:.1f}x", "yes" if growth <= 3 else "no"])
+    return table(["figure (issue 10)", "wanted", "this run", "reached"], rows)
+
+
 @block("build")
 def doc_build(res: dict) -> str:
     """BVH build seconds and memory against Embree's build."""
