@@ -209,6 +209,22 @@ def test_bvh_trace_equals_brute_force(furball):
         _assert_same(brute, again, furball)
 
 
+@pytest.mark.parametrize("config", [{"PACKET_RAYS": 0}, {"TRACE_WORKERS": 1, "CAPSULES": 0}, {"PACKET_RAYS": 16, "LANES_PER_RAY": 1}])
+def test_traversal_configurations_agree(furball, monkeypatch, config):
+    """Per-ray traversal, one chunk at a time without chord capsules, and small packets
+    with a lane buffer that overflows (the chunk is halved) give the default's answers
+    exactly: they only change which candidates reach the kernel and when."""
+    import tubejax._trace as T
+
+    o, d = _rays(furball)
+    want = trace(o, d, furball, near=np.float32(0.05), ray_chunk=1024)
+    for k, v in config.items():
+        monkeypatch.setattr(T, k, v)
+    got = trace(o, d, furball, near=np.float32(0.05), ray_chunk=1024)
+    for field in ("hit", "distance", "segment", "t", "normal", "color"):
+        np.testing.assert_array_equal(np.asarray(getattr(want, field)), np.asarray(getattr(got, field)), err_msg=field)
+
+
 def test_overflowing_candidates_split_the_chunk():
     """Rays along a grid of straight tubes meet every segment box of their row: more
     candidates than a chunk's buffer holds, so the chunk is split and rerun."""

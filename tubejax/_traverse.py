@@ -124,6 +124,28 @@ def holds_start(start, lower, upper, centre, radius, xp=jnp):
     return in_box & (dot(w, w, xp) <= reach * reach * (1.0 + 1e-5))
 
 
+def push_and_append(start, who, kid, met, stack, out, n, leaf_values):
+    """One traversal step's bookkeeping, for the popped block of (who, node) pairs (`who`:
+    a ray or a packet; `kid (block, W)` the nodes' child codes, `met` which children were
+    met): the met inner children are pushed as (who, child) over the popped block from
+    `start`, the met leaves appended to the `out` buffers from `n` as (who, *leaf_values)
+    (each `(block, W)`). Returns the new stack top, stack, buffers, count, and whether the
+    stack or the buffers overflowed (what did not fit is dropped, never written elsewhere)."""
+    block, w = kid.shape
+    inner = met & (kid >= 0)
+    leaf = met & (kid < 0) & (kid != BVH_EMPTY)
+    ww = jnp.broadcast_to(who[:, None], (block, w)).ravel()
+    fi, fl = inner.ravel(), leaf.ravel()
+    cap_stack, cap_out = stack[0].shape[0], out[0].shape[0]
+    dst = jnp.where(fi, start + jnp.cumsum(fi, dtype=jnp.int32) - 1, cap_stack)
+    stack = tuple(a.at[dst].set(v, mode="drop") for a, v in zip(stack, (ww, kid.ravel())))
+    dc = jnp.where(fl, n + jnp.cumsum(fl, dtype=jnp.int32) - 1, cap_out)
+    out = tuple(a.at[dc].set(v, mode="drop") for a, v in zip(out, (ww, *(x.ravel() for x in leaf_values))))
+    top = start + jnp.sum(fi, dtype=jnp.int32)
+    n = n + jnp.sum(fl, dtype=jnp.int32)
+    return top, stack, out, n, (top > cap_stack) | (n > cap_out)
+
+
 def collect_candidates(
     origins: Float[Array, "R 3"],
     directions: Float[Array, "R 3"],
@@ -166,23 +188,8 @@ def collect_candidates(
         t_in = jnp.maximum(t_in, near[rays][:, None])
         kid = child[nodes]
         met = valid[:, None] & (t_in <= t_out)
-        inner = met & (kid >= 0)
-        leaf = met & (kid < 0) & (kid != BVH_EMPTY)
-        rr = jnp.broadcast_to(rays[:, None], (block, w)).ravel()
-        # Push the hit inner children over the popped block.
-        fi = inner.ravel()
-        dst = jnp.where(fi, start + jnp.cumsum(fi, dtype=jnp.int32) - 1, stack_capacity)
-        sr = sr.at[dst].set(rr, mode="drop")
-        sn = sn.at[dst].set(kid.ravel(), mode="drop")
-        # Append the candidate pieces.
-        fl = leaf.ravel()
-        dc = jnp.where(fl, nc + jnp.cumsum(fl, dtype=jnp.int32) - 1, capacity)
-        cr = cr.at[dc].set(rr, mode="drop")
-        cp = cp.at[dc].set(-1 - kid.ravel(), mode="drop")
-        ct = ct.at[dc].set(t_in.ravel(), mode="drop")
-        top = start + jnp.sum(fi, dtype=jnp.int32)
-        nc = nc + jnp.sum(fl, dtype=jnp.int32)
-        overflow = overflow | (top > stack_capacity) | (nc > capacity)
+        top, (sr, sn), (cr, cp, ct), nc, over = push_and_append(start, rays, kid, met, (sr, sn), (cr, cp, ct), nc, (-1 - kid, t_in))
+        overflow = overflow | over
         return top, sr, sn, (cr, cp, ct), nc, overflow
 
     state = (jnp.asarray(nroots, jnp.int32), stack_ray, stack_node, cand, jnp.int32(0), jnp.asarray(False))
@@ -298,20 +305,8 @@ def collect_packet_candidates(
         bnd = unpack(packed[pks][:, None])
         met = valid[:, None] & packet_box(bnd, lower[nodes], upper[nodes])
         kid = child[nodes]
-        inner = met & (kid >= 0)
-        leaf = met & (kid < 0) & (kid != BVH_EMPTY)
-        pp = jnp.broadcast_to(pks[:, None], (block, w)).ravel()
-        fi = inner.ravel()
-        dst = jnp.where(fi, start + jnp.cumsum(fi, dtype=jnp.int32) - 1, stack_capacity)
-        sp = sp.at[dst].set(pp, mode="drop")
-        sn = sn.at[dst].set(kid.ravel(), mode="drop")
-        fl = leaf.ravel()
-        dq = jnp.where(fl, nq + jnp.cumsum(fl, dtype=jnp.int32) - 1, packet_capacity)
-        qp = qp.at[dq].set(pp, mode="drop")
-        qs = qs.at[dq].set((nodes[:, None] * w + slot_of[None]).ravel(), mode="drop")
-        top = start + jnp.sum(fi, dtype=jnp.int32)
-        nq = nq + jnp.sum(fl, dtype=jnp.int32)
-        overflow = overflow | (top > stack_capacity) | (nq > packet_capacity)
+        top, (sp, sn), (qp, qs), nq, over = push_and_append(start, pks, kid, met, (sp, sn), (qp, qs), nq, (nodes[:, None] * w + slot_of[None],))
+        overflow = overflow | over
         return top, sp, sn, (qp, qs), nq, overflow
 
     state = (top0, stack_pk, stack_node, slots, jnp.int32(0), jnp.asarray(False))
