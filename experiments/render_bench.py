@@ -248,7 +248,14 @@ def _table(payload: dict, runs: dict) -> str:
 def doc_furball_1e5(payload: dict) -> str:
     """The issue's 100,000-segment case at 512x512."""
     runs = {f"{k} ({payload['config']['width']}x{payload['config']['height']})": (v["segments"], v["views"]) for k, v in payload["datasets"].items()}
-    return f"`{payload['command']}`, {payload['config']['frames']} frame(s) per orbit, load average {load_range(payload)}:\n\n" + _table(payload, runs)
+    box = []
+    for v in payload["datasets"].values():
+        for view in VIEWS:
+            r = v["views"][view]["renderers"]
+            if "glsl cubic box" in r:
+                box.append(f"{r['glsl cubic box']['median_ms'] / r['glsl cubic']['median_ms']:.2f}x {view}")
+    tail = f"\n\nThe default (billboard) renderer against the paper's box pipeline in this run: {', '.join(box)} faster." if box else ""
+    return f"`{payload['command']}`, {payload['config']['frames']} frame(s) per orbit, load average {load_range(payload)}:\n\n" + _table(payload, runs) + tail
 
 
 COLOURS = {"glsl cubic": "C0", "glsl bisection": "C2", "glsl cubic box": "C7", "tessellation": "C1", "embree": "C3"}
