@@ -42,7 +42,8 @@ def doc_cost(res: dict) -> str:
     """Seconds of the forward pass, the eager gradient and the jitted gradient, and their ratios."""
     out = []
     for r in res["rows"]:
-        out += [f"`{res['command']}`: {count(r['rays'])} rays, furball of {count(r['segments'])} segments, `{r['method']}`, "
+        same = f"tubejax bench grad --rays {r['rays']} --segments {res['config']['segments']} --method {r['method']}"
+        out += [f"`{res['command']}` (the same as `{same}`): {count(r['rays'])} rays, furball of {count(r['segments'])} segments, `{r['method']}`, "
                 f"{100 * r['hit_fraction']:.0f}% of the rays hit; 2 shared cores, load average {load_range(res)}:", ""]
         out.append(table(["", "seconds", "/ forward"], [
             ["forward: host `trace` (BVH)", num(r["forward_s"], 3), "1"],
