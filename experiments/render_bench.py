@@ -258,6 +258,49 @@ def doc_furball_1e5(payload: dict) -> str:
     return f"`{payload['command']}`, {payload['config']['frames']} frame(s) per orbit, load average {load_range(payload)}:\n\n" + _table(payload, runs) + tail
 
 
+@block("protocol", data="render_bench_quick")
+def doc_protocol(payload: dict) -> str:
+    """The paper's datasets at the protocol's size, every renderer."""
+    runs = {k: (v["segments"], v["views"]) for k, v in payload["datasets"].items()}
+    return f"`{payload['command']}`, {payload['config']['width']}x{payload['config']['height']}, {payload['config']['frames']} frame(s) per orbit, load average {load_range(payload)}:\n\n" + _table(payload, runs)
+
+
+@block("scaling", data="render_bench_quick")
+def doc_scaling(payload: dict) -> str:
+    """Furballs of growing size, the same renderers (ray caster: the default method only)."""
+    runs = {f"furball {int(n):,}": (int(n), views) for n, views in sorted(payload.get("scaling", {}).items(), key=lambda kv: int(kv[0]))}
+    return _table(payload, runs) if runs else "(no scaling run in this result)"
+
+
+@block("acceptance", data="render_bench_quick")
+def doc_acceptance(payload: dict) -> str:
+    """Issue 10's rendering figures from the protocol run."""
+    rows = []
+    fur = payload["datasets"].get("Furball")
+    if fur:
+        r = fur["views"]["far"]["renderers"]
+        rows.append(["GLSL / Embree rays/s, Furball, far", ">= 1.0", f"{r['embree']['median_ms'] / r['glsl cubic']['median_ms']:.3f}"])
+        for view in VIEWS:
+            r = fur["views"][view]["renderers"]
+            rows.append([f"ray casting / tessellation, Furball, {view}", "<= 0.3", num(r["glsl cubic"]["median_ms"] / r["tessellation"]["median_ms"])])
+    sc = payload.get("scaling", {})
+    big = max((int(n) for n in sc), default=0)
+    if "10000" in sc and big > 10_000:
+        for view in VIEWS:
+            grow = {rn: sc[str(big)][view]["renderers"][rn]["median_ms"] / sc["10000"][view]["renderers"][rn]["median_ms"] for rn in ("glsl cubic", "embree", "tessellation")}
+            rows.append([f"frame time, 10,000 -> {big:,} segments, {view}", "<= 3x (far)", ", ".join(f"{k} {v:.1f}x" for k, v in grow.items())])
+    for row in rows:
+        goal, got = row[1], row[2]
+        if goal.startswith(">="):
+            row.append("yes" if float(got) >= float(goal.split()[1]) else "no")
+        elif goal.startswith("<= 0.3"):
+            row.append("yes" if float(got) <= 0.3 else "no")
+        else:
+            ray_caster = float(got.split(", ")[0].split()[-1][:-1])  # the goal is the ray caster's, in the far view
+            row.append(("yes" if ray_caster <= 3 else "no") if row[0].endswith("far") else "-")
+    return table(["figure (issue 10)", "wanted", "this run", "reached"], rows)
+
+
 COLOURS = {"glsl cubic": "C0", "glsl bisection": "C2", "glsl cubic box": "C7", "tessellation": "C1", "embree": "C3"}
 
 
