@@ -205,15 +205,16 @@ def _nearest(o, d, near, subs, bounds, nsub, iterations, seg_chunk, capacity, ra
 
 
 @functools.partial(jax.jit, static_argnames=("block", "stack_capacity", "capacity"))
-def _collect_chunk(origins, directions, near, roots, nroots, bvh: BVH, *, block, stack_capacity, capacity):
-    """BVH phase 1 for a chunk of rays (`_traverse.collect_candidates`)."""
-    return collect_candidates(origins, directions, near, roots, nroots, bvh.lower, bvh.upper, bvh.child, block=block, stack_capacity=stack_capacity, capacity=capacity)
+def _collect_chunk(origins, directions, near, roots, nroots, lower, upper, child, *, block, stack_capacity, capacity):
+    """BVH phase 1 for a chunk of rays (`_traverse.collect_candidates`). The BVH's arrays,
+    not the module: its static depth and builder would compile one program per set."""
+    return collect_candidates(origins, directions, near, roots, nroots, lower, upper, child, block=block, stack_capacity=stack_capacity, capacity=capacity)
 
 
 @functools.partial(jax.jit, static_argnames=("packet", "block", "stack_capacity", "packet_capacity", "block_rays", "capacity"))
-def _collect_packets(origins, directions, near, active, bvh: BVH, **sizes):
+def _collect_packets(origins, directions, near, active, lower, upper, child, **sizes):
     """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`)."""
-    return collect_packet_candidates(origins, directions, near, active, bvh.lower, bvh.upper, bvh.child, **sizes)
+    return collect_packet_candidates(origins, directions, near, active, lower, upper, child, **sizes)
 
 
 @functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray"))
@@ -231,6 +232,12 @@ KERNEL_BATCH = 1024
 #: Fewer rays are padded to this chunk (unless `ray_chunk` is smaller), so small calls
 #: share one compilation; padding rays cost nothing (they are never pushed).
 MIN_CHUNK = 1024
+#: Likewise the pieces, the BVH's nodes and the traversal stack's depth are padded to at
+#: least these (a few MiB): every set of up to 65,536 pieces shares one compiled program,
+#: where each new size would compile the kernel again (seconds).
+MIN_PIECES = 65536
+MIN_NODES = 16384
+STACK_DEPTH = 15
 #: Rays per packet of the traversal (consecutive rays of a chunk, which `trace` orders so
 #: that neighbours travel together; 0: one ray at a time), leaf boxes buffered per packet,
 #: and (ray, leaf box) tests per step when the packets' leaves are split into rays.
@@ -269,10 +276,12 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
     size = int(min(ray_chunk, max(n, MIN_CHUNK)))
     size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
     block = min(TRAVERSAL_BLOCK, size)
-    opts = dict(block=block, stack_capacity=size + (bvh.depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
+    tree = (bvh.lower, bvh.upper, bvh.child)
+    depth = max(bvh.depth, STACK_DEPTH)  # one stack size (one compiled program) for most sets
+    opts = dict(block=block, stack_capacity=size + (depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
     pk = PACKET_RAYS if slots is not None else 0
     nlanes = LANES_PER_RAY * size
-    popts = dict(packet=pk, block=block, stack_capacity=nlanes // max(pk, 1) + (bvh.depth + 1) * bvh.width * block, packet_capacity=PACKET_CANDIDATES * nlanes // max(pk, 1), block_rays=EXPAND_BLOCK, capacity=CANDIDATES_PER_RAY * size)
+    popts = dict(packet=pk, block=block, stack_capacity=nlanes // max(pk, 1) + (depth + 1) * bvh.width * block, packet_capacity=PACKET_CANDIDATES * nlanes // max(pk, 1), block_rays=EXPAND_BLOCK, capacity=CANDIDATES_PER_RAY * size)
     batch = min(KERNEL_BATCH, size)
     empty = tuple(empty_records(size, o.dtype) for _ in range(2))
     lo, hi, centre, rad = (np.asarray(b) for b in bounds)
@@ -291,7 +300,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
     def collect(s0, s1, roots, oc, dc, nc):
         """Candidates of rays [s0, s1) (ray ids within the chunk), or None on overflow."""
         if not pk:
-            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), bvh, **opts)
+            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), *tree, **opts)
             return None if bool(overflow) else (cand, int(ncand))
         lane = slots[s0:s1] - slots[s0] // pk * pk
         if lane[-1] >= nlanes:  # packets too sparse for the lane buffer
@@ -301,7 +310,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
             a[lane] = b[s0:s1]
         active = np.zeros(nlanes, bool)
         active[lane[roots]] = True
-        cand, ncand, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), bvh, **popts)
+        cand, ncand, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, **popts)
         if bool(overflow):
             return None
         ray_of = np.zeros(nlanes, np.int32)
@@ -393,8 +402,8 @@ def _bvh_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, 
     capsules = None
     if CAPSULES:
         capsules = tuple(np.ascontiguousarray(np.moveaxis(a, 1, 0), dtype) for a in piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius), CAPSULES))
-    padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, 1024)
-    bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], 256))
+    padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, MIN_PIECES)
+    bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], MIN_NODES))
     return functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], capsules=capsules, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
 
 
