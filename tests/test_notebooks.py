@@ -37,7 +37,13 @@ def test_notebook_uses_the_public_api_only(src):
     assert not [p for p in PRIVATE if p in text], f"{src.name} imports a private module"
 
 
-@pytest.mark.parametrize("src", SOURCES, ids=[s.stem for s in SOURCES])
+#: Notebooks whose run takes over 40 s from a cold compilation cache on 2 cores (50 to 115 s):
+#: their runs are `slow` (`pytest -m slow`), so the default suite stays within its 10 minutes;
+#: the others run by default. Every notebook's stored outputs are checked above either way.
+LONG = {"01_intersection_tour", "02_root_claims", "03_methods", "05_rendering"}
+
+
+@pytest.mark.parametrize("src", [pytest.param(s, marks=pytest.mark.slow) if s.stem in LONG else s for s in SOURCES], ids=[s.stem for s in SOURCES])
 def test_notebook_runs(src):
     env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
     p = subprocess.run([sys.executable, str(src)], capture_output=True, text=True, timeout=900, env=env, cwd=ROOT)
