@@ -274,30 +274,29 @@ def doc_scaling(payload: dict) -> str:
 
 @block("acceptance", data="render_bench_quick")
 def doc_acceptance(payload: dict) -> str:
-    """Issue 10's rendering figures from the protocol run."""
+    """Issue 10's rendering figures from the protocol run; each row's goal is checked on
+    the measured value, not on its rounded text."""
+
+    def yes(ok):
+        return "yes" if ok else "no"
+
     rows = []
     fur = payload["datasets"].get("Furball")
     if fur:
         r = fur["views"]["far"]["renderers"]
-        rows.append(["GLSL / Embree rays/s, Furball, far", ">= 1.0", f"{r['embree']['median_ms'] / r['glsl cubic']['median_ms']:.3f}"])
+        ratio = r["embree"]["median_ms"] / r["glsl cubic"]["median_ms"]
+        rows.append(["GLSL / Embree rays/s, Furball, far", ">= 1.0", f"{ratio:.3f}", yes(ratio >= 1.0)])
         for view in VIEWS:
             r = fur["views"][view]["renderers"]
-            rows.append([f"ray casting / tessellation, Furball, {view}", "<= 0.3", num(r["glsl cubic"]["median_ms"] / r["tessellation"]["median_ms"])])
+            ratio = r["glsl cubic"]["median_ms"] / r["tessellation"]["median_ms"]
+            rows.append([f"ray casting / tessellation, Furball, {view}", "<= 0.3", num(ratio), yes(ratio <= 0.3)])
     sc = payload.get("scaling", {})
     big = max((int(n) for n in sc), default=0)
     if "10000" in sc and big > 10_000:
         for view in VIEWS:
             grow = {rn: sc[str(big)][view]["renderers"][rn]["median_ms"] / sc["10000"][view]["renderers"][rn]["median_ms"] for rn in ("glsl cubic", "embree", "tessellation")}
-            rows.append([f"frame time, 10,000 -> {big:,} segments, {view}", "<= 3x (far)", ", ".join(f"{k} {v:.1f}x" for k, v in grow.items())])
-    for row in rows:
-        goal, got = row[1], row[2]
-        if goal.startswith(">="):
-            row.append("yes" if float(got) >= float(goal.split()[1]) else "no")
-        elif goal.startswith("<= 0.3"):
-            row.append("yes" if float(got) <= 0.3 else "no")
-        else:
-            ray_caster = float(got.split(", ")[0].split()[-1][:-1])  # the goal is the ray caster's, in the far view
-            row.append(("yes" if ray_caster <= 3 else "no") if row[0].endswith("far") else "-")
+            reached = yes(grow["glsl cubic"] <= 3) if view == "far" else "-"  # the goal is the ray caster's, in the far view
+            rows.append([f"frame time, 10,000 -> {big:,} segments, {view}", "<= 3x (far)", ", ".join(f"{k} {v:.1f}x" for k, v in grow.items()), reached])
     return table(["figure (issue 10)", "wanted", "this run", "reached"], rows)
 
 

@@ -60,19 +60,19 @@ def morton_order(points, bits: int = 10) -> np.ndarray:
     return np.argsort(morton_codes(points, bits), kind="stable")
 
 
-def packet_slots(codes_sorted, size: int, occupancy: float | None = None) -> np.ndarray:
+def packet_slots(codes_sorted, size: int) -> np.ndarray:
     """Slots of rays (sorted by Morton code) in packets of `size` lanes: a packet takes
     consecutive rays of one Morton cell, at most `size`, so its rays lie close together
     (a run of the Z-order curve that crosses a coarse cell boundary jumps far; cutting
-    runs at the boundaries of the finest cells that hold on average at most `occupancy`
-    packets keeps every packet compact). Unused lanes are left out of the returned slots."""
+    runs at the boundaries of the finest cells that hold on average at most
+    `PACKET_OCCUPANCY` packets keeps every packet compact). Unused lanes are left out of the returned slots."""
     n = len(codes_sorted)
     if n == 0:
         return np.zeros(0, np.int64)
     best = 0
     for shift in range(0, 64, 3):
         cells = 1 + np.count_nonzero(np.diff(codes_sorted >> np.uint64(shift)))
-        if n / cells > size * (PACKET_OCCUPANCY if occupancy is None else occupancy):
+        if n / cells > size * PACKET_OCCUPANCY:
             break
         best = shift
     cell = codes_sorted >> np.uint64(best)
@@ -238,21 +238,23 @@ MIN_CHUNK = 1024
 MIN_PIECES = 65536
 MIN_NODES = 16384
 STACK_DEPTH = 15
-#: Rays per packet of the traversal (consecutive rays of a chunk, which `trace` orders so
-#: that neighbours travel together; 0: one ray at a time), leaf boxes buffered per packet,
-#: and (ray, leaf box) tests per step when the packets' leaves are split into rays.
+#: Rays per packet of the traversal (consecutive rays of one Morton cell, `packet_slots`;
+#: 0: one ray at a time), the cells' mean occupancy in packets, leaf boxes buffered per
+#: packet, and (ray, leaf box) tests per step when the packets' leaves are split into rays.
 PACKET_RAYS = 64
+PACKET_OCCUPANCY = 0.5
+PACKET_CANDIDATES = 256
+EXPAND_BLOCK = 16384
 #: Rays per chunk of the BVH path, and packet lanes per ray of a chunk (packets are
 #: about half full: a chunk whose packets need more lanes is halved).
 RAY_CHUNK = 16384
 LANES_PER_RAY = 4
 #: Chord capsules per piece tested before the kernel (0: none; `piece_capsules`).
 CAPSULES = CAPSULES_PER_PIECE
-PACKET_CANDIDATES = 256
-PACKET_OCCUPANCY = 0.5
-EXPAND_BLOCK = 16384
 #: Ray chunks traced at once (threads; each chunk's loops run on one core).
 TRACE_WORKERS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def _root_box(bvh):
     """The set's box (the union of the root's child boxes), float64."""
     used = np.asarray(bvh.child[0]) != BVH_EMPTY
@@ -482,13 +484,13 @@ def trace(
     foot = o + np.sum((centre - o) * d, axis=1, keepdims=True) * d
     codes = morton_codes(foot, 10)
     ray_order = np.argsort(codes, kind="stable")
+    codes = codes[ray_order]
     inv = np.empty_like(ray_order)
     inv[ray_order] = np.arange(len(ray_order))
     o, d = o[ray_order], d[ray_order]
     near_arr = np.full(o.shape[0], near, dtype)
     runner = _bvh_runner if isinstance(accel, BVH) or accel == "bvh" else _brute_runner
     run = runner(pieces, lo, hi, accel, kernel, iterations, dtype, ray_chunk=ray_chunk, seg_chunk=seg_chunk, capacity=capacity, stats=stats)
-    codes = codes[ray_order]
 
     def packets(rays):  # the packets of a subset of the (sorted) rays, for the BVH path
         return {"slots": packet_slots(codes[rays], PACKET_RAYS)} if PACKET_RAYS and runner is _bvh_runner else {}

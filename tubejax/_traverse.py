@@ -283,9 +283,10 @@ def collect_packet_candidates(
     cuts = [sum(widths[:i]) for i in range(len(widths) + 1)]
 
     def unpack(rows):
-        parts = [rows[..., a:b] if w > 1 else rows[..., a] for a, b, w in zip(cuts, cuts[1:], widths)]
+        parts = [rows[..., a:b] if width > 1 else rows[..., a] for a, b, width in zip(cuts, cuts[1:], widths)]
         parts = [p.astype(bool) if x.dtype == bool else p for p, x in zip(parts, leaves)]
         return jax.tree_util.tree_unflatten(treedef, parts)
+
     npk = origins.shape[0] // packet
     has = jnp.any(active.reshape(npk, packet), 1)
     (roots,) = jnp.nonzero(has, size=npk, fill_value=0)
