@@ -7,7 +7,7 @@ import pytest
 
 from tubejax import Tubes, datasets, orbit_camera, trace
 from tubejax._bvh import BUILDERS, BVH_EMPTY, build_bvh, piece_bounds, piece_capsules
-from tubejax._traverse import capsule_meets
+from tubejax._traverse import capsule_entry, capsule_meets
 from tubejax._trace import tube_bvh, tube_pieces
 
 
@@ -143,6 +143,76 @@ def test_capsule_meets_against_sampled_distance():
     assert np.all(got32)
 
 
+def test_capsule_entry_against_sampled_line():
+    """Where a line enters a capsule, against the first of dense float64 samples of the
+    line within the reach of the segment: never later (a lower bound on any hit on a tube
+    the capsule holds), within its slack and margin of it, inf only where no sample is
+    inside; lines across, along and grazing segments, and point capsules. In float32 far
+    from the origin too, against the same geometry rounded to float32."""
+    rng = np.random.default_rng(2)
+    n = 400
+    a = rng.normal(size=(n, 3))
+    e = rng.normal(size=(n, 3)) * rng.uniform(0.01, 2.0, (n, 1))
+    e[:20] = 0.0  # a point
+    reach = rng.uniform(0.05, 0.5, n)
+    target = a + rng.uniform(0, 1, (n, 1)) * e + rng.normal(size=(n, 3)) * reach[:, None] * 0.7
+    d = rng.normal(size=(n, 3))
+    d[20:40] = e[20:40] + 1e-9  # along the segment
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    o = target - 4.0 * d
+    s = np.linspace(0.0, 8.0, 16001)
+
+    def first_inside(o, d, a, e, reach):
+        pts = o[:, None] + s[None, :, None] * d[:, None]
+        ee = np.maximum(np.sum(e * e, -1), 1e-300)[:, None]
+        u = np.clip(np.sum((pts - a[:, None]) * e[:, None], -1) / ee, 0, 1)
+        inside = np.linalg.norm(pts - a[:, None] - u[..., None] * e[:, None], axis=-1) <= reach[:, None]
+        return np.where(inside.any(1), s[np.argmax(inside, 1)], np.inf)
+
+    for shift, dtype in ((0.0, np.float64), (1000.0, np.float32)):
+        args = [x.astype(dtype) for x in (o + shift, d, a + shift, e, reach)]
+        want = first_inside(*(x.astype(np.float64) for x in args))
+        got = capsule_entry(*args, xp=np).astype(np.float64)
+        hit = np.isfinite(want)
+        assert 0.5 < hit.mean() < 1.0  # a mix of lines that meet and miss
+        assert np.all(got[hit] <= want[hit]), dtype  # -inf (no bound) included
+        assert np.all(np.isfinite(got[~hit]) == False)  # noqa: E712 - a miss never bounds
+        bounded = hit & np.isfinite(got)
+        assert bounded[40:].sum() > 0.95 * hit[40:].sum()  # only lines along a segment go unbounded
+        # Within the slack (1% of the reach), the 1e-3 margin at a graze and the spacing.
+        gap = (want[bounded] - got[bounded]) / reach[bounded]
+        assert np.median(gap) < 0.015 and np.all(gap < 0.06 + 1e-3 / reach[bounded]), dtype
+
+
+def test_set_up_is_cached_by_content(furball):
+    """A set traced again (or an equal copy of it) reuses its set-up and BVH and gives the
+    same answers; a changed set gets its own (checked against the brute force); at most
+    `SETUP_CACHE` sets are kept."""
+    import equinox as eqx
+    import jax
+
+    import tubejax._trace as T
+
+    T._setups.clear()
+    o, d = _rays(furball)
+    st = {}
+    first = trace(o, d, furball, stats=st)
+    assert "build_seconds" in st and len(T._setups) == 1
+    st = {}
+    copy = jax.tree_util.tree_map(lambda x: np.array(x), furball)
+    again = trace(o, d, copy, stats=st)
+    assert "build_seconds" not in st and len(T._setups) == 1  # the same content: no new build
+    for field in ("hit", "distance", "segment", "t", "normal"):
+        np.testing.assert_array_equal(getattr(first, field), getattr(again, field))
+    thicker = eqx.tree_at(lambda t: t.radius, furball, furball.radius * 1.5)
+    got = trace(o, d, thicker)
+    assert len(T._setups) == 2 and got.hit.sum() > first.hit.sum()
+    _assert_same(trace(o, d, thicker, accel="none"), got, thicker)
+    for k in range(3):
+        trace(o[:8], d[:8], eqx.tree_at(lambda t: t.radius, furball, furball.radius * (1.1 + 0.1 * k)))
+    assert len(T._setups) == T.SETUP_CACHE
+
+
 def _rays(tubes, seed=0):
     """Camera rays, rays from inside tubes, grazing rays, rays away from the set."""
     rng = np.random.default_rng(seed)
@@ -192,6 +262,9 @@ def _assert_same(a, b, tubes):
 def test_bvh_trace_equals_brute_force(furball):
     """The default method; the split methods through the BVH are checked against all
     pairs in tests/test_trace.py."""
+    import tubejax._trace as T
+
+    T._setups.clear()  # so the BVH is built here
     method = "cubic"
     o, d = _rays(furball)
     near = np.float32(0.05)

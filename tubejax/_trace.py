@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import functools
+import hashlib
 import os
 import threading
 import time
+from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 
 import equinox as eqx
@@ -20,7 +22,7 @@ from ._intersect import intersect
 from ._model import Tubes, validate
 from ._recentre import scene_offset, shift_points, shift_tubes
 from ._split import SubSegments, split
-from ._traverse import collect_candidates, collect_packet_candidates, empty_records, holds_start, nearest_candidates, record_hits, sort_candidates
+from ._traverse import collect_candidates, collect_packet_candidates, empty_records, holds_start, nearest_candidates, record_hits, sort_candidates, test_candidates
 
 
 class TraceResult(eqx.Module):
@@ -205,16 +207,20 @@ def _nearest(o, d, near, subs, bounds, nsub, iterations, seg_chunk, capacity, ra
 
 
 @functools.partial(jax.jit, static_argnames=("block", "stack_capacity", "capacity"))
-def _collect_chunk(origins, directions, near, roots, nroots, lower, upper, child, *, block, stack_capacity, capacity):
-    """BVH phase 1 for a chunk of rays (`_traverse.collect_candidates`). The BVH's arrays,
-    not the module: its static depth and builder would compile one program per set."""
-    return collect_candidates(origins, directions, near, roots, nroots, lower, upper, child, block=block, stack_capacity=stack_capacity, capacity=capacity)
+def _collect_chunk(origins, directions, near, roots, nroots, lower, upper, child, pieces, capsules, *, block, stack_capacity, capacity):
+    """BVH phase 1 for a chunk of rays (`_traverse.collect_candidates`, then
+    `test_candidates` against the `pieces`' (box, sphere) and `capsules`). The BVH's
+    arrays, not the module: its static depth and builder would compile one program per set."""
+    cand, n, overflow = collect_candidates(origins, directions, near, roots, nroots, lower, upper, child, block=block, stack_capacity=stack_capacity, capacity=capacity)
+    return test_candidates(cand, n, origins, directions, near, pieces, capsules, block=TEST_BLOCK), n, overflow
 
 
 @functools.partial(jax.jit, static_argnames=("packet", "block", "stack_capacity", "packet_capacity", "block_rays", "capacity"))
-def _collect_packets(origins, directions, near, active, lower, upper, child, **sizes):
-    """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`)."""
-    return collect_packet_candidates(origins, directions, near, active, lower, upper, child, **sizes)
+def _collect_packets(origins, directions, near, active, lower, upper, child, pieces, capsules, **sizes):
+    """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`,
+    then `test_candidates`)."""
+    cand, n, overflow = collect_packet_candidates(origins, directions, near, active, lower, upper, child, **sizes)
+    return test_candidates(cand, n, origins, directions, near, pieces, capsules, block=TEST_BLOCK), n, overflow
 
 
 @functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray"))
@@ -229,6 +235,8 @@ def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegme
 CANDIDATES_PER_RAY = 24
 TRAVERSAL_BLOCK = 2048
 KERNEL_BATCH = 1024
+#: Candidates per step of their sphere and capsule tests (`test_candidates`).
+TEST_BLOCK = 16384
 #: Fewer rays are padded to this chunk (unless `ray_chunk` is smaller), so small calls
 #: share one compilation; padding rays cost nothing (they are never pushed).
 MIN_CHUNK = 1024
@@ -286,7 +294,6 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
     popts = dict(packet=pk, block=block, stack_capacity=nlanes // max(pk, 1) + (depth + 1) * bvh.width * block, packet_capacity=PACKET_CANDIDATES * nlanes // max(pk, 1), block_rays=EXPAND_BLOCK, capacity=CANDIDATES_PER_RAY * size)
     batch = min(KERNEL_BATCH, size)
     empty = tuple(empty_records(size, o.dtype) for _ in range(2))
-    lo, hi, centre, rad = (np.asarray(b) for b in bounds)
     box_lo, box_hi = _root_box(bvh)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         inv = 1.0 / np.where(d == 0, 1e-30, d.astype(np.float64))
@@ -302,7 +309,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
     def collect(s0, s1, roots, oc, dc, nc):
         """Candidates of rays [s0, s1) (ray ids within the chunk), or None on overflow."""
         if not pk:
-            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), *tree, **opts)
+            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), *tree, bounds, capsules, **opts)
             return None if bool(overflow) else (cand, int(ncand))
         lane = slots[s0:s1] - slots[s0] // pk * pk
         if lane[-1] >= nlanes:  # packets too sparse for the lane buffer
@@ -312,13 +319,13 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
             a[lane] = b[s0:s1]
         active = np.zeros(nlanes, bool)
         active[lane[roots]] = True
-        cand, ncand, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, **popts)
+        cand, ncand, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, bounds, capsules, **popts)
         if bool(overflow):
             return None
         ray_of = np.zeros(nlanes, np.int32)
         ray_of[lane] = np.arange(s1 - s0, dtype=np.int32)
         ncand = int(ncand)
-        return (ray_of[np.asarray(cand[0])[:ncand]], np.asarray(cand[1])[:ncand], np.asarray(cand[2])[:ncand]), ncand
+        return (ray_of[np.asarray(cand[0])[:ncand]], *(np.asarray(a)[:ncand] for a in cand[1:])), ncand
 
     def run_chunk(s0, s1):
         roots = np.flatnonzero(meets[s0:s1]).astype(np.int32)
@@ -335,7 +342,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
                 run_chunk(mid, s1)
                 return
             cand, ncand = found
-            cand, first, end = sort_candidates(cand, ncand, size, o[s0:s1], d[s0:s1], near[s0:s1], (centre, rad), (lo, hi), capsules, opts["capacity"])
+            cand, first, end = sort_candidates(cand, ncand, size, opts["capacity"])
             t2 = time.perf_counter()
             res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch)
             _store(recs, res, s0, s1)
@@ -387,38 +394,105 @@ def _pad_pow2(tree, n, least):
     return jax.tree_util.tree_map(lambda a: _pad(jnp.asarray(a), size), tree)
 
 
-def _bvh_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, stats, **_):
+def fingerprint(tree) -> bytes:
+    """A digest of a pytree's structure, dtypes, shapes and array contents (BLAKE2b)."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    h = hashlib.blake2b(repr(treedef).encode(), digest_size=20)
+    for leaf in leaves:
+        a = np.ascontiguousarray(np.asarray(leaf))
+        h.update(repr((a.dtype.str, a.shape)).encode())
+        h.update(a.reshape(-1).view(np.uint8))
+    return h.digest()
+
+
+class SetUp:
+    """What `trace` derives from a tube set before any ray, on the host: the validated
+    set re-centred (`offset`, `tubes`), its `pieces` and their boxes (`lo`, `hi`), the
+    rays' sorting centre, and `parts` filled on first use by the runners (the BVH built
+    here, the pieces' spheres, capsules and padded arrays)."""
+
+    def __init__(self, tubes: Tubes, kernel, split_constant: float):
+        validate(tubes)
+        self.offset = scene_offset(tubes)  # float64 re-centring before any float32 work
+        self.tubes = shift_tubes(tubes, self.offset)
+        self.dtype = np.dtype(self.tubes.position.dtype)
+        self.pieces = tube_pieces(self.tubes, kernel, split_constant)
+        self.lo, self.hi = (jnp.asarray(b, self.dtype) for b in piece_bounds(np.asarray(self.pieces.control), np.asarray(self.pieces.control_radius)))
+        self.centre = np.asarray(self.tubes.position, np.float64).mean(0)
+        self.parts: dict = {}
+
+
+#: Set-ups (`SetUp`) of the tube sets traced last, by content: a set traced again (frame
+#: by frame, or by an optimiser's line search) skips its boxes and capsules (0.5 s at
+#: 100,000 segments, a third of a 512x512 trace).
+SETUP_CACHE = 2
+_setups: OrderedDict = OrderedDict()
+_setups_lock = threading.Lock()
+
+
+def set_up(tubes: Tubes, kernel, split_constant: float) -> SetUp:
+    """The `SetUp` of `tubes` under `kernel` (a `Method`), from the cache where the same
+    content was set up last (`SETUP_CACHE` sets)."""
+    key = (fingerprint(tubes), kernel, float(split_constant))
+    with _setups_lock:
+        hit = _setups.get(key)
+        if hit is not None:
+            _setups.move_to_end(key)
+            return hit
+    made = SetUp(tubes, kernel, split_constant)
+    with _setups_lock:
+        _setups[key] = made
+        while len(_setups) > SETUP_CACHE:
+            _setups.popitem(last=False)
+    return made
+
+
+def _bvh_runner(setup: SetUp, accel, kernel, iterations, *, ray_chunk, stats, **_):
     """`run(o, d, near, progress)` -> (entry, exit) records through the BVH (`accel`, or built)."""
+    pieces, parts = setup.pieces, setup.parts
     npieces = pieces.control.shape[0]
     if isinstance(accel, BVH):
         bvh = accel
+    elif "bvh" in parts:
+        bvh = parts["bvh"]
     else:
         t0 = time.perf_counter()
-        bvh = build_bvh(np.asarray(lo), np.asarray(hi), dtype=dtype)
+        bvh = parts["bvh"] = build_bvh(np.asarray(setup.lo), np.asarray(setup.hi), dtype=setup.dtype)
         if stats is not None:
             stats["build_seconds"] = time.perf_counter() - t0
-    kids = np.asarray(bvh.child)
-    if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
-        raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
-    c, rad = bounding_spheres(pieces)
-    capsules = None
-    if CAPSULES:
-        capsules = tuple(np.ascontiguousarray(np.moveaxis(a, 1, 0), dtype) for a in piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius), CAPSULES))
-    padded = _pad_pow2((pieces, (lo, hi, c, rad)), npieces, MIN_PIECES)
-    bvh = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], MIN_NODES))
-    return functools.partial(_nearest_bvh, bvh=bvh, pieces=padded[0], bounds=padded[1], capsules=capsules, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
+    tree = parts.get("tree")
+    if tree is None or tree[0] is not bvh:  # the padded arrays of the BVH last used
+        kids = np.asarray(bvh.child)
+        if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
+            raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
+        padded_tree = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], MIN_NODES))
+        tree = parts["tree"] = (bvh, padded_tree)
+    arrays = parts.get(("pieces", CAPSULES))
+    if arrays is None:
+        c, rad = bounding_spheres(pieces)
+        capsules = None
+        if CAPSULES:
+            caps = (np.asarray(a, setup.dtype) for a in piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius), CAPSULES))
+            capsules = tuple(jnp.moveaxis(a, 1, 0) for a in _pad_pow2(tuple(caps), npieces, MIN_PIECES))
+        arrays = parts[("pieces", CAPSULES)] = (_pad_pow2((pieces, (setup.lo, setup.hi, c, rad)), npieces, MIN_PIECES), capsules)
+    (padded, bounds), capsules = arrays
+    return functools.partial(_nearest_bvh, bvh=tree[1], pieces=padded, bounds=bounds, capsules=capsules, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
 
 
-def _brute_runner(pieces, lo, hi, accel, kernel, iterations, dtype, *, ray_chunk, seg_chunk, capacity, **_):
+def _brute_runner(setup: SetUp, accel, kernel, iterations, *, ray_chunk, seg_chunk, capacity, **_):
     """`run(o, d, near, progress)` -> (entry, exit) records by brute force over the pieces,
     in Morton order so that each chunk of pieces is compact and its sphere culls it whole."""
+    pieces = setup.pieces
     npieces = pieces.control.shape[0]
-    order = morton_order(np.asarray(jnp.mean(pieces.control, axis=1)))
-    ids = jnp.arange(npieces, dtype=jnp.int32)
-    subs, bounds = jax.tree_util.tree_map(lambda a: a[order], (pieces, (lo, hi, ids)))
     seg_chunk = int(min(seg_chunk, npieces))
-    padded = -(-npieces // seg_chunk) * seg_chunk
-    subs, bounds = jax.tree_util.tree_map(lambda a: _pad(a, padded), (subs, bounds))
+    arrays = setup.parts.get(("brute", seg_chunk))
+    if arrays is None:
+        order = morton_order(np.asarray(jnp.mean(pieces.control, axis=1)))
+        ids = jnp.arange(npieces, dtype=jnp.int32)
+        subs, bounds = jax.tree_util.tree_map(lambda a: a[order], (pieces, (setup.lo, setup.hi, ids)))
+        padded = -(-npieces // seg_chunk) * seg_chunk
+        arrays = setup.parts[("brute", seg_chunk)] = jax.tree_util.tree_map(lambda a: _pad(a, padded), (subs, bounds))
+    subs, bounds = arrays
     return functools.partial(_nearest, subs=subs, bounds=bounds, nsub=npieces, iterations=iterations, seg_chunk=seg_chunk, capacity=capacity, ray_chunk=ray_chunk or 1024, method=kernel.intersect)
 
 
@@ -465,23 +539,18 @@ def trace(
         return trace_differentiable(origins, directions, tubes, method=method, split_constant=split_constant, **opts)
     kernel = get_method(method)
     iterations = kernel.default_iterations if iterations is None else iterations
-    validate(tubes)
-    offset = scene_offset(tubes)  # float64 re-centring before any float32 work
-    tubes, origins = shift_tubes(tubes, offset), shift_points(origins, offset)
-    dtype = np.dtype(tubes.position.dtype)
-    o, d = check_rays(origins, directions, dtype)
+    setup = set_up(tubes, kernel, split_constant)
+    dtype = setup.dtype
+    o, d = check_rays(shift_points(origins, setup.offset), directions, dtype)
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     if not (isinstance(accel, BVH) or accel in ("bvh", "none")):
         raise ValueError(f"accel must be 'bvh', 'none' or a BVH (tube_bvh), got {accel!r}")
-    pieces = tube_pieces(tubes, kernel, split_constant)
     per_segment = 2 if kernel.control_points == 3 else 1
-    lo, hi = (jnp.asarray(b, dtype) for b in piece_bounds(np.asarray(pieces.control), np.asarray(pieces.control_radius)))
 
     # Rays in a chunk should pass through the same region: sort them by the point where
     # each comes closest to the set's centre (camera rays then form image tiles).
-    centre = np.asarray(tubes.position, np.float64).mean(0)
-    foot = o + np.sum((centre - o) * d, axis=1, keepdims=True) * d
+    foot = o + np.sum((setup.centre - o) * d, axis=1, keepdims=True) * d
     codes = morton_codes(foot, 10)
     ray_order = np.argsort(codes, kind="stable")
     codes = codes[ray_order]
@@ -490,7 +559,7 @@ def trace(
     o, d = o[ray_order], d[ray_order]
     near_arr = np.full(o.shape[0], near, dtype)
     runner = _bvh_runner if isinstance(accel, BVH) or accel == "bvh" else _brute_runner
-    run = runner(pieces, lo, hi, accel, kernel, iterations, dtype, ray_chunk=ray_chunk, seg_chunk=seg_chunk, capacity=capacity, stats=stats)
+    run = runner(setup, accel, kernel, iterations, ray_chunk=ray_chunk, seg_chunk=seg_chunk, capacity=capacity, stats=stats)
 
     def packets(rays):  # the packets of a subset of the (sorted) rays, for the BVH path
         return {"slots": packet_slots(codes[rays], PACKET_RAYS)} if PACKET_RAYS and runner is _bvh_runner else {}

@@ -8,8 +8,9 @@ buffers of (ray, node) and (ray, piece) pairs instead:
    time: each pair's `width` child boxes are tested at once (one gather), hit inner
    children are pushed, hit pieces are appended to a candidate buffer with their entry
    distance. Memory is fixed by the capacities; an overflow is reported, never silently
-   truncated (the host then splits the chunk). On the host (`sort_candidates`, numpy, on
-   the candidates alone) those whose bounding sphere the ray misses are dropped.
+   truncated (the host then splits the chunk). `test_candidates` then drops those whose
+   bounding sphere or chord capsules the ray misses and keys each by the latest of its
+   box, sphere and capsule entries; the host sorts them (`sort_candidates`).
 2. `nearest_candidates`: the candidates sorted by (ray, entry distance); in rounds, every
    ray still open runs the kernel on its next `m` candidates (`m` grows as rays finish, so
    each round fills one kernel batch), and a ray closes at the first candidate farther
@@ -115,6 +116,38 @@ def capsule_meets(origin, direction, start, chord, reach, xp=jnp):
     return dist2 <= r * r + 64 * xp.finfo(origin.dtype).eps * ww
 
 
+def capsule_entry(origin, direction, start, chord, reach, xp=jnp):
+    """Where the line (unit `direction`) enters the capsule of radius `reach` (enlarged by
+    `SPHERE_MARGIN`, as in `capsule_meets`) around the segment from `start` to
+    `start + chord`, less a slack (1% of the reach and the rounding of the foot point):
+    a lower bound on where the ray meets a tube the capsule holds, tighter than the
+    piece's sphere or box. inf where the line misses; -inf (no bound) where it runs along
+    the segment. The capsule is a finite cylinder and two balls that hold its end discs,
+    so the line enters it at the earlier of its entry through the side (within the
+    segment's span) and its entries into the balls. Worked from the foot of `start` on the
+    line, so float32 keeps its digits far from the origin."""
+    eps = xp.finfo(origin.dtype).eps
+    r = reach * (1.0 + SPHERE_MARGIN)
+    foot = dot(start - origin, direction, xp)
+    w = origin + foot[..., None] * direction - start  # start to its foot: across the line, short
+    ee, ed, ew, dw, ww = dot(chord, chord, xp), dot(chord, direction, xp), dot(chord, w, xp), dot(direction, w, xp), dot(w, w, xp)
+    qa = ee - ed * ed  # |e|^2 sin^2 of the angle: the side's quadratic in the ray parameter
+    qb = ee * dw - ew * ed
+    qc = ee * ww - ew * ew - r * r * ee
+    disc = qb * qb - qa * qc
+    steep = qa > 64 * eps * ee
+    side = (-qb - xp.sqrt(xp.maximum(disc, 0.0))) / xp.where(steep, qa, 1.0)
+    along = ew + side * ed  # the side point's position along the chord, times |e|
+    inf = xp.asarray(xp.inf, origin.dtype)
+    entry = xp.where(disc >= 0, xp.where(steep, xp.where((along >= 0) & (along <= ee), side, inf), -inf), inf)
+    for end in (w, w - chord):  # the balls, from the foot point
+        b = dot(direction, end, xp)
+        c = dot(end, end, xp) - r * r
+        entry = xp.minimum(entry, xp.where(b * b >= c, -b - xp.sqrt(xp.maximum(b * b - c, 0.0)), inf))
+    slack = 0.01 * r + 256 * eps * (xp.abs(foot) + xp.sqrt(ww + ee))
+    return foot + entry - slack
+
+
 def holds_start(start, lower, upper, centre, radius, xp=jnp):
     """Whether the point `start` (the ray at `near`) lies in a piece's box and sphere: only
     such a piece can report an exit (the ray starts inside it)."""
@@ -164,8 +197,8 @@ def collect_candidates(
     rays `roots[:nroots]` (those whose line meets the set's box). Returns (ray, piece, entry
     distance) buffers of `capacity`, the count, and whether a buffer overflowed. The
     body is kept to box tests, gathers and two compactions: it runs once per `block` pairs,
-    and the per-piece tests (bounding sphere, start inside) run afterwards on the
-    candidates alone (`sort_candidates`).
+    and the per-piece tests (bounding sphere, capsules, start inside) run afterwards on the
+    candidates alone (`test_candidates`).
 
     (Pruning by distance here, in windows widened for the rays not yet resolved, was
     measured and dropped: on the furball the rays that cost most are those that hit
@@ -195,6 +228,49 @@ def collect_candidates(
     state = (jnp.asarray(nroots, jnp.int32), stack_ray, stack_node, cand, jnp.int32(0), jnp.asarray(False))
     _, _, _, cand, nc, overflow = jax.lax.while_loop(lambda s: (s[0] > 0) & ~s[5], body, state)
     return cand, jnp.minimum(nc, capacity), overflow
+
+
+def test_candidates(cand, ncand, origins, directions, near, pieces, capsules, *, block: int):
+    """Phase 1's last step, on the `ncand` candidates found (in blocks of `block`): each
+    one's bounding-sphere test and, given `capsules` (per capsule: start, chord, reach
+    `(C, S, ...)`, `tubejax._bvh.piece_capsules` with the capsule axis first), its chord
+    capsule tests (the tube lies inside them, so the kernel would find no hit where the
+    line misses them all); its entry key, the latest of its box, sphere and capsule
+    entries (`capsule_entry`), FAR where a test fails; and whether its box and sphere hold
+    the ray's start (`holds_start`). `pieces`: per piece (lower, upper, centre, radius).
+    Returns the buffers (ray, piece, key, holds)."""
+    cr, cp, ct = cand
+    lo, hi, centre, rad = pieces
+    cap = cr.shape[0]
+    lane = jnp.arange(block, dtype=jnp.int32)
+
+    def body(state):
+        j, key, holds = state
+        idx = j + lane
+        ok = idx < ncand
+        q = jnp.minimum(idx, cap - 1)
+        ray, p, t = cr[q], cp[q], ct[q]
+        o, d, nr = origins[ray], directions[ray], near[ray]
+        met, s_in, s_out = sphere_entry(o, d, centre[p], rad[p])
+        good = ok & met & (s_out >= nr)
+        t = jnp.maximum(t, s_in)
+        if capsules is not None:
+            meets = jnp.zeros(block, bool)
+            entry = jnp.full(block, jnp.inf, t.dtype)
+            for start, chord, reach in zip(*capsules):
+                m = capsule_meets(o, d, start[p], chord[p], reach[p])
+                meets = meets | m
+                entry = jnp.where(m, jnp.minimum(entry, capsule_entry(o, d, start[p], chord[p], reach[p])), entry)
+            good = good & meets
+            t = jnp.where(jnp.isfinite(entry), jnp.maximum(t, entry), t)  # a met capsule's entry lost to rounding bounds nothing
+        dst = jnp.where(ok, idx, cap)
+        key = key.at[dst].set(jnp.where(good, t, FAR), mode="drop")
+        holds = holds.at[dst].set(holds_start(o + nr[:, None] * d, lo[p], hi[p], centre[p], rad[p]), mode="drop")
+        return j + block, key, holds
+
+    state = (jnp.int32(0), jnp.full(cap, FAR, ct.dtype), jnp.zeros(cap, bool))
+    _, key, holds = jax.lax.while_loop(lambda s: s[0] < ncand, body, state)
+    return cr, cp, key, holds
 
 
 def packet_bounds(origins, directions, inv_direction, near, active, size: int):
@@ -344,46 +420,28 @@ def collect_packet_candidates(
     return cand, jnp.minimum(nc, capacity), overflow
 
 
-def sort_candidates(cand, ncand: int, nrays: int, origins, directions, near, spheres, boxes, capsules=None, capacity=None):
-    """Host step between the phases, on the `ncand` candidates alone (numpy): drop those
-    whose bounding sphere the ray misses (`sphere_entry`'s test) or, given `capsules`
-    (per capsule: start, chord, reach, as from `tubejax._bvh.piece_capsules` with the
-    capsule axis first), whose chord capsules it misses (the tube lies inside
-    them, so the kernel would find no hit there), enter each at the later
-    of box and sphere, flag those whose box and sphere hold the ray's start
-    (`holds_start`'s test), sort by (ray, entry distance), pad back to the `capacity`
-    (default the buffers' length), and
-    give each ray's range [first, end). (XLA's CPU sort of a whole fixed-capacity buffer
-    costs more than the traversal.)"""
+def sort_candidates(cand, ncand: int, nrays: int, capacity=None):
+    """Host step between the phases, on the `ncand` candidates alone (numpy): those of
+    `test_candidates` (ray, piece, key, holds) that passed its tests (key below FAR),
+    sorted by (ray, key), padded back to the `capacity` (default the buffers' length), and
+    each ray's range [first, end). (XLA's CPU sort of a whole fixed-capacity buffer costs
+    more than the traversal.)"""
     import numpy as np
 
-    cray, cpiece, ct = (np.asarray(a)[:ncand] for a in cand)
-    centre, radius = spheres
-    lo, hi = boxes
-    o, d, nr = origins[cray], directions[cray], near[cray]
-    met, s_in, s_out = sphere_entry(o, d, centre[cpiece], radius[cpiece], xp=np)
-    keep = np.flatnonzero(met & (s_out >= nr))
-    if capsules is not None:
-        ko, kd, kp = o[keep], d[keep], cpiece[keep]
-        meets = np.zeros(len(keep), bool)
-        for start, chord, reach in zip(*capsules):
-            meets |= capsule_meets(ko, kd, start[kp], chord[kp], reach[kp], xp=np)
-        keep = keep[meets]
-    t = np.maximum(ct[keep], s_in[keep]).astype(ct.dtype)
-    start = o[keep] + nr[keep, None] * d[keep]
-    p = cpiece[keep]
-    holds = holds_start(start, lo[p], hi[p], centre[p], radius[p], xp=np)
+    cray, cpiece, t, holds = (np.asarray(a)[:ncand] for a in cand)
+    keep = np.flatnonzero(t < FAR)
+    cray, cpiece, t, holds = cray[keep], cpiece[keep], t[keep], holds[keep]
     if t.dtype == np.float32:
         # One sort key: the ray in the high 32 bits, below it t's float bits mapped to
         # unsigned integers in the order of the floats.
         bits = t.view(np.uint32)
         bits = np.where(bits >> 31, ~bits, bits | np.uint32(1 << 31)).astype(np.uint64)
-        order = np.argsort((cray[keep].astype(np.uint64) << np.uint64(32)) | bits)
+        order = np.argsort((cray.astype(np.uint64) << np.uint64(32)) | bits)
     else:
-        order = np.lexsort((t, cray[keep]))
+        order = np.lexsort((t, cray))
     k = capacity or len(cand[0])
     out = []
-    for a in (cray[keep][order], p[order], t[order], holds[order]):
+    for a in (cray[order], cpiece[order], t[order], holds[order]):
         b = np.zeros(k, a.dtype)
         b[: len(a)] = a
         out.append(b)
