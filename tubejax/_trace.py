@@ -17,12 +17,12 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._bvh import BVH, build_bvh, morton_codes, piece_bounds, piece_capsules
-from ._constants import BVH_EMPTY, BVH_WIDTH, CAPSULES_PER_PIECE, DEFAULT_METHOD, FAR, SPHERE_MARGIN, SPLIT_CONSTANT
+from ._constants import BVH_EMPTY, BVH_WIDTH, DEFAULT_METHOD, FAR, SPHERE_MARGIN, SPLIT_CONSTANT
 from ._intersect import intersect
 from ._model import Tubes, validate
 from ._recentre import scene_offset, shift_points, shift_tubes
 from ._split import SubSegments, split
-from ._traverse import collect_candidates, collect_packet_candidates, empty_records, holds_start, nearest_candidates, record_hits, sort_candidates, test_candidates
+from ._traverse import collect_candidates, collect_packet_candidates, empty_records, holds_start, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
 
 
 class TraceResult(eqx.Module):
@@ -207,20 +207,20 @@ def _nearest(o, d, near, subs, bounds, nsub, iterations, seg_chunk, capacity, ra
 
 
 @functools.partial(jax.jit, static_argnames=("block", "stack_capacity", "capacity"))
-def _collect_chunk(origins, directions, near, roots, nroots, lower, upper, child, pieces, capsules, *, block, stack_capacity, capacity):
+def _collect_chunk(origins, directions, near, roots, nroots, lower, upper, child, rows, *, block, stack_capacity, capacity):
     """BVH phase 1 for a chunk of rays (`_traverse.collect_candidates`, then
-    `test_candidates` against the `pieces`' (box, sphere) and `capsules`). The BVH's
+    `test_candidates` against the pieces' `rows`, `_traverse.piece_rows`). The BVH's
     arrays, not the module: its static depth and builder would compile one program per set."""
     cand, n, overflow = collect_candidates(origins, directions, near, roots, nroots, lower, upper, child, block=block, stack_capacity=stack_capacity, capacity=capacity)
-    return test_candidates(cand, n, origins, directions, near, pieces, capsules, block=TEST_BLOCK), n, overflow
+    return test_candidates(cand, n, origins, directions, near, rows, block=TEST_BLOCK), n, overflow
 
 
 @functools.partial(jax.jit, static_argnames=("packet", "block", "stack_capacity", "packet_capacity", "block_rays", "capacity"))
-def _collect_packets(origins, directions, near, active, lower, upper, child, pieces, capsules, **sizes):
+def _collect_packets(origins, directions, near, active, lower, upper, child, rows, **sizes):
     """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`,
     then `test_candidates`)."""
     cand, n, overflow = collect_packet_candidates(origins, directions, near, active, lower, upper, child, **sizes)
-    return test_candidates(cand, n, origins, directions, near, pieces, capsules, block=TEST_BLOCK), n, overflow
+    return test_candidates(cand, n, origins, directions, near, rows, block=TEST_BLOCK), n, overflow
 
 
 @functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray"))
@@ -257,8 +257,10 @@ EXPAND_BLOCK = 16384
 #: about half full: a chunk whose packets need more lanes is halved).
 RAY_CHUNK = 16384
 LANES_PER_RAY = 4
-#: Chord capsules per piece tested before the kernel (0: none; `piece_capsules`).
-CAPSULES = CAPSULES_PER_PIECE
+#: Chord capsules per piece tested before the kernel (0: none; `piece_capsules`). One:
+#: on the 100,000-segment furball at 512x512 a second one saves less kernel time than its
+#: tests cost (far 1.17 / 1.29 s, close 2.91 / 2.99 s for one / two, interleaved best of 3).
+CAPSULES = 1
 #: Ray chunks traced at once (threads; each chunk's loops run on one core).
 TRACE_WORKERS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
@@ -269,7 +271,7 @@ def _root_box(bvh):
     return np.asarray(bvh.lower[0])[used].min(0).astype(np.float64), np.asarray(bvh.upper[0])[used].max(0).astype(np.float64)
 
 
-def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chunk, progress=False, method=intersect, stats=None, slots=None):
+def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=False, method=intersect, stats=None, slots=None):
     """BVH, host loop over chunks of rays (a chunk whose buffers overflow is halved); only
     rays whose line meets the set's box are traversed. `slots`: each ray's lane in the
     packets of the traversal (`packet_slots`, increasing; default: rays one at a time).
@@ -309,7 +311,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
     def collect(s0, s1, roots, oc, dc, nc):
         """Candidates of rays [s0, s1) (ray ids within the chunk), or None on overflow."""
         if not pk:
-            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), *tree, bounds, capsules, **opts)
+            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), *tree, rows, **opts)
             return None if bool(overflow) else (cand, int(ncand))
         lane = slots[s0:s1] - slots[s0] // pk * pk
         if lane[-1] >= nlanes:  # packets too sparse for the lane buffer
@@ -319,7 +321,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, bounds, capsules, iterations, ray_chun
             a[lane] = b[s0:s1]
         active = np.zeros(nlanes, bool)
         active[lane[roots]] = True
-        cand, ncand, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, bounds, capsules, **popts)
+        cand, ncand, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, rows, **popts)
         if bool(overflow):
             return None
         ray_of = np.zeros(nlanes, np.int32)
@@ -470,13 +472,10 @@ def _bvh_runner(setup: SetUp, accel, kernel, iterations, *, ray_chunk, stats, **
     arrays = parts.get(("pieces", CAPSULES))
     if arrays is None:
         c, rad = bounding_spheres(pieces)
-        capsules = None
-        if CAPSULES:
-            caps = (np.asarray(a, setup.dtype) for a in piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius), CAPSULES))
-            capsules = tuple(jnp.moveaxis(a, 1, 0) for a in _pad_pow2(tuple(caps), npieces, MIN_PIECES))
-        arrays = parts[("pieces", CAPSULES)] = (_pad_pow2((pieces, (setup.lo, setup.hi, c, rad)), npieces, MIN_PIECES), capsules)
-    (padded, bounds), capsules = arrays
-    return functools.partial(_nearest_bvh, bvh=tree[1], pieces=padded, bounds=bounds, capsules=capsules, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
+        caps = piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius), CAPSULES) if CAPSULES else None
+        arrays = parts[("pieces", CAPSULES)] = _pad_pow2((pieces, piece_rows(setup.lo, setup.hi, c, rad, caps)), npieces, MIN_PIECES)
+    padded, rows = arrays
+    return functools.partial(_nearest_bvh, bvh=tree[1], pieces=padded, rows=rows, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
 
 
 def _brute_runner(setup: SetUp, accel, kernel, iterations, *, ray_chunk, seg_chunk, capacity, **_):

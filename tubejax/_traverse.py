@@ -230,18 +230,30 @@ def collect_candidates(
     return cand, jnp.minimum(nc, capacity), overflow
 
 
-def test_candidates(cand, ncand, origins, directions, near, pieces, capsules, *, block: int):
+def piece_rows(lower, upper, centre, radius, capsules=None):
+    """Per piece one row of what `test_candidates` reads, so a candidate costs one gather:
+    box (lower, upper), bounding sphere (centre, radius), then per chord capsule (start,
+    chord, reach; `capsules` as from `tubejax._bvh.piece_capsules`, `(S, C, ...)`)."""
+    cols = [lower, upper, centre, radius[:, None]]
+    if capsules is not None:
+        start, chord, reach = capsules
+        for j in range(start.shape[1]):
+            cols += [start[:, j], chord[:, j], reach[:, j, None]]
+    return jnp.concatenate([jnp.asarray(c, lower.dtype) for c in cols], -1)
+
+
+def test_candidates(cand, ncand, origins, directions, near, rows, *, block: int):
     """Phase 1's last step, on the `ncand` candidates found (in blocks of `block`): each
-    one's bounding-sphere test and, given `capsules` (per capsule: start, chord, reach
-    `(C, S, ...)`, `tubejax._bvh.piece_capsules` with the capsule axis first), its chord
-    capsule tests (the tube lies inside them, so the kernel would find no hit where the
-    line misses them all); its entry key, the latest of its box, sphere and capsule
-    entries (`capsule_entry`), FAR where a test fails; and whether its box and sphere hold
-    the ray's start (`holds_start`). `pieces`: per piece (lower, upper, centre, radius).
-    Returns the buffers (ray, piece, key, holds)."""
+    one's bounding-sphere test and its chord capsule tests (the tube lies inside them, so
+    the kernel would find no hit where the line misses them all); its entry key, the
+    latest of its box, sphere and capsule entries (`capsule_entry`), FAR where a test
+    fails; and whether its box and sphere hold the ray's start (`holds_start`). `rows`:
+    the pieces' `piece_rows` (their width gives the capsules per piece). Returns the
+    buffers (ray, piece, key, holds)."""
     cr, cp, ct = cand
-    lo, hi, centre, rad = pieces
     cap = cr.shape[0]
+    ncaps = (rows.shape[1] - 10) // 7
+    rays = jnp.concatenate([origins, directions, near[:, None]], -1)
     lane = jnp.arange(block, dtype=jnp.int32)
 
     def body(state):
@@ -249,23 +261,26 @@ def test_candidates(cand, ncand, origins, directions, near, pieces, capsules, *,
         idx = j + lane
         ok = idx < ncand
         q = jnp.minimum(idx, cap - 1)
-        ray, p, t = cr[q], cp[q], ct[q]
-        o, d, nr = origins[ray], directions[ray], near[ray]
-        met, s_in, s_out = sphere_entry(o, d, centre[p], rad[p])
+        ray, t = rays[cr[q]], ct[q]
+        row = rows[cp[q]]
+        o, d, nr = ray[:, 0:3], ray[:, 3:6], ray[:, 6]
+        lo, hi, centre, rad = row[:, 0:3], row[:, 3:6], row[:, 6:9], row[:, 9]
+        met, s_in, s_out = sphere_entry(o, d, centre, rad)
         good = ok & met & (s_out >= nr)
         t = jnp.maximum(t, s_in)
-        if capsules is not None:
+        if ncaps:
             meets = jnp.zeros(block, bool)
             entry = jnp.full(block, jnp.inf, t.dtype)
-            for start, chord, reach in zip(*capsules):
-                m = capsule_meets(o, d, start[p], chord[p], reach[p])
+            for c in range(ncaps):
+                start, chord, reach = row[:, 10 + 7 * c : 13 + 7 * c], row[:, 13 + 7 * c : 16 + 7 * c], row[:, 16 + 7 * c]
+                m = capsule_meets(o, d, start, chord, reach)
                 meets = meets | m
-                entry = jnp.where(m, jnp.minimum(entry, capsule_entry(o, d, start[p], chord[p], reach[p])), entry)
+                entry = jnp.where(m, jnp.minimum(entry, capsule_entry(o, d, start, chord, reach)), entry)
             good = good & meets
             t = jnp.where(jnp.isfinite(entry), jnp.maximum(t, entry), t)  # a met capsule's entry lost to rounding bounds nothing
         dst = jnp.where(ok, idx, cap)
         key = key.at[dst].set(jnp.where(good, t, FAR), mode="drop")
-        holds = holds.at[dst].set(holds_start(o + nr[:, None] * d, lo[p], hi[p], centre[p], rad[p]), mode="drop")
+        holds = holds.at[dst].set(holds_start(o + nr[:, None] * d, lo, hi, centre, rad), mode="drop")
         return j + block, key, holds
 
     state = (jnp.int32(0), jnp.full(cap, FAR, ct.dtype), jnp.zeros(cap, bool))
