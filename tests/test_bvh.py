@@ -184,6 +184,44 @@ def test_capsule_entry_against_sampled_line():
         assert np.median(gap) < 0.015 and np.all(gap < 0.06 + 1e-3 / reach[bounded]), dtype
 
 
+@pytest.mark.parametrize("method", ["cubic", "bisection"])
+def test_line_meets_tube_never_drops_a_hit(furball, method):
+    """The prefilter against the kernel on random, camera and grazing rays (tangent to a
+    sampled sphere of the tube at 1 - 1e-4 to 1 + 1e-4 of its radius), float32: every pair
+    the kernel hits passes it, and it rejects most of the pairs that miss."""
+    import jax
+    import jax.numpy as jnp
+
+    from tubejax._traverse import line_meets_tube
+    from tubejax.methods import get_method
+
+    m = get_method(method)
+    pieces = tube_pieces(furball, method)
+    c = np.asarray(pieces.control, np.float64)
+    r = np.asarray(pieces.control_radius, np.float64)
+    rng = np.random.default_rng(4)
+    n = 6000
+    k = rng.integers(0, len(c), n)
+    from math import comb
+
+    deg, t = c.shape[1] - 1, rng.uniform(0, 1, n)
+    basis = np.stack([comb(deg, i) * t**i * (1 - t) ** (deg - i) for i in range(deg + 1)], -1)
+    x, rad = np.einsum("nk,nkd->nd", basis, c[k]), np.abs(np.einsum("nk,nk->n", basis, r[k]))
+    d = rng.normal(size=(n, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    side = np.cross(d, rng.normal(size=(n, 3)))
+    side /= np.linalg.norm(side, axis=1, keepdims=True)
+    scale = np.where(np.arange(n) < n // 2, rng.uniform(1 - 1e-4, 1 + 1e-4, n), rng.uniform(0, 3, n))  # grazing, then anything
+    o = (x + side * (rad * scale)[:, None] - 3 * d).astype(np.float32)
+    d = d.astype(np.float32)
+    ctrl, crad = jnp.asarray(c[k], jnp.float32), jnp.asarray(r[k], jnp.float32)
+    hit = np.asarray(jax.jit(jax.vmap(lambda o, d, c, rr: m.intersect(o, d, c, rr, iterations=m.default_iterations).hit))(o, d, ctrl, crad))
+    meets = np.asarray(jax.jit(jax.vmap(lambda o, d, c, rr: line_meets_tube(o, d, c, rr, m.default_iterations)))(o, d, ctrl, crad))
+    assert 0.2 < hit.mean() < 0.8
+    assert np.all(meets[hit])
+    assert np.mean(meets[~hit]) < 0.2
+
+
 def test_set_up_is_cached_by_content(furball):
     """A set traced again (or an equal copy of it) reuses its set-up and BVH and gives the
     same answers; a changed set gets its own (checked against the brute force); at most
@@ -282,11 +320,12 @@ def test_bvh_trace_equals_brute_force(furball):
         _assert_same(brute, again, furball)
 
 
-@pytest.mark.parametrize("config", [{"PACKET_RAYS": 0}, {"TRACE_WORKERS": 1, "CAPSULES": 0}, {"PACKET_RAYS": 16, "LANES_PER_RAY": 1}])
+@pytest.mark.parametrize("config", [{"PACKET_RAYS": 0}, {"TRACE_WORKERS": 1, "CAPSULES": 0}, {"PACKET_RAYS": 16, "LANES_PER_RAY": 1}, {"PREFILTER": False, "CAPSULES": 2}])
 def test_traversal_configurations_agree(furball, monkeypatch, config):
-    """Per-ray traversal, one chunk at a time without chord capsules, and small packets
-    with a lane buffer that overflows (the chunk is halved) give the default's answers
-    exactly: they only change which candidates reach the kernel and when."""
+    """Per-ray traversal, one chunk at a time without chord capsules, small packets with a
+    lane buffer that overflows (the chunk is halved), and no prefilter with two capsules
+    give the default's answers exactly: they only change which candidates reach the
+    kernel and when."""
     import tubejax._trace as T
 
     o, d = _rays(furball)

@@ -22,7 +22,7 @@ from ._intersect import intersect
 from ._model import Tubes, validate
 from ._recentre import scene_offset, shift_points, shift_tubes
 from ._split import SubSegments, split
-from ._traverse import collect_candidates, collect_packet_candidates, empty_records, holds_start, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
+from ._traverse import collect_candidates, collect_packet_candidates, empty_records, holds_start, line_meets_tube, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
 
 
 class TraceResult(eqx.Module):
@@ -223,11 +223,13 @@ def _collect_packets(origins, directions, near, active, lower, upper, child, row
     return test_candidates(cand, n, origins, directions, near, rows, block=TEST_BLOCK), n, overflow
 
 
-@functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray"))
-def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegments, iterations, records, *, method, batch, max_per_ray):
-    """BVH phase 2 for a chunk of rays (`_traverse.nearest_candidates`)."""
+@functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray", "prefilter"))
+def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegments, iterations, records, *, method, batch, max_per_ray, prefilter):
+    """BVH phase 2 for a chunk of rays (`_traverse.nearest_candidates`; `prefilter`: screen
+    the candidates with `_traverse.line_meets_tube` first)."""
     kernel = jax.vmap(lambda o, d, c, rr, col, n: method(o, d, c, rr, col, iterations=iterations, near=n))
-    return nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, batch=batch, max_per_ray=max_per_ray)
+    screen = jax.vmap(lambda o, d, c, rr: line_meets_tube(o, d, c, rr, iterations)) if prefilter else None
+    return nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, batch=batch, max_per_ray=max_per_ray, prefilter=screen)
 
 
 #: Wavefront sizes of the BVH traversal: candidate pairs buffered per ray of a chunk (a
@@ -235,6 +237,9 @@ def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegme
 CANDIDATES_PER_RAY = 24
 TRAVERSAL_BLOCK = 2048
 KERNEL_BATCH = 1024
+#: Screen each round's candidates with `_traverse.line_meets_tube` before the kernel (most
+#: of those that reach it miss their piece: two thirds on the furball).
+PREFILTER = True
 #: Candidates per step of their sphere and capsule tests (`test_candidates`).
 TEST_BLOCK = 16384
 #: Fewer rays are padded to this chunk (unless `ray_chunk` is smaller), so small calls
@@ -346,7 +351,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
             cand, ncand = found
             cand, first, end = sort_candidates(cand, ncand, size, opts["capacity"])
             t2 = time.perf_counter()
-            res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch)
+            res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch, prefilter=PREFILTER)
             _store(recs, res, s0, s1)
             t3 = time.perf_counter()
         with lock:

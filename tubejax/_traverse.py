@@ -465,21 +465,52 @@ def sort_candidates(cand, ncand: int, nrays: int, capacity=None):
     return tuple(out), first, end
 
 
-def nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, *, batch: int, max_per_ray: int):
+def line_meets_tube(origin, direction, control, control_radius, iterations):
+    """Whether the ray's line may come within the radius of a piece's curve (K = 3 or 4
+    control points), by the kernel's own test: the kernel finds an interval where g > 0
+    iff g > 0 at one of the knots it splits [0, 1] at (0, 1 and the roots of g' from the
+    derivative cascade), so this evaluates g there with the same functions and keeps a
+    margin for rounding (a compiled program of other shapes rounds a little differently).
+    False means the kernel finds no hit; about a sixth of its cost."""
+    from ._intersect import g_coefficients, ray_space
+    from ._poly import bezier_to_monomial, poly_derivative, poly_eval
+    from ._roots import poly_roots
+
+    q, r, _, _, _ = ray_space(origin, direction, control, control_radius)
+    qm, rm = bezier_to_monomial(q), bezier_to_monomial(r)
+    _, g = g_coefficients(q, r)
+    knots, _ = poly_roots(poly_derivative(g), iterations)
+    t = jnp.concatenate([jnp.zeros(1, q.dtype), knots, jnp.ones(1, q.dtype)])
+    p, rr = poly_eval(qm, t[:, None]), poly_eval(rm, t)
+    size = rr * rr + p[:, 1] * p[:, 1] + p[:, 2] * p[:, 2]
+    gv = rr * rr - p[:, 1] * p[:, 1] - p[:, 2] * p[:, 2]
+    return jnp.any(gv > -1024 * jnp.finfo(q.dtype).eps * size)
+
+
+def nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, *, batch: int, max_per_ray: int, prefilter=None):
     """Phase 2: per ray the nearest entry and farthest exit over its candidates (sorted by
     ray and entry distance, `sort_candidates`; ray `i`'s are [first[i], end[i])), nearest
     first: a ray closes at the first candidate farther than its best entry (those holding
     its start are always run: they may be exits). `kernel(o, d, control, radius, colour,
     near)` is the vmapped intersection; `records`: the (entry, exit) records so far
-    (`empty_records`, or those of the ray's earlier windows)."""
+    (`empty_records`, or those of the ray's earlier windows). `prefilter(o, d, control,
+    radius)` (vmapped, e.g. `line_meets_tube`), where given, runs first on each round's
+    candidates, and the kernel only on those it passes, packed into full batches: most
+    candidates that reach the kernel miss their piece."""
     r = origins.shape[0]
     _, cpiece, ct, chold = cand
     k = cpiece.shape[0]
     lane = jnp.arange(batch, dtype=jnp.int32)
+    room = max(r, batch)  # a round's candidates: n_alive * m <= max(r, batch)
 
     def open_rays(ptr, best):
         q = jnp.minimum(ptr, k - 1)
         return (ptr < end) & (chold[q] | (ct[q] <= best))
+
+    def run(recs, ray, qc, ok):
+        piece = cpiece[qc]
+        h = kernel(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece], pieces.control_color[piece], near[ray])
+        return record_hits(recs, ray, piece, ok, chold[qc], h, directions, r)
 
     def round_(state):
         ptr, records = state
@@ -489,19 +520,41 @@ def nearest_candidates(origins, directions, near, cand, first, end, pieces, kern
         m = jnp.clip(batch // jnp.maximum(n_alive, 1), 1, max_per_ray)
         (alive_list,) = jnp.nonzero(alive, size=r, fill_value=0)
 
-        def one_batch(carry):
-            j0, recs = carry
+        def lanes(j0):  # the round's candidates j0 + lane: (ray, clamped index, whether to run)
             b = j0 + lane
             which = b // m
-            ray = alive_list[jnp.minimum(which, r - 1)]
+            ray = alive_list[jnp.minimum(which, r - 1)].astype(jnp.int32)
             q = ptr[ray] + b % m
-            qc = jnp.minimum(q, k - 1)
-            ok = (which < n_alive) & (q < end[ray]) & (chold[qc] | (ct[qc] <= best[ray]))
-            piece = cpiece[qc]
-            h = kernel(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece], pieces.control_color[piece], near[ray])
-            return j0 + batch, record_hits(recs, ray, piece, ok, chold[qc], h, directions, r)
+            qc = jnp.minimum(q, k - 1).astype(jnp.int32)
+            return ray, qc, (which < n_alive) & (q < end[ray]) & (chold[qc] | (ct[qc] <= best[ray]))
 
-        _, records = jax.lax.while_loop(lambda c: c[0] < n_alive * m, one_batch, (jnp.int32(0), records))
+        if prefilter is None:
+
+            def one_batch(carry):
+                j0, recs = carry
+                return j0 + batch, run(recs, *lanes(j0))
+
+            _, records = jax.lax.while_loop(lambda c: c[0] < n_alive * m, one_batch, (jnp.int32(0), records))
+        else:
+
+            def screen(carry):  # the candidates that pass the prefilter, packed
+                j0, n, rays, qs = carry
+                ray, qc, ok = lanes(j0)
+                piece = cpiece[qc]
+                ok = ok & prefilter(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece])
+                dst = jnp.where(ok, n + jnp.cumsum(ok, dtype=jnp.int32) - 1, room)
+                return j0 + batch, n + jnp.sum(ok, dtype=jnp.int32), rays.at[dst].set(ray, mode="drop"), qs.at[dst].set(qc, mode="drop")
+
+            buf = (jnp.zeros(room, jnp.int32), jnp.zeros(room, jnp.int32))
+            _, n, rays, qs = jax.lax.while_loop(lambda c: c[0] < n_alive * m, screen, (jnp.int32(0), jnp.int32(0), *buf))
+
+            def one_batch(carry):
+                j0, recs = carry
+                b = j0 + lane
+                bc = jnp.minimum(b, room - 1)
+                return j0 + batch, run(recs, rays[bc], qs[bc], b < n)
+
+            _, records = jax.lax.while_loop(lambda c: c[0] < n, one_batch, (jnp.int32(0), records))
         ptr = jnp.where(alive, jnp.minimum(ptr + m, end), ptr)
         return ptr, records
 
