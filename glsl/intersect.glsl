@@ -297,6 +297,9 @@ Hit intersect(vec3 origin, vec3 direction, vec3 control[CONTROL_POINTS], Radii c
     float a[INTERVALS], b[INTERVALS];
     bool a_open[INTERVALS], b_open[INTERVALS], ok[INTERVALS];
     real_intervals(g, roots, valid, qm, a, b, a_open, b_open, ok);
+    // No interval (they are compacted to the front): the miss that the rest would return,
+    // without its searches (JAX computes them and gets the same record).
+    if (!ok[0]) return Hit(false, FAR, 0.0, vec3(0.0), vec3(0.0));
     float lo[INTERVALS], t_lo[INTERVALS], hi[INTERVALS], t_hi[INTERVALS];
     chord_extremes(h, g, qm, a, b, ok, iterations, lo, t_lo, hi, t_hi);
     float near_n = (near - offset) / scale;

@@ -133,12 +133,13 @@ def test_trace_gl_brute_force_redoes_ranges_past_the_budget(gl, scene, monkeypat
 
 @pytest.fixture(scope="module")
 def tight_helix():
-    """A helix (radius 1, 4 cubic pieces a turn) whose 400 turns touch: a tube wall. A ray
+    """A helix (radius 1, 4 cubic pieces a turn) whose 1,600 turns touch: a tube wall. A ray
     inside the wall, parallel to the axis at 0.86 from it at 22.5 degrees, passes through a
     chord capsule of one piece every turn (the chord of an eighth of a turn lies 0.92 from
-    the axis, its capsule reaches 0.13) without meeting the tube: hundreds of kernel calls
-    for one ray. A ray along the axis passes through every piece's box, but no capsule."""
-    return datasets.helix(n_segments=1600, turns=400, pitch=0.05, radius=0.05)
+    the axis, its capsule reaches 0.13) without meeting the tube: a thousand kernel calls
+    for one ray, each a miss that stops after the roots of g. A ray along the axis passes
+    through every piece's box, but no capsule."""
+    return datasets.helix(n_segments=6400, turns=1600, pitch=0.05, radius=0.05)
 
 
 #: Where a ray starts inside the tight helix's wall (see `tight_helix`).
@@ -160,7 +161,7 @@ def test_trace_gl_bvh_rays_past_the_budget(gl, tight_helix, monkeypatch):
     instead, to the same answers as `trace`."""
     from tubejax.gl import _compute
 
-    a = np.linspace(0.0, 0.012, 64)  # tilted outwards: the later rays hit the wall
+    a = np.linspace(0.0, 0.003, 64)  # tilted outwards: the later rays hit the wall
     phi = np.pi / 8 + np.linspace(-0.02, 0.02, 64)
     d = np.stack([np.sin(a) * np.cos(np.pi / 8), np.sin(a) * np.sin(np.pi / 8), np.cos(a)], 1).astype(np.float32)
     o = np.stack([0.86 * np.cos(phi), 0.86 * np.sin(phi), np.full(64, -1.0)], 1).astype(np.float32)
@@ -218,21 +219,26 @@ def test_render_compute_redoes_samples_past_the_budget(gl, tight_helix, monkeypa
         np.testing.assert_array_equal(getattr(again, field), getattr(img, field))
 
 
-def test_chord_capsules_skip_pieces(gl, tight_helix, monkeypatch):
-    """Looking up the tight helix's axis the rays cross every piece's box and sphere but none
-    of the chord capsules near the axis: without capsules the centre samples run the kernel on
-    hundreds of pieces and out of llvmpipe's budget (redone), with them not; both frames are
-    `trace`'s."""
+@pytest.fixture(scope="module")
+def short_helix():
+    """The tight helix's first 400 turns (`tight_helix`): a ray up its axis leaves it unhit."""
+    return datasets.helix(n_segments=1600, turns=400, pitch=0.05, radius=0.05)
+
+
+def test_chord_capsules_skip_pieces(gl, short_helix, monkeypatch):
+    """Looking up the helix's axis the rays cross every piece's box and sphere but none of
+    the chord capsules near the axis: with capsules the kernel is skipped; without them the
+    centre samples run it on every piece, each a miss that stops after the roots of g, so
+    neither frame runs out of llvmpipe's budget (without that early miss the frame without
+    capsules did); both frames are `trace`'s."""
     from tubejax.gl import _raycast
 
     cam = _helix_camera((0.0, 0.0, -1.0), 40.0)
     redone = _count_redone(monkeypatch, _raycast)
     for capsules in (False, True):
-        img = gl.render_compute(tight_helix, cam, capsules=capsules)
-        if _on_llvmpipe(gl):
-            assert bool(redone) != capsules
-        redone.clear()
-        _assert_frame_is_trace(gl, img, tight_helix, cam)
+        img = gl.render_compute(short_helix, cam, capsules=capsules)
+        assert not redone
+        _assert_frame_is_trace(gl, img, short_helix, cam)
 
 
 def test_trace_gl_budget_errors(gl):

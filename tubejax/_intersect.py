@@ -295,6 +295,7 @@ def intersect(
     g_at = lambda t: g_value(qm, rm, t)  # noqa: E731
     roots, valid = g_roots(g, iterations, find_root, g_at) if g_solver is None else g_solver(g, iterations)
     intervals = real_intervals(g, roots, valid, g_at)
+    # (GLSL returns the miss here where no interval exists: the record the rest gives.)
     lo, t_lo, hi, t_hi = extremes(h, g, qm, rm, intervals, iterations, find_root)
     near_n = (jnp.asarray(near, dtype) - offset) / scale
     x, tt, k, exits = union_hit(lo, t_lo, hi, t_hi, near_n)
