@@ -314,6 +314,8 @@ def test_bvh_trace_equals_brute_force(furball):
     assert fast.hit[256:356].all()  # rays from inside a tube leave it
     assert not fast.hit[-20:].any()  # rays away from the set
     assert stats["candidates"] > 0 and stats["build_seconds"] > 0
+    # Every hit took a kernel run; the prefilter passes fewer than the resolve took.
+    assert fast.hit.sum() <= stats["kernel_pairs"] < stats["taken"] <= stats["candidates"]
     # A prebuilt BVH (either builder) gives the same answers.
     for builder in BUILDERS:
         again = trace(o, d, furball, method=method, near=near, accel=tube_bvh(furball, method, builder=builder))
@@ -332,7 +334,10 @@ def test_traversal_configurations_agree(furball, monkeypatch, config):
     want = trace(o, d, furball, near=np.float32(0.05), ray_chunk=1024)
     for k, v in config.items():
         monkeypatch.setattr(T, k, v)
-    got = trace(o, d, furball, near=np.float32(0.05), ray_chunk=1024)
+    st = {}
+    got = trace(o, d, furball, near=np.float32(0.05), ray_chunk=1024, stats=st)
+    if not T.PREFILTER:
+        assert st["kernel_pairs"] == st["taken"]
     for field in ("hit", "distance", "segment", "t", "normal", "color"):
         np.testing.assert_array_equal(np.asarray(getattr(want, field)), np.asarray(getattr(got, field)), err_msg=field)
 

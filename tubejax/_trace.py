@@ -283,7 +283,9 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
     A chunk's rays are laid out in their packets' lanes for the traversal, the candidates
     mapped back to the rays, and the kernel stage runs on the rays alone. `stats` gets the
     candidates and the seconds spent traversing, in the host step and in the kernel
-    (summed over the chunks traced at once)."""
+    (summed over the chunks traced at once), the candidates taken in the resolve (`taken`:
+    those ahead of their ray's hit) and the pairs the kernel ran on (`kernel_pairs`: those
+    of them that pass the prefilter)."""
     n = o.shape[0]
     recs = _host_records(n, o.dtype)
     for rec in recs:
@@ -351,12 +353,12 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
             cand, ncand = found
             cand, first, end = sort_candidates(cand, ncand, size, opts["capacity"])
             t2 = time.perf_counter()
-            res = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch, prefilter=PREFILTER)
+            res, (taken, ran) = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch, prefilter=PREFILTER)
             _store(recs, res, s0, s1)
             t3 = time.perf_counter()
         with lock:
             if roots.size and stats is not None:
-                for k, v in (("candidates", ncand), ("traverse_s", t1 - t0), ("sort_s", t2 - t1), ("kernel_s", t3 - t2)):
+                for k, v in (("candidates", ncand), ("taken", int(taken)), ("kernel_pairs", int(ran)), ("traverse_s", t1 - t0), ("sort_s", t2 - t1), ("kernel_s", t3 - t2)):
                     stats[k] = stats.get(k, 0) + v
             if bar is not None:
                 bar.update(s1 - s0)
@@ -532,8 +534,10 @@ def trace(
     `method` names the kernel (`tubejax.methods.METHODS`, or a `Method`); `cubic` runs on
     whole segments, the others on the two quadratic sub-segments of each. `iterations`
     defaults to the method's (`Method.default_iterations`). `stats` (a dict, BVH only) gets
-    the number of candidates, the seconds in each stage (`traverse_s`, `sort_s`, `kernel_s`)
-    and, where the BVH is built here, `build_seconds`.
+    the number of candidates (`candidates`; `taken`, those the resolve took; `kernel_pairs`,
+    those the kernel ran on), the seconds in each stage (`traverse_s`, `sort_s`,
+    `kernel_s`) and, where the BVH is built here, `build_seconds`. The set-up of a tube
+    set (pieces, boxes, capsules, BVH) is kept for the last `SETUP_CACHE` sets, by content.
     """
     from ._difftrace import trace_differentiable, traced
     from .methods import get_method

@@ -496,7 +496,8 @@ def nearest_candidates(origins, directions, near, cand, first, end, pieces, kern
     (`empty_records`, or those of the ray's earlier windows). `prefilter(o, d, control,
     radius)` (vmapped, e.g. `line_meets_tube`), where given, runs first on each round's
     candidates, and the kernel only on those it passes, packed into full batches: most
-    candidates that reach the kernel miss their piece."""
+    candidates that reach the kernel miss their piece. Returns the records and the counts
+    of candidates taken (screened, where a prefilter is given) and run by the kernel."""
     r = origins.shape[0]
     _, cpiece, ct, chold = cand
     k = cpiece.shape[0]
@@ -513,7 +514,7 @@ def nearest_candidates(origins, directions, near, cand, first, end, pieces, kern
         return record_hits(recs, ray, piece, ok, chold[qc], h, directions, r)
 
     def round_(state):
-        ptr, records = state
+        ptr, records, (taken, ran) = state
         best = records[0][0]
         alive = open_rays(ptr, best)
         n_alive = jnp.sum(alive, dtype=jnp.int32)
@@ -531,22 +532,26 @@ def nearest_candidates(origins, directions, near, cand, first, end, pieces, kern
         if prefilter is None:
 
             def one_batch(carry):
-                j0, recs = carry
-                return j0 + batch, run(recs, *lanes(j0))
+                j0, recs, n = carry
+                ray, qc, ok = lanes(j0)
+                return j0 + batch, run(recs, ray, qc, ok), n + jnp.sum(ok, dtype=jnp.int32)
 
-            _, records = jax.lax.while_loop(lambda c: c[0] < n_alive * m, one_batch, (jnp.int32(0), records))
+            _, records, n = jax.lax.while_loop(lambda c: c[0] < n_alive * m, one_batch, (jnp.int32(0), records, jnp.int32(0)))
+            taken, ran = taken + n, ran + n
         else:
 
             def screen(carry):  # the candidates that pass the prefilter, packed
-                j0, n, rays, qs = carry
+                j0, n, rays, qs, seen = carry
                 ray, qc, ok = lanes(j0)
                 piece = cpiece[qc]
+                seen = seen + jnp.sum(ok, dtype=jnp.int32)
                 ok = ok & prefilter(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece])
                 dst = jnp.where(ok, n + jnp.cumsum(ok, dtype=jnp.int32) - 1, room)
-                return j0 + batch, n + jnp.sum(ok, dtype=jnp.int32), rays.at[dst].set(ray, mode="drop"), qs.at[dst].set(qc, mode="drop")
+                return j0 + batch, n + jnp.sum(ok, dtype=jnp.int32), rays.at[dst].set(ray, mode="drop"), qs.at[dst].set(qc, mode="drop"), seen
 
             buf = (jnp.zeros(room, jnp.int32), jnp.zeros(room, jnp.int32))
-            _, n, rays, qs = jax.lax.while_loop(lambda c: c[0] < n_alive * m, screen, (jnp.int32(0), jnp.int32(0), *buf))
+            _, n, rays, qs, seen = jax.lax.while_loop(lambda c: c[0] < n_alive * m, screen, (jnp.int32(0), jnp.int32(0), *buf, jnp.int32(0)))
+            taken, ran = taken + seen, ran + n
 
             def one_batch(carry):
                 j0, recs = carry
@@ -556,11 +561,11 @@ def nearest_candidates(origins, directions, near, cand, first, end, pieces, kern
 
             _, records = jax.lax.while_loop(lambda c: c[0] < n, one_batch, (jnp.int32(0), records))
         ptr = jnp.where(alive, jnp.minimum(ptr + m, end), ptr)
-        return ptr, records
+        return ptr, records, (taken, ran)
 
     def more(state):
-        ptr, records = state
+        ptr, records, _ = state
         return jnp.any(open_rays(ptr, records[0][0]))
 
-    _, records = jax.lax.while_loop(more, round_, (first, records))
-    return records
+    _, records, counts = jax.lax.while_loop(more, round_, (first, records, (jnp.int32(0), jnp.int32(0))))
+    return records, counts

@@ -314,7 +314,7 @@ def bench_scale(sizes=(1_000, 10_000, 100_000), side: int = 512, frame_segments:
                     if ref is not None:
                         row.update(ratio_to_embree=row["rays_per_s"] / e_rate, hit_agreement_embree=float(np.mean(res.hit == ref)))
                     show(row)
-                    print(f"{'':15s} {name} stages (summed over chunks in flight): traverse {st['traverse_s']:.2f} s, host step {st['sort_s']:.2f} s, kernel {st['kernel_s']:.2f} s; {st['candidates'] / len(o):.2f} candidates per ray")
+                    print(f"{'':15s} {name} stages (summed over chunks in flight): traverse {st['traverse_s']:.2f} s, host step {st['sort_s']:.2f} s, kernel {st['kernel_s']:.2f} s; per ray {st['candidates'] / len(o):.2f} candidates, {st['taken'] / len(o):.2f} taken, {st['kernel_pairs'] / len(o):.2f} run by the kernel")
                 res = best["jax-trace"][1]
                 if brute:
                     so, sd = o[::step][:16384], d[::step][:16384]
