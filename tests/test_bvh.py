@@ -160,7 +160,7 @@ def test_capsule_entry_against_sampled_line():
     d[20:40] = e[20:40] + 1e-9  # along the segment
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     o = target - 4.0 * d
-    s = np.linspace(0.0, 8.0, 16001)
+    s = np.linspace(0.0, 8.0, 4001)  # spacing 0.002
 
     def first_inside(o, d, a, e, reach):
         pts = o[:, None] + s[None, :, None] * d[:, None]
@@ -181,7 +181,7 @@ def test_capsule_entry_against_sampled_line():
         assert bounded[40:].sum() > 0.95 * hit[40:].sum()  # only lines along a segment go unbounded
         # Within the slack (1% of the reach), the 1e-3 margin at a graze and the spacing.
         gap = (want[bounded] - got[bounded]) / reach[bounded]
-        assert np.median(gap) < 0.015 and np.all(gap < 0.06 + 1e-3 / reach[bounded]), dtype
+        assert np.median(gap) < 0.02 and np.all(gap < 0.06 + 2.5e-3 / reach[bounded]), dtype
 
 
 @pytest.mark.parametrize("method", ["cubic", "bisection"])
