@@ -249,6 +249,11 @@ def test_set_up_is_cached_by_content(furball):
     for k in range(3):
         trace(o[:8], d[:8], eqx.tree_at(lambda t: t.radius, furball, furball.radius * (1.1 + 0.1 * k)))
     assert len(T._setups) == T.SETUP_CACHE
+    # Methods of one piece kind share a set-up (bisection and quartic: quadratic pieces).
+    trace(o[:8], d[:8], furball, method="bisection")
+    keys = list(T._setups)
+    trace(o[:8], d[:8], furball, method="quartic")
+    assert list(T._setups) == keys
 
 
 def _rays(tubes, seed=0):

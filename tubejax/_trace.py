@@ -441,8 +441,10 @@ _setups_lock = threading.Lock()
 
 def set_up(tubes: Tubes, kernel, split_constant: float) -> SetUp:
     """The `SetUp` of `tubes` under `kernel` (a `Method`), from the cache where the same
-    content was set up last (`SETUP_CACHE` sets)."""
-    key = (fingerprint(tubes), kernel, float(split_constant))
+    content was set up last (`SETUP_CACHE` sets). The pieces depend on the method only
+    through its piece kind, so methods of one kind share a set-up."""
+    quadratic = kernel.control_points == 3
+    key = (fingerprint(tubes), kernel.control_points, float(split_constant) if quadratic else None)
     with _setups_lock:
         hit = _setups.get(key)
         if hit is not None:
