@@ -83,7 +83,7 @@ bool capsule_meets(vec3 origin, vec3 direction, vec3 start, vec3 chord, float re
 }
 
 // Whether the ray's line meets one of piece `p`'s chord capsules, which hold its tube (as
-// tubejax._traverse.sort_candidates tests them); always true without CHORD_CAPSULES.
+// tubejax._traverse.test_candidates tests them); always true without CHORD_CAPSULES.
 bool capsules_met(int p, vec3 origin, vec3 direction) {
 #ifdef CHORD_CAPSULES
     bool met = false;

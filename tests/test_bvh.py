@@ -9,6 +9,7 @@ from tubejax import Tubes, datasets, orbit_camera, trace
 from tubejax._bvh import BUILDERS, BVH_EMPTY, build_bvh, piece_bounds, piece_capsules
 from tubejax._traverse import capsule_entry, capsule_meets
 from tubejax._trace import tube_bvh, tube_pieces
+from tubejax.methods import METHODS
 
 
 def _subtree_pieces(bvh, node, out):
@@ -184,11 +185,13 @@ def test_capsule_entry_against_sampled_line():
         assert np.median(gap) < 0.02 and np.all(gap < 0.06 + 2.5e-3 / reach[bounded]), dtype
 
 
-@pytest.mark.parametrize("method", ["cubic", "bisection"])
+@pytest.mark.parametrize("method", sorted(METHODS))
 def test_line_meets_tube_never_drops_a_hit(furball, method):
-    """The prefilter against the kernel on random, camera and grazing rays (tangent to a
-    sampled sphere of the tube at 1 - 1e-4 to 1 + 1e-4 of its radius), float32: every pair
-    the kernel hits passes it, and it rejects most of the pairs that miss."""
+    """The prefilter against each method's kernel (it searches the knots with bisection
+    whatever the method's root finder) on random and grazing rays (tangent to a sampled
+    sphere of the tube at 1 - 1e-4 to 1 + 1e-4 of its radius), float32: every pair the
+    kernel hits passes it, and it rejects most of the pairs that miss (not asserted for
+    sphere tracing, whose misses include pairs whose line meets the tube)."""
     import jax
     import jax.numpy as jnp
 
@@ -219,7 +222,8 @@ def test_line_meets_tube_never_drops_a_hit(furball, method):
     meets = np.asarray(jax.jit(jax.vmap(lambda o, d, c, rr: line_meets_tube(o, d, c, rr, m.default_iterations)))(o, d, ctrl, crad))
     assert 0.2 < hit.mean() < 0.8
     assert np.all(meets[hit])
-    assert np.mean(meets[~hit]) < 0.2
+    if method != "sphere_tracing":
+        assert np.mean(meets[~hit]) < 0.2
 
 
 def test_set_up_is_cached_by_content(furball):
@@ -249,11 +253,18 @@ def test_set_up_is_cached_by_content(furball):
     for k in range(3):
         trace(o[:8], d[:8], eqx.tree_at(lambda t: t.radius, furball, furball.radius * (1.1 + 0.1 * k)))
     assert len(T._setups) == T.SETUP_CACHE
-    # Methods of one piece kind share a set-up (bisection and quartic: quadratic pieces).
-    trace(o[:8], d[:8], furball, method="bisection")
-    keys = list(T._setups)
-    trace(o[:8], d[:8], furball, method="quartic")
-    assert list(T._setups) == keys
+    # Methods of one piece kind share a set-up (bisection and quartic: quadratic pieces),
+    # and `tube_bvh` uses trace's.
+    from tubejax.methods import get_method
+
+    shared = T.set_up(furball, get_method("bisection"), T.SPLIT_CONSTANT)
+    assert T.set_up(furball, get_method("quartic"), T.SPLIT_CONSTANT) is shared
+    assert T.set_up(furball, get_method("cubic"), T.SPLIT_CONSTANT) is not shared
+    trace(o[:8], d[:8], furball)  # builds trace's BVH for the set
+    built = T.set_up(furball, get_method("cubic"), T.SPLIT_CONSTANT).parts["bvh"]
+    own = tube_bvh(furball)
+    for field in ("lower", "upper", "child"):
+        np.testing.assert_array_equal(np.asarray(getattr(built, field)), np.asarray(getattr(own, field)))
 
 
 def _rays(tubes, seed=0):

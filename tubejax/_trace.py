@@ -388,12 +388,11 @@ def tube_bvh(tubes: Tubes, method=DEFAULT_METHOD, split_constant: float = SPLIT_
     """The BVH `trace` uses for `tubes` under `method` (over `tube_pieces`, tight boxes
     `_bvh.piece_bounds`); build it once and pass it as `trace(..., accel=bvh)` to trace the
     same set many times. Boxes in `dtype` (default the tubes'), in `trace`'s re-centred
-    coordinates (`tubejax._recentre`)."""
-    validate(tubes)
-    tubes = shift_tubes(tubes, scene_offset(tubes))
-    pieces = tube_pieces(tubes, method, split_constant)
-    lo, hi = piece_bounds(np.asarray(pieces.control), np.asarray(pieces.control_radius))
-    return build_bvh(lo, hi, builder=builder, width=width, dtype=np.dtype(dtype or tubes.position.dtype))
+    coordinates (`tubejax._recentre`); the set-up is `trace`'s own (`set_up`)."""
+    from .methods import get_method
+
+    setup = set_up(tubes, get_method(method), split_constant)
+    return build_bvh(*setup.bounds, builder=builder, width=width, dtype=np.dtype(dtype or setup.dtype))
 
 
 def _pad_pow2(tree, n, least):
@@ -415,19 +414,21 @@ def fingerprint(tree) -> bytes:
 
 
 class SetUp:
-    """What `trace` derives from a tube set before any ray, on the host: the validated
-    set re-centred (`offset`, `tubes`), its `pieces` and their boxes (`lo`, `hi`), the
-    rays' sorting centre, and `parts` filled on first use by the runners (the BVH built
-    here, the pieces' spheres, capsules and padded arrays)."""
+    """What `trace` derives from a tube set before any ray, on the host: the re-centring
+    `offset` of the validated set, its `pieces` and their boxes (`bounds`, float64, as
+    `_bvh.piece_bounds`; `lo`, `hi` in the set's dtype), the rays' sorting centre, and
+    `parts` filled on first use by the runners (the BVH built here, the pieces' spheres,
+    capsules and padded arrays)."""
 
     def __init__(self, tubes: Tubes, kernel, split_constant: float):
         validate(tubes)
         self.offset = scene_offset(tubes)  # float64 re-centring before any float32 work
-        self.tubes = shift_tubes(tubes, self.offset)
-        self.dtype = np.dtype(self.tubes.position.dtype)
-        self.pieces = tube_pieces(self.tubes, kernel, split_constant)
-        self.lo, self.hi = (jnp.asarray(b, self.dtype) for b in piece_bounds(np.asarray(self.pieces.control), np.asarray(self.pieces.control_radius)))
-        self.centre = np.asarray(self.tubes.position, np.float64).mean(0)
+        tubes = shift_tubes(tubes, self.offset)
+        self.dtype = np.dtype(tubes.position.dtype)
+        self.pieces = tube_pieces(tubes, kernel, split_constant)
+        self.bounds = piece_bounds(np.asarray(self.pieces.control), np.asarray(self.pieces.control_radius))
+        self.lo, self.hi = (jnp.asarray(b, self.dtype) for b in self.bounds)
+        self.centre = np.asarray(tubes.position, np.float64).mean(0)
         self.parts: dict = {}
 
 
@@ -468,7 +469,7 @@ def _bvh_runner(setup: SetUp, accel, kernel, iterations, *, ray_chunk, stats, **
         bvh = parts["bvh"]
     else:
         t0 = time.perf_counter()
-        bvh = parts["bvh"] = build_bvh(np.asarray(setup.lo), np.asarray(setup.hi), dtype=setup.dtype)
+        bvh = parts["bvh"] = build_bvh(*setup.bounds, dtype=setup.dtype)  # as `tube_bvh`
         if stats is not None:
             stats["build_seconds"] = time.perf_counter() - t0
     tree = parts.get("tree")

@@ -12,9 +12,10 @@ buffers of (ray, node) and (ray, piece) pairs instead:
    bounding sphere or chord capsules the ray misses and keys each by the latest of its
    box, sphere and capsule entries; the host sorts them (`sort_candidates`).
 2. `nearest_candidates`: the candidates sorted by (ray, entry distance); in rounds, every
-   ray still open runs the kernel on its next `m` candidates (`m` grows as rays finish, so
-   each round fills one kernel batch), and a ray closes at the first candidate farther
-   than its best hit: nearest-first with early exit, the kernel only on compacted pairs.
+   ray still open takes its next `m` candidates (`m` grows as rays finish, so each round
+   fills one kernel batch), screened by `line_meets_tube`, and a ray closes at the first
+   candidate farther than its best hit: nearest-first with early exit, the kernel only on
+   compacted pairs.
 
 Per ray it keeps the nearest entry and the farthest exit (`update_records`); a hit counts
 as an exit when its normal points along the ray and the piece's box and sphere hold the
@@ -30,6 +31,9 @@ import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
 from ._constants import BVH_EMPTY, FAR, SLAB_FLOOR, SPHERE_MARGIN
+from ._intersect import g_coefficients, ray_space
+from ._poly import bezier_to_monomial, g_value, poly_derivative, poly_eval
+from ._roots import poly_roots
 
 #: Records per ray: key (distance, or -distance for exits), piece id, t, normal, colour.
 Records = tuple
@@ -88,15 +92,14 @@ def dot(x, y, xp=jnp):
     return xp.einsum("...i,...i->...", x, y)
 
 
-def sphere_entry(origin, direction, centre, radius, xp=jnp):
+def sphere_entry(origin, direction, centre, radius):
     """Whether the ray's line meets the (slightly enlarged) sphere, its entry and exit
-    parameters; the margin covers float32 cancellation, as in the brute force. `xp`: the
-    array module (numpy on the host, `jax.numpy` in a kernel)."""
+    parameters; the margin covers float32 cancellation, as in the brute force."""
     w = centre - origin
-    proj, ww = dot(w, direction, xp), dot(w, w, xp)
+    proj, ww = dot(w, direction), dot(w, w)
     reach = radius * (1.0 + SPHERE_MARGIN)
-    inside = reach * reach + 64 * xp.finfo(origin.dtype).eps * ww - (ww - proj * proj)
-    half = xp.sqrt(xp.maximum(inside, 0.0))
+    inside = reach * reach + 64 * jnp.finfo(origin.dtype).eps * ww - (ww - proj * proj)
+    half = jnp.sqrt(jnp.maximum(inside, 0.0))
     return inside >= 0, proj - half, proj + half
 
 
@@ -148,13 +151,13 @@ def capsule_entry(origin, direction, start, chord, reach, xp=jnp):
     return foot + entry - slack
 
 
-def holds_start(start, lower, upper, centre, radius, xp=jnp):
+def holds_start(start, lower, upper, centre, radius):
     """Whether the point `start` (the ray at `near`) lies in a piece's box and sphere: only
     such a piece can report an exit (the ray starts inside it)."""
-    in_box = xp.all((start >= lower) & (start <= upper), -1)
+    in_box = jnp.all((start >= lower) & (start <= upper), -1)
     reach = radius * (1.0 + SPHERE_MARGIN)
     w = start - centre
-    return in_box & (dot(w, w, xp) <= reach * reach * (1.0 + 1e-5))
+    return in_box & (dot(w, w) <= reach * reach * (1.0 + 1e-5))
 
 
 def push_and_append(start, who, kid, met, stack, out, n, leaf_values):
@@ -472,18 +475,13 @@ def line_meets_tube(origin, direction, control, control_radius, iterations):
     derivative cascade), so this evaluates g there with the same functions and keeps a
     margin for rounding (a compiled program of other shapes rounds a little differently).
     False means the kernel finds no hit; about a sixth of its cost."""
-    from ._intersect import g_coefficients, ray_space
-    from ._poly import bezier_to_monomial, poly_derivative, poly_eval
-    from ._roots import poly_roots
-
     q, r, _, _, _ = ray_space(origin, direction, control, control_radius)
     qm, rm = bezier_to_monomial(q), bezier_to_monomial(r)
     _, g = g_coefficients(q, r)
     knots, _ = poly_roots(poly_derivative(g), iterations)
     t = jnp.concatenate([jnp.zeros(1, q.dtype), knots, jnp.ones(1, q.dtype)])
-    p, rr = poly_eval(qm, t[:, None]), poly_eval(rm, t)
-    size = rr * rr + p[:, 1] * p[:, 1] + p[:, 2] * p[:, 2]
-    gv = rr * rr - p[:, 1] * p[:, 1] - p[:, 2] * p[:, 2]
+    gv, rr = g_value(qm, rm, t), poly_eval(rm, t)
+    size = 2.0 * rr * rr - gv  # r^2 + y^2 + z^2: the scale of g's rounding
     return jnp.any(gv > -1024 * jnp.finfo(q.dtype).eps * size)
 
 
