@@ -185,10 +185,11 @@ def test_capsule_entry_against_sampled_line():
         assert np.median(gap) < 0.02 and np.all(gap < 0.06 + 2.5e-3 / reach[bounded]), dtype
 
 
-@pytest.mark.parametrize("method", sorted(METHODS))
+@pytest.mark.parametrize("method", [m if m in ("cubic", "bisection") else pytest.param(m, marks=pytest.mark.slow) for m in sorted(METHODS)])
 def test_line_meets_tube_never_drops_a_hit(furball, method):
     """The prefilter against each method's kernel (it searches the knots with bisection
-    whatever the method's root finder) on random and grazing rays (tangent to a sampled
+    whatever the method's root finder; the methods other than the default and the paper's
+    are `slow`: a kernel compile each) on random and grazing rays (tangent to a sampled
     sphere of the tube at 1 - 1e-4 to 1 + 1e-4 of its radius), float32: every pair the
     kernel hits passes it, and it rejects most of the pairs that miss (not asserted for
     sphere tracing, whose misses include pairs whose line meets the tube)."""
