@@ -223,13 +223,13 @@ def _collect_packets(origins, directions, near, active, lower, upper, child, row
     return test_candidates(cand, n, origins, directions, near, rows, block=TEST_BLOCK), n, overflow
 
 
-@functools.partial(jax.jit, static_argnames=("method", "batch", "max_per_ray", "prefilter"))
-def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegments, iterations, records, *, method, batch, max_per_ray, prefilter):
+@functools.partial(jax.jit, static_argnames=("method", "batch", "prefilter"))
+def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegments, iterations, records, *, method, batch, prefilter):
     """BVH phase 2 for a chunk of rays (`_traverse.nearest_candidates`; `prefilter`: screen
     the candidates with `_traverse.line_meets_tube` first)."""
     kernel = jax.vmap(lambda o, d, c, rr, col, n: method(o, d, c, rr, col, iterations=iterations, near=n))
     screen = jax.vmap(lambda o, d, c, rr: line_meets_tube(o, d, c, rr, iterations)) if prefilter else None
-    return nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, batch=batch, max_per_ray=max_per_ray, prefilter=screen)
+    return nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, batch=batch, prefilter=screen)
 
 
 #: Wavefront sizes of the BVH traversal: candidate pairs buffered per ray of a chunk (a
@@ -353,7 +353,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
             cand, ncand = found
             cand, first, end = sort_candidates(cand, ncand, size, opts["capacity"])
             t2 = time.perf_counter()
-            res, (taken, ran) = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, max_per_ray=batch, prefilter=PREFILTER)
+            res, (taken, ran) = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, prefilter=PREFILTER)
             _store(recs, res, s0, s1)
             t3 = time.perf_counter()
         with lock:

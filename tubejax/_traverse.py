@@ -11,11 +11,11 @@ buffers of (ray, node) and (ray, piece) pairs instead:
    truncated (the host then splits the chunk). `test_candidates` then drops those whose
    bounding sphere or chord capsules the ray misses and keys each by the latest of its
    box, sphere and capsule entries; the host sorts them (`sort_candidates`).
-2. `nearest_candidates`: the candidates sorted by (ray, entry distance); in rounds, every
-   ray still open takes its next `m` candidates (`m` grows as rays finish, so each round
-   fills one kernel batch), screened by `line_meets_tube`, and a ray closes at the first
+2. `nearest_candidates`: the candidates sorted by (ray, entry distance); in rounds, the
+   rays still open take their next candidates layer by layer, screened by
+   `line_meets_tube`, until one kernel batch is full, and a ray closes at the first
    candidate farther than its best hit: nearest-first with early exit, the kernel only on
-   compacted pairs.
+   compacted pairs in full batches.
 
 Per ray it keeps the nearest entry and the farthest exit (`update_records`); a hit counts
 as an exit when its normal points along the ray and the piece's box and sphere hold the
@@ -485,85 +485,78 @@ def line_meets_tube(origin, direction, control, control_radius, iterations):
     return jnp.any(gv > -1024 * jnp.finfo(q.dtype).eps * size)
 
 
-def nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, *, batch: int, max_per_ray: int, prefilter=None):
+def nearest_candidates(origins, directions, near, cand, first, end, pieces, kernel, records, *, batch: int, prefilter=None):
     """Phase 2: per ray the nearest entry and farthest exit over its candidates (sorted by
     ray and entry distance, `sort_candidates`; ray `i`'s are [first[i], end[i])), nearest
     first: a ray closes at the first candidate farther than its best entry (those holding
     its start are always run: they may be exits). `kernel(o, d, control, radius, colour,
     near)` is the vmapped intersection; `records`: the (entry, exit) records so far
-    (`empty_records`, or those of the ray's earlier windows). `prefilter(o, d, control,
-    radius)` (vmapped, e.g. `line_meets_tube`), where given, runs first on each round's
-    candidates, and the kernel only on those it passes, packed into full batches: most
-    candidates that reach the kernel miss their piece. Returns the records and the counts
-    of candidates taken (screened, where a prefilter is given) and run by the kernel."""
+    (`empty_records`, or those of the ray's earlier windows).
+
+    In rounds of one kernel batch: the open rays' next candidates are screened layer by
+    layer (every open ray's first, then every one's second, ...) until a batch is full,
+    by `prefilter(o, d, control, radius)` (vmapped, e.g. `line_meets_tube`) where given,
+    and those that pass are queued; the kernel runs on the first `batch` of the queue, the
+    rest wait for the next round. So every batch but the last is full: most candidates
+    that reach this stage miss their piece, and a late round has few open rays. The
+    records keep the best hit whatever the order, so the answer does not depend on how
+    the rounds fall. Returns the records and the counts of candidates taken (screened)
+    and run by the kernel."""
     r = origins.shape[0]
     _, cpiece, ct, chold = cand
     k = cpiece.shape[0]
     lane = jnp.arange(batch, dtype=jnp.int32)
-    room = max(r, batch)  # a round's candidates: n_alive * m <= max(r, batch)
+    room = 2 * batch  # the queue: fewer than `batch` waiting, plus one screening step
 
     def open_rays(ptr, best):
         q = jnp.minimum(ptr, k - 1)
         return (ptr < end) & (chold[q] | (ct[q] <= best))
 
-    def run(recs, ray, qc, ok):
-        piece = cpiece[qc]
-        h = kernel(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece], pieces.control_color[piece], near[ray])
-        return record_hits(recs, ray, piece, ok, chold[qc], h, directions, r)
-
     def round_(state):
-        ptr, records, (taken, ran) = state
+        ptr, records, (qray, qcand), waiting, (taken, ran) = state
         best = records[0][0]
+        # The queue was screened against older hits: drop what the last batch put behind one.
+        keep = (lane < waiting) & (chold[qcand[:batch]] | (ct[qcand[:batch]] <= best[qray[:batch]]))
+        dst = jnp.where(keep, jnp.cumsum(keep, dtype=jnp.int32) - 1, room)
+        qray, qcand = (jnp.zeros(room, jnp.int32).at[dst].set(x[:batch], mode="drop") for x in (qray, qcand))
+        waiting = jnp.sum(keep, dtype=jnp.int32)
         alive = open_rays(ptr, best)
         n_alive = jnp.sum(alive, dtype=jnp.int32)
-        m = jnp.clip(batch // jnp.maximum(n_alive, 1), 1, max_per_ray)
         (alive_list,) = jnp.nonzero(alive, size=r, fill_value=0)
+        per = jnp.maximum(n_alive, 1)
+        depth = jnp.minimum(jnp.max(jnp.where(alive, end - ptr, 0)), (1 << 30) // per)  # (int32 lanes)
+        lanes = n_alive * depth  # layer-major: lane b is layer b // n_alive of open ray b % n_alive
 
-        def lanes(j0):  # the round's candidates j0 + lane: (ray, clamped index, whether to run)
+        def screen(carry):
+            j0, n, qray, qcand, seen = carry
             b = j0 + lane
-            which = b // m
-            ray = alive_list[jnp.minimum(which, r - 1)].astype(jnp.int32)
-            q = ptr[ray] + b % m
+            ray = alive_list[b % per].astype(jnp.int32)
+            q = ptr[ray] + b // per
             qc = jnp.minimum(q, k - 1).astype(jnp.int32)
-            return ray, qc, (which < n_alive) & (q < end[ray]) & (chold[qc] | (ct[qc] <= best[ray]))
-
-        if prefilter is None:
-
-            def one_batch(carry):
-                j0, recs, n = carry
-                ray, qc, ok = lanes(j0)
-                return j0 + batch, run(recs, ray, qc, ok), n + jnp.sum(ok, dtype=jnp.int32)
-
-            _, records, n = jax.lax.while_loop(lambda c: c[0] < n_alive * m, one_batch, (jnp.int32(0), records, jnp.int32(0)))
-            taken, ran = taken + n, ran + n
-        else:
-
-            def screen(carry):  # the candidates that pass the prefilter, packed
-                j0, n, rays, qs, seen = carry
-                ray, qc, ok = lanes(j0)
+            ok = (b < lanes) & (q < end[ray]) & (chold[qc] | (ct[qc] <= best[ray]))
+            seen = seen + jnp.sum(ok, dtype=jnp.int32)
+            if prefilter is not None:
                 piece = cpiece[qc]
-                seen = seen + jnp.sum(ok, dtype=jnp.int32)
                 ok = ok & prefilter(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece])
-                dst = jnp.where(ok, n + jnp.cumsum(ok, dtype=jnp.int32) - 1, room)
-                return j0 + batch, n + jnp.sum(ok, dtype=jnp.int32), rays.at[dst].set(ray, mode="drop"), qs.at[dst].set(qc, mode="drop"), seen
+            dst = jnp.where(ok, n + jnp.cumsum(ok, dtype=jnp.int32) - 1, room)
+            return j0 + batch, n + jnp.sum(ok, dtype=jnp.int32), qray.at[dst].set(ray, mode="drop"), qcand.at[dst].set(qc, mode="drop"), seen
 
-            buf = (jnp.zeros(room, jnp.int32), jnp.zeros(room, jnp.int32))
-            _, n, rays, qs, seen = jax.lax.while_loop(lambda c: c[0] < n_alive * m, screen, (jnp.int32(0), jnp.int32(0), *buf, jnp.int32(0)))
-            taken, ran = taken + seen, ran + n
-
-            def one_batch(carry):
-                j0, recs = carry
-                b = j0 + lane
-                bc = jnp.minimum(b, room - 1)
-                return j0 + batch, run(recs, rays[bc], qs[bc], b < n)
-
-            _, records = jax.lax.while_loop(lambda c: c[0] < n, one_batch, (jnp.int32(0), records))
-        ptr = jnp.where(alive, jnp.minimum(ptr + m, end), ptr)
-        return ptr, records, (taken, ran)
+        done, n, qray, qcand, seen = jax.lax.while_loop(lambda c: (c[0] < lanes) & (c[1] < batch), screen, (jnp.int32(0), waiting, qray, qcand, jnp.int32(0)))
+        # Lanes [0, done) were screened: open ray a (of the list) took its next ceil((done - a) / n_alive).
+        a = jnp.arange(r, dtype=jnp.int32)
+        took = jnp.where(a < n_alive, jnp.maximum(jnp.minimum(done, lanes) - a + per - 1, 0) // per, 0)
+        ptr = jnp.minimum(ptr.at[jnp.where(a < n_alive, alive_list, r)].add(took, mode="drop"), end)
+        piece = cpiece[qcand[:batch]]
+        ray = qray[:batch]
+        h = kernel(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece], pieces.control_color[piece], near[ray])
+        records = record_hits(records, ray, piece, lane < n, chold[qcand[:batch]], h, directions, r)
+        rest = lambda x: jnp.concatenate([x[batch:], jnp.zeros(batch, x.dtype)])  # noqa: E731
+        return ptr, records, (rest(qray), rest(qcand)), jnp.maximum(n - batch, 0), (taken + seen, ran + jnp.minimum(n, batch))
 
     def more(state):
-        ptr, records, _ = state
-        return jnp.any(open_rays(ptr, records[0][0]))
+        ptr, records, _, waiting, _ = state
+        return jnp.any(open_rays(ptr, records[0][0])) | (waiting > 0)
 
-    _, records, counts = jax.lax.while_loop(more, round_, (first, records, (jnp.int32(0), jnp.int32(0))))
+    queue = (jnp.zeros(room, jnp.int32), jnp.zeros(room, jnp.int32))
+    _, records, _, _, counts = jax.lax.while_loop(more, round_, (first, records, queue, jnp.int32(0), (jnp.int32(0), jnp.int32(0))))
     return records, counts
