@@ -361,7 +361,8 @@ def test_traversal_configurations_agree(furball, monkeypatch, config):
 
 def test_overflowing_candidates_split_the_chunk():
     """Rays along a grid of straight tubes meet every segment box of their row: more
-    candidates than a chunk's buffer holds, so the chunk is split and rerun."""
+    candidates than a chunk's buffer holds, so the chunk's rays are resolved in groups
+    whose candidates fit (by packets; ray by ray, the chunk is halved and rerun)."""
     import tubejax._trace as T
 
     n, k = 8, 30  # 8 x 8 tubes of 30 segments along x
@@ -380,6 +381,11 @@ def test_overflowing_candidates_split_the_chunk():
     assert stats["candidates"] > T.CANDIDATES_PER_RAY * T.MIN_CHUNK  # more than one buffer
     brute = trace(o, d, poly, accel="none")
     _assert_same(brute, res, poly)
+    T.PACKET_RAYS, packets = 0, T.PACKET_RAYS
+    try:
+        _assert_same(brute, trace(o, d, poly), poly)
+    finally:
+        T.PACKET_RAYS = packets
 
 
 def test_accel_errors(furball):

@@ -134,13 +134,18 @@ def morton_codes(points, bits: int = 21) -> np.ndarray:
     p = np.asarray(points, np.float64)
     if len(p) == 0:
         return np.zeros(0, np.uint64)
+    if not 1 <= bits <= 21:
+        raise ValueError(f"Morton codes take 1 to 21 bits per axis, got {bits}")
     lo, hi = p.min(0), p.max(0)
     q = ((p - lo) / np.maximum(hi - lo, 1e-30) * ((1 << bits) - 1)).astype(np.uint64)
-    code = np.zeros(len(p), np.uint64)
-    for b in range(bits):
-        for k in range(3):
-            code |= ((q[:, k] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + k)
-    return code
+    return _spread3(q[:, 0]) | (_spread3(q[:, 1]) << np.uint64(1)) | (_spread3(q[:, 2]) << np.uint64(2))
+
+
+def _spread3(x):
+    """Bit b of `x` (uint64, < 2^21) moved to bit 3 b: shifts and masks, five steps."""
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F), (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
+        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
+    return x
 
 
 def _range_reduce(values, start, count, fn):

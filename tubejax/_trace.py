@@ -22,7 +22,7 @@ from ._intersect import intersect
 from ._model import Tubes, validate
 from ._recentre import scene_offset, shift_points, shift_tubes
 from ._split import SubSegments, split
-from ._traverse import collect_candidates, collect_packet_candidates, empty_records, holds_start, line_meets_tube, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
+from ._traverse import collect_candidates, collect_packet_candidates, empty_records, expand_masks, holds_start, line_meets_tube, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
 
 
 class TraceResult(eqx.Module):
@@ -183,10 +183,11 @@ def _host_records(n, dtype):
     return [[np.empty(n, dtype), np.empty(n, np.int32), np.empty(n, dtype), np.empty((n, 3), dtype), np.empty((n, 3), dtype)] for _ in range(2)]
 
 
-def _store(recs, res, s0, s1):
+def _store(recs, res, s0, s1, first=0):
+    """Records [s0, s1) from a chunk's records `res`, from its row `first` on."""
     for rec, out in zip(recs, res):
         for buf, val in zip(rec, out):
-            buf[s0:s1] = np.asarray(val)[: s1 - s0]
+            buf[s0:s1] = np.asarray(val)[first : first + s1 - s0]
 
 
 def _nearest(o, d, near, subs, bounds, nsub, iterations, seg_chunk, capacity, ray_chunk, progress=False, method=intersect):
@@ -207,20 +208,41 @@ def _nearest(o, d, near, subs, bounds, nsub, iterations, seg_chunk, capacity, ra
 
 
 @functools.partial(jax.jit, static_argnames=("block", "stack_capacity", "capacity"))
-def _collect_chunk(origins, directions, near, roots, nroots, lower, upper, child, rows, *, block, stack_capacity, capacity):
-    """BVH phase 1 for a chunk of rays (`_traverse.collect_candidates`, then
-    `test_candidates` against the pieces' `rows`, `_traverse.piece_rows`). The BVH's
-    arrays, not the module: its static depth and builder would compile one program per set."""
-    cand, n, overflow = collect_candidates(origins, directions, near, roots, nroots, lower, upper, child, block=block, stack_capacity=stack_capacity, capacity=capacity)
-    return test_candidates(cand, n, origins, directions, near, rows, block=TEST_BLOCK), n, overflow
+def _collect_chunk(origins, directions, near, roots, nroots, lower, upper, child, *, block, stack_capacity, capacity):
+    """BVH phase 1 for a chunk of rays, ray by ray (`_traverse.collect_candidates`). The
+    BVH's arrays, not the module: its static depth and builder would compile one program
+    per set."""
+    return collect_candidates(origins, directions, near, roots, nroots, lower, upper, child, block=block, stack_capacity=stack_capacity, capacity=capacity)
 
 
-@functools.partial(jax.jit, static_argnames=("packet", "block", "stack_capacity", "packet_capacity", "block_rays", "capacity"))
-def _collect_packets(origins, directions, near, active, lower, upper, child, rows, **sizes):
-    """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`,
-    then `test_candidates`)."""
-    cand, n, overflow = collect_packet_candidates(origins, directions, near, active, lower, upper, child, **sizes)
-    return test_candidates(cand, n, origins, directions, near, rows, block=TEST_BLOCK), n, overflow
+@functools.partial(jax.jit, static_argnames=("packet", "block", "stack_capacity", "packet_capacity", "block_rays"))
+def _collect_packets(origins, directions, near, active, lower, upper, child, **sizes):
+    """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`)."""
+    return collect_packet_candidates(origins, directions, near, active, lower, upper, child, **sizes)
+
+
+@jax.jit
+def _test_chunk(cand, n, origins, directions, near, rows):
+    """The candidates' sphere and capsule tests and keys (`_traverse.test_candidates`)
+    against the pieces' `rows` (`_traverse.piece_rows`)."""
+    return test_candidates(cand, n, origins, directions, near, rows, block=TEST_BLOCK)
+
+
+def _ray_groups(ray, nrays: int, capacity: int):
+    """Ranges [g0, g1) of consecutive rays whose candidates (`ray`: each one's ray) fit
+    `capacity`, all of them in one range where they fit."""
+    if ray.size <= capacity:
+        return [(0, nrays)]
+    counts = np.bincount(ray, minlength=nrays)
+    if counts.max() > capacity:
+        raise RuntimeError(f"a single ray meets more than {capacity} piece boxes; trace it with a larger ray_chunk")
+    cum = np.cumsum(counts)
+    groups, g0 = [], 0
+    while g0 < nrays:
+        g1 = int(np.searchsorted(cum, (cum[g0 - 1] if g0 else 0) + capacity, side="right"))
+        groups.append((g0, g1))
+        g0 = g1
+    return groups
 
 
 @functools.partial(jax.jit, static_argnames=("method", "batch", "prefilter"))
@@ -300,14 +322,19 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
     opts = dict(block=block, stack_capacity=size + (depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
     pk = PACKET_RAYS if slots is not None else 0
     nlanes = LANES_PER_RAY * size
-    popts = dict(packet=pk, block=block, stack_capacity=nlanes // max(pk, 1) + (depth + 1) * bvh.width * block, packet_capacity=PACKET_CANDIDATES * nlanes // max(pk, 1), block_rays=EXPAND_BLOCK, capacity=CANDIDATES_PER_RAY * size)
+    popts = dict(packet=pk, block=block, stack_capacity=nlanes // max(pk, 1) + (depth + 1) * bvh.width * block, packet_capacity=PACKET_CANDIDATES * nlanes // max(pk, 1), block_rays=EXPAND_BLOCK)
+    capacity = opts["capacity"]
+    leaf_piece = (-1 - np.asarray(bvh.child)).reshape(-1).astype(np.int32)
     batch = min(KERNEL_BATCH, size)
     empty = tuple(empty_records(size, o.dtype) for _ in range(2))
     box_lo, box_hi = _root_box(bvh)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        inv = 1.0 / np.where(d == 0, 1e-30, d.astype(np.float64))
-        t0_, t1_ = (box_lo - o) * inv, (box_hi - o) * inv
-    meets = np.maximum(np.minimum(t0_, t1_).max(1), near) <= np.maximum(t0_, t1_).min(1) * (1 + 1e-6) + 1e-6
+
+    def meets(s0, s1):  # which rays of [s0, s1) meet the set's box (float64)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            inv = 1.0 / np.where(d[s0:s1] == 0, 1e-30, d[s0:s1].astype(np.float64))
+            t0_, t1_ = (box_lo - o[s0:s1]) * inv, (box_hi - o[s0:s1]) * inv
+        return np.maximum(np.minimum(t0_, t1_).max(1), near[s0:s1]) <= np.maximum(t0_, t1_).min(1) * (1 + 1e-6) + 1e-6
+
     bar = None
     if progress:
         from tqdm import tqdm
@@ -316,10 +343,11 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
     lock = threading.Lock()
 
     def collect(s0, s1, roots, oc, dc, nc):
-        """Candidates of rays [s0, s1) (ray ids within the chunk), or None on overflow."""
+        """(ray, piece) candidates of rays [s0, s1) (ray ids within the chunk), numpy, or
+        None where a buffer overflowed."""
         if not pk:
-            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), *tree, rows, **opts)
-            return None if bool(overflow) else (cand, int(ncand))
+            cand, ncand, overflow = _collect_chunk(oc, dc, nc, jnp.asarray(np.pad(roots, (0, size - roots.size))), jnp.int32(roots.size), *tree, **opts)
+            return None if bool(overflow) else tuple(np.asarray(a)[: int(ncand)] for a in cand)
         lane = slots[s0:s1] - slots[s0] // pk * pk
         if lane[-1] >= nlanes:  # packets too sparse for the lane buffer
             return None
@@ -328,21 +356,21 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
             a[lane] = b[s0:s1]
         active = np.zeros(nlanes, bool)
         active[lane[roots]] = True
-        cand, ncand, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, rows, **popts)
+        pairs, npairs, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, **popts)
         if bool(overflow):
             return None
         ray_of = np.zeros(nlanes, np.int32)
         ray_of[lane] = np.arange(s1 - s0, dtype=np.int32)
-        ncand = int(ncand)
-        return (ray_of[np.asarray(cand[0])[:ncand]], *(np.asarray(a)[:ncand] for a in cand[1:])), ncand
+        lane_id, piece = expand_masks(pairs, int(npairs), pk, leaf_piece)
+        return ray_of[lane_id], piece
 
     def run_chunk(s0, s1):
-        roots = np.flatnonzero(meets[s0:s1]).astype(np.int32)
+        roots = np.flatnonzero(meets(s0, s1)).astype(np.int32)
+        times, counts = np.zeros(3), np.zeros(3, np.int64)
         if roots.size:
             oc, dc, nc = (_pad(jnp.asarray(a[s0:s1]), size) for a in (o, d, near))
             t0 = time.perf_counter()
             found = collect(s0, s1, roots, oc, dc, nc)
-            t1 = time.perf_counter()
             if found is None:
                 if s1 - s0 == 1:
                     raise RuntimeError(f"a single ray meets more than {opts['capacity']} piece boxes; trace it with a larger ray_chunk")
@@ -350,15 +378,26 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
                 run_chunk(s0, mid)
                 run_chunk(mid, s1)
                 return
-            cand, ncand = found
-            cand, first, end = sort_candidates(cand, ncand, size, opts["capacity"])
-            t2 = time.perf_counter()
-            res, (taken, ran) = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, prefilter=PREFILTER)
-            _store(recs, res, s0, s1)
-            t3 = time.perf_counter()
+            ray, piece = found
+            times[0] += time.perf_counter() - t0
+            # More candidates than the buffers hold: the chunk's rays in groups that fit.
+            for g0, g1 in _ray_groups(ray, s1 - s0, capacity):
+                t0 = time.perf_counter()
+                cr, cp = (ray, piece) if g1 - g0 == s1 - s0 else (a[(ray >= g0) & (ray < g1)] for a in (ray, piece))
+                ncand = cr.size
+                cand = tuple(jnp.asarray(np.pad(a, (0, capacity - ncand))) for a in (cr, cp))
+                tested = _test_chunk(cand, jnp.int32(ncand), oc, dc, nc, rows)
+                jax.block_until_ready(tested)
+                t1 = time.perf_counter()
+                cand, first, end = sort_candidates(tested, ncand, size, capacity)
+                t2 = time.perf_counter()
+                res, (taken, ran) = _resolve_chunk(oc, dc, nc, cand, first, end, pieces, jnp.int32(iterations), empty, method=method, batch=batch, prefilter=PREFILTER)
+                _store(recs, res, s0 + g0, s0 + g1, g0)
+                times += (t1 - t0, t2 - t1, time.perf_counter() - t2)
+                counts += (ncand, int(taken), int(ran))
         with lock:
             if roots.size and stats is not None:
-                for k, v in (("candidates", ncand), ("taken", int(taken)), ("kernel_pairs", int(ran)), ("traverse_s", t1 - t0), ("sort_s", t2 - t1), ("kernel_s", t3 - t2)):
+                for k, v in zip(("candidates", "taken", "kernel_pairs", "traverse_s", "sort_s", "kernel_s"), (*(int(c) for c in counts), *(float(x) for x in times))):
                     stats[k] = stats.get(k, 0) + v
             if bar is not None:
                 bar.update(s1 - s0)

@@ -197,8 +197,8 @@ def collect_candidates(
     capacity: int,
 ):
     """Phase 1: every (ray, piece) pair whose piece box the ray meets beyond `near`, for the
-    rays `roots[:nroots]` (those whose line meets the set's box). Returns (ray, piece, entry
-    distance) buffers of `capacity`, the count, and whether a buffer overflowed. The
+    rays `roots[:nroots]` (those whose line meets the set's box). Returns (ray, piece)
+    buffers of `capacity`, the count, and whether a buffer overflowed. The
     body is kept to box tests, gathers and two compactions: it runs once per `block` pairs,
     and the per-piece tests (bounding sphere, capsules, start inside) run afterwards on the
     candidates alone (`test_candidates`).
@@ -207,15 +207,14 @@ def collect_candidates(
     measured and dropped: on the furball the rays that cost most are those that hit
     nothing, and they need every box along their line anyway.)"""
     w = child.shape[1]
-    dtype = origins.dtype
     inv = safe_inverse(directions)
     stack_ray = jnp.zeros(stack_capacity, jnp.int32).at[: roots.shape[0]].set(roots)
     stack_node = jnp.zeros(stack_capacity, jnp.int32)
-    cand = (jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, dtype))
+    cand = (jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, jnp.int32))
     lane = jnp.arange(block, dtype=jnp.int32)
 
     def body(state):
-        top, sr, sn, (cr, cp, ct), nc, overflow = state
+        top, sr, sn, cand, nc, overflow = state
         start = jnp.maximum(top - block, 0)
         rays = jax.lax.dynamic_slice(sr, (start,), (block,))
         nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
@@ -224,9 +223,9 @@ def collect_candidates(
         t_in = jnp.maximum(t_in, near[rays][:, None])
         kid = child[nodes]
         met = valid[:, None] & (t_in <= t_out)
-        top, (sr, sn), (cr, cp, ct), nc, over = push_and_append(start, rays, kid, met, (sr, sn), (cr, cp, ct), nc, (-1 - kid, t_in))
+        top, (sr, sn), cand, nc, over = push_and_append(start, rays, kid, met, (sr, sn), cand, nc, (-1 - kid,))
         overflow = overflow | over
-        return top, sr, sn, (cr, cp, ct), nc, overflow
+        return top, sr, sn, cand, nc, overflow
 
     state = (jnp.asarray(nroots, jnp.int32), stack_ray, stack_node, cand, jnp.int32(0), jnp.asarray(False))
     _, _, _, cand, nc, overflow = jax.lax.while_loop(lambda s: (s[0] > 0) & ~s[5], body, state)
@@ -246,14 +245,14 @@ def piece_rows(lower, upper, centre, radius, capsules=None):
 
 
 def test_candidates(cand, ncand, origins, directions, near, rows, *, block: int):
-    """Phase 1's last step, on the `ncand` candidates found (in blocks of `block`): each
-    one's bounding-sphere test and its chord capsule tests (the tube lies inside them, so
-    the kernel would find no hit where the line misses them all); its entry key, the
-    latest of its box, sphere and capsule entries (`capsule_entry`), FAR where a test
-    fails; and whether its box and sphere hold the ray's start (`holds_start`). `rows`:
-    the pieces' `piece_rows` (their width gives the capsules per piece). Returns the
-    buffers (ray, piece, key, holds)."""
-    cr, cp, ct = cand
+    """Phase 1's last step, on the `ncand` (ray, piece) candidates found (in blocks of
+    `block`): each one's bounding-sphere test and its chord capsule tests (the tube lies
+    inside them, so the kernel would find no hit where the line misses them all); its entry
+    key, the latest of `near` and its box, sphere and capsule entries (`capsule_entry`),
+    FAR where a test fails; and whether its box and sphere hold the ray's start
+    (`holds_start`). `rows`: the pieces' `piece_rows` (their width gives the capsules per
+    piece). Returns the buffers (ray, piece, key, holds)."""
+    cr, cp = cand
     cap = cr.shape[0]
     ncaps = (rows.shape[1] - 10) // 7
     rays = jnp.concatenate([origins, directions, near[:, None]], -1)
@@ -264,10 +263,10 @@ def test_candidates(cand, ncand, origins, directions, near, rows, *, block: int)
         idx = j + lane
         ok = idx < ncand
         q = jnp.minimum(idx, cap - 1)
-        ray, t = rays[cr[q]], ct[q]
-        row = rows[cp[q]]
+        ray, row = rays[cr[q]], rows[cp[q]]
         o, d, nr = ray[:, 0:3], ray[:, 3:6], ray[:, 6]
         lo, hi, centre, rad = row[:, 0:3], row[:, 3:6], row[:, 6:9], row[:, 9]
+        t = jnp.maximum(ray_box(o, safe_inverse(d), lo, hi)[0], nr)  # a bound on any hit, met or not
         met, s_in, s_out = sphere_entry(o, d, centre, rad)
         good = ok & met & (s_out >= nr)
         t = jnp.maximum(t, s_in)
@@ -281,14 +280,14 @@ def test_candidates(cand, ncand, origins, directions, near, rows, *, block: int)
                 entry = jnp.where(m, jnp.minimum(entry, capsule_entry(o, d, start, chord, reach)), entry)
             good = good & meets
             t = jnp.where(jnp.isfinite(entry), jnp.maximum(t, entry), t)  # a met capsule's entry lost to rounding bounds nothing
-        dst = jnp.where(ok, idx, cap)
-        key = key.at[dst].set(jnp.where(good, t, FAR), mode="drop")
-        holds = holds.at[dst].set(holds_start(o + nr[:, None] * d, lo, hi, centre, rad), mode="drop")
+        key = jax.lax.dynamic_update_slice(key, jnp.where(good, t, FAR), (j,))
+        holds = jax.lax.dynamic_update_slice(holds, holds_start(o + nr[:, None] * d, lo, hi, centre, rad), (j,))
         return j + block, key, holds
 
-    state = (jnp.int32(0), jnp.full(cap, FAR, ct.dtype), jnp.zeros(cap, bool))
+    # Room for a whole last block (a slice written past the end would be shifted back).
+    state = (jnp.int32(0), jnp.full(cap + block, FAR, origins.dtype), jnp.zeros(cap + block, bool))
     _, key, holds = jax.lax.while_loop(lambda s: s[0] < ncand, body, state)
-    return cr, cp, key, holds
+    return cr, cp, key[:cap], holds[:cap]
 
 
 def packet_bounds(origins, directions, inv_direction, near, active, size: int):
@@ -358,14 +357,19 @@ def collect_packet_candidates(
     stack_capacity: int,
     packet_capacity: int,
     block_rays: int,
-    capacity: int,
 ):
     """Phase 1 for coherent rays: `collect_candidates`' answer (every (ray, piece) pair
-    whose piece box the ray meets beyond `near`, for the `active` rays) found by
-    traversing with packets of `packet` consecutive rays (`packet_box`), which needs
-    `packet` times fewer (packet, node) pairs than rays for rays that travel together
-    (camera rays in Morton order), then testing each ray of a packet against the leaf
-    boxes the packet met (dense, `block_rays` tests a step). Returns the same buffers."""
+    whose piece box the ray meets beyond `near`, for the `active` rays), traversing with
+    packets of `packet` consecutive rays (`packet_box`), which needs `packet` times fewer
+    (packet, node) pairs than rays for rays that travel together (camera rays in Morton
+    order), then testing each ray of a packet against the leaf boxes the packet met (dense,
+    `block_rays` tests a step, the rays' coordinates laid out lane by lane).
+
+    Returns the (packet, leaf slot) pairs met, as `((packet, slot, mask), count,
+    overflow)`: `mask (packet_capacity, ceil(packet / 32))` holds per pair which of its rays
+    meet the leaf's box (bit i of word w: ray 32 w + i), for `expand_masks` on the host.
+    Compacting the sparse (ray, piece) pairs here (a cumulative sum and scatters over every
+    lane) cost more than the box tests."""
     w = child.shape[1]
     dtype = origins.dtype
     inv = safe_inverse(directions)
@@ -408,34 +412,42 @@ def collect_packet_candidates(
     _, _, _, (qp, qs), nq, overflow = jax.lax.while_loop(lambda s: (s[0] > 0) & ~s[5], body, state)
     nq = jnp.minimum(nq, packet_capacity)
 
-    # Each ray of each (packet, leaf) pair against the leaf's box.
-    flat_lo, flat_hi, flat_kid = lower.reshape(-1, 3), upper.reshape(-1, 3), child.reshape(-1)
+    # Each ray of each (packet, leaf) pair against the leaf's box, by coordinate planes.
+    box = jnp.concatenate([lower, upper], -1).reshape(-1, 6)
     per = block_rays // packet
-    rl = jnp.arange(packet, dtype=jnp.int32)
-    lanes = jnp.concatenate([origins, inv, near[:, None], active[:, None].astype(dtype)], -1).reshape(npk, packet, 8)
-    cand = (jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, jnp.int32), jnp.zeros(capacity, dtype))
+    words = -(-packet // 32)
+    planes = jnp.concatenate([origins, inv, near[:, None], active[:, None].astype(dtype)], -1).reshape(npk, packet, 8).transpose(0, 2, 1)
+    bit = jnp.left_shift(jnp.uint32(1), jnp.arange(32, dtype=jnp.uint32))
+    masks = jnp.zeros((packet_capacity + per, words), jnp.uint32)
 
     def expand(state):
-        j, (cr, cp, ct), nc, overflow = state
+        j, masks = state
         q = j + jnp.arange(per, dtype=jnp.int32)
-        ok = q < nq
         qc = jnp.minimum(q, packet_capacity - 1)
-        slot = qs[qc]
-        pk = qp[qc]
-        rays = pk[:, None] * packet + rl[None]  # (per, packet)
-        rows = lanes[pk]  # whole packets: one gather of contiguous rows
-        t_in, t_out = ray_box(rows[..., 0:3], rows[..., 3:6], flat_lo[slot][:, None], flat_hi[slot][:, None])
-        t_in = jnp.maximum(t_in, rows[..., 6])
-        met = (ok[:, None] & (rows[..., 7] > 0) & (t_in <= t_out)).ravel()
-        dc = jnp.where(met, nc + jnp.cumsum(met, dtype=jnp.int32) - 1, capacity)
-        cr = cr.at[dc].set(rays.ravel(), mode="drop")
-        cp = cp.at[dc].set(jnp.broadcast_to((-1 - flat_kid[slot])[:, None], (per, packet)).ravel(), mode="drop")
-        ct = ct.at[dc].set(t_in.ravel(), mode="drop")
-        nc = nc + jnp.sum(met, dtype=jnp.int32)
-        return j + per, (cr, cp, ct), nc, overflow | (nc > capacity)
+        b, rows = box[qs[qc]], planes[qp[qc]]  # (per, 6), (per, 8, packet)
+        t_in, t_out = rows[:, 6], jnp.full((per, packet), jnp.inf, dtype)
+        for a in range(3):
+            u0, u1 = (b[:, a : a + 1] - rows[:, a]) * rows[:, 3 + a], (b[:, 3 + a : 4 + a] - rows[:, a]) * rows[:, 3 + a]
+            t_in, t_out = jnp.maximum(t_in, jnp.minimum(u0, u1)), jnp.minimum(t_out, jnp.maximum(u0, u1))
+        met = (q < nq)[:, None] & (rows[:, 7] > 0) & (t_in <= t_out)
+        met = jnp.pad(met, ((0, 0), (0, 32 * words - packet))).reshape(per, words, 32)
+        word = jnp.sum(jnp.where(met, bit, jnp.uint32(0)), -1, dtype=jnp.uint32)
+        return j + per, jax.lax.dynamic_update_slice(masks, word, (j, jnp.int32(0)))
 
-    _, cand, nc, overflow = jax.lax.while_loop(lambda s: (s[0] < nq) & ~s[3], expand, (jnp.int32(0), cand, jnp.int32(0), overflow))
-    return cand, jnp.minimum(nc, capacity), overflow
+    _, masks = jax.lax.while_loop(lambda s: s[0] < nq, expand, (jnp.int32(0), masks))
+    return (qp, qs, masks[:packet_capacity]), nq, overflow
+
+
+def expand_masks(pairs, npairs: int, packet: int, leaf_piece):
+    """Host step after `collect_packet_candidates`: its (packet, slot, mask) pairs as
+    (lane, piece) candidates (lane = packet * `packet` + ray within it), numpy, in the
+    pairs' order; `leaf_piece` maps a BVH slot to its piece (flattened child codes)."""
+    import numpy as np
+
+    qp, qs, masks = (np.asarray(a)[:npairs] for a in pairs)
+    bits = np.unpackbits(np.ascontiguousarray(masks).view(np.uint8), axis=1, bitorder="little")
+    pair, ray = np.nonzero(bits)
+    return (qp[pair] * packet + ray).astype(np.int32), leaf_piece[qs[pair]]
 
 
 def sort_candidates(cand, ncand: int, nrays: int, capacity=None):
