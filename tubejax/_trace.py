@@ -255,7 +255,8 @@ def _resolve_chunk(origins, directions, near, cand, first, end, pieces: SubSegme
 
 
 #: Wavefront sizes of the BVH traversal: candidate pairs buffered per ray of a chunk (a
-#: chunk that finds more is split in two and rerun), pairs popped per step, kernel batch.
+#: chunk that finds more is resolved in groups of rays that fit; ray by ray, it is split
+#: in two and rerun), pairs popped per step, kernel batch.
 CANDIDATES_PER_RAY = 24
 TRAVERSAL_BLOCK = 2048
 KERNEL_BATCH = 1024
@@ -299,8 +300,9 @@ def _root_box(bvh):
 
 
 def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=False, method=intersect, stats=None, slots=None):
-    """BVH, host loop over chunks of rays (a chunk whose buffers overflow is halved); only
-    rays whose line meets the set's box are traversed. `slots`: each ray's lane in the
+    """BVH, host loop over chunks of rays (a chunk whose traversal buffers overflow is
+    halved; one with more candidates than its buffers hold is resolved in groups of rays,
+    `_ray_groups`); only rays whose line meets the set's box are traversed. `slots`: each ray's lane in the
     packets of the traversal (`packet_slots`, increasing; default: rays one at a time).
     A chunk's rays are laid out in their packets' lanes for the traversal, the candidates
     mapped back to the rays, and the kernel stage runs on the rays alone. `stats` gets the

@@ -6,9 +6,11 @@ buffers of (ray, node) and (ray, piece) pairs instead:
 
 1. `collect_candidates`: a shared stack of (ray, node) pairs, processed `block` pairs at a
    time: each pair's `width` child boxes are tested at once (one gather), hit inner
-   children are pushed, hit pieces are appended to a candidate buffer with their entry
-   distance. Memory is fixed by the capacities; an overflow is reported, never silently
-   truncated (the host then splits the chunk). `test_candidates` then drops those whose
+   children are pushed, hit pieces are appended to a candidate buffer. Memory is fixed by
+   the capacities; an overflow is reported, never silently truncated (the host then
+   splits the chunk). `collect_packet_candidates` does the same for packets of rays and
+   returns per (packet, leaf) pair a mask of the rays that meet the leaf's box, which the
+   host expands (`expand_masks`). `test_candidates` then drops the candidates whose
    bounding sphere or chord capsules the ray misses and keys each by the latest of its
    box, sphere and capsule entries; the host sorts them (`sort_candidates`).
 2. `nearest_candidates`: the candidates sorted by (ray, entry distance); in rounds, the
