@@ -488,3 +488,62 @@ def jax_tree_expand(bounds):
     import jax
 
     return jax.tree_util.tree_map(lambda a: a[:, None], bounds)
+
+
+def test_expand_masks_against_dense_pairs():
+    """The host expansion of the packets' leaf masks gives exactly the (lane, piece) pairs
+    of a dense boolean table, for packets of 64 rays and of 16 (a part-filled word)."""
+    from tubejax._traverse import expand_masks
+
+    rng = np.random.default_rng(3)
+    leaf_piece = rng.permutation(500).astype(np.int32)
+    for packet in (64, 16):
+        n, words = 300, -(-packet // 32)
+        met = rng.random((n, packet)) < 0.1
+        bits = np.zeros((n, 32 * words), bool)
+        bits[:, :packet] = met
+        masks = np.packbits(bits.reshape(n, words, 32), axis=-1, bitorder="little").view(np.uint32).reshape(n, words)
+        qp, qs = rng.integers(0, 40, n).astype(np.int32), rng.integers(0, 500, n).astype(np.int32)
+        pad = lambda a: np.concatenate([a, np.zeros((7,) + a.shape[1:], a.dtype)])  # noqa: E731 (entries past the count)
+        lane, piece = expand_masks((pad(qp), pad(qs), pad(masks)), n, packet, leaf_piece)
+        pair, ray = np.nonzero(met)
+        want = sorted(zip(qp[pair] * packet + ray, leaf_piece[qs[pair]]))
+        assert sorted(zip(lane, piece)) == want and len(want) > 0
+
+
+def test_ray_groups_fit_the_buffer():
+    """Groups of consecutive rays cover every ray once, each within the capacity and
+    as few as a greedy cut gives; one ray over the capacity is an error naming it."""
+    from tubejax._trace import _ray_groups
+
+    rng = np.random.default_rng(4)
+    ray = rng.integers(0, 1000, 20_000)
+    assert _ray_groups(ray, 1000, 20_000) == [(0, 1000)]
+    groups = _ray_groups(ray, 1000, 3_000)
+    counts = np.bincount(ray, minlength=1000)
+    assert groups[0][0] == 0 and groups[-1][1] == 1000
+    assert all(a[1] == b[0] for a, b in zip(groups, groups[1:]))
+    sizes = [counts[g0:g1].sum() for g0, g1 in groups]
+    assert max(sizes) <= 3_000 and sum(sizes) == ray.size
+    assert all(s + counts[g1] > 3_000 for s, (_, g1) in zip(sizes[:-1], groups[:-1]))  # each cut is needed
+    with pytest.raises(RuntimeError, match="single ray"):
+        _ray_groups(np.zeros(50, np.int64), 4, 10)
+
+
+def test_morton_codes_interleave_bits():
+    """Bit b of axis k lands on bit 3 b + k (checked bit by bit at 21 and 10 bits)."""
+    from tubejax._bvh import morton_codes
+
+    rng = np.random.default_rng(5)
+    for bits in (21, 10):
+        p = rng.normal(size=(200, 3))
+        code = morton_codes(p, bits)
+        lo, hi = p.min(0), p.max(0)
+        q = ((p - lo) / (hi - lo) * ((1 << bits) - 1)).astype(np.uint64)  # the quantisation
+        want = np.zeros(200, np.uint64)
+        for b in range(bits):
+            for k in range(3):
+                want |= ((q[:, k] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + k)
+        assert np.array_equal(code, want)
+    with pytest.raises(ValueError, match="21 bits"):
+        morton_codes(np.zeros((2, 3)), 22)
