@@ -365,7 +365,7 @@ def collect_packet_candidates(
     packets of `packet` consecutive rays (`packet_box`), which needs `packet` times fewer
     (packet, node) pairs than rays for rays that travel together (camera rays in Morton
     order), then testing each ray of a packet against the leaf boxes the packet met (dense,
-    `block_rays` tests a step, the rays' coordinates laid out lane by lane).
+    `block_rays` tests a step, the rays' coordinates laid out by axis: every lane's x, then y, ...).
 
     Returns the (packet, leaf slot) pairs met, as `((packet, slot, mask), count,
     overflow)`: `mask (packet_capacity, ceil(packet / 32))` holds per pair which of its rays
