@@ -81,6 +81,15 @@ def safe_inverse(d: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
     return 1.0 / jnp.where(jnp.abs(d) < tiny, jnp.where(d < 0, -tiny, tiny), d)
 
 
+def fence(tree, live):
+    """`tree` as it is, computed once: XLA on the CPU otherwise fuses an expensive
+    elementwise result into each of its consumers (a cumulative sum, scatter indices,
+    counts) and computes it again in every one (the packet box test three to six times).
+    A conditional's operands are materialised; `live` (a traced integer >= 0, so the branch
+    cannot be folded away) picks the branch that passes them through."""
+    return jax.lax.cond(live >= 0, lambda t: t, lambda t: jax.tree_util.tree_map(jnp.zeros_like, t), tree)
+
+
 def ray_box(origin, inv_direction, lower, upper):
     """Entry and exit ray parameters of the slabs of boxes (broadcast over leading axes)."""
     t0 = (lower - origin) * inv_direction
@@ -323,22 +332,29 @@ def packet_box(bounds, lower, upper):
     exit at most the least upper bound of max(...). Cone test: the rays lie in the cone
     widened by the origins' ball, so the box's bounding sphere must come within its radius
     plus the ball's of the cone (distance to a cone: zero inside, else to its nearest
-    generator, or to the apex behind it; a cone of half angle over 90 degrees is no
-    bound). A box is skipped only when no ray can meet it."""
+    generator, or to the apex behind it; a cone of half angle over 90 degrees is no bound).
+    A box is skipped only when no ray can meet it. Written axis by axis: sums over a last
+    axis of 3 run several times slower in XLA on the CPU."""
     (olo, ohi, ilo, ihi, mixed, nlo), (centre, spread, axis, cos, sin) = bounds
-    ts = []
-    for b in (lower, upper):
-        p0, p1 = b - ohi, b - olo  # b - o over the packet's origins
-        prods = (p0 * ilo, p0 * ihi, p1 * ilo, p1 * ihi)
-        ts.append((functools.reduce(jnp.minimum, prods), functools.reduce(jnp.maximum, prods)))
     inf = jnp.asarray(jnp.inf, lower.dtype)
-    entry = jnp.where(mixed, -inf, jnp.minimum(ts[0][0], ts[1][0]))
-    exit_ = jnp.where(mixed, inf, jnp.maximum(ts[0][1], ts[1][1]))
-    slab = jnp.maximum(jnp.max(entry, -1), nlo) <= jnp.min(exit_, -1)
-    v = 0.5 * (lower + upper) - centre
-    reach = 0.5 * jnp.linalg.norm(upper - lower, axis=-1) + spread
-    ll = jnp.sum(v * v, -1)
-    va = jnp.sum(v * axis, -1)
+    entry, exit_ = nlo + jnp.zeros_like(lower[..., 0]), jnp.full_like(lower[..., 0], inf)
+    v, ext = [], []
+    for a in range(3):
+        lo, hi = lower[..., a], upper[..., a]
+        t_lo = t_hi = None
+        for b in (lo, hi):
+            p0, p1 = b - ohi[..., a], b - olo[..., a]  # b - o over the packet's origins
+            prods = (p0 * ilo[..., a], p0 * ihi[..., a], p1 * ilo[..., a], p1 * ihi[..., a])
+            low, high = functools.reduce(jnp.minimum, prods), functools.reduce(jnp.maximum, prods)
+            t_lo, t_hi = (low, high) if t_lo is None else (jnp.minimum(t_lo, low), jnp.maximum(t_hi, high))
+        entry = jnp.maximum(entry, jnp.where(mixed[..., a], -inf, t_lo))
+        exit_ = jnp.minimum(exit_, jnp.where(mixed[..., a], inf, t_hi))
+        v.append(0.5 * (lo + hi) - centre[..., a])
+        ext.append(hi - lo)
+    slab = entry <= exit_
+    reach = 0.5 * jnp.sqrt(ext[0] * ext[0] + ext[1] * ext[1] + ext[2] * ext[2]) + spread
+    ll = v[0] * v[0] + v[1] * v[1] + v[2] * v[2]
+    va = v[0] * axis[..., 0] + v[1] * axis[..., 1] + v[2] * axis[..., 2]
     perp = jnp.sqrt(jnp.maximum(ll - va * va, 0.0))
     dist = jnp.where(va * cos + perp * sin > 0, perp * cos - va * sin, jnp.sqrt(ll))
     # A cone wider than a half space is not convex: it bounds nothing then.
@@ -404,7 +420,7 @@ def collect_packet_candidates(
         nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
         valid = start + lane < top
         bnd = unpack(packed[pks][:, None])
-        met = valid[:, None] & packet_box(bnd, lower[nodes], upper[nodes])
+        met = valid[:, None] & fence(packet_box(bnd, lower[nodes], upper[nodes]), top)
         kid = child[nodes]
         top, (sp, sn), (qp, qs), nq, over = push_and_append(start, pks, kid, met, (sp, sn), (qp, qs), nq, (nodes[:, None] * w + slot_of[None],))
         overflow = overflow | over
@@ -551,7 +567,7 @@ def nearest_candidates(origins, directions, near, cand, first, end, pieces, kern
             seen = seen + jnp.sum(ok, dtype=jnp.int32)
             if prefilter is not None:
                 piece = cpiece[qc]
-                ok = ok & prefilter(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece])
+                ok = ok & fence(prefilter(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece]), j0)
             dst = jnp.where(ok, n + jnp.cumsum(ok, dtype=jnp.int32) - 1, room)
             return j0 + batch, n + jnp.sum(ok, dtype=jnp.int32), qray.at[dst].set(ray, mode="drop"), qcand.at[dst].set(qc, mode="drop"), seen
 
@@ -562,7 +578,7 @@ def nearest_candidates(origins, directions, near, cand, first, end, pieces, kern
         ptr = jnp.minimum(ptr.at[jnp.where(a < n_alive, alive_list, r)].add(took, mode="drop"), end)
         piece = cpiece[qcand[:batch]]
         ray = qray[:batch]
-        h = kernel(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece], pieces.control_color[piece], near[ray])
+        h = fence(kernel(origins[ray], directions[ray], pieces.control[piece], pieces.control_radius[piece], pieces.control_color[piece], near[ray]), n)
         records = record_hits(records, ray, piece, lane < n, chold[qcand[:batch]], h, directions, r)
         rest = lambda x: jnp.concatenate([x[batch:], jnp.zeros(batch, x.dtype)])  # noqa: E731
         return ptr, records, (rest(qray), rest(qcand)), jnp.maximum(n - batch, 0), (taken + seen, ran + jnp.minimum(n, batch))
