@@ -98,9 +98,9 @@ def ray_box(origin, inv_direction, lower, upper):
 
 
 def dot(x, y, xp=jnp):
-    """Dot products over the last axis (einsum: numpy's sum over a short last axis is
-    several times slower)."""
-    return xp.einsum("...i,...i->...", x, y)
+    """Dot products over the last axis of 3, written out (a sum or an einsum over so short
+    an axis runs several times slower, in numpy and in XLA on the CPU)."""
+    return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1] + x[..., 2] * y[..., 2]
 
 
 def sphere_entry(origin, direction, centre, radius):
