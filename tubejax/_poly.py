@@ -69,10 +69,10 @@ def g_value(qm: Float[Array, "K 3"], rm: Float[Array, "K"], t):
     """g(t) = r(t)^2 - y(t)^2 - z(t)^2 of the curve with monomial coefficients `qm`, `rm`,
     from the coordinates at t (any shape). g's expanded coefficients are as large as the
     piece while g is as small as r^2 on the tube, so they lose float32 digits (thin tubes);
-    the coordinates do not."""
-    p = poly_eval(qm, t[..., None])
-    rr = poly_eval(rm, t)
-    return rr * rr - p[..., 1] * p[..., 1] - p[..., 2] * p[..., 2]
+    the coordinates do not. (Axis by axis: a trailing axis of 3 runs several times slower
+    in XLA on the CPU.)"""
+    y, z, rr = poly_eval(qm[:, 1], t), poly_eval(qm[:, 2], t), poly_eval(rm, t)
+    return rr * rr - y * y - z * z
 
 
 def p1_value(qm: Float[Array, "K 3"], rm: Float[Array, "K"], t):
@@ -81,8 +81,8 @@ def p1_value(qm: Float[Array, "K 3"], rm: Float[Array, "K"], t):
     flattened by the factor g (P1 = 4 g f' e'), so its expanded coefficients (up to ~1e4
     for ordinary pieces) leave its roots there to float32 noise; this form keeps them."""
     dq, dr = poly_derivative(qm), poly_derivative(rm)
-    p, dp = poly_eval(qm, t[..., None]), poly_eval(dq, t[..., None])
+    y, z, dx, dy, dz = (poly_eval(c, t) for c in (qm[:, 1], qm[:, 2], dq[:, 0], dq[:, 1], dq[:, 2]))
     r, drt = poly_eval(rm, t), poly_eval(dr, t)
-    g = r * r - p[..., 1] * p[..., 1] - p[..., 2] * p[..., 2]
-    half_dg = r * drt - p[..., 1] * dp[..., 1] - p[..., 2] * dp[..., 2]
-    return 4.0 * (dp[..., 0] * dp[..., 0] * g - half_dg * half_dg)
+    g = r * r - y * y - z * z
+    half_dg = r * drt - y * dy - z * dz
+    return 4.0 * (dx * dx * g - half_dg * half_dg)

@@ -91,10 +91,12 @@ def fence(tree, live):
 
 
 def ray_box(origin, inv_direction, lower, upper):
-    """Entry and exit ray parameters of the slabs of boxes (broadcast over leading axes)."""
+    """Entry and exit ray parameters of the slabs of boxes (broadcast over leading axes;
+    axis by axis, as `dot`)."""
     t0 = (lower - origin) * inv_direction
     t1 = (upper - origin) * inv_direction
-    return jnp.max(jnp.minimum(t0, t1), -1), jnp.min(jnp.maximum(t0, t1), -1)
+    near, far = jnp.minimum(t0, t1), jnp.maximum(t0, t1)
+    return jnp.maximum(jnp.maximum(near[..., 0], near[..., 1]), near[..., 2]), jnp.minimum(jnp.minimum(far[..., 0], far[..., 1]), far[..., 2])
 
 
 def dot(x, y, xp=jnp):
@@ -165,7 +167,8 @@ def capsule_entry(origin, direction, start, chord, reach, xp=jnp):
 def holds_start(start, lower, upper, centre, radius):
     """Whether the point `start` (the ray at `near`) lies in a piece's box and sphere: only
     such a piece can report an exit (the ray starts inside it)."""
-    in_box = jnp.all((start >= lower) & (start <= upper), -1)
+    inside = (start >= lower) & (start <= upper)
+    in_box = inside[..., 0] & inside[..., 1] & inside[..., 2]
     reach = radius * (1.0 + SPHERE_MARGIN)
     w = start - centre
     return in_box & (dot(w, w) <= reach * reach * (1.0 + 1e-5))
