@@ -40,10 +40,12 @@ def bisect(fun, lo, hi, lo_positive, iterations):
     After N halvings the midpoint is within 2^-(N+1) (hi - lo) of a sign change.
     """
 
-    def body(_, carry):
+    def body(i, carry):
         lo, hi = carry
         mid = 0.5 * (lo + hi)
-        same = (fun(mid) > 0) == lo_positive
+        # Through a conditional (the loop index never batched, so it stays one), so XLA
+        # evaluates `fun` once for both ends instead of fusing it into each.
+        same = jax.lax.cond(i >= 0, lambda s: s, jnp.logical_not, (fun(mid) > 0) == lo_positive)
         return jnp.where(same, mid, lo), jnp.where(same, hi, mid)
 
     lo, hi = jax.lax.fori_loop(0, iterations, body, (lo, hi))
