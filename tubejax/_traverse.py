@@ -236,7 +236,7 @@ def collect_candidates(
         t_in, t_out = ray_box(origins[rays][:, None], inv[rays][:, None], lower[nodes], upper[nodes])
         t_in = jnp.maximum(t_in, near[rays][:, None])
         kid = child[nodes]
-        met = valid[:, None] & (t_in <= t_out)
+        met = valid[:, None] & fence(t_in <= t_out, top)
         top, (sr, sn), cand, nc, over = push_and_append(start, rays, kid, met, (sr, sn), cand, nc, (-1 - kid,))
         overflow = overflow | over
         return top, sr, sn, cand, nc, overflow
