@@ -466,8 +466,9 @@ def expand_masks(pairs, npairs: int, packet: int, leaf_piece):
     import numpy as np
 
     qp, qs, masks = (np.asarray(a)[:npairs] for a in pairs)
-    bits = np.unpackbits(np.ascontiguousarray(masks).view(np.uint8), axis=1, bitorder="little")
-    pair, ray = np.nonzero(bits)
+    width = 32 * masks.shape[1]  # lanes per pair
+    flat = np.flatnonzero(np.unpackbits(np.ascontiguousarray(masks).view(np.uint8), bitorder="little"))
+    pair, ray = flat // width, flat % width
     return (qp[pair] * packet + ray).astype(np.int32), leaf_piece[qs[pair]]
 
 
