@@ -547,3 +547,16 @@ def test_morton_codes_interleave_bits():
         assert np.array_equal(code, want)
     with pytest.raises(ValueError, match="21 bits"):
         morton_codes(np.zeros((2, 3)), 22)
+
+
+def test_fence_passes_its_tree_through():
+    """`fence` is the identity on a pytree, jitted, with a traced live count (its other
+    branch would zero it)."""
+    import jax
+    import jax.numpy as jnp
+
+    from tubejax._traverse import fence
+
+    tree = (jnp.arange(5.0) + 1, {"m": jnp.array([True, False, True])})
+    got = jax.jit(fence)(tree, jnp.int32(3))
+    assert np.array_equal(got[0], tree[0]) and np.array_equal(got[1]["m"], tree[1]["m"])
