@@ -555,7 +555,7 @@ def test_fence_passes_its_tree_through():
     import jax
     import jax.numpy as jnp
 
-    from tubejax._traverse import fence
+    from tubejax._xla import fence
 
     tree = (jnp.arange(5.0) + 1, {"m": jnp.array([True, False, True])})
     got = jax.jit(fence)(tree, jnp.int32(3))

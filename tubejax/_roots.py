@@ -27,6 +27,7 @@ import jax.numpy as jnp
 
 from ._constants import LINEAR_EPS
 from ._poly import poly_derivative, poly_eval
+from ._xla import fence
 
 #: `find_root(fun, lo, hi, lo_positive, iterations) -> t`: a root of `fun` in [lo, hi], given
 #: that fun changes sign there and fun(lo) > 0 iff `lo_positive` (elementwise).
@@ -43,9 +44,9 @@ def bisect(fun, lo, hi, lo_positive, iterations):
     def body(i, carry):
         lo, hi = carry
         mid = 0.5 * (lo + hi)
-        # Through a conditional (the loop index never batched, so it stays one), so XLA
-        # evaluates `fun` once for both ends instead of fusing it into each.
-        same = jax.lax.cond(i >= 0, lambda s: s, jnp.logical_not, (fun(mid) > 0) == lo_positive)
+        # Fenced (by the loop index, never batched), so XLA evaluates `fun` once for both
+        # ends instead of fusing it into each.
+        same = fence((fun(mid) > 0) == lo_positive, i)
         return jnp.where(same, mid, lo), jnp.where(same, hi, mid)
 
     lo, hi = jax.lax.fori_loop(0, iterations, body, (lo, hi))

@@ -36,6 +36,7 @@ from ._constants import BVH_EMPTY, FAR, SLAB_FLOOR, SPHERE_MARGIN
 from ._intersect import g_coefficients, ray_space
 from ._poly import bezier_to_monomial, g_value, poly_derivative, poly_eval
 from ._roots import poly_roots
+from ._xla import fence
 
 #: Records per ray: key (distance, or -distance for exits), piece id, t, normal, colour.
 Records = tuple
@@ -81,27 +82,27 @@ def safe_inverse(d: Float[Array, "... 3"]) -> Float[Array, "... 3"]:
     return 1.0 / jnp.where(jnp.abs(d) < tiny, jnp.where(d < 0, -tiny, tiny), d)
 
 
-def fence(tree, live):
-    """`tree` as it is, computed once: XLA on the CPU otherwise fuses an expensive
-    elementwise result into each of its consumers (a cumulative sum, scatter indices,
-    counts) and computes it again in every one (the packet box test three to six times).
-    A conditional's operands are materialised; `live` (a traced integer >= 0, so the branch
-    cannot be folded away) picks the branch that passes them through."""
-    return jax.lax.cond(live >= 0, lambda t: t, lambda t: jax.tree_util.tree_map(jnp.zeros_like, t), tree)
-
-
 def ray_box(origin, inv_direction, lower, upper):
-    """Entry and exit ray parameters of the slabs of boxes (broadcast over leading axes;
-    axis by axis, as `dot`)."""
-    t0 = (lower - origin) * inv_direction
-    t1 = (upper - origin) * inv_direction
-    near, far = jnp.minimum(t0, t1), jnp.maximum(t0, t1)
-    return jnp.maximum(jnp.maximum(near[..., 0], near[..., 1]), near[..., 2]), jnp.minimum(jnp.minimum(far[..., 0], far[..., 1]), far[..., 2])
+    """Entry and exit ray parameters of the slabs of boxes (`(..., 3)` arrays broadcast
+    over leading axes)."""
+    return slabs(*([x[..., a] for a in range(3)] for x in (origin, inv_direction, lower, upper)))
 
 
-def dot(x, y, xp=jnp):
+def slabs(origin, inv_direction, lower, upper):
+    """`ray_box` with every argument given axis by axis (three arrays each): a trailing
+    axis of 3 runs several times slower in XLA on the CPU, and the packets' leaf tests
+    hold their rays by coordinate."""
+    t_in = t_out = None
+    for o, inv, lo, hi in zip(origin, inv_direction, lower, upper):
+        t0, t1 = (lo - o) * inv, (hi - o) * inv
+        near, far = jnp.minimum(t0, t1), jnp.maximum(t0, t1)
+        t_in, t_out = (near, far) if t_in is None else (jnp.maximum(t_in, near), jnp.minimum(t_out, far))
+    return t_in, t_out
+
+
+def dot(x, y):
     """Dot products over the last axis of 3, written out (a sum or an einsum over so short
-    an axis runs several times slower, in numpy and in XLA on the CPU)."""
+    an axis runs several times slower, in numpy and in XLA on the CPU); numpy or JAX."""
     return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1] + x[..., 2] * y[..., 2]
 
 
@@ -123,9 +124,9 @@ def capsule_meets(origin, direction, start, chord, reach, xp=jnp):
     along the line), u in [0, 1]; its squared length is a quadratic in u, least at the
     clamped vertex, written with dot products alone. The same margin as `sphere_entry`."""
     w = start - origin
-    wd, ed, we, ww = dot(w, direction, xp), dot(chord, direction, xp), dot(w, chord, xp), dot(w, w, xp)
+    wd, ed, we, ww = dot(w, direction), dot(chord, direction), dot(w, chord), dot(w, w)
     wpe = we - wd * ed
-    epe = xp.maximum(dot(chord, chord, xp) - ed * ed, xp.finfo(origin.dtype).tiny)
+    epe = xp.maximum(dot(chord, chord) - ed * ed, xp.finfo(origin.dtype).tiny)
     u = xp.clip(-wpe / epe, 0.0, 1.0)
     dist2 = ww - wd * wd + u * (2.0 * wpe + u * epe)
     r = reach * (1.0 + SPHERE_MARGIN)
@@ -144,9 +145,9 @@ def capsule_entry(origin, direction, start, chord, reach, xp=jnp):
     line, so float32 keeps its digits far from the origin."""
     eps = xp.finfo(origin.dtype).eps
     r = reach * (1.0 + SPHERE_MARGIN)
-    foot = dot(start - origin, direction, xp)
+    foot = dot(start - origin, direction)
     w = origin + foot[..., None] * direction - start  # start to its foot: across the line, short
-    ee, ed, ew, dw, ww = dot(chord, chord, xp), dot(chord, direction, xp), dot(chord, w, xp), dot(direction, w, xp), dot(w, w, xp)
+    ee, ed, ew, dw, ww = dot(chord, chord), dot(chord, direction), dot(chord, w), dot(direction, w), dot(w, w)
     qa = ee - ed * ed  # |e|^2 sin^2 of the angle: the side's quadratic in the ray parameter
     qb = ee * dw - ew * ed
     qc = ee * ww - ew * ew - r * r * ee
@@ -157,8 +158,8 @@ def capsule_entry(origin, direction, start, chord, reach, xp=jnp):
     inf = xp.asarray(xp.inf, origin.dtype)
     entry = xp.where(disc >= 0, xp.where(steep, xp.where((along >= 0) & (along <= ee), side, inf), -inf), inf)
     for end in (w, w - chord):  # the balls, from the foot point
-        b = dot(direction, end, xp)
-        c = dot(end, end, xp) - r * r
+        b = dot(direction, end)
+        c = dot(end, end) - r * r
         entry = xp.minimum(entry, xp.where(b * b >= c, -b - xp.sqrt(xp.maximum(b * b - c, 0.0)), inf))
     slack = 0.01 * r + 256 * eps * (xp.abs(foot) + xp.sqrt(ww + ee))
     return foot + entry - slack
@@ -446,11 +447,8 @@ def collect_packet_candidates(
         q = j + jnp.arange(per, dtype=jnp.int32)
         qc = jnp.minimum(q, packet_capacity - 1)
         b, rows = box[qs[qc]], planes[qp[qc]]  # (per, 6), (per, 8, packet)
-        t_in, t_out = rows[:, 6], jnp.full((per, packet), jnp.inf, dtype)
-        for a in range(3):
-            u0, u1 = (b[:, a : a + 1] - rows[:, a]) * rows[:, 3 + a], (b[:, 3 + a : 4 + a] - rows[:, a]) * rows[:, 3 + a]
-            t_in, t_out = jnp.maximum(t_in, jnp.minimum(u0, u1)), jnp.minimum(t_out, jnp.maximum(u0, u1))
-        met = (q < nq)[:, None] & (rows[:, 7] > 0) & (t_in <= t_out)
+        t_in, t_out = slabs([rows[:, a] for a in range(3)], [rows[:, 3 + a] for a in range(3)], [b[:, a : a + 1] for a in range(3)], [b[:, 3 + a : 4 + a] for a in range(3)])
+        met = (q < nq)[:, None] & (rows[:, 7] > 0) & (jnp.maximum(t_in, rows[:, 6]) <= t_out)
         met = jnp.pad(met, ((0, 0), (0, 32 * words - packet))).reshape(per, words, 32)
         word = jnp.sum(jnp.where(met, bit, jnp.uint32(0)), -1, dtype=jnp.uint32)
         return j + per, jax.lax.dynamic_update_slice(masks, word, (j, jnp.int32(0)))
