@@ -136,9 +136,12 @@ def morton_codes(points, bits: int = 21) -> np.ndarray:
         return np.zeros(0, np.uint64)
     if not 1 <= bits <= 21:
         raise ValueError(f"Morton codes take 1 to 21 bits per axis, got {bits}")
-    lo, hi = p.min(0), p.max(0)
-    q = ((p - lo) / np.maximum(hi - lo, 1e-30) * ((1 << bits) - 1)).astype(np.uint64)
-    return _spread3(q[:, 0]) | (_spread3(q[:, 1]) << np.uint64(1)) | (_spread3(q[:, 2]) << np.uint64(2))
+    code = np.zeros(len(p), np.uint64)
+    for a in range(3):  # axis by axis: numpy reduces over a leading axis of (S, 3) slowly
+        c = p[:, a]
+        lo, hi = c.min(), c.max()
+        code |= _spread3(((c - lo) / max(hi - lo, 1e-30) * ((1 << bits) - 1)).astype(np.uint64)) << np.uint64(a)
+    return code
 
 
 def _spread3(x):

@@ -22,7 +22,7 @@ from ._intersect import intersect
 from ._model import Tubes, validate
 from ._recentre import scene_offset, shift_points, shift_tubes
 from ._split import SubSegments, split
-from ._traverse import collect_candidates, collect_packet_candidates, empty_records, expand_masks, holds_start, line_meets_tube, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
+from ._traverse import collect_candidates, collect_packet_candidates, dot, empty_records, expand_masks, holds_start, line_meets_tube, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
 
 
 class TraceResult(eqx.Module):
@@ -45,11 +45,11 @@ def check_rays(origins, directions, dtype):
     if o.ndim != 2 or o.shape[1] != 3 or d.shape != o.shape:
         raise ValueError(f"origins and directions must both have shape (R, 3), got {o.shape} and {d.shape}")
     for name, a in (("origin", o), ("direction", d)):
-        bad = ~np.isfinite(a).all(axis=1)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
+        if not np.isfinite(a).all():
+            i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
             raise ValueError(f"{name} of ray {i} is not finite: {a[i]}")
-    norm = np.linalg.norm(d.astype(np.float64), axis=1)
+    d64 = d.astype(np.float64)
+    norm = np.sqrt(dot(d64, d64))  # as np.linalg.norm(axis=1), without its slow short-axis sum
     zero = norm == 0
     if zero.any():
         raise ValueError(f"direction of ray {int(np.flatnonzero(zero)[0])} is zero")
@@ -602,7 +602,7 @@ def trace(
 
     # Rays in a chunk should pass through the same region: sort them by the point where
     # each comes closest to the set's centre (camera rays then form image tiles).
-    foot = o + np.sum((setup.centre - o) * d, axis=1, keepdims=True) * d
+    foot = o + dot(setup.centre - o, d)[:, None] * d
     codes = morton_codes(foot, 10)
     ray_order = np.argsort(codes, kind="stable")
     codes = codes[ray_order]
@@ -621,7 +621,9 @@ def trace(
     # Rays that start inside: follow the union of the pieces that hold the start,
     # exit by exit, until the point reached is inside none of them.
     inside = np.flatnonzero(exit_[0] < FAR)
-    result = [np.where((exit_[0] < FAR)[(...,) + (None,) * (a.ndim - 1)], b, a) for a, b in zip(entry, exit_)]
+    result = entry
+    for a, b in zip(result, exit_):
+        a[inside] = b[inside]
     for _ in range(64):
         if inside.size == 0:
             break
