@@ -214,7 +214,12 @@ def test_glsl_sphere_tracing_agrees_with_jax(gl):
         assert np.isfinite(h.distance).all() and np.isfinite(h.normal).all(), side
 
 
-@pytest.mark.parametrize("name", GLSL_METHODS)
+#: Whole-set runs of the twins whose kernels `test_glsl_method_agrees_with_jax` already
+#: compares pair by pair: in the slow set (each compiles a trace of its own).
+WHOLE_SET_SLOW = ("itp", "newton", "sphere_tracing")
+
+
+@pytest.mark.parametrize("name", [pytest.param(m, marks=pytest.mark.slow) if m in WHOLE_SET_SLOW else m for m in GLSL_METHODS])
 def test_trace_gl_method_matches_trace(gl, name):
     """Whole sets: `trace_gl(method=)` against `tubejax.trace(method=)` on a small scene (same
     float32 input). Bounds as for pairs, with the scene's largest sphere speed."""
@@ -311,7 +316,7 @@ def test_cubic_image_glsl_matches_jax(gl, case):
     assert np.array_equal(np.asarray(ref.hit).reshape(j.hit.shape), j.hit), "render_raster's boxes must cover every hit of the brute-force trace"
 
 
-@pytest.mark.parametrize("name", ["quartic", "sphere_tracing"])
+@pytest.mark.parametrize("name", ["quartic", pytest.param("sphere_tracing", marks=pytest.mark.slow)])
 def test_split_method_image_glsl_matches_jax(gl, name, tmp_path):
     """`TubeRenderer(method=)` / `tubejax render --method` with the newest twins against
     `render_raster(method=)`: same kernel on the same fragments in float32. Per pixel the pair
