@@ -22,7 +22,7 @@ from ._intersect import intersect
 from ._model import Tubes, validate
 from ._recentre import scene_offset, shift_points, shift_tubes
 from ._split import SubSegments, split
-from ._traverse import collect_candidates, collect_packet_candidates, dot, empty_records, expand_masks, holds_start, line_meets_tube, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
+from ._traverse import collect_candidates, collect_packet_candidates, dot, empty_records, expand_masks, holds_start, leaf_boxes, line_meets_tube, nearest_candidates, piece_rows, record_hits, sort_candidates, test_candidates
 
 
 class TraceResult(eqx.Module):
@@ -216,9 +216,10 @@ def _collect_chunk(origins, directions, near, roots, nroots, lower, upper, child
 
 
 @functools.partial(jax.jit, static_argnames=("packet", "block", "stack_capacity", "packet_capacity", "block_rays"))
-def _collect_packets(origins, directions, near, active, lower, upper, child, **sizes):
-    """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`)."""
-    return collect_packet_candidates(origins, directions, near, active, lower, upper, child, **sizes)
+def _collect_packets(origins, directions, near, active, lower, upper, child, boxes, **sizes):
+    """BVH phase 1 for a chunk of rays, by packets (`_traverse.collect_packet_candidates`;
+    `boxes`: the BVH's `leaf_boxes`)."""
+    return collect_packet_candidates(origins, directions, near, active, lower, upper, child, boxes=boxes, **sizes)
 
 
 @jax.jit
@@ -320,6 +321,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
     size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
     block = min(TRAVERSAL_BLOCK, size)
     tree = (bvh.lower, bvh.upper, bvh.child)
+    boxes = leaf_boxes(bvh.lower, bvh.upper) if slots is not None else None  # once per call, not per chunk
     depth = max(bvh.depth, STACK_DEPTH)  # one stack size (one compiled program) for most sets
     opts = dict(block=block, stack_capacity=size + (depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
     pk = PACKET_RAYS if slots is not None else 0
@@ -358,7 +360,7 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
             a[lane] = b[s0:s1]
         active = np.zeros(nlanes, bool)
         active[lane[roots]] = True
-        pairs, npairs, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, **popts)
+        pairs, npairs, overflow = _collect_packets(*(jnp.asarray(a) for a in lanes), jnp.asarray(active), *tree, boxes, **popts)
         if bool(overflow):
             return None
         ray_of = np.zeros(nlanes, np.int32)

@@ -231,8 +231,7 @@ def collect_candidates(
     def body(state):
         top, sr, sn, cand, nc, overflow = state
         start = jnp.maximum(top - block, 0)
-        rays = jax.lax.dynamic_slice(sr, (start,), (block,))
-        nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
+        rays, nodes = fence((jax.lax.dynamic_slice(sr, (start,), (block,)), jax.lax.dynamic_slice(sn, (start,), (block,))), top)  # as in the packets' traversal
         valid = start + lane < top
         t_in, t_out = ray_box(origins[rays][:, None], inv[rays][:, None], lower[nodes], upper[nodes])
         t_in = jnp.maximum(t_in, near[rays][:, None])
@@ -319,11 +318,12 @@ def packet_bounds(origins, directions, inv_direction, near, active, size: int):
     nlo = jnp.min(jnp.where(a[..., 0], near.reshape(-1, size), big), 1)
     count = jnp.maximum(jnp.sum(a, 1), 1)
     centre = jnp.sum(jnp.where(a, o, 0.0), 1) / count
-    spread = jnp.sqrt(jnp.max(jnp.where(a[..., 0], jnp.sum((o - centre[:, None]) ** 2, -1), 0.0), 1))
+    rel = o - centre[:, None]
+    spread = jnp.sqrt(jnp.max(jnp.where(a[..., 0], dot(rel, rel), 0.0), 1))  # (sums over x, y, z written out: see `dot`)
     axis = jnp.sum(jnp.where(a, d, 0.0), 1)
-    axis = axis / jnp.maximum(jnp.linalg.norm(axis, axis=-1, keepdims=True), jnp.finfo(dtype).tiny)
+    axis = axis / jnp.maximum(jnp.sqrt(dot(axis, axis))[:, None], jnp.finfo(dtype).tiny)
     # A little wider than the rays' own angles (float32 rounding of the dot products).
-    cos = jnp.clip(jnp.min(jnp.where(a[..., 0], jnp.sum(d * axis[:, None], -1), 1.0), 1) - 1e-5, -1.0, 1.0)
+    cos = jnp.clip(jnp.min(jnp.where(a[..., 0], dot(d, axis[:, None]), 1.0), 1) - 1e-5, -1.0, 1.0)
     sin = jnp.sqrt(1.0 - cos * cos)
     slab = (jnp.min(jnp.where(a, o, big), 1), jnp.max(jnp.where(a, o, -big), 1), ilo, ihi, (ilo < 0) & (ihi > 0), nlo)
     return slab, (centre, spread, axis, cos, sin)
@@ -365,6 +365,12 @@ def packet_box(bounds, lower, upper):
     return slab & ((cos <= 0) | (dist <= reach * (1.0 + 1e-4) + 1e-5 * jnp.sqrt(ll)))
 
 
+def leaf_boxes(lower, upper):
+    """Every child slot's box as one row (lower, upper), `(N W, 6)`: one gather per leaf
+    test in `collect_packet_candidates`."""
+    return jnp.concatenate([lower, upper], -1).reshape(-1, 6)
+
+
 def collect_packet_candidates(
     origins: Float[Array, "R 3"],
     directions: Float[Array, "R 3"],
@@ -379,6 +385,7 @@ def collect_packet_candidates(
     stack_capacity: int,
     packet_capacity: int,
     block_rays: int,
+    boxes=None,
 ):
     """Phase 1 for coherent rays: `collect_candidates`' answer (every (ray, piece) pair
     whose piece box the ray meets beyond `near`, for the `active` rays), traversing with
@@ -391,7 +398,8 @@ def collect_packet_candidates(
     overflow)`: `mask (packet_capacity, ceil(packet / 32))` holds per pair which of its rays
     meet the leaf's box (bit i of word w: ray 32 w + i), for `expand_masks` on the host.
     Compacting the sparse (ray, piece) pairs here (a cumulative sum and scatters over every
-    lane) cost more than the box tests."""
+    lane) cost more than the box tests. `boxes`: `leaf_boxes(lower, upper)`, where the
+    caller keeps them (made here otherwise, a copy of the whole BVH per call)."""
     w = child.shape[1]
     dtype = origins.dtype
     inv = safe_inverse(directions)
@@ -420,8 +428,9 @@ def collect_packet_candidates(
     def body(state):
         top, sp, sn, (qp, qs), nq, overflow = state
         start = jnp.maximum(top - block, 0)
-        pks = jax.lax.dynamic_slice(sp, (start,), (block,))
-        nodes = jax.lax.dynamic_slice(sn, (start,), (block,))
+        # Fenced: read inside the box test's fusion, the stack would be copied whole
+        # before each step's pushes overwrite it.
+        pks, nodes = fence((jax.lax.dynamic_slice(sp, (start,), (block,)), jax.lax.dynamic_slice(sn, (start,), (block,))), top)
         valid = start + lane < top
         bnd = unpack(packed[pks][:, None])
         met = valid[:, None] & fence(packet_box(bnd, lower[nodes], upper[nodes]), top)
@@ -435,7 +444,7 @@ def collect_packet_candidates(
     nq = jnp.minimum(nq, packet_capacity)
 
     # Each ray of each (packet, leaf) pair against the leaf's box, by coordinate planes.
-    box = jnp.concatenate([lower, upper], -1).reshape(-1, 6)
+    box = leaf_boxes(lower, upper) if boxes is None else boxes
     per = block_rays // packet
     words = -(-packet // 32)
     planes = jnp.concatenate([origins, inv, near[:, None], active[:, None].astype(dtype)], -1).reshape(npk, packet, 8).transpose(0, 2, 1)
