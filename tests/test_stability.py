@@ -19,7 +19,7 @@ MISSES = {"grazing": 1}
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_default_method_row(name):
-    e = run_case(CASES[name], DEFAULT_METHOD, 10, fast=True)  # same arithmetic, half the compile time
+    e = run_case(CASES[name], DEFAULT_METHOD, 10, fast=True)  # half the compile time; compared within tolerances
     assert e["nan"] == 0 and e["false_hits"] == 0, e
     assert e["missed"] <= MISSES.get(name, 0), e
     assert e["distance_rel_max"] < BOUND.get(name, 1e-4), e

@@ -76,10 +76,13 @@ def bezier_pieces(seg: Segments, control_points: int, c: float = 0.25):
 
 _CHUNK = 512
 
-#: XLA options of the harness's compiles with `fast=True`: no LLVM optimisation. The kernels'
-#: arithmetic is the same (no fast-math either way); compiles take about half as long, runs
-#: are slower, which only matters for timing (tests pass fast=True; experiments time with
-#: the default).
+#: XLA options of the harness's compiles with `fast=True`: no LLVM optimisation (no
+#: fast-math either way); compiles take about half as long, runs are slower, which only
+#: matters for timing (tests that compare against a reference within a tolerance pass
+#: fast=True; experiments time with the default). Not the optimised build's rounding, bit
+#: for bit: with both compiled so, `trace`'s BVH and brute-force programs differed by up
+#: to 5e-4 relative on 3 of 990 rays grazing along tubes, where optimised they agree to
+#: 1e-5, so tests that compare two programs exactly use the default options.
 FAST_COMPILE_OPTIONS = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 
 
