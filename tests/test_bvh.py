@@ -339,7 +339,8 @@ def test_bvh_trace_equals_brute_force(furball):
         _assert_same(brute, again, furball)
 
 
-@pytest.mark.parametrize("config", [{"PACKET_RAYS": 0}, {"TRACE_WORKERS": 1, "CAPSULES": 0}, {"PACKET_RAYS": 16, "LANES_PER_RAY": 1}, {"PREFILTER": False, "CAPSULES": 2}])
+# Without the prefilter the resolve is a program of its own (a compile of the kernel): slow set.
+@pytest.mark.parametrize("config", [{"PACKET_RAYS": 0}, {"TRACE_WORKERS": 1, "CAPSULES": 0}, {"PACKET_RAYS": 16, "LANES_PER_RAY": 1}, pytest.param({"PREFILTER": False, "CAPSULES": 2}, marks=pytest.mark.slow)])
 def test_traversal_configurations_agree(furball, monkeypatch, config):
     """Per-ray traversal, one chunk at a time without chord capsules, small packets with a
     lane buffer that overflows (the chunk is halved), and no prefilter with two capsules
