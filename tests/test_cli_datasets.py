@@ -15,13 +15,20 @@ def run_cli(*args, **kw):
     return subprocess.run([sys.executable, "-m", "tubejax", *args], capture_output=True, text=True, timeout=600, **kw)
 
 
-def test_help_on_every_subcommand():
+def test_help_on_every_subcommand(capsys):
+    """`python -m tubejax --help` lists every command (the entry point, in a process of its
+    own); each command's own help, through the same `main` in this process (a process per
+    command costs a JAX import each)."""
+    from tubejax.cli import main
+
     p = run_cli("--help")
     assert p.returncode == 0
     for name in COMMANDS:
         assert name in p.stdout
-        q = run_cli(name, "--help")
-        assert q.returncode == 0 and "usage: tubejax " + name in q.stdout, (name, q.stderr)
+        capsys.readouterr()
+        assert main([name, "--help"]) == 0
+        out = capsys.readouterr().out
+        assert "usage: tubejax " + name in out, (name, out[:300])
 
 
 def test_render_main_job_writes_png(tmp_path):

@@ -29,7 +29,9 @@ def scene():
     return tubes, o, d, trace(o, d, tubes, method="bisection")  # all_pairs is the split's
 
 
-@pytest.mark.parametrize("chunks", [None, dict(ray_chunk=300, seg_chunk=64, capacity=256, accel="none")])
+# The brute force in small chunks compiles a program of its own (18 s): slow set; the
+# default brute force is checked against the BVH in tests/test_bvh.py.
+@pytest.mark.parametrize("chunks", [None, pytest.param(dict(ray_chunk=300, seg_chunk=64, capacity=256, accel="none"), marks=pytest.mark.slow)])
 def test_matches_all_pairs_minimum(scene, chunks):
     tubes, o, d, res = scene  # through the BVH (the default)
     if chunks is not None:  # brute force, small chunks: several candidate batches per chunk
