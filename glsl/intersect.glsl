@@ -269,8 +269,10 @@ Hit hit_record(vec4 qm[CONTROL_POINTS], vec3 frame[3], float offset, float scale
     vec4 pc = poly_eval(qm, t);
     vec3 n_rs = vec3(x - pc.x, -pc.y, -pc.z);
     float n_len = length(n_rs);
-    vec3 nn = n_rs / (n_len > 0.0 ? n_len : 1.0);
-    vec3 normal = (hit && n_len > 0.0) ? nn.x * frame[0] + nn.y * frame[1] + nn.z * frame[2] : vec3(0.0);
+    // A hit on the centre curve itself (a tube thinner than float32 resolves there) has no
+    // radial direction: its normal faces the ray.
+    vec3 nn = n_len > 0.0 ? n_rs / n_len : vec3(-1.0, 0.0, 0.0);
+    vec3 normal = hit ? nn.x * frame[0] + nn.y * frame[1] + nn.z * frame[2] : vec3(0.0);
     vec4 cb[CONTROL_POINTS], cm[CONTROL_POINTS];
     for (int k = 0; k < CONTROL_POINTS; ++k) cb[k] = vec4(control_color[k], 0.0);
     bezier_to_monomial(cb, cm);

@@ -3,7 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import example, given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 from tubejax import intersect, obb
@@ -21,6 +21,14 @@ _box = jax.jit(obb)
     rad=arrays(np.float32, (3,), elements=radius),
     origin=arrays(np.float32, (3,), elements=st.floats(-20, 20, allow_nan=False, width=32)),
     direction=arrays(np.float32, (3,), elements=st.floats(-1, 1, allow_nan=False, width=32)),
+)
+# Found by hypothesis: the ray starts on the curve of a tube of radius 8e-20, so the hit
+# point is the curve point and the radial direction is zero (the normal then faces the ray).
+@example(
+    ctrl=np.array([[0, 0, 1], [0, 0, 0], [0, 0, 0]], np.float32),
+    rad=np.full(3, 8.294669e-20, np.float32),
+    origin=np.zeros(3, np.float32),
+    direction=np.zeros(3, np.float32),
 )
 def test_no_nan_on_valid_input(ctrl, rad, origin, direction):
     if np.linalg.norm(direction) < 1e-3:

@@ -247,11 +247,15 @@ def polish_hit(qm, rm, x, t, k, exits, intervals, near_n):
 def hit_record(qm, frame, offset, scale, x, t, hit, control_color=None) -> Hit:
     """The `Hit` from the normalised ray parameter `x` and curve parameter `t`: the normal is
     ray point (x, 0, 0) minus curve point in ray space, rotated back to world (it faces the
-    ray at an entry and points along it at an exit); colour from the colour spline."""
+    ray at an entry and points along it at an exit; -direction where the hit point lies on
+    the curve itself); colour from the colour spline."""
     pc = poly_eval(qm, t)
     n_rs = jnp.stack([x - pc[0], -pc[1], -pc[2]])
     n_len = jnp.linalg.norm(n_rs)
-    normal = jnp.where(hit & (n_len > 0), (n_rs / jnp.where(n_len > 0, n_len, 1.0)) @ frame, 0.0)
+    # A hit on the centre curve itself (a tube thinner than float32 resolves there) has no
+    # radial direction: its normal faces the ray.
+    n_unit = jnp.where(n_len > 0, n_rs / jnp.where(n_len > 0, n_len, 1.0), jnp.array([-1.0, 0.0, 0.0], x.dtype))
+    normal = jnp.where(hit, n_unit @ frame, 0.0)
     distance = jnp.where(hit, offset + scale * x, FAR)
     if control_color is None:
         color = jnp.zeros(3, x.dtype)
