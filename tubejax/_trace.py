@@ -300,10 +300,11 @@ def _root_box(bvh):
     return np.asarray(bvh.lower[0])[used].min(0).astype(np.float64), np.asarray(bvh.upper[0])[used].max(0).astype(np.float64)
 
 
-def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=False, method=intersect, stats=None, slots=None):
+def _nearest_bvh(o, d, near, bvh, boxes, pieces, rows, iterations, ray_chunk, progress=False, method=intersect, stats=None, slots=None):
     """BVH, host loop over chunks of rays (a chunk whose traversal buffers overflow is
     halved; one with more candidates than its buffers hold is resolved in groups of rays,
-    `_ray_groups`); only rays whose line meets the set's box are traversed. `slots`: each ray's lane in the
+    `_ray_groups`); only rays whose line meets the set's box are traversed. `boxes`: the
+    BVH's `leaf_boxes`, kept with its padded arrays. `slots`: each ray's lane in the
     packets of the traversal (`packet_slots`, increasing; default: rays one at a time).
     A chunk's rays are laid out in their packets' lanes for the traversal, the candidates
     mapped back to the rays, and the kernel stage runs on the rays alone. `stats` gets the
@@ -321,7 +322,6 @@ def _nearest_bvh(o, d, near, bvh, pieces, rows, iterations, ray_chunk, progress=
     size = 1 << max(size - 1, 1).bit_length()  # powers of two: few compiled shapes
     block = min(TRAVERSAL_BLOCK, size)
     tree = (bvh.lower, bvh.upper, bvh.child)
-    boxes = leaf_boxes(bvh.lower, bvh.upper) if slots is not None else None  # once per call, not per chunk
     depth = max(bvh.depth, STACK_DEPTH)  # one stack size (one compiled program) for most sets
     opts = dict(block=block, stack_capacity=size + (depth + 1) * bvh.width * block, capacity=CANDIDATES_PER_RAY * size)
     pk = PACKET_RAYS if slots is not None else 0
@@ -516,19 +516,19 @@ def _bvh_runner(setup: SetUp, accel, kernel, iterations, *, ray_chunk, stats, **
         if stats is not None:
             stats["build_seconds"] = time.perf_counter() - t0
     tree = parts.get("tree")
-    if tree is None or tree[0] is not bvh:  # the padded arrays of the BVH last used
+    if tree is None or tree[0] is not bvh:  # the padded arrays and leaf boxes of the BVH last used
         kids = np.asarray(bvh.child)
         if int(np.max(np.where((kids < 0) & (kids != BVH_EMPTY), -1 - kids, -1), initial=-1)) != npieces - 1:
             raise ValueError(f"the BVH does not belong to these tubes under method {kernel.name!r} ({npieces} pieces)")
         padded_tree = eqx.tree_at(lambda b: (b.lower, b.upper, b.child), bvh, _pad_pow2((bvh.lower, bvh.upper, bvh.child), bvh.child.shape[0], MIN_NODES))
-        tree = parts["tree"] = (bvh, padded_tree)
+        tree = parts["tree"] = (bvh, padded_tree, leaf_boxes(padded_tree.lower, padded_tree.upper))
     arrays = parts.get(("pieces", CAPSULES))
     if arrays is None:
         c, rad = bounding_spheres(pieces)
         caps = piece_capsules(np.asarray(pieces.control), np.asarray(pieces.control_radius), CAPSULES) if CAPSULES else None
         arrays = parts[("pieces", CAPSULES)] = _pad_pow2((pieces, piece_rows(setup.lo, setup.hi, c, rad, caps)), npieces, MIN_PIECES)
     padded, rows = arrays
-    return functools.partial(_nearest_bvh, bvh=tree[1], pieces=padded, rows=rows, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
+    return functools.partial(_nearest_bvh, bvh=tree[1], boxes=tree[2], pieces=padded, rows=rows, iterations=iterations, ray_chunk=ray_chunk or RAY_CHUNK, method=kernel.intersect, stats=stats)
 
 
 def _brute_runner(setup: SetUp, accel, kernel, iterations, *, ray_chunk, seg_chunk, capacity, **_):
